@@ -1,0 +1,124 @@
+// Capture format v1 (DESIGN.md, "Capture format v1"): the contract every
+// producer and consumer follows. A capture is a directory with a manifest
+// `capture.json` and the files it names.
+//
+// Reading validates every field and either returns a complete Capture or
+// throws InputError naming the file and field; it never half-loads. Writing
+// goes to a temporary sibling directory that is renamed into place, so a
+// failed write leaves whatever was stored before untouched. Writing then
+// reading round-trips exactly (images, clouds, numbers).
+#pragma once
+
+#include <array>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include "core/camera.h"
+#include "core/elevation_map.h"
+#include "core/human_estimate.h"
+#include "core/point_cloud.h"
+#include "core/rigid.h"
+
+namespace oanbv {
+
+inline constexpr int kCaptureFormatVersion = 1;
+inline constexpr const char* kCaptureFormatName = "oanbv-capture";
+inline constexpr const char* kManifestName = "capture.json";
+
+// The robot as it stood (Go2 defaults). All lengths in metres, angles in rad.
+struct RobotParams {
+  double standing_height = 0.30;                // base height above terrain
+  double step_height = 0.15;                    // h_step: largest traversable step
+  std::array<double, 2> pitch_range{-0.75, 0.75};  // camera pitch working range
+  double footprint_radius = 0.35;               // radius that must fit on traversable cells
+  // Fills field/error on failure: all finite, heights and radius in (0, 5],
+  // pitch_range[0] < pitch_range[1] within [-pi/2, pi/2].
+  bool IsValid(std::string* field, std::string* error) const;
+};
+
+struct CaptureFiles {
+  std::string rgb = "rgb.png";
+  std::string depth = "depth.png";
+  std::string cloud = "cloud.pcd";  // .pcd or .ply
+  std::string mask = "mask.png";
+  std::string elevation = "elevation.json";
+  std::string human = "human.json";
+};
+
+struct Capture {
+  double stamp = 0;            // seconds (UNIX time for robot captures)
+  std::string source = "sim";  // "sim" | "robot" | "import"
+  PinholeCamera camera;
+  Rigid3d world_from_base = Rigid3d::Identity();
+  Rigid3d base_from_camera = Rigid3d::Identity();
+  RobotParams robot;
+  CaptureFiles files;  // file names used when writing; as found when reading
+
+  cv::Mat rgb;       // required, CV_8UC3 (BGR, as OpenCV holds it), camera size
+  cv::Mat depth;     // optional (empty), CV_16UC1 mm, 0 = no data, camera size
+  Cloud::Ptr cloud;  // optional (null), points in the world frame
+  cv::Mat mask;      // optional (empty), CV_8UC1, > 0 = person, camera size
+  std::optional<ElevationMap> elevation;
+  std::optional<HumanEstimate> human;
+  std::optional<std::string> truth;  // relative directory, e.g. "truth/"
+
+  // Extra files carried with the capture, by path relative to the capture
+  // directory: the human mesh file and everything under truth/. The reader
+  // loads the mesh file here but never reads truth/ (the planner must not).
+  std::map<std::string, std::string> extra_files;
+
+  // Filled by the reader.
+  std::string directory;              // where it was read from
+  std::vector<std::string> warnings;  // unknown keys, dropped non-finite points
+
+  Rigid3d world_from_camera() const { return world_from_base * base_from_camera; }
+  bool has_depth() const { return !depth.empty(); }
+  bool has_cloud() const { return cloud != nullptr; }
+};
+
+// Reads and validates a capture directory. Throws InputError (file + field +
+// what was expected) on any violation of the contract.
+Capture ReadCapture(const std::string& dir);
+
+struct ValidationReport {
+  bool ok = false;
+  std::string error;                  // the first violation, when !ok
+  std::vector<std::string> warnings;  // unknown keys and other soft issues
+};
+ValidationReport ValidateCapture(const std::string& dir);
+
+struct WriteOptions {
+  bool overwrite = false;  // replace an existing capture directory atomically
+};
+// Writes the capture. Throws InputError if the capture itself is invalid or
+// `dir` exists and !overwrite; RuntimeError on I/O failure. Nothing is left
+// half-written: the previous contents of `dir` survive any failure.
+void WriteCapture(const Capture& capture, const std::string& dir,
+                  const WriteOptions& options = WriteOptions());
+
+// Checks the in-memory capture against the contract (sizes, types,
+// intrinsics, transforms, robot, elevation, human). Throws InputError.
+void CheckCapture(const Capture& capture, const std::string& where = "capture");
+
+// A stable 64-bit FNV-1a hash (hex) of the manifest and every file it names:
+// identifies "the same capture" for plans and sessions.
+std::string CaptureHash(const std::string& dir);
+
+// Summaries for `oanbv capture info`.
+nlohmann::json CaptureInfoJson(const Capture& capture);
+std::string CaptureInfoText(const Capture& capture);
+
+// JSON <-> human estimate / elevation map, exposed for importers and tests.
+HumanEstimate ParseHumanJson(const nlohmann::json& j, const std::string& where,
+                             std::vector<std::string>* warnings);
+nlohmann::ordered_json HumanToJson(const HumanEstimate& h);
+ElevationMap ParseElevationJson(const nlohmann::json& j, const std::string& where,
+                                std::vector<std::string>* warnings);
+nlohmann::ordered_json ElevationToJson(const ElevationMap& e);
+
+}  // namespace oanbv

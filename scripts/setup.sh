@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# Idempotent setup for a fresh Debian 12 machine: installs the Debian and npm
+# packages the build needs (only those missing), then configures and builds
+# everything (libraries, CLI, tests, benchmarks) in ./build with one configure.
+#
+#   scripts/setup.sh            # install what is missing, configure, build
+#   OANBV_SKIP_INSTALL=1 ...    # skip the package step (offline rebuilds)
+#   OANBV_BUILD_TYPE=Debug ...  # other CMake build type (default Release)
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+
+APT_PACKAGES=(
+  build-essential cmake pkg-config ccache git
+  libeigen3-dev libpcl-dev libopencv-dev libassimp-dev
+  libosmesa6-dev libgl-dev libcgal-dev liboctomap-dev libsqlite3-dev
+  libcpp-httplib-dev nlohmann-json3-dev libcli11-dev
+  libgtest-dev libgmock-dev libbenchmark-dev zlib1g-dev
+)
+
+missing=()
+if [[ "${OANBV_SKIP_INSTALL:-0}" != "1" ]]; then
+  for p in "${APT_PACKAGES[@]}"; do
+    if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+      missing+=("$p")
+    fi
+  done
+  if ((${#missing[@]})); then
+    echo "setup: installing Debian packages: ${missing[*]}"
+    SUDO=""
+    if [[ $(id -u) -ne 0 ]]; then SUDO="sudo"; fi
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  else
+    echo "setup: all Debian packages present"
+  fi
+  # npm packages (page assets, browser tests) are installed when package.json exists.
+  if [[ -f "$ROOT/package.json" ]]; then
+    if [[ ! -d "$ROOT/node_modules" ]] || [[ "$ROOT/package.json" -nt "$ROOT/node_modules" ]]; then
+      echo "setup: installing npm packages"
+      (cd "$ROOT" && npm install --no-audit --no-fund --loglevel=error && touch node_modules)
+    fi
+  fi
+fi
+
+BUILD_TYPE="${OANBV_BUILD_TYPE:-Release}"
+EXTRA=()
+if [[ "${CI:-}" == "true" ]]; then EXTRA+=(-DOANBV_WERROR=ON); fi
+cmake -S "$ROOT" -B "$ROOT/build" -DCMAKE_BUILD_TYPE="$BUILD_TYPE" "${EXTRA[@]}" >/dev/null
+JOBS="${OANBV_JOBS:-$(nproc)}"
+cmake --build "$ROOT/build" -j "$JOBS"
+echo "setup: build complete (build/bin/oanbv)"

@@ -1,0 +1,24 @@
+# One test executable per layer; files are picked up by glob so each layer's
+# tests live in tests/<layer>/*_test.cc.
+set(OANBV_TEST_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR})
+foreach(layer core render datasets sessions app)
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/*_test.cc)
+  if(sources)
+    oanbv_test(oanbv_${layer}_tests SOURCES ${sources} ${CMAKE_CURRENT_SOURCE_DIR}/test_util.cc
+               DEPS oanbv_${layer} oanbv_datasets oanbv_render oanbv_sessions oanbv_core)
+    target_compile_definitions(oanbv_${layer}_tests PRIVATE
+      OANBV_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+      OANBV_BINARY_DIR="${CMAKE_BINARY_DIR}"
+      OANBV_CLI="$<TARGET_FILE:oanbv>")
+    add_dependencies(oanbv_${layer}_tests oanbv)
+  endif()
+endforeach()
+
+if(OANBV_BUILD_BENCHMARKS)
+  file(GLOB bench_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/*_bench.cc)
+  foreach(src ${bench_sources})
+    get_filename_component(name ${src} NAME_WE)
+    oanbv_benchmark(oanbv_${name} SOURCES ${src}
+                    DEPS oanbv_datasets oanbv_render oanbv_sessions oanbv_core)
+  endforeach()
+endif()

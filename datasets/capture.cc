@@ -55,7 +55,13 @@ json ParseJsonFile(const fs::path& p) {
   try {
     return json::parse(text);
   } catch (const json::parse_error& e) {
-    throw InputError(p.string(), "", std::string("malformed JSON: ") + e.what());
+    std::string hint;
+    if (text.find("NaN") != std::string::npos || text.find("Infinity") != std::string::npos)
+      hint = " (NaN and Infinity are not JSON numbers; write null for missing values)";
+    throw InputError(p.string(), "", std::string("malformed JSON: ") + e.what() + hint);
+  } catch (const json::exception& e) {
+    // e.g. 1e999: a number outside double range, i.e. an infinite value.
+    throw InputError(p.string(), "", std::string("invalid JSON value (numbers must be finite): ") + e.what());
   }
 }
 

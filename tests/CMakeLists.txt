@@ -4,8 +4,9 @@ set(OANBV_TEST_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR})
 foreach(layer core render datasets sessions app)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/*_test.cc)
   if(sources)
+    # Every layer's tests may use the layers below it; app tests drive the CLI binary.
     oanbv_test(oanbv_${layer}_tests SOURCES ${sources} ${CMAKE_CURRENT_SOURCE_DIR}/test_util.cc
-               DEPS oanbv_${layer} oanbv_datasets oanbv_render oanbv_sessions oanbv_core)
+               DEPS oanbv_datasets oanbv_render oanbv_sessions oanbv_core)
     target_compile_definitions(oanbv_${layer}_tests PRIVATE
       OANBV_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
       OANBV_BINARY_DIR="${CMAKE_BINARY_DIR}"

@@ -43,6 +43,8 @@ if [[ "${OANBV_SKIP_INSTALL:-0}" != "1" ]]; then
   fi
 fi
 
+# Let ccache share objects between checkouts in different folders (CI clones elsewhere).
+export CCACHE_BASEDIR="$ROOT"
 BUILD_TYPE="${OANBV_BUILD_TYPE:-Release}"
 EXTRA=()
 if [[ "${CI:-}" == "true" ]]; then EXTRA+=(-DOANBV_WERROR=ON); fi

@@ -13,7 +13,9 @@ if(OANBV_CCACHE)
 endif()
 
 function(oanbv_apply_standard target)
-  target_compile_options(${target} PRIVATE -Wall -Wextra)
+  # GCC 12 reports false -Warray-bounds positives inside Eigen's SSE code paths
+  # (instantiated from PCL and Eigen headers), so that one check is off.
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wno-array-bounds)
   if(OANBV_WERROR)
     target_compile_options(${target} PRIVATE -Werror)
   endif()

@@ -1,51 +1,113 @@
-// `oanbv demo` — the README's main command: runs the main job on the
-// built-in demo scene. It grows as capabilities land.
+// `oanbv demo` — the README's main command: the whole loop on the built-in
+// demo scene. 1) simulate an occluded person (procedural outdoor scene,
+// fixed seed); 2) plan the next best view (extraction, candidates, OA-NBV);
+// 3) move the simulated robot to the recommended view and re-observe;
+// 4) report how much more of the person the new view shows (ground-truth
+// oracle). With --headless it writes the reports and exits; otherwise it
+// also opens the operator page on the same capture (when `oanbv serve` is
+// built in).
 #include <filesystem>
 #include <iostream>
 #include <memory>
 
+#include "app/app_util.h"
 #include "app/command.h"
+#include "app/plan_outputs.h"
 #include "core/error.h"
 #include "datasets/capture.h"
-#include "datasets/fixture_scene.h"
+#include "datasets/pipeline.h"
+#include "datasets/simulator.h"
 
 namespace oanbv::app {
 namespace {
+namespace fs = std::filesystem;
 
 struct DemoArgs {
   std::string out = "oanbv-demo";
   bool headless = false;
-  uint32_t seed = 1;
+  std::string family = "outdoor";
+  std::string env = "3";
+  uint32_t seed = 7;
+  std::string body_model;
 };
 
 int RunDemo(const DemoArgs& a) {
-  namespace fs = std::filesystem;
+  fs::create_directories(a.out);
   const std::string capture_dir = (fs::path(a.out) / "capture").string();
-  std::cout << "demo: writing the built-in demo scene (analytic fixture, seed " << a.seed
-            << ") to " << capture_dir << "\n";
-  FixtureOptions opt;
-  opt.seed = a.seed;
-  opt.width = 640;
-  opt.height = 480;
-  opt.depth_noise = 0.0015;
-  WriteCapture(MakeFixtureCapture(opt), capture_dir, WriteOptions{/*overwrite=*/true});
-  const ValidationReport r = ValidateCapture(capture_dir);
-  if (!r.ok) {
-    std::cerr << "error: demo capture failed validation: " << r.error << "\n";
+  const std::string plan_dir = (fs::path(a.out) / "plan").string();
+  const std::string after_dir = (fs::path(a.out) / "after").string();
+
+  // 1. Simulate.
+  SimulatorOptions sim;
+  if (!SceneFamilyFromString(a.family, &sim.scene.family))
+    throw InputError("--family", "", "must be indoor or outdoor (got '" + a.family + "')");
+  if (!SubEnvironmentFromString(sim.scene.family, a.env, &sim.scene.env))
+    throw InputError("--env", "", "must be 0-14 or a sub-environment name (got '" + a.env + "')");
+  sim.scene.seed = a.seed;
+  sim.body_model_path = a.body_model;
+  std::cout << "[1/4] simulating " << a.family << " scene " << a.env << ", seed " << a.seed << "\n";
+  const SimulateResult s = SimulateCapture(sim);
+  if (!s.ok) {
+    std::cerr << "error: " << s.message << "\n";
     return kExitRuntime;
   }
-  std::cout << "demo: capture validates (oanbv-capture v1)\n\n" << CaptureInfoText(ReadCapture(capture_dir));
-  std::cout << "\nproviders: human estimate = fixture (analytic scene, not a neural model); "
-               "mask = fixture ground truth\n";
+  WriteCapture(s.observation.capture, capture_dir, WriteOptions{true});
+  std::cout << "      " << ObservationSummary(s.observation) << "\n";
+
+  // 2. Plan.
+  std::cout << "[2/4] planning the next best view\n";
+  const Capture capture = ReadCapture(capture_dir);
+  const BodyModel model = SelectBodyModel(a.body_model);
+  const PlanRun run = PlanCapture(capture, CaptureHash(capture_dir), model, PipelineOptions());
+  PlanOutputOptions po;
+  po.title = "OA-NBV demo plan (" + a.family + " " + a.env + ", seed " + std::to_string(a.seed) + ")";
+  const PlanOutputs outputs = RenderPlanOutputs(capture, run, po);
+  WritePlanOutputs(plan_dir, run, outputs);
+  std::cout << run.extraction.Summary();
+  for (const auto& p : run.plan.providers) std::cout << "provider        " << p << "\n";
+  std::cout << "\n" << PlanTable(run.plan, 5) << "\n";
+
+  // 3. Move and re-observe.
+  const RankedCandidate* best = run.plan.Recommended();
+  if (!best) {
+    std::cout << "[3/4] no recommendation (" << (run.plan.notes.empty() ? "" : run.plan.notes[0])
+              << "); the robot stays\n";
+    std::cout << "[4/4] report: " << plan_dir << "/report.html\n";
+    return kExitOk;
+  }
+  std::cout << "[3/4] moving to candidate " << best->candidate.id << " (x " << best->candidate.x << ", y "
+            << best->candidate.y << ", yaw " << best->candidate.yaw << ", pitch " << best->candidate.pitch
+            << ") and re-observing\n";
+  ReobserveOptions ro;
+  ro.pose = RobotPose{best->candidate.x, best->candidate.y, best->candidate.yaw, best->candidate.pitch};
+  const SimObservation after = Reobserve(capture_dir, ro);
+  WriteCapture(after.capture, after_dir, WriteOptions{true});
+  std::cout << "      " << ObservationSummary(after) << "\n";
+
+  // 4. Before / after.
+  const auto share = [](const KeypointVisibility& k) { return k.fraction(); };
+  std::printf("[4/4] keypoint visibility (ground-truth oracle) %.0f%% -> %.0f%%, normalized target area "
+              "A %.4f -> %.4f\n",
+              100 * share(s.observation.keypoints), 100 * share(after.keypoints),
+              s.observation.normalized_area, after.normalized_area);
+  std::cout << "      report: " << plan_dir << "/report.html   captures: " << capture_dir << ", "
+            << after_dir << "\n";
+  if (!a.headless)
+    std::cout << "      (the operator page is started by `oanbv serve --captures " << a.out
+              << "`; this build's demo is headless)\n";
   return kExitOk;
 }
 
 void Setup(CLI::App& parent, Action* action) {
-  auto* cmd = parent.add_subcommand("demo", "Run the main job on the built-in demo scene");
+  auto* cmd = parent.add_subcommand(
+      "demo", "Run the main job on the built-in demo scene: simulate, plan, move, re-observe, report");
   auto args = std::make_shared<DemoArgs>();
   cmd->add_option("--out", args->out, "Output directory")->capture_default_str();
+  cmd->add_option("--family", args->family, "Scene family: indoor | outdoor")->capture_default_str();
+  cmd->add_option("--env", args->env, "Sub-environment: 0-14 or its name")->capture_default_str();
   cmd->add_option("--seed", args->seed, "Scene seed")->capture_default_str();
-  cmd->add_flag("--headless", args->headless, "Write results only; do not open the operator page");
+  cmd->add_option("--body-model", args->body_model, "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
+  cmd->add_flag("--headless", args->headless, "Write the reports only; do not open the operator page");
   cmd->callback([args, action] { *action = [args] { return RunDemo(*args); }; });
 }
 

@@ -7,6 +7,8 @@
 #include <pcl/pcl_config.h>
 #include <sqlite3.h>
 
+#include "render/gl_context.h"
+
 namespace oanbv::app {
 
 std::string VersionText(bool verbose) {
@@ -18,6 +20,14 @@ std::string VersionText(bool verbose) {
   s << "  pcl     " << PCL_VERSION_PRETTY << "\n";
   s << "  opencv  " << CV_VERSION << "\n";
   s << "  sqlite  " << sqlite3_libversion() << "\n";
+  // Only verbose mode creates the GL context (tens of ms on llvmpipe).
+  try {
+    const render::GlInfo& gl = render::GlContext::Instance().info();
+    s << "  gl      " << render::ToString(gl.backend) << ": " << gl.renderer << ", OpenGL "
+      << gl.version << "\n";
+  } catch (const std::exception& e) {
+    s << "  gl      unavailable: " << e.what() << "\n";
+  }
   return s.str();
 }
 

@@ -12,6 +12,8 @@
 #include <pcl/registration/icp.h>
 #include <pcl/search/kdtree.h>
 
+#include <pcl/console/print.h>
+
 #include "core/error.h"
 
 namespace oanbv {
@@ -221,7 +223,23 @@ AlignmentResult AlignMesh(const AlignmentInput& in, const AlignmentOptions& opt)
     // Step 3: coarse-to-fine point-to-plane ICP.
     r.ran = true;
     r.mode = mode;
-    auto current = std::make_shared<pcl::PointCloud<PN>>(source_init);
+    // ICP runs in a frame centred on P_tgt's centroid: the point-to-plane
+    // linearisation rotates about the origin, and world coordinates several
+    // metres away turn small rotations into large slides (measured: the
+    // solver diverged by 2 m on a simulated outdoor capture at 8 m).
+    // PCL reports "not enough correspondences" on its console; the outcome
+    // is in the result instead.
+    struct QuietPcl {
+      pcl::console::VERBOSITY_LEVEL saved = pcl::console::getVerbosityLevel();
+      QuietPcl() { pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS); }
+      ~QuietPcl() { pcl::console::setVerbosityLevel(saved); }
+    } quiet;
+    Rigid3d centred_from_world = Rigid3d::Identity();
+    centred_from_world.translation() = -tgt_centroid;
+    auto current = std::make_shared<pcl::PointCloud<PN>>();
+    pcl::transformPointCloudWithNormals(source_init, *current, centred_from_world.matrix().cast<float>());
+    auto target_c = std::make_shared<pcl::PointCloud<PN>>();
+    pcl::transformPointCloudWithNormals(*target, *target_c, centred_from_world.matrix().cast<float>());
     Eigen::Matrix4f total = Eigen::Matrix4f::Identity();
     const int per_stage =
         std::max(1, opt.max_iterations / static_cast<int>(opt.correspondence_schedule.size()));
@@ -230,7 +248,7 @@ AlignmentResult AlignMesh(const AlignmentInput& in, const AlignmentOptions& opt)
       pcl::IterativeClosestPointWithNormals<PN, PN> icp;
       icp.setUseSymmetricObjective(false);  // point-to-plane on target normals
       icp.setInputSource(current);
-      icp.setInputTarget(target);
+      icp.setInputTarget(target_c);
       icp.setMaxCorrespondenceDistance(dist);
       icp.setMaximumIterations(per_stage);
       icp.setTransformationEpsilon(1e-8);
@@ -250,11 +268,12 @@ AlignmentResult AlignMesh(const AlignmentInput& in, const AlignmentOptions& opt)
       r.fitness = icp.getFitnessScore(dist);
     }
     r.converged = converged;
-    Rigid3d icp_t = Rigid3d::Identity();
-    icp_t.matrix() = total.cast<double>();
+    Rigid3d icp_centred = Rigid3d::Identity();
+    icp_centred.matrix() = total.cast<double>();
     // Re-orthonormalize (float accumulation).
-    Eigen::JacobiSVD<Eigen::Matrix3d> svd(icp_t.linear(), Eigen::ComputeFullU | Eigen::ComputeFullV);
-    icp_t.linear() = svd.matrixU() * svd.matrixV().transpose();
+    Eigen::JacobiSVD<Eigen::Matrix3d> svd(icp_centred.linear(), Eigen::ComputeFullU | Eigen::ComputeFullV);
+    icp_centred.linear() = svd.matrixU() * svd.matrixV().transpose();
+    const Rigid3d icp_t = centred_from_world.inverse() * icp_centred * centred_from_world;
     pcl::PointCloud<PN> source_final;
     pcl::transformPointCloudWithNormals(*source, source_final,
                                         (icp_t * init).matrix().cast<float>());

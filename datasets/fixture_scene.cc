@@ -7,6 +7,8 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "core/body_model.h"
+
 namespace oanbv {
 namespace {
 
@@ -199,8 +201,16 @@ Capture MakeFixtureCapture(const FixtureOptions& opt) {
     h.frame = HumanEstimate::Frame::kCamera;
     SmplParams p;
     p.betas = {0.0, 0.0};
-    const Eigen::Vector3d centre_in_cam = world_from_camera.inverse() * Eigen::Vector3d(3.0, 0.0, 0.14);
-    p.transl = {centre_in_cam.x(), centre_in_cam.y(), centre_in_cam.z()};
+    // The person lies on its back along world +y (head at +y, face up). In
+    // SMPL's body frame (x left, y up the body, z out of the face) that is
+    // world_from_smpl = identity, so the camera-frame estimate's root
+    // rotation is camera_from_world's rotation, and the pelvis sits at the
+    // hips' position in the camera frame.
+    const Rigid3d camera_from_world = world_from_camera.inverse();
+    const Eigen::Vector3d orient = RotationToAxisAngle(camera_from_world.linear());
+    p.global_orient = {orient.x(), orient.y(), orient.z()};
+    const Eigen::Vector3d pelvis_in_cam = camera_from_world * Eigen::Vector3d(3.05, -0.35, 0.14);
+    p.transl = {pelvis_in_cam.x(), pelvis_in_cam.y(), pelvis_in_cam.z()};
     h.smpl = p;
     cv::Rect box = cv::boundingRect(mask);
     if (box.area() > 0)

@@ -16,6 +16,7 @@ APT_PACKAGES=(
   libosmesa6-dev libgl-dev libcgal-dev liboctomap-dev libsqlite3-dev
   libcpp-httplib-dev nlohmann-json3-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev zlib1g-dev
+  nodejs npm chromium
 )
 
 missing=()

@@ -15,6 +15,22 @@ foreach(layer core render datasets sessions app)
   endif()
 endforeach()
 
+# The server API tests talk HTTP to a real `oanbv serve` on loopback.
+if(TARGET oanbv_app_tests)
+  target_link_libraries(oanbv_app_tests PRIVATE PkgConfig::HTTPLIB)
+endif()
+
+# Browser end-to-end test of the operator page: Playwright (playwright-core
+# from npm) driving Debian's Chromium. Prints SKIPPED and passes when
+# /usr/bin/chromium or node_modules/playwright-core is missing.
+find_program(OANBV_NODE node)
+if(OANBV_NODE)
+  add_test(NAME browser_e2e
+           COMMAND ${OANBV_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/e2e.mjs
+                   --oanbv $<TARGET_FILE:oanbv> --out ${CMAKE_BINARY_DIR}/test-output/browser)
+  set_tests_properties(browser_e2e PROPERTIES TIMEOUT 300 SKIP_REGULAR_EXPRESSION "SKIPPED")
+endif()
+
 if(OANBV_BUILD_BENCHMARKS)
   file(GLOB bench_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/*_bench.cc)
   foreach(src ${bench_sources})

@@ -1,0 +1,50 @@
+// Small helpers shared by subcommands.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace oanbv::app {
+
+// Output directory written all-or-nothing: files go into a hidden staging
+// sibling; Commit() swaps it into place (replacing an earlier run's output);
+// if Commit() is never reached the staging directory is removed and the old
+// output is untouched.
+class StagedDir {
+ public:
+  explicit StagedDir(const std::string& final_dir);
+  ~StagedDir();
+  StagedDir(const StagedDir&) = delete;
+  StagedDir& operator=(const StagedDir&) = delete;
+  std::string Path(const std::string& name) const;  // path inside the staging dir
+  void Commit();
+
+ private:
+  std::string final_, staging_;
+  bool committed_ = false;
+};
+
+// "a,b,c" -> numbers; throws InputError naming `flag` when malformed.
+std::vector<double> ParseNumberList(const std::string& text, const std::string& flag, size_t count);
+
+// PNG bytes of an image (throws RuntimeError on encoder failure).
+std::string EncodePng(const cv::Mat& image);
+void WritePng(const std::string& path, const cv::Mat& image);
+
+// Progress bar on stderr ("label [#####.....] 12/40"), only when stderr is a
+// terminal or force is set; Finish() ends the line.
+class Progress {
+ public:
+  Progress(std::string label, size_t total, bool force = false);
+  void Update(size_t done);
+  void Finish();
+
+ private:
+  std::string label_;
+  size_t total_;
+  bool enabled_;
+};
+
+}  // namespace oanbv::app

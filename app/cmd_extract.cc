@@ -1,0 +1,142 @@
+// `oanbv extract CAPTURE` — Algorithm 1 alone: segmentation, lifting,
+// part-aware alignment; MPVPE against ground truth when the capture has it.
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <memory>
+
+#include <nlohmann/json.hpp>
+
+#include "app/app_util.h"
+#include "app/command.h"
+#include "core/error.h"
+#include "datasets/pipeline.h"
+#include "render/overlay.h"
+#include "sessions/html_report.h"
+
+#if __has_include("datasets/mesh_io.h")
+#include "datasets/mesh_io.h"
+#define OANBV_EXTRACT_MESH_IO 1
+#endif
+
+namespace oanbv::app {
+namespace {
+namespace fs = std::filesystem;
+
+struct ExtractArgs {
+  std::string capture, out, segmentation = "auto", alignment = "part", body_model;
+  bool json = false;
+};
+
+nlohmann::json ResultJson(const ExtractionResult& r) {
+  const AlignmentResult& a = r.alignment;
+  return {{"human_provider", r.human_provider},
+          {"segmentation", {{"provider", ToString(r.segmentation.provider)},
+                            {"ok", r.segmentation.ok},
+                            {"pixels", r.segmentation.pixels},
+                            {"depth_rejected", r.segmentation.depth_rejected},
+                            {"message", r.segmentation.message}}},
+          {"lifting", {{"target_points", r.state.target_points_in_world.size()},
+                       {"background_points", r.state.background_points_in_world.size()},
+                       {"in_mask", r.lift_summary.in_mask},
+                       {"rejected_edge", r.lift_summary.rejected_edge},
+                       {"rejected_depth", r.lift_summary.rejected_depth}}},
+          {"alignment", {{"mode", ToString(a.mode)},
+                         {"ran", a.ran},
+                         {"converged", a.converged},
+                         {"iterations", a.iterations},
+                         {"fitness", a.fitness},
+                         {"inlier_rmse", a.inlier_rmse},
+                         {"inlier_fraction", a.inlier_fraction},
+                         {"initial_inlier_fraction", a.initial_inlier_fraction},
+                         {"kept_initial", a.kept_initial},
+                         {"source_points", a.source_points},
+                         {"part_vertices", r.part_vertices.size()},
+                         {"world_from_estimate", ToRowMajor(a.world_from_estimate)},
+                         {"message", a.message}}},
+          {"fallbacks", r.fallbacks}};
+}
+
+int RunExtract(const ExtractArgs& a) {
+  PipelineOptions o;
+  if (!SegmentationProviderFromString(a.segmentation, &o.extraction.segmentation.provider))
+    throw InputError("--segmentation", "", "must be auto, capture, grabcut or silhouette");
+  if (!AlignmentModeFromString(a.alignment, &o.extraction.alignment.mode))
+    throw InputError("--alignment", "", "must be part, full or none");
+  const Capture c = ReadCapture(a.capture);
+  const BodyModel model = SelectBodyModel(a.body_model);
+  const ExtractionInput in = ExtractionInputFromCapture(c, model);
+  const ExtractionResult r = ExtractTarget(in, o.extraction);
+  nlohmann::json j = ResultJson(r);
+
+  // Ground truth (metrics only; the planner never reads truth/).
+  std::optional<double> mpvpe, mpvpe_unaligned;
+#ifdef OANBV_EXTRACT_MESH_IO
+  if (c.truth) {
+    const fs::path gt = fs::path(a.capture) / *c.truth / "person.ply";
+    if (fs::is_regular_file(gt)) {
+      const MeshData truth = LoadMesh(gt.string());
+      if (truth.vertices.rows() == r.aligned_in_world.rows()) {
+        mpvpe = Mpvpe(r.aligned_in_world, truth.vertices);
+        mpvpe_unaligned = Mpvpe(r.estimate_in_world, truth.vertices);
+      }
+    }
+  }
+#endif
+  if (mpvpe) {
+    j["mpvpe_m"] = *mpvpe;
+    j["mpvpe_unaligned_m"] = *mpvpe_unaligned;
+  }
+  if (!a.out.empty()) {
+    StagedDir staged(a.out);
+    render::TriangleMesh mesh;
+    for (Eigen::Index i = 0; i < r.aligned_in_world.rows(); ++i)
+      mesh.vertices.push_back(r.aligned_in_world.row(i).transpose().cast<float>());
+    for (Eigen::Index i = 0; i < r.faces.rows(); ++i) mesh.triangles.push_back(r.faces.row(i).transpose());
+    Cloud tgt;
+    for (const auto& p : r.state.target_points_in_world) {
+      PointT q;
+      q.x = p.x(), q.y = p.y(), q.z = p.z();
+      tgt.push_back(q);
+    }
+    render::OverlayInputs oi;
+    oi.mesh = &mesh;
+    oi.target_points = &tgt;
+    WritePng(staged.Path("overlay.png"), render::DrawOverlay(c.rgb, c.camera, c.world_from_camera().inverse(), oi));
+    WritePng(staged.Path("mask.png"), r.segmentation.mask);
+#ifdef OANBV_EXTRACT_MESH_IO
+    MeshData out_mesh;
+    out_mesh.vertices = r.aligned_in_world;
+    out_mesh.faces = r.faces;
+    SaveMesh(staged.Path("aligned_mesh.ply"), out_mesh);
+#endif
+    WriteTextAtomic(staged.Path("extraction.json"), j.dump(2) + "\n");
+    staged.Commit();
+  }
+  if (a.json) {
+    std::cout << j.dump(2) << "\n";
+  } else {
+    std::cout << r.Summary();
+    if (mpvpe)
+      std::printf("MPVPE           %.1f mm aligned (%.1f mm unaligned estimate)\n", *mpvpe * 1000,
+                  *mpvpe_unaligned * 1000);
+    if (!a.out.empty()) std::cout << "wrote " << a.out << "/{overlay.png, mask.png, aligned_mesh.ply, extraction.json}\n";
+  }
+  return kExitOk;
+}
+
+void Setup(CLI::App& parent, Action* action) {
+  auto* cmd = parent.add_subcommand("extract", "3D target extraction (Alg. 1): mask, lifting, part-aware ICP");
+  auto a = std::make_shared<ExtractArgs>();
+  cmd->add_option("capture", a->capture, "Capture directory")->required();
+  cmd->add_option("--out", a->out, "Output directory (overlay.png, mask.png, aligned_mesh.ply, extraction.json)");
+  cmd->add_flag("--json", a->json, "Print the result as JSON");
+  cmd->add_option("--segmentation", a->segmentation, "auto, capture, grabcut or silhouette")->capture_default_str();
+  cmd->add_option("--alignment", a->alignment, "part, full or none")->capture_default_str();
+  cmd->add_option("--body-model", a->body_model, "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
+  cmd->callback([a, action] { *action = [a] { return RunExtract(*a); }; });
+}
+
+}  // namespace
+OANBV_REGISTER_COMMAND(extract, Setup);
+}  // namespace oanbv::app

@@ -1,0 +1,74 @@
+// A Plan: the candidates of one planning step, scored by OA-NBV (Eq. 2-3),
+// ranked, with the recommendation i* = argmax S_total and a hash of every
+// input, so a decision can be tied to exactly the plan it was made on.
+// JSON schema: docs/PLAN_SCHEMA.md.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/candidates.h"
+#include "core/evaluator.h"
+#include "core/target_state.h"
+
+namespace oanbv {
+
+inline constexpr int kPlanSchemaVersion = 1;
+
+struct PlanOptions {
+  GeneratorOptions generator;  // elevation (Eq. 1) or shell; seed
+  EvaluatorOptions evaluator;  // weights (Eq. 2), occlusion test
+  int top_k = 12;              // previews in the contact sheet; 1..100
+  bool IsValid(std::string* error) const;
+};
+
+struct RankedCandidate {
+  int rank = 0;  // 1 = best; unreachable or n_in = 0 candidates rank after all others
+  Candidate candidate;
+  CandidateScore score;
+};
+
+struct Plan {
+  int schema_version = kPlanSchemaVersion;
+  std::string plan_id;       // = inputs_hash (deterministic: same inputs, same id)
+  std::string inputs_hash;   // FNV-1a of capture hash, options, target state
+  std::string capture_hash;  // identifies the capture the plan was made on
+  std::string capture_dir;
+  double capture_stamp = 0;
+  Rigid3d world_from_base = Rigid3d::Identity();  // robot pose the plan was made from
+  PlanOptions options;
+  std::vector<RankedCandidate> ranked;  // by rank
+  int recommended_id = -1;              // candidate id of i*, -1 if none
+  std::string generator_message, evaluator_message;
+  std::vector<std::string> providers;  // "mask: capture", "human: sim-noisy-gt", ...
+  std::vector<std::string> notes;      // fallbacks and other things the operator should know
+  double seconds_generate = 0, seconds_score = 0;
+
+  const RankedCandidate* Recommended() const;
+  const RankedCandidate* FindCandidate(int candidate_id) const;
+  nlohmann::json ToJson() const;
+  // Throws InputError naming the field on malformed input.
+  static Plan FromJson(const nlohmann::json& j);
+};
+
+// Ranks evaluated candidates: reachable candidates with n_in > 0 by S_total
+// descending (ties: lower id), then the rest by S_total.
+std::vector<RankedCandidate> RankCandidates(const std::vector<Candidate>& candidates,
+                                            const EvaluationResult& evaluation);
+
+// Generates, scores and ranks. Throws InputError for invalid options or an
+// empty target mesh; "no reachable candidate" is data (recommended_id = -1,
+// a note says why).
+Plan MakePlan(const TargetState& state, const PinholeCamera& camera, const GeneratorInput& input,
+              const PlanOptions& options, const std::string& capture_hash);
+
+// Re-weights an existing plan's scores (Eq. 2) without re-evaluating: the
+// components S_v, S_a, S_o do not depend on the weights.
+Plan Reweighted(const Plan& plan, double w_v, double w_a, double w_o);
+
+// 64-bit FNV-1a of bytes, hex.
+std::string Fnv1aHex(const std::string& bytes);
+
+}  // namespace oanbv

@@ -1,0 +1,127 @@
+#include "datasets/pipeline.h"
+
+#include <chrono>
+#include <filesystem>
+
+#include "core/error.h"
+
+#if __has_include("datasets/mesh_io.h")
+#include "datasets/mesh_io.h"
+#define OANBV_HAVE_MESH_IO 1
+#endif
+
+namespace oanbv {
+namespace fs = std::filesystem;
+
+bool PipelineOptions::IsValid(std::string* error) const {
+  return extraction.IsValid(error) && plan.IsValid(error);
+}
+
+RobotModel RobotFromCapture(const Capture& c) {
+  RobotModel r;
+  r.standing_height = c.robot.standing_height;
+  r.step_height = c.robot.step_height;
+  r.pitch_range = c.robot.pitch_range;
+  r.footprint_radius = c.robot.footprint_radius;
+  r.base_from_camera = c.base_from_camera;
+  return r;
+}
+
+Cloud::Ptr SceneCloud(const Capture& c, std::string* source) {
+  if (c.has_cloud()) {
+    if (source) *source = "cloud file " + c.files.cloud;
+    return c.cloud;
+  }
+  if (c.has_depth()) {
+    if (source) *source = "lifted from depth " + c.files.depth;
+    return DepthToCloud(c.depth, c.camera, c.world_from_camera(), c.rgb);
+  }
+  throw InputError(c.directory, "files", "the capture has neither depth nor a cloud");
+}
+
+EstimatedMesh EstimateFromCapture(const Capture& c, const BodyModel& model) {
+  if (!c.human)
+    throw InputError(c.directory, "files.human",
+                     "the capture has no human estimate (person not found by the mesh estimator); "
+                     "planning needs one");
+  const HumanEstimate& h = *c.human;
+  const Rigid3d camera_from_world = c.world_from_camera().inverse();
+  if (h.smpl) return MeshFromSmpl(model, *h.smpl, h.frame, camera_from_world, c.camera, h.hmr_camera_K);
+#ifdef OANBV_HAVE_MESH_IO
+  const std::string path = (fs::path(c.directory) / *h.mesh_file).string();
+  const MeshData mesh = LoadMesh(path);
+  EstimatedMesh m;
+  m.vertices_in_camera = mesh.vertices;
+  m.faces = mesh.faces;
+  if (h.frame == HumanEstimate::Frame::kWorld)
+    for (Eigen::Index i = 0; i < m.vertices_in_camera.rows(); ++i)
+      m.vertices_in_camera.row(i) =
+          (camera_from_world * Eigen::Vector3d(m.vertices_in_camera.row(i))).transpose();
+  if (m.vertices_in_camera.rows() == model.num_vertices()) m.part_of_vertex = model.part_of_vertex;
+  if (h.hmr_camera_K && h.frame == HumanEstimate::Frame::kCamera) {
+    ReprojectFromHmrCamera(*h.hmr_camera_K, c.camera, &m.vertices_in_camera);
+    m.reprojected = true;
+  }
+  m.source = "mesh:" + *h.mesh_file;
+  return m;
+#else
+  throw InputError(c.directory, "human.mesh", "mesh-file estimates need datasets/mesh_io");
+#endif
+}
+
+ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& model) {
+  ExtractionInput in;
+  in.rgb = c.rgb;
+  in.depth = c.depth;
+  in.capture_mask = c.mask;
+  std::string source;
+  in.cloud_in_world = SceneCloud(c, &source);
+  in.camera = c.camera;
+  in.world_from_camera = c.world_from_camera();
+  in.estimate = EstimateFromCapture(c, model);
+  if (c.human) {
+    in.visible_parts = c.human->parts;
+    in.bbox = c.human->bbox;
+    in.human_provider = c.human->provider;
+  }
+  return in;
+}
+
+PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const BodyModel& model,
+                    const PipelineOptions& options) {
+  std::string err;
+  if (!options.IsValid(&err)) throw InputError("options", "", err);
+  PlanRun run;
+  const auto t0 = std::chrono::steady_clock::now();
+  const ExtractionInput in = ExtractionInputFromCapture(c, model);
+  SceneCloud(c, &run.cloud_source);
+  run.extraction = ExtractTarget(in, options.extraction);
+  run.seconds_extract =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+
+  GeneratorInput gi;
+  gi.target_centroid_in_world = run.extraction.state.target_centroid_in_world;
+  gi.world_from_base = c.world_from_base;
+  gi.robot = RobotFromCapture(c);
+  gi.elevation = c.elevation ? &*c.elevation : nullptr;
+  PlanOptions popt = options.plan;
+  if (popt.generator.kind == GeneratorKind::kElevation && !c.elevation)
+    throw InputError(c.directory, "files.elevation",
+                     "the elevation generator needs an elevation map; pass --generator shell to "
+                     "sample a spherical shell instead");
+  run.plan = MakePlan(run.extraction.state, c.camera, gi, popt, capture_hash);
+  run.plan.capture_dir = c.directory;
+  run.plan.capture_stamp = c.stamp;
+  run.plan.providers.push_back("human estimate: " + in.human_provider + " (" + in.estimate.source + ")");
+  run.plan.providers.push_back(std::string("mask: ") + ToString(run.extraction.segmentation.provider) +
+                               (run.extraction.segmentation.provider == SegmentationProvider::kCapture &&
+                                        c.human
+                                    ? " (stored in the capture)"
+                                    : " (classical fallback)"));
+  run.plan.providers.push_back("cloud: " + run.cloud_source);
+  run.plan.providers.push_back(std::string("alignment: ") + ToString(run.extraction.alignment.mode));
+  for (const auto& f : run.extraction.fallbacks) run.plan.notes.push_back(f);
+  return run;
+}
+
+}  // namespace oanbv

@@ -1,0 +1,614 @@
+// API tests of `oanbv serve` against a real server on loopback (issue 8):
+// the server runs as a child process of the built binary, on a free port,
+// with its own session database; requests go through cpp-httplib's client.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <fcntl.h>
+
+#include <atomic>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+#include <set>
+#include <thread>
+
+#include <nlohmann/json.hpp>
+
+#include "datasets/capture.h"
+#include "datasets/fixture_scene.h"
+#include "sessions/session_store.h"
+#include "tests/test_util.h"
+
+// After Eigen (via the project headers): <resolv.h>, pulled in by httplib,
+// defines a macro `_res` that collides with Eigen parameter names.
+#include <httplib.h>
+
+extern char** environ;
+
+namespace oanbv {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+// A small fixture capture; `seed` changes the depth noise, so two seeds are
+// two different captures of the same scene (same robot pose).
+std::string WriteFixture(const std::string& dir, uint32_t seed) {
+  FixtureOptions o;
+  o.width = 160;
+  o.height = 120;
+  o.seed = seed;
+  o.depth_noise = 0.002;
+  WriteCapture(MakeFixtureCapture(o), dir, WriteOptions{true});
+  return dir;
+}
+
+class ServerProcess {
+ public:
+  explicit ServerProcess(const std::string& dir, std::vector<std::string> extra = {}) : dir_(dir) {
+    db_ = dir + "/sessions.db";
+    const std::string port_file = dir + "/port";
+    fs::remove(port_file);
+    std::vector<std::string> args = {OANBV_CLI, "serve", "--port", "0", "--port-file", port_file, "--db", db_,
+                                     "--captures", dir + "/captures", "--positions", "8", "--pitches", "3",
+                                     "--max-wait", "20"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    std::vector<char*> argv;
+    for (auto& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    posix_spawn_file_actions_t fa;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_addopen(&fa, 1, (dir + "/stdout").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    posix_spawn_file_actions_addopen(&fa, 2, (dir + "/stderr").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int rc = posix_spawn(&pid_, argv[0], &fa, nullptr, argv.data(), environ);
+    posix_spawn_file_actions_destroy(&fa);
+    if (rc != 0) {
+      pid_ = -1;
+      return;
+    }
+    for (int i = 0; i < 400 && !fs::exists(port_file); ++i) {
+      int status = 0;
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+        pid_ = -1;
+        return;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    port_ = std::stoi(test::ReadText(port_file));
+  }
+  ~ServerProcess() { Stop(SIGTERM); }
+
+  // Sends `sig` and reaps the child; returns its exit status.
+  int Stop(int sig) {
+    if (pid_ <= 0) return exit_code_;
+    kill(pid_, sig);
+    int status = 0;
+    waitpid(pid_, &status, 0);
+    pid_ = -1;
+    exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    return exit_code_;
+  }
+
+  bool running() const { return pid_ > 0 && port_ > 0; }
+  int port() const { return port_; }
+  int exit_code() const { return exit_code_; }
+  const std::string& db() const { return db_; }
+  std::string Log() const { return test::ReadText(dir_ + "/stdout") + test::ReadText(dir_ + "/stderr"); }
+
+  httplib::Client Client(const std::string& token = "") const {
+    httplib::Client c("127.0.0.1", port_);
+    c.set_read_timeout(60, 0);
+    c.set_connection_timeout(5, 0);
+    if (!token.empty()) c.set_bearer_token_auth(token);
+    return c;
+  }
+
+ private:
+  std::string dir_, db_;
+  pid_t pid_ = -1;
+  int port_ = 0;
+  int exit_code_ = -1;
+};
+
+json Body(const httplib::Result& r) {
+  if (!r) return json{{"error", "no response"}};
+  return json::parse(r->body, nullptr, false);
+}
+
+json PostJson(httplib::Client& c, const std::string& path, const json& body) {
+  auto r = c.Post(path, body.dump(), "application/json");
+  json j = Body(r);
+  j["_status"] = r ? r->status : -1;
+  return j;
+}
+
+json GetJson(httplib::Client& c, const std::string& path) {
+  auto r = c.Get(path);
+  json j = Body(r);
+  j["_status"] = r ? r->status : -1;
+  return j;
+}
+
+size_t AuditCount(httplib::Client& c) { return GetJson(c, "/api/audit?limit=10000")["events"].size(); }
+
+class ServerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = test::TempDir();
+    capture_a_ = WriteFixture(dir_ + "/capture_a", 1);
+    capture_b_ = WriteFixture(dir_ + "/capture_b", 2);
+    server_ = std::make_unique<ServerProcess>(dir_ + "");
+    ASSERT_TRUE(server_->running()) << server_->Log();
+  }
+
+  // Submits a capture directory and returns the stored plan row.
+  int64_t Submit(const std::string& capture) {
+    auto c = server_->Client();
+    const json r = PostJson(c, "/api/captures", {{"capture_dir", capture}});
+    EXPECT_EQ(r["_status"], 201) << r.dump();
+    return r.contains("plan") && r["plan"].is_object() ? r["plan"]["plan"].get<int64_t>() : 0;
+  }
+
+  // A cell of the plan's elevation map in the given traversability state.
+  std::pair<int, int> CellInState(int64_t row, int state) {
+    auto c = server_->Client();
+    const json scene = GetJson(c, "/api/plans/" + std::to_string(row) + "/scene");
+    const auto& e = scene["elevation"];
+    const int w = e["width"], h = e["height"];
+    // Prefer cells near the robot (the fixture's reachable area is connected to it).
+    for (int iy = 0; iy < h; ++iy)
+      for (int ix = 0; ix < w; ++ix)
+        if (e["state"][iy * w + ix] == state) return {ix, iy};
+    return {-1, -1};
+  }
+
+  std::string dir_, capture_a_, capture_b_;
+  std::unique_ptr<ServerProcess> server_;
+};
+
+TEST_F(ServerTest, ServesThePageAndItsAssets) {
+  auto c = server_->Client();
+  auto r = c.Get("/");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 200);
+  EXPECT_NE(r->body.find("OA-NBV Operator"), std::string::npos);
+  EXPECT_EQ(r->body.find("__OANBV_Q__"), std::string::npos) << "template marks must be replaced";
+  r = c.Get("/assets/app.js");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 200);
+  EXPECT_NE(r->get_header_value("Content-Type").find("javascript"), std::string::npos);
+  r = c.Get("/assets/style.css");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 200);
+  const json h = GetJson(c, "/api/health");
+  EXPECT_EQ(h["ok"], true);
+  if (h["three"] == true) {
+    r = c.Get("/vendor/three/build/three.module.js");
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 200);
+    EXPECT_GT(r->body.size(), 100000u);
+  }
+}
+
+TEST_F(ServerTest, PathTraversalInAssetUrlsIsRefused) {
+  auto c = server_->Client();
+  for (const char* path : {"/vendor/three/../../../etc/passwd", "/vendor/three/..%2f..%2fpackage.json",
+                           "/vendor/three/build/../../../package.json", "/assets/..%2fserver.cc",
+                           "/assets/../../CMakeLists.txt", "/vendor/three/%2e%2e/%2e%2e/package.json"}) {
+    auto r = c.Get(path);
+    ASSERT_TRUE(r) << path;
+    EXPECT_GE(r->status, 400) << path;
+    EXPECT_LT(r->status, 500) << path;
+    EXPECT_EQ(r->body.find("root:"), std::string::npos) << path;
+    EXPECT_EQ(r->body.find("\"name\""), std::string::npos) << path << ": " << r->body;
+    EXPECT_TRUE(Body(r).contains("error")) << path << ": " << r->body;
+  }
+}
+
+TEST_F(ServerTest, SubmitPlanPreviewsDecideAndReadTheGoal) {
+  auto c = server_->Client();
+  const json sub = PostJson(c, "/api/captures", {{"capture_dir", capture_a_}});
+  ASSERT_EQ(sub["_status"], 201) << sub.dump();
+  const int64_t row = sub["plan"]["plan"];
+  const int rec = sub["plan"]["recommended_id"];
+  ASSERT_GE(rec, 0);
+  EXPECT_EQ(sub["recommended"]["id"], rec);
+  const std::string base = "/api/plans/" + std::to_string(row);
+
+  const json plan = GetJson(c, base);
+  EXPECT_EQ(plan["state"], "pending");
+  EXPECT_EQ(plan["current"], true);
+  EXPECT_EQ(plan["plan_json"]["candidates"].size(), 24u);  // 8 positions x 3 pitches
+
+  for (const std::string& img : {base + "/overlay.png", base + "/camera.png",
+                                base + "/previews/" + std::to_string(rec) + ".png",
+                                base + "/previews/" + std::to_string(rec) + ".png?width=96"}) {
+    auto r = c.Get(img);
+    ASSERT_TRUE(r) << img;
+    EXPECT_EQ(r->status, 200) << img << r->body;
+    EXPECT_EQ(r->body.substr(1, 3), "PNG") << img;
+    EXPECT_EQ(r->get_header_value("Content-Type"), "image/png");
+  }
+  EXPECT_EQ(GetJson(c, base + "/previews/99999.png")["_status"], 404);
+
+  const json scene = GetJson(c, base + "/scene");
+  EXPECT_GT(scene["cloud"]["positions"].size(), 300u);
+  EXPECT_EQ(scene["cloud"]["positions"].size(), scene["cloud"]["colors"].size());
+  EXPECT_GT(scene["mesh"]["faces"].size(), 300u);
+  EXPECT_EQ(scene["elevation"]["state"].size(),
+            scene["elevation"]["width"].get<size_t>() * scene["elevation"]["height"].get<size_t>());
+  EXPECT_EQ(scene["robot"]["world_from_base"].size(), 16u);
+
+  // No decision yet: the long-poll times out and says pending.
+  const json pending = GetJson(c, base + "/decision?wait=0.3");
+  EXPECT_EQ(pending["state"], "pending");
+  EXPECT_EQ(pending["timed_out"], true);
+  EXPECT_EQ(GetJson(c, base + "/goal")["_status"], 404);
+
+  // A robot long-polls while the operator approves.
+  json polled;
+  std::thread robot([&] {
+    auto rc = server_->Client();
+    polled = GetJson(rc, base + "/decision?wait=15");
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  const auto t0 = std::chrono::steady_clock::now();
+  const json d = PostJson(c, base + "/decisions", {{"operator", "ana"}, {"action", "approve"}});
+  robot.join();
+  const double waited = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  ASSERT_EQ(d["_status"], 201) << d.dump();
+  EXPECT_EQ(d["state"], "approved");
+  EXPECT_LT(waited, 5.0) << "the long-poll must return as soon as the decision is stored";
+  EXPECT_EQ(polled["state"], "approved") << polled.dump();
+  EXPECT_EQ(polled["timed_out"], false);
+
+  const json goal = GetJson(c, base + "/goal");
+  ASSERT_EQ(goal["_status"], 200) << goal.dump();
+  EXPECT_EQ(goal["candidate_id"], rec);
+  EXPECT_EQ(goal["plan"], row);
+  EXPECT_EQ(goal["plan_id"], plan["plan_id"]);
+  EXPECT_EQ(goal["operator"], "ana");
+  for (const char* k : {"x", "y", "z", "yaw"}) EXPECT_TRUE(goal["base_pose_in_world"][k].is_number()) << k;
+  EXPECT_TRUE(goal["camera_pitch"].is_number());
+  EXPECT_EQ(goal["world_from_camera"].size(), 16u);
+  // The goal is the plan's candidate, exactly.
+  for (const auto& cand : plan["plan_json"]["candidates"])
+    if (cand["id"] == rec) {
+      EXPECT_EQ(goal["world_from_camera"], cand["world_from_camera"]);
+      EXPECT_EQ(goal["camera_pitch"], cand["pitch"]);
+      EXPECT_EQ(goal["base_pose_in_world"]["x"], cand["base"]["x"]);
+    }
+}
+
+TEST_F(ServerTest, OverrideWithACustomCellIsCheckedAndScored) {
+  const int64_t row = Submit(capture_a_);
+  ASSERT_GT(row, 0);
+  auto c = server_->Client();
+  const std::string base = "/api/plans/" + std::to_string(row);
+  const auto [rx, ry] = CellInState(row, 4);  // reachable
+  ASSERT_GE(rx, 0);
+  const json v = PostJson(c, base + "/viewpoint", {{"cell", {rx, ry}}, {"pitch", 0.1}});
+  ASSERT_EQ(v["_status"], 200) << v.dump();
+  EXPECT_EQ(v["reachable"], true);
+  EXPECT_EQ(v["cell_state"], "reachable");
+  EXPECT_TRUE(v["score"]["S_total"].is_number());
+  EXPECT_EQ(v["world_from_camera"].size(), 16u);
+  auto png = c.Get(v["preview_url"].get<std::string>());
+  ASSERT_TRUE(png);
+  EXPECT_EQ(png->status, 200);
+
+  const size_t audit = AuditCount(c);
+  // An unreachable cell and a cell off the map are refused, nothing stored.
+  const auto [ux, uy] = CellInState(row, 1);  // step too high
+  if (ux >= 0) {
+    const json bad = PostJson(c, base + "/decisions",
+                              {{"operator", "ana"}, {"action", "override"}, {"custom", {{"cell", {ux, uy}}, {"pitch", 0.0}}}});
+    EXPECT_EQ(bad["_status"], 400) << bad.dump();
+    EXPECT_NE(bad["error"].get<std::string>().find("not reachable"), std::string::npos) << bad.dump();
+  }
+  const json off = PostJson(c, base + "/decisions",
+                            {{"operator", "ana"}, {"action", "override"}, {"custom", {{"cell", {-3, 5000}}, {"pitch", 0.0}}}});
+  EXPECT_EQ(off["_status"], 400) << off.dump();
+  const json pitch = PostJson(c, base + "/viewpoint", {{"cell", {rx, ry}}, {"pitch", 3.0}});
+  EXPECT_EQ(pitch["_status"], 400) << pitch.dump();
+  EXPECT_EQ(AuditCount(c), audit);
+  EXPECT_EQ(GetJson(c, base)["decision_list"].size(), 0u);
+
+  const json d = PostJson(c, base + "/decisions",
+                          {{"operator", "bo"}, {"action", "override"}, {"custom", {{"cell", {rx, ry}}, {"pitch", 0.1}}},
+                           {"weights", {{"w_v", 0.5}, {"w_a", 0.2}, {"w_o", 0.3}}}, {"reason", "closer"}});
+  ASSERT_EQ(d["_status"], 201) << d.dump();
+  EXPECT_EQ(d["state"], "overridden");
+  const json goal = GetJson(c, base + "/goal");
+  EXPECT_EQ(goal["custom"], true);
+  EXPECT_TRUE(goal["candidate_id"].is_null());
+  EXPECT_EQ(goal["cell"], json({rx, ry}));
+  EXPECT_DOUBLE_EQ(goal["camera_pitch"].get<double>(), 0.1);
+  EXPECT_EQ(goal["world_from_camera"], v["world_from_camera"]);
+  EXPECT_DOUBLE_EQ(goal["weights"]["w_v"].get<double>(), 0.5);
+}
+
+TEST_F(ServerTest, StaleApprovalIsRefusedWithTheReason) {
+  const int64_t first = Submit(capture_a_);
+  const int64_t second = Submit(capture_b_);
+  ASSERT_GT(second, first);
+  auto c = server_->Client();
+  const std::string base = "/api/plans/" + std::to_string(first);
+  const size_t audit = AuditCount(c);
+  const json r = PostJson(c, base + "/decisions", {{"operator", "ana"}, {"action", "approve"}});
+  EXPECT_EQ(r["_status"], 409) << r.dump();
+  EXPECT_NE(r["error"].get<std::string>().find("no longer current"), std::string::npos) << r.dump();
+  EXPECT_NE(r["error"].get<std::string>().find("newer capture"), std::string::npos) << r.dump();
+  const json o = PostJson(c, base + "/decisions", {{"operator", "ana"}, {"action", "override"}, {"candidate_id", 0}});
+  EXPECT_EQ(o["_status"], 409) << o.dump();
+  EXPECT_EQ(AuditCount(c), audit);
+  const json p = GetJson(c, base);
+  EXPECT_EQ(p["state"], "superseded");
+  EXPECT_EQ(p["current"], false);
+  EXPECT_EQ(p["decision_list"].size(), 0u);
+  // A robot waiting on the old plan learns that it was superseded.
+  const json w = GetJson(c, base + "/decision?wait=5");
+  EXPECT_EQ(w["state"], "superseded");
+  EXPECT_EQ(w["current"], false);
+  // The current plan can be approved; rejecting the old one is allowed (a record, no goal).
+  EXPECT_EQ(PostJson(c, "/api/plans/" + std::to_string(second) + "/decisions",
+                     {{"operator", "ana"}, {"action", "approve"}})["_status"], 201);
+  EXPECT_EQ(PostJson(c, base + "/decisions", {{"operator", "ana"}, {"action", "reject"}, {"reason", "old"}})["_status"],
+            201);
+}
+
+TEST_F(ServerTest, BadRequestsGetA4xxAndChangeNothing) {
+  const int64_t row = Submit(capture_a_);
+  ASSERT_GT(row, 0);
+  auto c = server_->Client();
+  const std::string dec = "/api/plans/" + std::to_string(row) + "/decisions";
+  const size_t audit = AuditCount(c);
+  struct Case {
+    std::string path, body;
+    int status;
+  };
+  const std::string big(2u << 20, ' ');
+  const std::vector<Case> cases = {
+      {dec, "{\"operator\": \"ana\", \"action\": ", 400},                      // malformed JSON
+      {dec, "[1, 2]", 400},                                                    // not an object
+      {dec, R"({"operator": "ana", "action": "launch"})", 400},               // unknown action
+      {dec, R"({"action": "approve"})", 400},                                  // no operator
+      {dec, R"({"operator": "", "action": "approve"})", 400},                  // empty operator
+      {dec, R"({"operator": "ana", "action": "reject"})", 400},                // reject without reason
+      {dec, R"({"operator": "ana", "action": "approve", "candidate_id": 99999})", 400},  // unknown candidate
+      {dec, R"({"operator": "ana", "action": "approve", "candidate_id": "x"})", 400},
+      {dec, R"({"operator": "ana", "action": "approve", "weights": [0.5, 0.5, 0.5]})", 400},
+      {dec, R"({"operator": "ana", "action": "override"})", 400},              // override of nothing
+      {"/api/plans/9999/decisions", R"({"operator": "ana", "action": "approve"})", 404},  // unknown plan
+      {dec, "{\"operator\": \"ana\", \"action\": \"approve\", \"reason\": \"" + big + "\"}", 413},  // > 1 MiB
+      {"/api/captures", "{nope", 400},
+      {"/api/captures", R"({"capture_dir": "/nonexistent/capture"})", 400},
+      {"/api/captures", R"({"capture_dir": 42})", 400},
+      {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "options": {"positions": -5}})", 400},
+      {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "options": {"bogus": 1}})", 400},
+      {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "session": 777})", 404},
+      {"/api/plans/" + std::to_string(row) + "/viewpoint", R"({"cell": [1], "pitch": 0})", 400},
+  };
+  for (const auto& k : cases) {
+    auto r = c.Post(k.path, k.body, "application/json");
+    ASSERT_TRUE(r) << k.path << " " << k.body.substr(0, 80);
+    EXPECT_EQ(r->status, k.status) << k.path << " " << k.body.substr(0, 80) << " -> " << r->body;
+    const json j = json::parse(r->body, nullptr, false);
+    ASSERT_TRUE(j.is_object()) << r->body;
+    EXPECT_TRUE(j["error"].is_string() && !j["error"].get<std::string>().empty()) << r->body;
+  }
+  // A capture that breaks the contract is refused whole.
+  const std::string broken = dir_ + "/broken";
+  fs::copy(capture_a_, broken, fs::copy_options::recursive);
+  test::WriteText(broken + "/capture.json", "{\"format\": \"oanbv-capture\"");
+  const json b = PostJson(c, "/api/captures", {{"capture_dir", broken}});
+  EXPECT_EQ(b["_status"], 400) << b.dump();
+  EXPECT_NE(b["error"].get<std::string>().find("capture.json"), std::string::npos) << b.dump();
+
+  for (const char* path : {"/api/plans/9999", "/api/plans/9999/goal", "/api/plans/9999/overlay.png",
+                           "/api/sessions/9999/timeline", "/api/jobs/9999", "/api/no/such/endpoint"}) {
+    const json j = GetJson(c, path);
+    EXPECT_EQ(j["_status"], 404) << path << j.dump();
+    EXPECT_TRUE(j["error"].is_string()) << path;
+  }
+  EXPECT_EQ(GetJson(c, "/api/plans/abc")["_status"], 404);
+  EXPECT_EQ(GetJson(c, "/api/plans/1/decision?wait=soon")["_status"], 400);
+
+  EXPECT_EQ(AuditCount(c), audit) << "a refused request must not write anything";
+  EXPECT_EQ(GetJson(c, "/api/plans")["plans"].size(), 1u);
+  EXPECT_EQ(GetJson(c, "/api/plans/" + std::to_string(row))["state"], "pending");
+  EXPECT_EQ(GetJson(c, "/api/health")["ok"], true) << "the server survives every bad request";
+}
+
+TEST_F(ServerTest, MultipartUploadStoresTheCaptureAndRefusesBadPaths) {
+  auto c = server_->Client();
+  httplib::MultipartFormDataItems items;
+  for (const auto& e : fs::recursive_directory_iterator(capture_a_)) {
+    if (!e.is_regular_file()) continue;
+    const std::string rel = fs::relative(e.path(), capture_a_).string();
+    items.push_back({rel, test::ReadText(e.path().string()), rel, "application/octet-stream"});
+  }
+  items.push_back({"options", R"({"seed": 3})", "", ""});
+  auto r = c.Post("/api/captures", items);
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->status, 201) << r->body;
+  const json j = json::parse(r->body);
+  const std::string stored = j["plan"]["capture_dir"];
+  EXPECT_EQ(stored.rfind(fs::weakly_canonical(dir_ + "/captures").string(), 0), 0u) << stored;
+  EXPECT_TRUE(fs::exists(stored + "/capture.json"));
+  EXPECT_EQ(j["plan"]["capture_hash"], CaptureHash(capture_a_));
+
+  const size_t audit = AuditCount(c);
+  httplib::MultipartFormDataItems evil = items;
+  evil.push_back({"../../evil.txt", "x", "../../evil.txt", "text/plain"});
+  r = c.Post("/api/captures", evil);
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 400) << r->body;
+  EXPECT_FALSE(fs::exists(dir_ + "/evil.txt"));
+  EXPECT_FALSE(fs::exists(fs::path(dir_).parent_path() / "evil.txt"));
+  // No manifest: refused, nothing left behind.
+  httplib::MultipartFormDataItems no_manifest;
+  for (const auto& it : items)
+    if (it.name != "capture.json") no_manifest.push_back(it);
+  r = c.Post("/api/captures", no_manifest);
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 400) << r->body;
+  EXPECT_EQ(AuditCount(c), audit);
+  size_t staging = 0;
+  for (const auto& e : fs::directory_iterator(dir_ + "/captures"))
+    staging += e.path().filename().string().rfind(".upload-", 0) == 0 ? 1 : 0;
+  EXPECT_EQ(staging, 0u);
+}
+
+TEST_F(ServerTest, OversizeUploadIs413) {
+  ServerProcess small(test::TempDir("small"), {"--max-upload-mb", "0.5"});
+  ASSERT_TRUE(small.running()) << small.Log();
+  auto c = small.Client();
+  httplib::MultipartFormDataItems items = {{"rgb.png", std::string(1u << 20, 'x'), "rgb.png", "image/png"}};
+  auto r = c.Post("/api/captures", items);
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 413);
+  EXPECT_TRUE(json::parse(r->body, nullptr, false).contains("error")) << r->body;
+  EXPECT_EQ(GetJson(c, "/api/health")["ok"], true);
+}
+
+TEST_F(ServerTest, ReplanMakesANewPlanThatSupersedesTheOld) {
+  const int64_t row = Submit(capture_a_);
+  auto c = server_->Client();
+  const json r = PostJson(c, "/api/plans/" + std::to_string(row) + "/decisions",
+                          {{"operator", "ana"}, {"action", "replan"}, {"reason", "robot slipped"}});
+  ASSERT_EQ(r["_status"], 201) << r.dump();
+  EXPECT_EQ(r["state"], "replan");
+  const json job = GetJson(c, "/api/jobs/" + std::to_string(r["job"].get<int64_t>()) + "?wait=20");
+  ASSERT_EQ(job["state"], "done") << job.dump();
+  const int64_t next = job["plan"];
+  EXPECT_GT(next, row);
+  const json old = GetJson(c, "/api/plans/" + std::to_string(row));
+  EXPECT_EQ(old["current"], false);
+  EXPECT_EQ(GetJson(c, "/api/plans/current")["plan"], next);
+}
+
+TEST_F(ServerTest, PlanningDoesNotBlockOtherRequests) {
+  auto c = server_->Client();
+  const json r = PostJson(c, "/api/captures?wait=false", {{"capture_dir", capture_a_}, {"options", {{"positions", 60}}}});
+  ASSERT_EQ(r["_status"], 202) << r.dump();
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(GetJson(c, "/api/health")["ok"], true);
+  EXPECT_EQ(GetJson(c, "/api/missions")["_status"], 200);
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 1.0);
+  const json job = GetJson(c, r["url"].get<std::string>() + "?wait=30");
+  EXPECT_EQ(job["state"], "done") << job.dump();
+}
+
+TEST_F(ServerTest, ReviewTimelineShowsDecisionsAndTheAfterMoveCapture) {
+  const int64_t first = Submit(capture_a_);
+  auto c = server_->Client();
+  ASSERT_EQ(PostJson(c, "/api/plans/" + std::to_string(first) + "/decisions",
+                     {{"operator", "ana"}, {"action", "approve"}})["_status"], 201);
+  const int64_t second = Submit(capture_b_);
+  const json state = GetJson(c, "/api/state");
+  const int64_t session = state["session"];
+  const json t = GetJson(c, "/api/sessions/" + std::to_string(session) + "/timeline");
+  ASSERT_EQ(t["entries"].size(), 2u) << t.dump();
+  const auto& e0 = t["entries"][0];
+  EXPECT_EQ(e0["state"], "approved");
+  ASSERT_EQ(e0["decision_list"].size(), 1u);
+  EXPECT_EQ(e0["decision_list"][0]["operator"], "ana");
+  EXPECT_TRUE(e0["decision_list"][0]["preview_url"].is_string());
+  EXPECT_EQ(e0["after_move"]["plan"], second);
+  EXPECT_TRUE(t["entries"][1]["after_move"].is_null());
+  const json m = GetJson(c, "/api/missions");
+  ASSERT_FALSE(m["missions"].empty());
+  EXPECT_EQ(m["missions"][0]["sessions"][0]["plans"], 2);
+}
+
+TEST(ServerAuth, NonLoopbackBindNeedsAToken) {
+  const std::string dir = test::TempDir("notoken");
+  ServerProcess s(dir, {"--host", "0.0.0.0"});
+  EXPECT_FALSE(s.running());
+  EXPECT_EQ(s.exit_code(), 2);
+  EXPECT_NE(s.Log().find("requires --token"), std::string::npos) << s.Log();
+}
+
+TEST(ServerAuth, EveryRequestMustCarryTheToken) {
+  const std::string token = "s3cret-token-123";
+  const std::string dir = test::TempDir("token");
+  ServerProcess s(dir, {"--host", "0.0.0.0", "--token", token});
+  ASSERT_TRUE(s.running()) << s.Log();
+  auto anon = s.Client();
+  for (const char* path : {"/", "/api/health", "/api/plans", "/assets/app.js", "/vendor/three/build/three.module.js"}) {
+    auto r = anon.Get(path);
+    ASSERT_TRUE(r) << path;
+    EXPECT_EQ(r->status, 401) << path;
+    EXPECT_TRUE(json::parse(r->body, nullptr, false).contains("error")) << r->body;
+  }
+  auto r = anon.Post("/api/captures", R"({"capture_dir": "/tmp"})", "application/json");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 401);
+  auto wrong = s.Client("wrong-token-456");
+  EXPECT_EQ(wrong.Get("/api/health")->status, 401);
+  auto ok = s.Client(token);
+  EXPECT_EQ(ok.Get("/api/health")->status, 200);
+  EXPECT_EQ(anon.Get(("/api/health?token=" + token).c_str())->status, 200);
+  // The page it serves carries the token into its own asset URLs.
+  auto page = anon.Get(("/?token=" + token).c_str());
+  ASSERT_TRUE(page);
+  EXPECT_EQ(page->status, 200);
+  EXPECT_NE(page->body.find("/assets/app.js?token=" + token), std::string::npos);
+}
+
+TEST(ServerDurability, KillNineLosesNoAcknowledgedDecision) {
+  const std::string dir = test::TempDir("kill9");
+  const std::string capture = WriteFixture(dir + "/capture", 1);
+  ServerProcess s(dir);
+  ASSERT_TRUE(s.running()) << s.Log();
+  auto c = s.Client();
+  const json sub = PostJson(c, "/api/captures", {{"capture_dir", capture}});
+  ASSERT_EQ(sub["_status"], 201) << sub.dump();
+  const int64_t row = sub["plan"]["plan"];
+  // Two writers hammer the decision endpoint; the server is killed mid-stream.
+  std::mutex mu;
+  std::vector<int64_t> acked;
+  std::atomic<bool> stop{false};
+  auto writer = [&](int w) {
+    auto wc = s.Client();
+    wc.set_read_timeout(2, 0);
+    for (int i = 0; !stop; ++i) {
+      const json d = PostJson(wc, "/api/plans/" + std::to_string(row) + "/decisions",
+                              {{"operator", "w" + std::to_string(w)}, {"action", "reject"},
+                               {"reason", "burst " + std::to_string(i)}});
+      if (d["_status"] == 201) {
+        std::lock_guard<std::mutex> lock(mu);
+        acked.push_back(d["decision"]["id"]);
+      } else if (d["_status"] == -1) {
+        break;  // the server is gone
+      }
+    }
+  };
+  std::thread a(writer, 1), b(writer, 2);
+  for (int i = 0; i < 200; ++i) {
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      if (acked.size() >= 40) break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  s.Stop(SIGKILL);
+  stop = true;
+  a.join();
+  b.join();
+  ASSERT_GE(acked.size(), 10u);
+  auto store = OpenSqliteSessionStore(s.db());
+  std::set<int64_t> stored;
+  for (const auto& d : store->Decisions(row)) stored.insert(d.id);
+  for (int64_t id : acked) EXPECT_TRUE(stored.count(id)) << "acknowledged decision " << id << " was lost";
+}
+
+}  // namespace
+}  // namespace oanbv

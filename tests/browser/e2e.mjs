@@ -1,0 +1,244 @@
+// End-to-end test of the operator page (issue 8): Playwright (playwright-core)
+// drives Debian's Chromium against a real `oanbv serve` on loopback.
+//
+//   node tests/browser/e2e.mjs --oanbv build/bin/oanbv [--out DIR]
+//
+// Steps: simulate a capture, submit it, see the recommendation, move a
+// weight slider and see the ranking change, approve, override with a custom
+// map cell, re-observe from the approved goal (after-move capture), see the
+// old plan superseded, and find both decisions in the review view.
+// Screenshots go to --out (default build/test-output/browser). Prints
+// SKIPPED and exits 0 when /usr/bin/chromium or playwright-core is missing.
+import { spawn, execFileSync } from 'node:child_process';
+import fs from 'node:fs';
+import path from 'node:path';
+import { fileURLToPath } from 'node:url';
+
+const here = path.dirname(fileURLToPath(import.meta.url));
+const root = path.resolve(here, '../..');
+const arg = (name, fallback) => {
+  const i = process.argv.indexOf(name);
+  return i > 0 && i + 1 < process.argv.length ? process.argv[i + 1] : fallback;
+};
+const oanbv = path.resolve(arg('--oanbv', path.join(root, 'build/bin/oanbv')));
+const out = path.resolve(arg('--out', path.join(root, 'build/test-output/browser')));
+const CHROMIUM = '/usr/bin/chromium';
+const PLAYWRIGHT = path.join(root, 'node_modules/playwright-core/index.mjs');
+
+if (!fs.existsSync(CHROMIUM) || !fs.existsSync(PLAYWRIGHT)) {
+  console.log(`SKIPPED: browser e2e needs ${CHROMIUM} (Debian package chromium) and ` +
+              `node_modules/playwright-core (npm install at the repo root); missing: ` +
+              [CHROMIUM, PLAYWRIGHT].filter((p) => !fs.existsSync(p)).join(', '));
+  process.exit(0);
+}
+if (!fs.existsSync(oanbv)) {
+  console.error(`FAILED: no oanbv binary at ${oanbv}`);
+  process.exit(1);
+}
+const { chromium } = await import(PLAYWRIGHT);
+
+fs.rmSync(out, { recursive: true, force: true });
+fs.mkdirSync(out, { recursive: true });
+const work = path.join(out, 'work');
+fs.mkdirSync(work, { recursive: true });
+
+const log = (...a) => console.log('e2e:', ...a);
+let server = null, browser = null, step = 'start';
+
+function fail(message) {
+  throw new Error(`${step}: ${message}`);
+}
+function check(cond, message) { if (!cond) fail(message); }
+
+async function waitFor(fn, what, ms = 30000) {
+  const t0 = Date.now();
+  for (;;) {
+    const v = await fn();
+    if (v) return v;
+    if (Date.now() - t0 > ms) fail(`timed out waiting for ${what}`);
+    await new Promise((r) => setTimeout(r, 100));
+  }
+}
+
+// A capture: the simulator's occluded-person scene, else the analytic fixture.
+function makeCapture(dir) {
+  try {
+    execFileSync(oanbv, ['simulate', '--out', dir, '--width', '320', '--height', '240', '--seed', '3',
+                         '--quiet', '--overwrite'], { stdio: 'pipe' });
+    return 'simulate';
+  } catch (e) {
+    log(`simulate failed (${String(e.stderr || e.message).trim().split('\n').pop()}); using the demo fixture`);
+    const demo = path.join(work, 'demo');
+    execFileSync(oanbv, ['demo', '--out', demo, '--headless'], { stdio: 'pipe' });
+    fs.cpSync(path.join(demo, 'capture'), dir, { recursive: true });
+    return 'fixture';
+  }
+}
+
+async function main() {
+  step = 'capture';
+  const captureA = path.join(work, 'capture_a');
+  const source = makeCapture(captureA);
+  log(`capture A from ${source}: ${captureA}`);
+
+  step = 'server';
+  const portFile = path.join(work, 'port');
+  server = spawn(oanbv, ['serve', '--port', '0', '--port-file', portFile, '--db', path.join(work, 'sessions.db'),
+                         '--captures', path.join(work, 'captures'), '--positions', '30', '--pitches', '6',
+                         '--mission', 'e2e', '--session', 'browser'],
+                 { stdio: ['ignore', 'pipe', 'pipe'] });
+  const serverLog = fs.createWriteStream(path.join(out, 'server.log'));
+  server.stdout.pipe(serverLog);
+  server.stderr.pipe(serverLog);
+  await waitFor(() => fs.existsSync(portFile), 'the server port file', 20000);
+  const port = Number(fs.readFileSync(portFile, 'utf8'));
+  const base = `http://127.0.0.1:${port}`;
+  const api = async (p, body) => {
+    const r = await fetch(base + p, body ? { method: 'POST', body: JSON.stringify(body),
+                                             headers: { 'Content-Type': 'application/json' } } : {});
+    const j = await r.json();
+    if (!r.ok) fail(`${p} -> ${r.status}: ${j.error}`);
+    return j;
+  };
+  const sub = await api('/api/captures', { capture_dir: captureA });
+  const planA = sub.plan.plan;
+  const recommended = sub.plan.recommended_id;
+  log(`plan ${planA}, recommended candidate ${recommended}`);
+  check(recommended >= 0, 'the plan has no recommendation');
+
+  step = 'browser';
+  browser = await chromium.launch({
+    executablePath: CHROMIUM,
+    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+           '--disable-background-networking', '--disable-component-update', '--disable-sync',
+           '--enable-unsafe-swiftshader', '--use-angle=swiftshader'],
+  });
+  const context = await browser.newContext({ viewport: { width: 1400, height: 1000 } });
+  const page = await context.newPage();
+  const pageErrors = [];
+  page.on('pageerror', (e) => pageErrors.push(e.message));
+  page.on('console', (m) => { if (m.type() === 'error') pageErrors.push('console: ' + m.text()); });
+  const shot = async (name) => {
+    await page.screenshot({ path: path.join(out, name), fullPage: true });
+    log(`screenshot ${path.join(out, name)}`);
+  };
+
+  step = 'recommendation';
+  await page.goto(base + '/');
+  await page.fill('#operator', 'e2e-operator');
+  await page.waitForSelector('#ranked li.recommended', { timeout: 30000 });
+  const recId = Number(await page.getAttribute('#ranked li.recommended', 'data-id'));
+  check(recId === recommended, `page recommends ${recId}, the plan ${recommended}`);
+  check((await page.textContent('#state')).trim().toLowerCase() === 'pending', 'state is not pending');
+  await page.waitForFunction(() => window.oanbv.state.scene !== null, null, { timeout: 30000 });
+  await page.waitForTimeout(1500);  // previews and the 3D view settle
+  await shot('01-recommendation.png');
+
+  step = 'weights';
+  const order = () => page.$$eval('#ranked li', (lis) => lis.slice(0, 8).map((li) => Number(li.dataset.id)));
+  const before = await order();
+  let after = before;
+  for (const key of ['w_v', 'w_a']) {
+    await page.fill(`#${key}`, '1000');  // all weight on one term
+    after = await order();
+    if (after.join() !== before.join()) break;
+  }
+  check(after.join() !== before.join(), `moving a weight slider did not change the ranking (${before})`);
+  const sum = await page.evaluate(() => ['w_v', 'w_a', 'w_o'].reduce(
+    (s, k) => s + Number(document.getElementById(k + '-value').textContent), 0));
+  check(Math.abs(sum - 1) < 0.002, `the weights sum to ${sum}, not 1`);
+  const top = Number(await page.getAttribute('#ranked li.recommended', 'data-id'));
+  log(`ranking ${before.slice(0, 5)} -> ${after.slice(0, 5)}; top now ${top}`);
+  await shot('02-reweighted.png');
+
+  step = 'approve';
+  await page.keyboard.press('a');
+  await page.waitForFunction(() => document.getElementById('state').textContent.trim() === 'approved', null,
+                             { timeout: 15000 });
+  const planAfterApprove = await api(`/api/plans/${planA}`);
+  const approve = planAfterApprove.decision_list.find((d) => d.action === 'approve');
+  check(approve && approve.candidate_id === top, `stored approval ${JSON.stringify(approve)} is not candidate ${top}`);
+  check(approve.operator === 'e2e-operator', 'operator name not stored');
+  check(Math.abs(approve.goal.weights.w_v + approve.goal.weights.w_a - 1) < 0.01 || approve.goal.weights.w_v > 0.99 ||
+        approve.goal.weights.w_a > 0.99, 'the operator weights were not stored with the goal');
+  await shot('03-approved.png');
+
+  step = 'override custom cell';
+  const cell = await page.evaluate(() => window.oanbv.reachableCellOnMap(0.4));
+  check(cell, 'no reachable cell on the map');
+  await page.locator('#map').scrollIntoViewIfNeeded();
+  const box = await page.locator('#map').boundingBox();
+  await page.mouse.click(box.x + cell.x, box.y + cell.y);
+  try {
+    await page.waitForFunction(() => document.getElementById('custom-info').dataset.reachable === 'true', null,
+                               { timeout: 15000 });
+  } catch (e) {
+    fail(`clicking cell ${cell.cell} did not give a reachable viewpoint: ${await page.textContent('#custom-info')}`);
+  }
+  const info = await page.textContent('#custom-info');
+  check(/S_total/.test(info), `custom viewpoint not scored: ${info}`);
+  await page.click('#override-custom');
+  await page.waitForFunction(() => document.getElementById('state').textContent.trim() === 'overridden', null,
+                             { timeout: 15000 });
+  const goal = await api(`/api/plans/${planA}/goal`);
+  check(goal.custom === true && goal.cell[0] === cell.cell[0] && goal.cell[1] === cell.cell[1],
+        `goal is not the custom cell: ${JSON.stringify(goal)}`);
+  await shot('04-overridden.png');
+
+  step = 'after move';
+  const captureB = path.join(work, 'capture_b');
+  const g = goal.base_pose_in_world;
+  let moved = false;
+  if (source === 'simulate') {
+    try {
+      execFileSync(oanbv, ['simulate', '--from-capture', captureA, '--base-pose', `${g.x},${g.y},${g.yaw}`,
+                           '--pitch', '0', '--out', captureB, '--quiet', '--overwrite'], { stdio: 'pipe' });
+      moved = true;
+    } catch (e) {
+      log(`re-observation failed (${String(e.stderr || e.message).trim().split('\n').pop()}); re-submitting A`);
+    }
+  }
+  if (!moved) fs.cpSync(captureA, captureB, { recursive: true });
+  const subB = await api('/api/captures', { capture_dir: captureB });
+  const planB = subB.plan.plan;
+  await page.waitForSelector('#banner.superseded', { timeout: 15000 });
+  check(await page.isDisabled('#approve'), 'approve must be disabled on a superseded plan');
+  await shot('05-superseded.png');
+  // The server refuses a stale approval even if a client tries.
+  const stale = await fetch(`${base}/api/plans/${planA}/decisions`, {
+    method: 'POST', headers: { 'Content-Type': 'application/json' },
+    body: JSON.stringify({ operator: 'e2e-operator', action: 'approve' }) });
+  check(stale.status === 409, `stale approval answered ${stale.status}`);
+  await page.click('#load-current');
+  await page.waitForFunction((row) => window.oanbv.state.planRow === row &&
+    document.getElementById('state').textContent.trim() === 'pending', planB, { timeout: 15000 });
+
+  step = 'review';
+  await page.keyboard.press('v');
+  await page.waitForSelector(`.entry[data-plan="${planA}"]`, { timeout: 15000 });
+  const entry = page.locator(`.entry[data-plan="${planA}"]`);
+  check(await entry.locator('.dec[data-action="approve"]').count() === 1, 'approval missing from the review');
+  check(await entry.locator('.dec[data-action="override"]').count() === 1, 'override missing from the review');
+  check(await entry.locator('.after img').count() === 1, 'after-move capture missing from the review');
+  await page.waitForTimeout(1500);
+  await shot('06-review.png');
+
+  const real = pageErrors.filter((e) => !/favicon/.test(e));
+  check(real.length === 0, `page errors: ${real.join(' | ')}`);
+  log('PASSED');
+}
+
+let code = 0;
+try {
+  await main();
+} catch (e) {
+  console.error(`e2e: FAILED at ${e.message}`);
+  code = 1;
+} finally {
+  if (browser) await browser.close().catch(() => {});
+  if (server) {
+    server.kill('SIGTERM');
+    await new Promise((r) => { server.once('exit', r); setTimeout(r, 3000); });
+  }
+}
+process.exit(code);

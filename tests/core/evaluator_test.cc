@@ -1,0 +1,357 @@
+#include "core/evaluator.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "core/error.h"
+#include "tests/core/planning_fixtures.h"
+
+namespace oanbv {
+namespace {
+
+const Eigen::Vector3d kCentre(3.0, 0.0, 0.95);
+const Eigen::Vector3d kRadii(0.18, 0.25, 0.85);
+
+PinholeCamera Camera() { return PinholeCamera::FromK(640, 480, {615, 0, 319.5, 0, 615, 239.5, 0, 0, 1}); }
+
+Candidate FromPose(int id, const Rigid3d& world_from_camera) {
+  Candidate c;
+  c.id = id;
+  c.position_index = id;
+  c.generator = GeneratorKind::kShell;
+  c.world_from_camera = world_from_camera;
+  c.position_eye_in_world = world_from_camera.translation();
+  const Eigen::Vector3d t = world_from_camera.translation();
+  c.x = t.x();
+  c.y = t.y();
+  c.z = t.z();
+  return c;
+}
+
+TargetState Person(int n_vertices = 6890) {
+  TargetState s;
+  s.mesh_vertices_in_world = test::EllipsoidMesh(kCentre, kRadii, n_vertices);
+  s.target_centroid_in_world = kCentre;
+  return s;
+}
+
+// Ground around the person and a wall behind it: nothing between a camera at
+// x < 2.5 and the person.
+std::vector<Eigen::Vector3f> OpenBackground(std::uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::vector<Eigen::Vector3f> bg;
+  test::AddGroundPoints(-1.0, 6.0, -3.0, 3.0, 0.0, 20000, &rng, &bg);
+  test::AddBoxPoints(Eigen::Vector3d(5.0, -3.0, 0.0), Eigen::Vector3d(5.2, 3.0, 2.5), 8000, &rng, &bg);
+  return bg;
+}
+
+void ExpectSameCounts(const EvaluationResult& a, const EvaluationResult& b, const std::string& what) {
+  ASSERT_EQ(a.scores.size(), b.scores.size()) << what;
+  for (size_t i = 0; i < a.scores.size(); ++i) {
+    EXPECT_EQ(a.scores[i].n_in, b.scores[i].n_in) << what << " candidate " << i;
+    EXPECT_EQ(a.scores[i].n_occ, b.scores[i].n_occ) << what << " candidate " << i;
+    EXPECT_EQ(a.scores[i].n_front, b.scores[i].n_front) << what << " candidate " << i;
+    EXPECT_EQ(a.scores[i].S_total, b.scores[i].S_total) << what << " candidate " << i;
+    EXPECT_EQ(a.scores[i].reason, b.scores[i].reason) << what << " candidate " << i;
+  }
+  EXPECT_EQ(a.best, b.best) << what;
+}
+
+TEST(Evaluator, ScoresFollowEquations2And3) {
+  EvaluatorOptions o;
+  const CandidateScore s = ScoreFromCounts(100, 25, 150, 200, 1000, o);
+  EXPECT_DOUBLE_EQ(s.S_v, 0.5);
+  EXPECT_DOUBLE_EQ(s.S_a, 0.1);
+  EXPECT_DOUBLE_EQ(s.S_o, 0.75);
+  EXPECT_DOUBLE_EQ(s.S_total, 0.03 * 0.5 + 0.14 * 0.1 + 0.83 * 0.75);
+  EXPECT_TRUE(s.reason.empty());
+}
+
+TEST(Evaluator, UnoccludedFullViewHasSoOne) {
+  TargetState s = Person();
+  s.background_points_in_world = OpenBackground(1);
+  const std::vector<Candidate> c = {FromPose(0, LookAt(Eigen::Vector3d(0, 0, 1.0), kCentre))};
+  for (const auto& r : {ScoreCandidates(s, c, Camera(), {}), ReferenceScore(s, c, Camera(), {})}) {
+    EXPECT_EQ(r.scores[0].n_in, s.mesh_vertices_in_world.size());
+    EXPECT_EQ(r.scores[0].n_occ, 0u);
+    EXPECT_DOUBLE_EQ(r.scores[0].S_o, 1.0);
+    EXPECT_DOUBLE_EQ(r.scores[0].S_v, 1.0);
+    EXPECT_EQ(r.best, 0);
+  }
+}
+
+TEST(Evaluator, TargetPointsOnTheSurfaceDoNotOccludeTheirVertices) {
+  // tau at work: P_tgt lies on the visible surface (1 cm noise); front-facing vertices
+  // (normal within 60 deg of the view ray) stay visible.
+  const Eigen::Vector3d eye(0, 0, 1.0);
+  TargetState s;
+  for (const auto& v : test::EllipsoidMesh(kCentre, kRadii, 6890)) {
+    const Eigen::Vector3d p = v.cast<double>();
+    const Eigen::Vector3d normal = (p - kCentre).cwiseQuotient(kRadii.cwiseProduct(kRadii)).normalized();
+    if (normal.dot((eye - p).normalized()) > 0.5) s.mesh_vertices_in_world.push_back(v);
+  }
+  std::mt19937 rng(5);
+  std::normal_distribution<float> noise(0.f, 0.01f);
+  for (auto p : test::VisibleEllipsoidPoints(kCentre, kRadii, eye, 20000, 6)) {
+    s.target_points_in_world.push_back(p + Eigen::Vector3f(noise(rng), noise(rng), noise(rng)));
+  }
+  const std::vector<Candidate> c = {FromPose(0, LookAt(eye, kCentre))};
+  EvaluatorOptions all;  // P_tgt takes part in the depth test only with occluders = all
+  all.occluders = OccluderSet::kAll;
+  const auto r = ScoreCandidates(s, c, Camera(), all);
+  ASSERT_GT(r.scores[0].n_in, 1000u);
+  EXPECT_EQ(r.scores[0].n_occ, 0u);
+  ExpectSameCounts(r, ReferenceScore(s, c, Camera(), all), "surface");
+
+  // With the depth tolerance switched off the same points do hide vertices.
+  EvaluatorOptions no_tau = all;
+  no_tau.tau_abs = 0;
+  no_tau.tau_rel = 0;
+  EXPECT_GT(ScoreCandidates(s, c, Camera(), no_tau).scores[0].n_occ, 0u);
+}
+
+TEST(Evaluator, BackgroundOccludersIgnoreTargetPoints) {
+  // Target points in front of the mesh hide it only with occluders = all.
+  TargetState s;
+  s.mesh_vertices_in_world = test::EllipsoidMesh(kCentre, kRadii, 2000);
+  const Eigen::Vector3d eye(0, 0, 1.0);
+  for (auto p : test::VisibleEllipsoidPoints(kCentre, kRadii, eye, 20000, 6)) s.target_points_in_world.push_back(p);
+  const std::vector<Candidate> c = {FromPose(0, LookAt(eye, kCentre))};
+  EvaluatorOptions all;
+  all.occluders = OccluderSet::kAll;
+  const auto with_tgt = ScoreCandidates(s, c, Camera(), all);
+  const auto bg_only = ScoreCandidates(s, c, Camera(), EvaluatorOptions());
+  EXPECT_GT(with_tgt.scores[0].n_occ, 0u);  // the far side hides behind the seen surface
+  EXPECT_EQ(bg_only.scores[0].n_occ, 0u);
+  EXPECT_DOUBLE_EQ(bg_only.scores[0].S_o, 1.0);
+  ExpectSameCounts(bg_only, ReferenceScore(s, c, Camera(), EvaluatorOptions()), "background");
+  OccluderSet set;
+  ASSERT_TRUE(FromString("all", &set));
+  EXPECT_EQ(set, OccluderSet::kAll);
+  EXPECT_FALSE(FromString("everything", &set));
+}
+
+TEST(Evaluator, TargetBehindTheCameraScoresZeroWithReason) {
+  TargetState s = Person();
+  s.background_points_in_world = OpenBackground(2);
+  const Eigen::Vector3d eye(0, 0, 1.0);
+  const std::vector<Candidate> c = {FromPose(0, LookAt(eye, eye - (kCentre - eye))),
+                                    FromPose(1, LookAt(eye, eye + Eigen::Vector3d(0, 1, 0)))};
+  for (const auto& r : {ScoreCandidates(s, c, Camera(), {}), ReferenceScore(s, c, Camera(), {})}) {
+    EXPECT_EQ(r.scores[0].n_in, 0u);
+    EXPECT_EQ(r.scores[0].S_total, 0.0);
+    EXPECT_EQ(r.scores[0].S_o, 0.0);
+    EXPECT_NE(r.scores[0].reason.find("behind the camera"), std::string::npos) << r.scores[0].reason;
+    // Looking sideways: vertices in front of the camera but outside the image.
+    EXPECT_EQ(r.scores[1].n_in, 0u);
+    EXPECT_EQ(r.scores[1].S_total, 0.0);
+    EXPECT_NE(r.scores[1].reason.find("outside the image"), std::string::npos) << r.scores[1].reason;
+    EXPECT_EQ(r.best, -1);
+  }
+}
+
+TEST(Evaluator, WallInFrontFullyOccludes) {
+  TargetState s = Person(2000);
+  std::mt19937 rng(3);
+  test::AddBoxPoints(Eigen::Vector3d(1.5, -1.5, 0.0), Eigen::Vector3d(1.6, 1.5, 2.5), 120000, &rng,
+                     &s.background_points_in_world);
+  const std::vector<Candidate> c = {FromPose(0, LookAt(Eigen::Vector3d(0, 0, 1.0), kCentre))};
+  const auto r = ScoreCandidates(s, c, Camera(), {});
+  EXPECT_EQ(r.scores[0].n_in, 2000u);
+  EXPECT_EQ(r.scores[0].n_occ, 2000u);
+  EXPECT_EQ(r.scores[0].S_o, 0.0);
+  EXPECT_EQ(r.scores[0].reason, "target fully occluded");
+}
+
+TEST(Evaluator, EmptySceneMeansNothingOccludes) {
+  const TargetState s = Person(1000);
+  const std::vector<Candidate> c = {FromPose(0, LookAt(Eigen::Vector3d(0, 0, 1.0), kCentre))};
+  const auto r = ScoreCandidates(s, c, Camera(), {});
+  EXPECT_EQ(r.scores[0].S_o, 1.0);
+  EXPECT_NE(r.message.find("empty scene"), std::string::npos) << r.message;
+  ExpectSameCounts(r, ReferenceScore(s, c, Camera(), {}), "empty scene");
+}
+
+// Candidates around the person from both generators plus awkward hand-made
+// eyes (very close, inside the bounding sphere).
+std::vector<Candidate> MixedCandidates(const Eigen::Vector3d& centre, const ElevationMap& map,
+                                       std::uint32_t seed) {
+  GeneratorInput in;
+  in.target_centroid_in_world = centre;
+  in.world_from_base = BasePose(0, 0, 0.3, 0);
+  in.robot = test::Go2Robot();
+  in.elevation = &map;
+  GeneratorOptions o;
+  o.seed = seed;
+  o.elevation.num_positions = 5;
+  std::vector<Candidate> all = GenerateCandidates(in, o).candidates;
+  o.kind = GeneratorKind::kShell;
+  o.shell.radius_min = 1.5;
+  o.shell.radius_max = 2.5;
+  o.shell.per_shell = 4;
+  for (auto c : GenerateCandidates(in, o).candidates) all.push_back(c);
+  all.push_back(FromPose(0, LookAt(centre + Eigen::Vector3d(-0.6, 0.1, 0.2), centre)));
+  all.push_back(FromPose(0, LookAt(centre + Eigen::Vector3d(-0.15, 0.05, 0.3), centre)));
+  all.push_back(FromPose(0, LookAt(centre + Eigen::Vector3d(-8.0, 1.0, 1.0), centre)));
+  for (size_t i = 0; i < all.size(); ++i) all[i].id = static_cast<int>(i);
+  return all;
+}
+
+TEST(Evaluator, FastEqualsReferenceOnSeededRandomScenes) {
+  size_t partial = 0, total_occ = 0;
+  for (std::uint32_t seed = 1; seed <= 5; ++seed) {
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    const Eigen::Vector3d centre(2.5 + 0.5 * u(rng), 0.4 * u(rng), 0.5 + 0.4 * std::abs(u(rng)));
+    const Eigen::Vector3d radii(0.2 + 0.1 * std::abs(u(rng)), 0.25, 0.4 + 0.4 * std::abs(u(rng)));
+    TargetState s;
+    s.target_centroid_in_world = centre;
+    std::normal_distribution<float> noise(0.f, 0.01f);
+    for (auto v : test::EllipsoidMesh(centre, radii, 1000))
+      s.mesh_vertices_in_world.push_back(v + Eigen::Vector3f(noise(rng), noise(rng), noise(rng)));
+    s.target_points_in_world = test::VisibleEllipsoidPoints(centre, radii, Eigen::Vector3d(0, 0, 0.5), 1000, seed);
+    test::AddGroundPoints(-1.0, 5.0, -3.0, 3.0, 0.0, 1500, &rng, &s.background_points_in_world);
+    for (int b = 0; b < 4; ++b) {
+      const Eigen::Vector3d lo(0.8 + 1.2 * std::abs(u(rng)), 1.5 * u(rng), 0.0);
+      const Eigen::Vector3d size(0.1 + 0.3 * std::abs(u(rng)), 0.2 + 0.8 * std::abs(u(rng)),
+                                 0.3 + 1.0 * std::abs(u(rng)));
+      test::AddBoxPoints(lo, lo + size, 800, &rng, &s.background_points_in_world);
+    }
+    const ElevationMap map = test::FlatMap(100, 100, 0.06, Eigen::Vector2d(1.0, 0.0));
+    const std::vector<Candidate> cands = MixedCandidates(centre, map, seed);
+
+    EvaluatorOptions o;
+    o.point_radius = 0.01 + 0.04 * std::abs(u(rng));
+    o.max_footprint_px = 2 + 14 * std::abs(u(rng));
+    o.tau_abs = 0.02 + 0.06 * std::abs(u(rng));
+    for (OcclusionEye eye : {OcclusionEye::kCamera, OcclusionEye::kPosition}) {
+      o.eye = eye;
+      const std::string what = "seed " + std::to_string(seed) + " eye " + ToString(eye);
+      const EvaluationResult ref = ReferenceScore(s, cands, Camera(), o);
+      const EvaluationResult fast = ScoreCandidates(s, cands, Camera(), o);
+      ExpectSameCounts(fast, ref, what);
+      EvaluatorOptions one = o;
+      one.num_threads = 1;
+      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), one), ref, what + " 1 thread");
+      if (seed == 1) {  // the preview flags agree with the counts
+        for (size_t i = 0; i < cands.size(); i += 7) {
+          const auto flags = OccludedVertexFlags(s, cands[i], Camera(), o);
+          ASSERT_EQ(flags.size(), s.mesh_vertices_in_world.size());
+          size_t n = 0;
+          for (auto f : flags) n += f;
+          EXPECT_EQ(n, ref.scores[i].n_occ) << what << " candidate " << i;
+        }
+      }
+      for (const auto& sc : ref.scores) {
+        partial += sc.n_occ > 0 && sc.n_occ < sc.n_in ? 1 : 0;
+        total_occ += sc.n_occ;
+      }
+    }
+  }
+  // The comparison is meaningful: many candidates are partly occluded.
+  EXPECT_GT(partial, 50u);
+  EXPECT_GT(total_occ, 10000u);
+}
+
+TEST(Evaluator, AddingAnOccluderNeverRaisesSo) {
+  TargetState s = Person(3000);
+  s.background_points_in_world = OpenBackground(4);
+  const ElevationMap map = test::FlatMap(100, 100, 0.06, Eigen::Vector2d(0.0, 0.0));
+  const std::vector<Candidate> cands = MixedCandidates(kCentre, map, 9);
+  const EvaluationResult before = ScoreCandidates(s, cands, Camera(), {});
+  std::mt19937 rng(8);
+  test::AddBoxPoints(Eigen::Vector3d(1.6, -0.5, 0.0), Eigen::Vector3d(1.9, 0.6, 1.0), 6000, &rng,
+                     &s.background_points_in_world);
+  const EvaluationResult after = ScoreCandidates(s, cands, Camera(), {});
+  int lowered = 0;
+  for (size_t i = 0; i < cands.size(); ++i) {
+    EXPECT_EQ(after.scores[i].n_in, before.scores[i].n_in);
+    EXPECT_LE(after.scores[i].S_o, before.scores[i].S_o) << "candidate " << i;
+    lowered += after.scores[i].S_o < before.scores[i].S_o ? 1 : 0;
+  }
+  EXPECT_GT(lowered, 0);
+}
+
+TEST(Evaluator, BestIsArgmaxOverReachable) {
+  TargetState s = Person(1000);
+  s.background_points_in_world = OpenBackground(3);
+  std::vector<Candidate> c = {FromPose(0, LookAt(Eigen::Vector3d(-1.0, 0, 1.0), kCentre)),
+                              FromPose(1, LookAt(Eigen::Vector3d(0.5, 0, 1.0), kCentre)),
+                              FromPose(2, LookAt(Eigen::Vector3d(1.0, 0, 1.0), kCentre))};
+  EvaluationResult r = ScoreCandidates(s, c, Camera(), {});
+  // Candidates 0 and 1 see the whole, unoccluded person (equal scores: S_a counts vertices,
+  // not pixels), so the tie goes to the lower index; 2 is too close to fit it in the image.
+  EXPECT_EQ(r.best, 0);
+  c[0].reachable = false;
+  r = ScoreCandidates(s, c, Camera(), {});
+  EXPECT_EQ(r.best, 1);
+  EXPECT_FALSE(r.scores[0].reachable);
+}
+
+TEST(Evaluator, BadInputThrows) {
+  TargetState s = Person(500);
+  const std::vector<Candidate> c = {FromPose(0, LookAt(Eigen::Vector3d(0, 0, 1.0), kCentre))};
+  auto expect_error = [&](const TargetState& st, const EvaluatorOptions& o, const char* needle) {
+    for (int which = 0; which < 2; ++which) {
+      try {
+        which ? (void)ReferenceScore(st, c, Camera(), o) : (void)ScoreCandidates(st, c, Camera(), o);
+        ADD_FAILURE() << "expected InputError mentioning " << needle;
+      } catch (const InputError& e) {
+        EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+      }
+    }
+  };
+  TargetState empty = s;
+  empty.mesh_vertices_in_world.clear();
+  expect_error(empty, {}, "mesh_vertices_in_world");
+  TargetState nan_point = s;
+  nan_point.background_points_in_world.push_back(Eigen::Vector3f(NAN, 0, 0));
+  expect_error(nan_point, {}, "background_points_in_world");
+  EvaluatorOptions neg;
+  neg.w_v = -0.03;
+  neg.w_o = 0.89;
+  expect_error(s, neg, ">= 0");
+  EvaluatorOptions sum;
+  sum.w_o = 0.9;
+  expect_error(s, sum, "sum to 1");
+  EvaluatorOptions nan_w;
+  nan_w.w_a = NAN;
+  expect_error(s, nan_w, "finite");
+  EvaluatorOptions fp;
+  fp.max_footprint_px = 0.1;
+  expect_error(s, fp, "footprint");
+  EvaluatorOptions tau;
+  tau.tau_abs = -1;
+  expect_error(s, tau, "tolerance");
+
+  // Weights that sum to 1 within 1e-6 are fine.
+  EvaluatorOptions close;
+  close.w_o = 0.83 + 5e-7;
+  EXPECT_NO_THROW(ScoreCandidates(s, c, Camera(), close));
+
+  std::vector<Candidate> bad = c;
+  bad[0].world_from_camera.matrix()(0, 0) = 2.0;
+  EXPECT_THROW(ScoreCandidates(s, bad, Camera(), {}), InputError);
+  PinholeCamera cam = Camera();
+  cam.fx = 0;
+  EXPECT_THROW(ScoreCandidates(s, c, cam, {}), InputError);
+  // No candidates is not an error: nothing to rank.
+  const auto none = ScoreCandidates(s, {}, Camera(), {});
+  EXPECT_EQ(none.best, -1);
+}
+
+TEST(Evaluator, NamesRoundTrip) {
+  OcclusionEye e;
+  ASSERT_TRUE(FromString("position", &e));
+  EXPECT_EQ(e, OcclusionEye::kPosition);
+  EXPECT_STREQ(ToString(OcclusionEye::kCamera), "camera");
+  ScorerKind k;
+  ASSERT_TRUE(FromString("oanbv", &k));
+  EXPECT_STREQ(ToString(k), "oanbv");
+  EXPECT_FALSE(FromString("volnbv", &k));
+}
+
+}  // namespace
+}  // namespace oanbv

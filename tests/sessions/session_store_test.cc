@@ -1,0 +1,174 @@
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <filesystem>
+
+#include "core/error.h"
+#include "sessions/html_report.h"
+#include "sessions/session_store.h"
+#include "tests/test_util.h"
+
+namespace oanbv {
+namespace {
+
+PlanRecord MakePlan(const std::string& capture_hash, const std::string& pose) {
+  PlanRecord p;
+  p.plan_id = "plan-" + capture_hash + pose;
+  p.capture_hash = capture_hash;
+  p.capture_dir = "/captures/" + capture_hash;
+  p.robot_pose = pose;
+  p.weights = R"({"w_v":0.03,"w_a":0.14,"w_o":0.83})";
+  p.plan_json = "{}";
+  return p;
+}
+
+DecisionRecord Approve(int64_t plan, int candidate) {
+  DecisionRecord d;
+  d.plan = plan;
+  d.operator_name = "medic-1";
+  d.action = DecisionAction::kApprove;
+  d.candidate_id = candidate;
+  d.goal = R"({"x":1})";
+  return d;
+}
+
+TEST(SessionStore, MissionsSessionsPlansAndDecisions) {
+  const std::string db = test::TempDir() + "/s.db";
+  auto store = OpenSqliteSessionStore(db);
+  const auto m = store->CreateMission("rubble-field-A");
+  const auto s = store->CreateSession(m.id, "person-1");
+  const auto p = store->AddPlan(s.id, MakePlan("c1", "[0]"));
+  EXPECT_FALSE(p.superseded);
+  const auto out = store->Decide(Approve(p.id, 7));
+  ASSERT_TRUE(out.stored) << out.refusal;
+  EXPECT_EQ(store->Decisions(p.id).size(), 1u);
+  const auto goal = store->GoalDecision(p.id);
+  ASSERT_TRUE(goal);
+  EXPECT_EQ(*goal->candidate_id, 7);
+  EXPECT_EQ(goal->operator_name, "medic-1");
+  EXPECT_EQ(store->Missions().size(), 1u);
+  EXPECT_EQ(store->Sessions(m.id).size(), 1u);
+  EXPECT_GE(store->Audit(100).size(), 4u);
+}
+
+TEST(SessionStore, StaleApprovalIsRefusedWithTheReason) {
+  auto store = OpenSqliteSessionStore(test::TempDir() + "/s.db");
+  const auto s = store->CreateSession(store->CreateMission("m").id, "s");
+  const auto old_plan = store->AddPlan(s.id, MakePlan("c1", "[0]"));
+  const auto new_plan = store->AddPlan(s.id, MakePlan("c2", "[1]"));
+  const auto refused = store->Decide(Approve(old_plan.id, 3));
+  EXPECT_FALSE(refused.stored);
+  EXPECT_NE(refused.refusal.find("no longer current"), std::string::npos);
+  EXPECT_NE(refused.refusal.find("newer capture"), std::string::npos);
+  EXPECT_NE(refused.refusal.find("robot pose"), std::string::npos);
+  EXPECT_TRUE(store->Decisions(old_plan.id).empty());
+  // A reject of an old plan is still recorded (it moves nothing).
+  DecisionRecord reject;
+  reject.plan = old_plan.id;
+  reject.operator_name = "medic-1";
+  reject.action = DecisionAction::kReject;
+  reject.reason = "wrong person";
+  EXPECT_TRUE(store->Decide(reject).stored);
+  EXPECT_TRUE(store->Decide(Approve(new_plan.id, 3)).stored);
+  EXPECT_EQ(store->CurrentPlan(s.id)->id, new_plan.id);
+}
+
+TEST(SessionStore, BadDecisionsChangeNothing) {
+  auto store = OpenSqliteSessionStore(test::TempDir() + "/s.db");
+  const auto s = store->CreateSession(store->CreateMission("m").id, "s");
+  const auto p = store->AddPlan(s.id, MakePlan("c1", "[0]"));
+  const size_t audit = store->Audit(1000).size();
+  EXPECT_FALSE(store->Decide(Approve(p.id + 99, 1)).stored);  // unknown plan
+  DecisionRecord no_name = Approve(p.id, 1);
+  no_name.operator_name.clear();
+  EXPECT_FALSE(store->Decide(no_name).stored);
+  DecisionRecord no_candidate = Approve(p.id, 1);
+  no_candidate.candidate_id.reset();
+  EXPECT_FALSE(store->Decide(no_candidate).stored);
+  DecisionRecord reject;
+  reject.plan = p.id;
+  reject.operator_name = "x";
+  reject.action = DecisionAction::kReject;  // without a reason
+  EXPECT_FALSE(store->Decide(reject).stored);
+  EXPECT_TRUE(store->Decisions(p.id).empty());
+  EXPECT_EQ(store->Audit(1000).size(), audit);
+  EXPECT_THROW(store->CreateSession(12345, "s"), InputError);
+  EXPECT_THROW(store->AddPlan(999, MakePlan("c", "p")), InputError);
+}
+
+TEST(SessionStore, ReopenKeepsEverything) {
+  const std::string db = test::TempDir() + "/s.db";
+  int64_t plan = 0;
+  {
+    auto store = OpenSqliteSessionStore(db);
+    const auto s = store->CreateSession(store->CreateMission("m").id, "s");
+    plan = store->AddPlan(s.id, MakePlan("c1", "[0]")).id;
+    ASSERT_TRUE(store->Decide(Approve(plan, 2)).stored);
+  }
+  auto store = OpenSqliteSessionStore(db);
+  EXPECT_EQ(store->Decisions(plan).size(), 1u);
+  EXPECT_EQ(store->GetPlan(plan)->capture_hash, "c1");
+}
+
+TEST(SessionStore, NotADatabaseIsAClearError) {
+  const std::string path = test::TempDir() + "/junk.db";
+  test::WriteText(path, std::string(4096, 'x'));
+  try {
+    OpenSqliteSessionStore(path);
+    FAIL() << "opened a junk file";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("junk.db"), std::string::npos);
+  }
+}
+
+// kill -9 in the middle of writing: every decision the child acknowledged
+// (after Decide returned) must be in the database afterwards.
+TEST(SessionStore, KillNineLosesNothingAcknowledged) {
+  const std::string db = test::TempDir() + "/s.db";
+  int64_t plan = 0;
+  {
+    auto store = OpenSqliteSessionStore(db);
+    const auto s = store->CreateSession(store->CreateMission("m").id, "s");
+    plan = store->AddPlan(s.id, MakePlan("c1", "[0]")).id;
+  }
+  int fds[2];
+  ASSERT_EQ(pipe(fds), 0);
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    close(fds[0]);
+    auto store = OpenSqliteSessionStore(db);
+    for (int i = 0;; ++i) {
+      if (!store->Decide(Approve(plan, i)).stored) _exit(3);
+      const int32_t ack = i;
+      if (write(fds[1], &ack, sizeof ack) != sizeof ack) _exit(4);
+    }
+  }
+  close(fds[1]);
+  int32_t last = -1, v = 0;
+  while (last < 60 && read(fds[0], &v, sizeof v) == sizeof v) last = v;
+  kill(child, SIGKILL);
+  while (read(fds[0], &v, sizeof v) == sizeof v) last = v;  // acks written before the kill
+  close(fds[0]);
+  int status = 0;
+  waitpid(child, &status, 0);
+  ASSERT_TRUE(WIFSIGNALED(status));
+  auto store = OpenSqliteSessionStore(db);
+  const auto decisions = store->Decisions(plan);
+  ASSERT_GE(static_cast<int64_t>(decisions.size()), last + 1);
+  for (int i = 0; i <= last; ++i) EXPECT_EQ(*decisions[i].candidate_id, i);
+}
+
+TEST(HtmlReport, Base64AndEscaping) {
+  EXPECT_EQ(Base64(""), "");
+  EXPECT_EQ(Base64("f"), "Zg==");
+  EXPECT_EQ(Base64("fo"), "Zm8=");
+  EXPECT_EQ(Base64("foo"), "Zm9v");
+  EXPECT_EQ(Base64("foobar"), "Zm9vYmFy");
+  EXPECT_EQ(HtmlEscape("<a href=\"x\">&'"), "&lt;a href=&quot;x&quot;&gt;&amp;&#39;");
+}
+
+}  // namespace
+}  // namespace oanbv

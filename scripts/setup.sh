@@ -16,8 +16,13 @@ APT_PACKAGES=(
   libosmesa6-dev libgl-dev libcgal-dev liboctomap-dev libsqlite3-dev
   libcpp-httplib-dev nlohmann-json3-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev zlib1g-dev
-  nodejs npm chromium
+  chromium
 )
+# Node.js and npm (page assets, browser tests): Debian's packages only when no
+# node/npm is on the PATH already (a machine may ship its own Node.js, and
+# Debian's npm package conflicts with it).
+if ! command -v node >/dev/null 2>&1; then APT_PACKAGES+=(nodejs); fi
+if ! command -v npm >/dev/null 2>&1; then APT_PACKAGES+=(npm); fi
 
 missing=()
 if [[ "${OANBV_SKIP_INSTALL:-0}" != "1" ]]; then

@@ -4,8 +4,7 @@
 // 3) move the simulated robot to the recommended view and re-observe;
 // 4) report how much more of the person the new view shows (ground-truth
 // oracle). With --headless it writes the reports and exits; otherwise it
-// also opens the operator page on the same capture (when `oanbv serve` is
-// built in).
+// then serves the operator page on the same capture (127.0.0.1:8080).
 #include <filesystem>
 #include <iostream>
 #include <memory>
@@ -13,6 +12,7 @@
 #include "app/app_util.h"
 #include "app/command.h"
 #include "app/plan_outputs.h"
+#include "app/server.h"
 #include "core/error.h"
 #include "datasets/capture.h"
 #include "datasets/pipeline.h"
@@ -29,6 +29,7 @@ struct DemoArgs {
   std::string env = "3";
   uint32_t seed = 7;
   std::string body_model;
+  int port = 8080;
 };
 
 int RunDemo(const DemoArgs& a) {
@@ -92,10 +93,18 @@ int RunDemo(const DemoArgs& a) {
               s.observation.normalized_area, after.normalized_area);
   std::cout << "      report: " << plan_dir << "/report.html   captures: " << capture_dir << ", "
             << after_dir << "\n";
-  if (!a.headless)
-    std::cout << "      (the operator page is started by `oanbv serve --captures " << a.out
-              << "`; this build's demo is headless)\n";
-  return kExitOk;
+  if (a.headless) return kExitOk;
+  // 5. The operator page on the same capture (Ctrl-C to stop).
+  ServerOptions so;
+  so.port = a.port;
+  so.db_path = (fs::path(a.out) / "sessions.db").string();
+  so.captures_dir = (fs::path(a.out) / "uploads").string();
+  so.mission = "demo";
+  so.plan_at_start = {capture_dir};
+  so.body_model = a.body_model;
+  std::cout << "[5/5] operator page: http://127.0.0.1:" << a.port
+            << "/  (approve, override or reject the plan; Ctrl-C stops)\n";
+  return RunServerUntilSignal(so);
 }
 
 void Setup(CLI::App& parent, Action* action) {
@@ -107,7 +116,8 @@ void Setup(CLI::App& parent, Action* action) {
   cmd->add_option("--env", args->env, "Sub-environment: 0-14 or its name")->capture_default_str();
   cmd->add_option("--seed", args->seed, "Scene seed")->capture_default_str();
   cmd->add_option("--body-model", args->body_model, "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
-  cmd->add_flag("--headless", args->headless, "Write the reports only; do not open the operator page");
+  cmd->add_flag("--headless", args->headless, "Write the reports only; do not start the operator page");
+  cmd->add_option("--port", args->port, "Operator page port (127.0.0.1)")->capture_default_str();
   cmd->callback([args, action] { *action = [args] { return RunDemo(*args); }; });
 }
 

@@ -1,11 +1,15 @@
 // `oanbv plan CAPTURE` — one planning step: extraction (Alg. 1), candidates
 // (Eq. 1), OA-NBV scores (Eq. 2-3), ranked plan, previews and report.
 #include <chrono>
+#include <ctime>
+#include <filesystem>
 #include <iostream>
 #include <memory>
+#include <sstream>
 
 #include "app/app_util.h"
 #include "app/command.h"
+#include "app/operator.h"
 #include "app/plan_outputs.h"
 #include "core/body_template.h"
 #include "core/error.h"
@@ -29,6 +33,12 @@ struct PlanArgs {
   std::string alignment = "part";
   std::string body_model;
   int rows = 10;
+  // --ask: terminal decision mode (the same session store as `oanbv serve`).
+  bool ask = false;
+  std::string db = "oanbv-sessions.db";
+  std::string operator_name;  // default $USER
+  std::string mission = "default";
+  std::string session;  // default today's date (UTC)
 };
 
 PipelineOptions OptionsFrom(const PlanArgs& a) {
@@ -55,13 +65,151 @@ PipelineOptions OptionsFrom(const PlanArgs& a) {
   return o;
 }
 
+// ------------------------------------------------------------------ --ask --
+// Reads one decision from the keyboard (plain lines on stdin, so it works
+// over SSH and under tmux) and stores it with the plan in the session store.
+
+const char* kAskHelp =
+    "  a            approve the recommendation (top under the current weights)\n"
+    "  a ID         approve candidate ID\n"
+    "  o ID         override with candidate ID\n"
+    "  o IX IY P    override with a custom viewpoint: map cell (IX, IY), pitch P rad\n"
+    "  v IX IY P    evaluate a custom viewpoint without deciding\n"
+    "  w WV WA WO   re-rank with other weights (Eq. 2; they must sum to 1)\n"
+    "  r REASON     reject the plan\n"
+    "  p REASON     ask for a replan\n"
+    "  l [N]        list the top N candidates again\n"
+    "  q            quit without a decision\n";
+
+std::string TodayUtc() {
+  const std::time_t t = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char b[32];
+  std::strftime(b, sizeof b, "%Y-%m-%d", &tm);
+  return b;
+}
+
+int AskDecision(const PlanArgs& a, Capture capture, PlanRun run) {
+  std::string op = a.operator_name;
+  if (op.empty())
+    if (const char* u = std::getenv("USER")) op = u;
+  if (op.empty()) throw InputError("--operator", "", "an operator name is required with --ask");
+  auto store = OpenSqliteSessionStore(a.db);
+  const SessionRecord session = OpenOperatorSession(*store, a.mission, a.session.empty() ? TodayUtc() : a.session);
+  const PlanRecord rec = store->AddPlan(session.id, PlanRecordFor(run.plan));
+  PlanContext context(std::move(capture), std::move(run));
+  std::cout << "\nplan " << rec.id << " stored in session " << session.id << " (" << a.db << "); operator " << op
+            << "\n";
+  Weights weights = PlanWeights(context.plan());
+  Plan shown = context.plan();
+  auto recommended = [&] { return shown.recommended_id; };
+  std::cout << "decide (h for help): " << std::flush;
+  std::string line;
+  while (std::getline(std::cin, line)) {
+    std::istringstream in(line);
+    std::string cmd;
+    in >> cmd;
+    std::string rest;
+    std::getline(in >> std::ws, rest);
+    try {
+      DecisionRequest req;
+      req.operator_name = op;
+      req.weights = weights;
+      bool decide = true;
+      if (cmd.empty()) {
+        decide = false;
+      } else if (cmd == "h" || cmd == "?" || cmd == "help") {
+        std::cout << kAskHelp;
+        decide = false;
+      } else if (cmd == "q" || cmd == "quit") {
+        std::cout << "no decision recorded; plan " << rec.id << " stays pending\n";
+        return kExitOk;
+      } else if (cmd == "l") {
+        const int n = rest.empty() ? a.rows : std::max(1, std::atoi(rest.c_str()));
+        std::cout << PlanTable(shown, n);
+        decide = false;
+      } else if (cmd == "w") {
+        std::istringstream r(rest);
+        double w[3];
+        if (!(r >> w[0] >> w[1] >> w[2])) throw InputError("w", "", "expected three numbers WV WA WO");
+        weights = WeightsFromJson(nlohmann::json::array({w[0], w[1], w[2]}), "w");
+        shown = Reweighted(context.plan(), weights.w_v, weights.w_a, weights.w_o);
+        std::cout << PlanTable(shown, a.rows) << "recommended under these weights: " << recommended() << "\n";
+        decide = false;
+      } else if (cmd == "a" || cmd == "approve") {
+        req.action = DecisionAction::kApprove;
+        req.candidate_id = rest.empty() ? recommended() : std::stoi(rest);
+      } else if (cmd == "o" || cmd == "override" || cmd == "v") {
+        std::istringstream r(rest);
+        std::vector<double> v;
+        double x;
+        while (r >> x) v.push_back(x);
+        if (v.size() == 1) {
+          req.candidate_id = static_cast<int>(v[0]);
+        } else if (v.size() == 3) {
+          req.custom = CustomViewpointRequest{static_cast<int>(v[0]), static_cast<int>(v[1]), v[2], std::nullopt};
+        } else {
+          throw InputError(cmd, "", "expected a candidate ID, or IX IY PITCH");
+        }
+        req.action = DecisionAction::kOverride;
+        if (cmd == "v") {
+          if (!req.custom) throw InputError("v", "", "expected IX IY PITCH");
+          const CustomViewpoint cv = context.EvaluateCustom(*req.custom, weights);
+          std::printf("cell (%d, %d): %s; base (%.2f, %.2f) yaw %.2f pitch %.2f; S_total %.4f (S_v %.3f, S_a %.4f, "
+                      "S_o %.3f)\n", cv.request.ix, cv.request.iy, cv.message.c_str(), cv.candidate.x,
+                      cv.candidate.y, cv.candidate.yaw, cv.candidate.pitch, cv.score.S_total, cv.score.S_v,
+                      cv.score.S_a, cv.score.S_o);
+          decide = false;
+        }
+      } else if (cmd == "r" || cmd == "reject" || cmd == "p" || cmd == "replan") {
+        req.action = cmd[0] == 'r' ? DecisionAction::kReject : DecisionAction::kReplan;
+        req.reason = rest;
+      } else {
+        std::cout << "unknown command '" << cmd << "'\n" << kAskHelp;
+        decide = false;
+      }
+      if (decide) {
+        const DecisionRecord record = BuildDecision(context, rec, req);
+        const DecisionOutcome out = store->Decide(record);
+        if (!out.stored) {
+          std::cerr << "refused: " << out.refusal << "\n";
+          if (out.refusal.find("no longer current") != std::string::npos) return kExitBadInput;
+        } else {
+          std::cout << "stored: " << ToString(out.record.action) << " by " << op << " (decision "
+                    << out.record.id << ", plan " << rec.id << ")\n";
+          const auto now = store->GetPlan(rec.id);
+          if (!out.record.goal.empty()) std::cout << "goal: " << GoalJson(*now, out.record).dump() << "\n";
+          if (out.record.action == DecisionAction::kReplan)
+            std::cout << "replan requested: run `oanbv plan` again (e.g. --seed " << context.plan().options.generator.seed + 1
+                      << ") or send a new capture\n";
+          return kExitOk;
+        }
+      }
+    } catch (const InputError& e) {
+      std::cout << "not recorded: " << e.what() << "\n";
+    } catch (const std::invalid_argument&) {
+      std::cout << "not recorded: expected a number\n";
+    } catch (const std::out_of_range&) {
+      std::cout << "not recorded: number out of range\n";
+    }
+    std::cout << "decide (h for help): " << std::flush;
+  }
+  std::cout << "\nend of input: no decision recorded; plan " << rec.id << " stays pending\n";
+  return kExitBadInput;
+}
+
 int RunPlan(const PlanArgs& a) {
   const auto t0 = std::chrono::steady_clock::now();
   const PipelineOptions options = OptionsFrom(a);
-  const Capture capture = ReadCapture(a.capture);
+  // --ask stores the plan: record the capture by its absolute path so the
+  // server and `oanbv report` find it from any working directory.
+  const std::string capture_dir =
+      a.ask ? std::filesystem::weakly_canonical(a.capture).string() : a.capture;
+  Capture capture = ReadCapture(capture_dir);
   for (const auto& w : capture.warnings) std::cerr << "warning: " << w << "\n";
   const BodyModel model = SelectBodyModel(a.body_model);
-  const PlanRun run = PlanCapture(capture, CaptureHash(a.capture), model, options);
+  PlanRun run = PlanCapture(capture, CaptureHash(capture_dir), model, options);
   PlanOutputs outputs;
   if (!a.out.empty()) {
     PlanOutputOptions po;
@@ -94,6 +242,7 @@ int RunPlan(const PlanArgs& a) {
                 run.plan.seconds_score, outputs.seconds_render);
     if (!a.out.empty()) std::cout << "wrote " << a.out << "/{plan.json, overlay.png, contact_sheet.png, report.html}\n";
   }
+  if (a.ask) return AskDecision(a, std::move(capture), std::move(run));
   return kExitOk;
 }
 
@@ -115,6 +264,13 @@ void Setup(CLI::App& parent, Action* action) {
   cmd->add_option("--alignment", a->alignment, "part, full or none")->capture_default_str();
   cmd->add_option("--body-model", a->body_model, "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
   cmd->add_option("--rows", a->rows, "rows of the ranked table printed")->capture_default_str();
+  cmd->add_flag("--ask", a->ask,
+                "Terminal decision mode: store the plan in the session database and read approve / override / "
+                "reject / replan from the keyboard (h lists the commands)");
+  cmd->add_option("--db", a->db, "Session database for --ask (the one `oanbv serve --db` uses)")->capture_default_str();
+  cmd->add_option("--operator", a->operator_name, "Operator name for --ask (default $USER)");
+  cmd->add_option("--mission", a->mission, "Mission name for --ask")->capture_default_str();
+  cmd->add_option("--session", a->session, "Session name for --ask (default: today's date, UTC)");
   cmd->callback([a, action] { *action = [a] { return RunPlan(*a); }; });
 }
 

@@ -26,7 +26,8 @@ int RunServe(ServeArgs a) {
   if (o.token.empty())
     if (const char* env = std::getenv("OANBV_TOKEN")) o.token = env;
   if (!FromString(a.generator, &o.pipeline.plan.generator.kind))
-    throw InputError("--generator", "", "must be 'elevation' or 'shell' (got '" + a.generator + "')");
+    throw InputError("--generator", "",
+                     "must be 'elevation' or 'shell' (got '" + a.generator + "')");
   o.pipeline.plan.generator.seed = a.seed;
   o.pipeline.plan.generator.elevation.num_positions = a.positions;
   o.pipeline.plan.generator.elevation.num_pitches = a.pitches;
@@ -48,31 +49,42 @@ int RunServe(ServeArgs a) {
 void Setup(CLI::App& parent, Action* action) {
   auto* cmd = parent.add_subcommand(
       "serve",
-      "Operator page and robot API on http://127.0.0.1:8080 (docs/API.md): plans submitted captures, "
+      "Operator page and robot API on http://127.0.0.1:8080 (docs/API.md): plans submitted "
+      "captures, "
       "stores approve / override / reject / replan decisions in the session database");
   auto a = std::make_shared<ServeArgs>();
   ServerOptions& o = a->server;
-  cmd->add_option("--host", o.host, "Address to bind; anything but loopback requires --token")->capture_default_str();
-  cmd->add_option("--port", o.port, "Port (0 = any free port; see --port-file)")->capture_default_str();
-  cmd->add_option("--token", o.token,
-                  "Shared secret every request must carry (Authorization: Bearer TOKEN or ?token=); "
-                  "default $OANBV_TOKEN");
+  cmd->add_option("--host", o.host, "Address to bind; anything but loopback requires --token")
+      ->capture_default_str();
+  cmd->add_option("--port", o.port, "Port (0 = any free port; see --port-file)")
+      ->capture_default_str();
+  cmd->add_option(
+      "--token", o.token,
+      "Shared secret every request must carry (Authorization: Bearer TOKEN or ?token=); "
+      "default $OANBV_TOKEN");
   cmd->add_option("--db", o.db_path, "Session database (SQLite, WAL)")->capture_default_str();
-  cmd->add_option("--captures", o.captures_dir, "Where uploaded captures are stored (default: <db>.captures)");
-  cmd->add_option("--mission", o.mission, "Active mission name (found or created)")->capture_default_str();
+  cmd->add_option("--captures", o.captures_dir,
+                  "Where uploaded captures are stored (default: <db>.captures)");
+  cmd->add_option("--mission", o.mission, "Active mission name (found or created)")
+      ->capture_default_str();
   cmd->add_option("--session", o.session, "Active session name (default: today's date, UTC)");
   cmd->add_option("--plan", o.plan_at_start, "Capture directory to plan at start (repeatable)");
   cmd->add_option("--port-file", o.port_file, "Write the bound port to this file once listening");
-  cmd->add_option("--vendor-dir", o.vendor_dir, "node_modules directory holding three/ (default: searched)");
-  cmd->add_option("--body-model", o.body_model, "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
-  cmd->add_option("--seed", a->seed, "Candidate sampling seed for submitted captures")->capture_default_str();
+  cmd->add_option("--vendor-dir", o.vendor_dir,
+                  "node_modules directory holding three/ (default: searched)");
+  cmd->add_option("--body-model", o.body_model,
+                  "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
+  cmd->add_option("--seed", a->seed, "Candidate sampling seed for submitted captures")
+      ->capture_default_str();
   cmd->add_option("--weights", a->weights, "w_v,w_a,w_o (Eq. 2; default 0.03,0.14,0.83)");
   cmd->add_option("--generator", a->generator, "elevation (Eq. 1) or shell")->capture_default_str();
   cmd->add_option("--positions", a->positions, "M base positions per plan")->capture_default_str();
   cmd->add_option("--pitches", a->pitches, "pitches per position")->capture_default_str();
   cmd->add_option("--threads", o.threads, "HTTP worker threads")->capture_default_str();
-  cmd->add_option("--max-wait", o.max_wait_seconds, "Longest long-poll wait, s")->capture_default_str();
-  cmd->add_option("--max-upload-mb", a->max_upload_mb, "Largest capture upload, MiB")->capture_default_str();
+  cmd->add_option("--max-wait", o.max_wait_seconds, "Longest long-poll wait, s")
+      ->capture_default_str();
+  cmd->add_option("--max-upload-mb", a->max_upload_mb, "Largest capture upload, MiB")
+      ->capture_default_str();
   cmd->add_flag("--log-requests", o.verbose, "Log every request to stderr");
   cmd->callback([a, action] { *action = [a] { return RunServe(*a); }; });
 }

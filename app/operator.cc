@@ -26,9 +26,11 @@ render::TriangleMesh RenderMesh(const ExtractionResult& ex) {
   render::TriangleMesh m;
   const MeshVertices& v = ex.aligned_in_world;
   m.vertices.reserve(v.rows());
-  for (Eigen::Index i = 0; i < v.rows(); ++i) m.vertices.push_back(v.row(i).transpose().cast<float>());
+  for (Eigen::Index i = 0; i < v.rows(); ++i)
+    m.vertices.push_back(v.row(i).transpose().cast<float>());
   m.triangles.reserve(ex.faces.rows());
-  for (Eigen::Index i = 0; i < ex.faces.rows(); ++i) m.triangles.push_back(ex.faces.row(i).transpose());
+  for (Eigen::Index i = 0; i < ex.faces.rows(); ++i)
+    m.triangles.push_back(ex.faces.row(i).transpose());
   return m;
 }
 
@@ -52,7 +54,8 @@ int Integer(const json& j, const std::string& where, const std::string& field) {
   return static_cast<int>(v);
 }
 
-std::string Text(const json& j, const std::string& where, const std::string& field, size_t max_len) {
+std::string Text(const json& j, const std::string& where, const std::string& field,
+                 size_t max_len) {
   if (!j.is_string()) throw InputError(where, field, "must be a string");
   std::string s = j.get<std::string>();
   if (s.size() > max_len)
@@ -61,7 +64,7 @@ std::string Text(const json& j, const std::string& where, const std::string& fie
 }
 
 json ScoreJson(const CandidateScore& s) {
-  return {{"S_v", s.S_v}, {"S_a", s.S_a}, {"S_o", s.S_o}, {"S_total", s.S_total},
+  return {{"S_v", s.S_v},   {"S_a", s.S_a},     {"S_o", s.S_o},      {"S_total", s.S_total},
           {"n_in", s.n_in}, {"n_occ", s.n_occ}, {"reason", s.reason}};
 }
 
@@ -130,7 +133,8 @@ PlanRecord PlanRecordFor(const Plan& plan) {
 // ------------------------------------------------------- custom viewpoints --
 
 CustomViewpointRequest CustomViewpointFromJson(const json& j, const std::string& where) {
-  if (!j.is_object()) throw InputError(where, "custom", "must be {\"cell\": [ix, iy], \"pitch\": rad}");
+  if (!j.is_object())
+    throw InputError(where, "custom", "must be {\"cell\": [ix, iy], \"pitch\": rad}");
   const json& cell = Field(j, "cell");
   if (!cell.is_array() || cell.size() != 2)
     throw InputError(where, "custom.cell", "must be [ix, iy] (elevation map cell indices)");
@@ -205,8 +209,9 @@ std::string PlanContext::PreviewPng(const Candidate& candidate, int width, const
   }
   const auto occluded = Scorer().OccludedFlags(candidate);
   std::lock_guard<std::mutex> lock(render_mu_);
-  const int height = std::max(
-      1, static_cast<int>(std::lround(static_cast<double>(width) * capture_.camera.height / capture_.camera.width)));
+  const int height =
+      std::max(1, static_cast<int>(std::lround(static_cast<double>(width) * capture_.camera.height /
+                                               capture_.camera.width)));
   const PinholeCamera small = capture_.camera.Scaled(width, height);
   const cv::Mat image = Previews().Render(small, candidate.world_from_camera.inverse(), occluded);
   std::string png = EncodePng(image);
@@ -218,7 +223,9 @@ std::string PlanContext::PreviewPng(const Candidate& candidate, int width, const
 
 std::string PlanContext::CandidatePreviewPng(int candidate_id, int width) {
   const RankedCandidate* r = run_.plan.FindCandidate(candidate_id);
-  if (!r) throw InputError("preview", "candidate", "plan has no candidate " + std::to_string(candidate_id));
+  if (!r)
+    throw InputError("preview", "candidate",
+                     "plan has no candidate " + std::to_string(candidate_id));
   return PreviewPng(r->candidate, width, "c" + std::to_string(candidate_id));
 }
 
@@ -239,7 +246,8 @@ const TraversabilityResult& PlanContext::Traversability() {
   return *traversability_;
 }
 
-CustomViewpoint PlanContext::EvaluateCustom(const CustomViewpointRequest& request, const Weights& weights) {
+CustomViewpoint PlanContext::EvaluateCustom(const CustomViewpointRequest& request,
+                                            const Weights& weights) {
   std::lock_guard<std::recursive_mutex> lock(mu_);
   const std::string where = "custom viewpoint";
   const TraversabilityResult& trav = Traversability();  // throws without a map
@@ -250,10 +258,12 @@ CustomViewpoint PlanContext::EvaluateCustom(const CustomViewpointRequest& reques
                          ") is outside the " + std::to_string(map.width) + " x " +
                          std::to_string(map.height) + " elevation map");
   const RobotModel robot = RobotFromCapture(capture_);
-  if (!(request.pitch >= robot.pitch_range[0] - 1e-9 && request.pitch <= robot.pitch_range[1] + 1e-9))
+  if (!(request.pitch >= robot.pitch_range[0] - 1e-9 &&
+        request.pitch <= robot.pitch_range[1] + 1e-9))
     throw InputError(where, "pitch",
-                     "must lie in the robot's pitch range [" + std::to_string(robot.pitch_range[0]) +
-                         ", " + std::to_string(robot.pitch_range[1]) + "] rad");
+                     "must lie in the robot's pitch range [" +
+                         std::to_string(robot.pitch_range[0]) + ", " +
+                         std::to_string(robot.pitch_range[1]) + "] rad");
   CustomViewpoint out;
   out.request = request;
   out.cell_state = trav.At(request.ix, request.iy);
@@ -265,13 +275,16 @@ CustomViewpoint PlanContext::EvaluateCustom(const CustomViewpointRequest& reques
   c.x = xy.x();
   c.y = xy.y();
   c.terrain_z = terrain;
-  c.z = (std::isfinite(terrain) ? terrain : capture_.world_from_base.translation().z() - robot.standing_height) +
+  c.z = (std::isfinite(terrain)
+             ? terrain
+             : capture_.world_from_base.translation().z() - robot.standing_height) +
         robot.standing_height;
   // Eq. (1), as the elevation generator builds its candidates: the base on
   // the cell centre at standing height, facing the target unless told.
   const Eigen::Vector2d to_target = run_.extraction.state.target_centroid_in_world.head<2>() - xy;
-  c.yaw = request.yaw ? *request.yaw
-                      : (to_target.squaredNorm() > 0 ? std::atan2(to_target.y(), to_target.x()) : 0.0);
+  c.yaw = request.yaw
+              ? *request.yaw
+              : (to_target.squaredNorm() > 0 ? std::atan2(to_target.y(), to_target.x()) : 0.0);
   c.pitch = request.pitch;
   const Rigid3d world_from_base = BasePose(c.x, c.y, c.z, c.yaw);
   c.world_from_camera = CameraPoseFromBase(world_from_base, c.pitch, robot.base_from_camera);
@@ -341,9 +354,14 @@ json PlanContext::SceneJson(size_t max_points) {
     json names = json::array();
     for (int s = 0; s <= static_cast<int>(CellState::kReachable); ++s)
       names.push_back(oanbv::ToString(static_cast<CellState>(s)));
-    j["elevation"] = {{"resolution", map.resolution}, {"width", map.width}, {"height", map.height},
-                      {"origin", {map.origin.x(), map.origin.y()}}, {"heights", h}, {"state", st},
-                      {"state_names", names}, {"message", trav.message}};
+    j["elevation"] = {{"resolution", map.resolution},
+                      {"width", map.width},
+                      {"height", map.height},
+                      {"origin", {map.origin.x(), map.origin.y()}},
+                      {"heights", h},
+                      {"state", st},
+                      {"state_names", names},
+                      {"message", trav.message}};
   } else {
     j["elevation"] = nullptr;
   }
@@ -354,7 +372,8 @@ json PlanContext::SceneJson(size_t max_points) {
                 {"footprint_radius", robot.footprint_radius},
                 {"pitch_range", {robot.pitch_range[0], robot.pitch_range[1]}}};
   const PinholeCamera& cam = capture_.camera;
-  j["camera"] = {{"width", cam.width}, {"height", cam.height},
+  j["camera"] = {{"width", cam.width},
+                 {"height", cam.height},
                  {"K", {cam.fx, 0.0, cam.cx, 0.0, cam.fy, cam.cy, 0.0, 0.0, 1.0}}};
   scene_json_ = j.dump();
   return j;
@@ -365,8 +384,9 @@ std::shared_ptr<PlanContext> LoadPlanContext(const PlanRecord& record, const Bod
   const std::string where = "plan " + std::to_string(record.id);
   Capture capture = ReadCapture(record.capture_dir);
   if (CaptureHash(record.capture_dir) != record.capture_hash)
-    throw InputError(where, "capture_dir",
-                     "the capture at " + record.capture_dir + " changed on disk since the plan was made");
+    throw InputError(
+        where, "capture_dir",
+        "the capture at " + record.capture_dir + " changed on disk since the plan was made");
   PlanRun run;
   run.plan = Plan::FromJson(json::parse(record.plan_json));
   run.extraction = ExtractTarget(ExtractionInputFromCapture(capture, model), extraction);
@@ -383,16 +403,21 @@ DecisionRequest DecisionRequestFromJson(const json& j) {
   if (r.operator_name.empty()) throw InputError(where, "operator", "an operator name is required");
   const std::string action = Text(Field(j, "action"), where, "action", 20);
   if (!DecisionActionFromString(action, &r.action))
-    throw InputError(where, "action", "must be approve, override, reject or replan (got '" + action + "')");
+    throw InputError(where, "action",
+                     "must be approve, override, reject or replan (got '" + action + "')");
   if (j.contains("candidate_id") && !j["candidate_id"].is_null())
     r.candidate_id = Integer(j["candidate_id"], where, "candidate_id");
-  if (j.contains("custom") && !j["custom"].is_null()) r.custom = CustomViewpointFromJson(j["custom"], where);
-  if (j.contains("reason") && !j["reason"].is_null()) r.reason = Text(j["reason"], where, "reason", 2000);
-  if (j.contains("weights") && !j["weights"].is_null()) r.weights = WeightsFromJson(j["weights"], where);
+  if (j.contains("custom") && !j["custom"].is_null())
+    r.custom = CustomViewpointFromJson(j["custom"], where);
+  if (j.contains("reason") && !j["reason"].is_null())
+    r.reason = Text(j["reason"], where, "reason", 2000);
+  if (j.contains("weights") && !j["weights"].is_null())
+    r.weights = WeightsFromJson(j["weights"], where);
   return r;
 }
 
-DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record, const DecisionRequest& req) {
+DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record,
+                             const DecisionRequest& req) {
   const std::string where = "decision";
   const Plan& plan = context.plan();
   DecisionRecord d;
@@ -406,8 +431,11 @@ DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record, con
       throw InputError(where, "reason", std::string(ToString(req.action)) + " needs a reason");
     return d;
   }
-  json goal = {{"plan", record.id}, {"plan_id", record.plan_id}, {"session", record.session_id},
-               {"action", ToString(req.action)}, {"operator", req.operator_name},
+  json goal = {{"plan", record.id},
+               {"plan_id", record.plan_id},
+               {"session", record.session_id},
+               {"action", ToString(req.action)},
+               {"operator", req.operator_name},
                {"weights", WeightsToJson(weights)}};
   if (req.action == DecisionAction::kApprove && req.custom)
     throw InputError(where, "custom", "a custom viewpoint is an override, not an approval");
@@ -424,8 +452,11 @@ DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record, con
     goal["custom"] = true;
     goal["cell"] = {req.custom->ix, req.custom->iy};
     goal["score"] = ScoreJson(v.score);
-    d.custom_pose = json{{"cell", {req.custom->ix, req.custom->iy}}, {"pitch", v.candidate.pitch},
-                         {"x", v.candidate.x}, {"y", v.candidate.y}, {"z", v.candidate.z},
+    d.custom_pose = json{{"cell", {req.custom->ix, req.custom->iy}},
+                         {"pitch", v.candidate.pitch},
+                         {"x", v.candidate.x},
+                         {"y", v.candidate.y},
+                         {"z", v.candidate.z},
                          {"yaw", v.candidate.yaw}}
                         .dump();
   } else {
@@ -437,14 +468,16 @@ DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record, con
     const RankedCandidate* r = plan.FindCandidate(id);
     if (!r) throw InputError(where, "candidate_id", "plan has no candidate " + std::to_string(id));
     if (!r->candidate.reachable)
-      throw InputError(where, "candidate_id",
-                       "candidate " + std::to_string(id) + " is not reachable: " + r->candidate.reason);
+      throw InputError(
+          where, "candidate_id",
+          "candidate " + std::to_string(id) + " is not reachable: " + r->candidate.reason);
     if (req.action == DecisionAction::kApprove && r->score.n_in == 0)
       throw InputError(where, "candidate_id",
-                       "candidate " + std::to_string(id) + " does not see the target (" + r->score.reason +
-                           "); override explicitly if you mean it");
+                       "candidate " + std::to_string(id) + " does not see the target (" +
+                           r->score.reason + "); override explicitly if you mean it");
     CandidateScore s = r->score;
-    s.S_total = s.n_in > 0 ? weights.w_v * s.S_v + weights.w_a * s.S_a + weights.w_o * s.S_o : 0.0;  // Eq. (2)
+    s.S_total = s.n_in > 0 ? weights.w_v * s.S_v + weights.w_a * s.S_a + weights.w_o * s.S_o
+                           : 0.0;  // Eq. (2)
     goal.update(CandidatePoseJson(r->candidate));
     goal["candidate_id"] = id;
     goal["custom"] = false;
@@ -468,8 +501,12 @@ json GoalJson(const PlanRecord& plan, const DecisionRecord& decision) {
 }
 
 json DecisionJson(const DecisionRecord& d) {
-  json j = {{"id", d.id}, {"plan", d.plan}, {"operator", d.operator_name}, {"time", d.time},
-            {"action", ToString(d.action)}, {"reason", d.reason}};
+  json j = {{"id", d.id},
+            {"plan", d.plan},
+            {"operator", d.operator_name},
+            {"time", d.time},
+            {"action", ToString(d.action)},
+            {"reason", d.reason}};
   j["candidate_id"] = d.candidate_id ? json(*d.candidate_id) : json(nullptr);
   const json custom = json::parse(d.custom_pose.empty() ? "null" : d.custom_pose, nullptr, false);
   j["custom"] = custom.is_discarded() ? json(nullptr) : custom;
@@ -483,13 +520,13 @@ std::string PlanState(const PlanRecord& plan, const std::vector<DecisionRecord>&
   std::optional<DecisionAction> goal_action, last;
   for (const auto& d : decisions) {
     last = d.action;
-    if (d.action == DecisionAction::kApprove || d.action == DecisionAction::kOverride) goal_action = d.action;
+    if (d.action == DecisionAction::kApprove || d.action == DecisionAction::kOverride)
+      goal_action = d.action;
   }
   if (goal_action) return *goal_action == DecisionAction::kApprove ? "approved" : "overridden";
-  if (plan.superseded) return "superseded";
   if (last == DecisionAction::kReject) return "rejected";
   if (last == DecisionAction::kReplan) return "replan";
-  return "pending";
+  return plan.superseded ? "superseded" : "pending";
 }
 
 }  // namespace oanbv::app

@@ -62,10 +62,10 @@ CustomViewpointRequest CustomViewpointFromJson(const nlohmann::json& j, const st
 
 struct CustomViewpoint {
   CustomViewpointRequest request;
-  Candidate candidate;    // id = -1; reachable = the cell is reachable
-  CandidateScore score;   // Eq. 2-3 with the requested weights
+  Candidate candidate;   // id = -1; reachable = the cell is reachable
+  CandidateScore score;  // Eq. 2-3 with the requested weights
   CellState cell_state = CellState::kNoData;
-  std::string message;    // why it is (not) a valid goal
+  std::string message;  // why it is (not) a valid goal
   nlohmann::json ToJson() const;
 };
 
@@ -130,10 +130,10 @@ std::shared_ptr<PlanContext> LoadPlanContext(const PlanRecord& record, const Bod
 struct DecisionRequest {
   DecisionAction action = DecisionAction::kApprove;
   std::string operator_name;
-  std::optional<int> candidate_id;              // approve: default recommendation
+  std::optional<int> candidate_id;               // approve: default recommendation
   std::optional<CustomViewpointRequest> custom;  // override with a custom viewpoint
   std::string reason;
-  std::optional<Weights> weights;               // the operator's sliders, default the plan's
+  std::optional<Weights> weights;  // the operator's sliders, default the plan's
 };
 // {"operator", "action", "candidate_id"?, "custom"?, "reason"?, "weights"?}.
 // Throws InputError naming the field.
@@ -153,9 +153,9 @@ nlohmann::json GoalJson(const PlanRecord& plan, const DecisionRecord& decision);
 // A decision as JSON (the stored fields; goal and custom pose parsed).
 nlohmann::json DecisionJson(const DecisionRecord& decision);
 
-// Plan state for the page and the robot: "pending", "approved",
-// "overridden", "rejected", "replan" (the latest decision) or "superseded"
-// (a newer plan arrived before any approval).
+// Plan state for the page and the robot: "approved" / "overridden" once a
+// goal was sent; else "rejected" / "replan" (the latest decision); else
+// "superseded" (a newer plan arrived first) or "pending".
 std::string PlanState(const PlanRecord& plan, const std::vector<DecisionRecord>& decisions);
 
 }  // namespace oanbv::app

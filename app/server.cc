@@ -6,8 +6,8 @@
 #include <algorithm>
 #include <atomic>
 #include <cctype>
-#include <cmath>
 #include <chrono>
+#include <cmath>
 #include <condition_variable>
 #include <ctime>
 #include <deque>
@@ -52,17 +52,20 @@ bool ServerOptions::IsValid(std::string* error) const {
   if (host.empty()) return fail("--host must not be empty");
   if (port < 0 || port > 65535) return fail("--port must be 0..65535 (0 = any free port)");
   if (!IsLoopbackHost(host) && token.empty())
-    return fail("binding " + host +
-                " (not loopback) requires --token (or $OANBV_TOKEN): every request must then carry it");
+    return fail(
+        "binding " + host +
+        " (not loopback) requires --token (or $OANBV_TOKEN): every request must then carry it");
   if (!token.empty()) {
     if (token.size() < 8 || token.size() > 200) return fail("--token must be 8..200 characters");
     for (char c : token)
-      if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '~' || c == '-'))
+      if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '~' ||
+            c == '-'))
         return fail("--token may only hold letters, digits and . _ ~ -");
   }
   if (db_path.empty()) return fail("--db must not be empty");
   if (max_upload_bytes < 1024 || max_json_bytes < 1024) return fail("body limits must be >= 1 KiB");
-  if (!(max_wait_seconds > 0 && max_wait_seconds <= 3600)) return fail("max_wait_seconds must be in (0, 3600]");
+  if (!(max_wait_seconds > 0 && max_wait_seconds <= 3600))
+    return fail("max_wait_seconds must be in (0, 3600]");
   if (preview_width < 32 || preview_width > 1920) return fail("preview width must be 32..1920 px");
   if (threads < 2 || threads > 256) return fail("--threads must be 2..256");
   if (cached_plans < 1) return fail("cached_plans must be >= 1");
@@ -89,7 +92,8 @@ std::string TodayUtc() {
 // An HTTP error with its status; what() is the message sent as {"error"}.
 class HttpError : public std::runtime_error {
  public:
-  HttpError(int status, const std::string& message) : std::runtime_error(message), status_(status) {}
+  HttpError(int status, const std::string& message)
+      : std::runtime_error(message), status_(status) {}
   int status() const { return status_; }
 
  private:
@@ -115,18 +119,30 @@ bool ConstantTimeEquals(const std::string& got, const std::string& expected) {
 
 std::string StatusText(int status) {
   switch (status) {
-    case 400: return "bad request";
-    case 401: return "unauthorized";
-    case 403: return "forbidden";
-    case 404: return "not found";
-    case 405: return "method not allowed";
-    case 408: return "request timeout";
-    case 409: return "conflict";
-    case 413: return "request body too large";
-    case 414: return "request URI too long";
-    case 415: return "unsupported media type";
-    case 416: return "range not satisfiable";
-    default: return "HTTP error " + std::to_string(status);
+    case 400:
+      return "bad request";
+    case 401:
+      return "unauthorized";
+    case 403:
+      return "forbidden";
+    case 404:
+      return "not found";
+    case 405:
+      return "method not allowed";
+    case 408:
+      return "request timeout";
+    case 409:
+      return "conflict";
+    case 413:
+      return "request body too large";
+    case 414:
+      return "request URI too long";
+    case 415:
+      return "unsupported media type";
+    case 416:
+      return "range not satisfiable";
+    default:
+      return "HTTP error " + std::to_string(status);
   }
 }
 
@@ -150,7 +166,8 @@ double ParamNumber(const httplib::Request& req, const char* name, double fallbac
     if (used != s.size() || !std::isfinite(v)) throw std::invalid_argument(s);
     return v;
   } catch (const std::exception&) {
-    throw HttpError(400, std::string("query parameter '") + name + "' must be a number (got '" + s + "')");
+    throw HttpError(
+        400, std::string("query parameter '") + name + "' must be a number (got '" + s + "')");
   }
 }
 
@@ -172,7 +189,8 @@ bool IsSafeRelativePath(const std::string& path, size_t max_depth) {
     const std::string seg = path.substr(start, end - start);
     if (seg.empty() || seg == "." || seg == "..") return false;
     for (char c : seg)
-      if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '-')) return false;
+      if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '-'))
+        return false;
     if (++depth > max_depth) return false;
     start = end + 1;
   }
@@ -221,7 +239,7 @@ std::string FindVendorDir(const std::string& explicit_dir) {
 
 struct Job {
   int64_t id = 0;
-  std::string kind = "plan";  // "plan" | "replan"
+  std::string kind = "plan";     // "plan" | "replan"
   std::string state = "queued";  // queued | running | done | failed
   std::string error;
   int error_status = 0;
@@ -232,8 +250,12 @@ struct Job {
   PipelineOptions options;
   double created = 0, finished = 0;
   json ToJson() const {
-    json j = {{"job", id}, {"kind", kind}, {"state", state}, {"session", session},
-              {"capture_dir", capture_dir}, {"created", created}};
+    json j = {{"job", id},
+              {"kind", kind},
+              {"state", state},
+              {"session", session},
+              {"capture_dir", capture_dir},
+              {"created", created}};
     j["plan"] = plan > 0 ? json(plan) : json(nullptr);
     j["error"] = error.empty() ? json(nullptr) : json(error);
     if (plan > 0) j["url"] = "/api/plans/" + std::to_string(plan);
@@ -251,7 +273,8 @@ PipelineOptions OptionsFromJson(const json& j, PipelineOptions o) {
       const Weights w = WeightsFromJson(value, where);
       o.plan.evaluator.w_v = w.w_v, o.plan.evaluator.w_a = w.w_a, o.plan.evaluator.w_o = w.w_o;
     } else if (key == "seed") {
-      if (!value.is_number_unsigned()) throw InputError(where, key, "must be a non-negative integer");
+      if (!value.is_number_unsigned())
+        throw InputError(where, key, "must be a non-negative integer");
       o.plan.generator.seed = value.get<uint32_t>();
     } else if (key == "positions" || key == "pitches" || key == "top_k") {
       if (!value.is_number_integer()) throw InputError(where, key, "must be an integer");
@@ -263,7 +286,9 @@ PipelineOptions OptionsFromJson(const json& j, PipelineOptions o) {
       if (!value.is_string() || !FromString(value.get<std::string>(), &o.plan.generator.kind))
         throw InputError(where, key, "must be \"elevation\" or \"shell\"");
     } else {
-      throw InputError(where, key, "unknown option (known: weights, seed, positions, pitches, top_k, generator)");
+      throw InputError(
+          where, key,
+          "unknown option (known: weights, seed, positions, pitches, top_k, generator)");
     }
   }
   std::string err;
@@ -314,17 +339,20 @@ struct OperatorServer::Impl {
     std::string err;
     if (!options.IsValid(&err)) throw InputError("serve", "", err);
     if (options.session.empty()) options.session = TodayUtc();
-    captures_dir = options.captures_dir.empty() ? options.db_path + ".captures" : options.captures_dir;
+    captures_dir =
+        options.captures_dir.empty() ? options.db_path + ".captures" : options.captures_dir;
     std::error_code ec;
     fs::create_directories(captures_dir, ec);
-    if (ec) throw InputError("--captures", "", "cannot create " + captures_dir + ": " + ec.message());
+    if (ec)
+      throw InputError("--captures", "", "cannot create " + captures_dir + ": " + ec.message());
     store = OpenSqliteSessionStore(options.db_path);
     active_session = OpenOperatorSession(*store, options.mission, options.session);
     for (const auto& m : store->Missions())
       if (m.id == active_session.mission_id) active_mission = m;
     vendor_dir = FindVendorDir(options.vendor_dir);
     if (!options.vendor_dir.empty() && vendor_dir.empty())
-      throw InputError("--vendor-dir", "", options.vendor_dir + " holds no three/build/three.module.js");
+      throw InputError("--vendor-dir", "",
+                       options.vendor_dir + " holds no three/build/three.module.js");
   }
 
   void Bump() {
@@ -395,8 +423,9 @@ struct OperatorServer::Impl {
       queue.push_back(id);
       // Keep the job table bounded: forget the oldest finished jobs.
       while (jobs.size() > 500) {
-        auto it = std::find_if(jobs.begin(), jobs.end(),
-                               [](const auto& kv) { return kv.second.state == "done" || kv.second.state == "failed"; });
+        auto it = std::find_if(jobs.begin(), jobs.end(), [](const auto& kv) {
+          return kv.second.state == "done" || kv.second.state == "failed";
+        });
         if (it == jobs.end()) break;
         jobs.erase(it);
       }
@@ -464,7 +493,8 @@ struct OperatorServer::Impl {
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
     jobs_cv.wait_until(lock, deadline, [&] {
       const auto it = jobs.find(id);
-      return stopping || it == jobs.end() || it->second.state == "done" || it->second.state == "failed";
+      return stopping || it == jobs.end() || it->second.state == "done" ||
+             it->second.state == "failed";
     });
     const auto it = jobs.find(id);
     if (it == jobs.end()) throw HttpError(404, "unknown job " + std::to_string(id));
@@ -474,7 +504,8 @@ struct OperatorServer::Impl {
   // ---------------------------------------------------------- requests --
   json JsonBody(const httplib::Request& req) {
     if (req.body.size() > options.max_json_bytes)
-      throw HttpError(413, "JSON body of " + std::to_string(req.body.size()) + " bytes exceeds the limit of " +
+      throw HttpError(413, "JSON body of " + std::to_string(req.body.size()) +
+                               " bytes exceeds the limit of " +
                                std::to_string(options.max_json_bytes) + " bytes");
     if (req.body.empty()) throw HttpError(400, "the request needs a JSON body");
     try {
@@ -493,7 +524,8 @@ struct OperatorServer::Impl {
   int64_t SessionParam(const httplib::Request& req, const json* body) {
     int64_t id = active_session.id;
     if (body && body->contains("session") && !(*body)["session"].is_null()) {
-      if (!(*body)["session"].is_number_integer()) throw HttpError(400, "field 'session' must be a session id");
+      if (!(*body)["session"].is_number_integer())
+        throw HttpError(400, "field 'session' must be a session id");
       id = (*body)["session"].get<int64_t>();
     } else if (req.has_param("session")) {
       id = ParseId(req.get_param_value("session"), "session");
@@ -502,11 +534,18 @@ struct OperatorServer::Impl {
     return id;
   }
 
-  json PlanSummary(const PlanRecord& p, const std::vector<DecisionRecord>& decisions, int64_t current_row) {
-    json j = {{"plan", p.id}, {"plan_id", p.plan_id}, {"session", p.session_id}, {"created", p.created},
-              {"capture_hash", p.capture_hash}, {"capture_dir", p.capture_dir},
-              {"superseded", p.superseded}, {"superseded_reason", p.superseded_reason},
-              {"current", p.id == current_row}, {"state", PlanState(p, decisions)},
+  json PlanSummary(const PlanRecord& p, const std::vector<DecisionRecord>& decisions,
+                   int64_t current_row) {
+    json j = {{"plan", p.id},
+              {"plan_id", p.plan_id},
+              {"session", p.session_id},
+              {"created", p.created},
+              {"capture_hash", p.capture_hash},
+              {"capture_dir", p.capture_dir},
+              {"superseded", p.superseded},
+              {"superseded_reason", p.superseded_reason},
+              {"current", p.id == current_row},
+              {"state", PlanState(p, decisions)},
               {"decisions", decisions.size()}};
     j["weights"] = json::parse(p.weights, nullptr, false);
     j["robot_pose"] = json::parse(p.robot_pose, nullptr, false);
@@ -517,9 +556,13 @@ struct OperatorServer::Impl {
       j["n_candidates"] = plan.contains("candidates") ? plan["candidates"].size() : 0;
     }
     const std::string base = "/api/plans/" + std::to_string(p.id);
-    j["urls"] = {{"self", base}, {"overlay", base + "/overlay.png"}, {"camera", base + "/camera.png"},
-                 {"scene", base + "/scene"}, {"preview", base + "/previews/{candidate_id}.png"},
-                 {"decision", base + "/decision"}, {"goal", base + "/goal"}};
+    j["urls"] = {{"self", base},
+                 {"overlay", base + "/overlay.png"},
+                 {"camera", base + "/camera.png"},
+                 {"scene", base + "/scene"},
+                 {"preview", base + "/previews/{candidate_id}.png"},
+                 {"decision", base + "/decision"},
+                 {"goal", base + "/goal"}};
     return j;
   }
 
@@ -530,8 +573,11 @@ struct OperatorServer::Impl {
 
   json DecisionState(const PlanRecord& rec) {
     const auto decisions = store->Decisions(rec.id);
-    json j = {{"plan", rec.id}, {"plan_id", rec.plan_id}, {"state", PlanState(rec, decisions)},
-              {"current", !rec.superseded}, {"superseded_reason", rec.superseded_reason}};
+    json j = {{"plan", rec.id},
+              {"plan_id", rec.plan_id},
+              {"state", PlanState(rec, decisions)},
+              {"current", !rec.superseded},
+              {"superseded_reason", rec.superseded_reason}};
     j["decision"] = decisions.empty() ? json(nullptr) : DecisionJson(decisions.back());
     const auto goal = store->GoalDecision(rec.id);
     j["goal"] = goal ? GoalJson(rec, *goal) : json(nullptr);
@@ -561,8 +607,9 @@ struct OperatorServer::Impl {
       body = JsonBody(req);
       if (!body.is_object()) throw HttpError(400, "the body must be a JSON object");
       if (!body.contains("capture_dir") || !body["capture_dir"].is_string())
-        throw HttpError(400, "field 'capture_dir' (a capture directory on this machine) is required, "
-                             "or upload the capture's files as multipart/form-data");
+        throw HttpError(400,
+                        "field 'capture_dir' (a capture directory on this machine) is required, "
+                        "or upload the capture's files as multipart/form-data");
       capture_dir = body["capture_dir"].get<std::string>();
       std::error_code ec;
       if (capture_dir.empty() || !fs::is_directory(capture_dir, ec))
@@ -579,7 +626,8 @@ struct OperatorServer::Impl {
       job.options = OptionsFromJson(body.value("options", json()), options.pipeline);
       bool wait = ParamBool(req, "wait", true);
       if (body.contains("wait")) wait = body["wait"].is_boolean() && body["wait"].get<bool>();
-      const double timeout = std::min(ParamNumber(req, "timeout", options.max_wait_seconds), options.max_wait_seconds);
+      const double timeout =
+          std::min(ParamNumber(req, "timeout", options.max_wait_seconds), options.max_wait_seconds);
       const int64_t id = Enqueue(job);
       RespondJob(res, id, wait ? timeout : 0.0);
     } catch (...) {
@@ -623,16 +671,21 @@ struct OperatorServer::Impl {
     for (const auto& [name, part] : req.files) {
       if (name == "options" || name == "session") continue;
       if (part.filename.empty())
-        throw HttpError(400, "multipart field '" + name + "' is not a file (only options and session may be fields)");
+        throw HttpError(400, "multipart field '" + name +
+                                 "' is not a file (only options and session may be fields)");
       if (!IsSafeRelativePath(name, 4))
-        throw HttpError(400, "refusing upload path '" + name + "': use a relative path of [A-Za-z0-9._-] segments");
+        throw HttpError(400, "refusing upload path '" + name +
+                                 "': use a relative path of [A-Za-z0-9._-] segments");
       files.push_back(&part);
     }
-    if (files.empty()) throw HttpError(400, "the upload holds no files (name each part by its path in the capture)");
+    if (files.empty())
+      throw HttpError(400, "the upload holds no files (name each part by its path in the capture)");
     if (files.size() > 2000) throw HttpError(400, "too many files in one upload (limit 2000)");
-    if (!req.has_file(kManifestName)) throw HttpError(400, std::string("the upload has no ") + kManifestName);
+    if (!req.has_file(kManifestName))
+      throw HttpError(400, std::string("the upload has no ") + kManifestName);
     std::random_device rd;
-    const fs::path staging = fs::path(captures_dir) / (".upload-" + std::to_string(rd()) + std::to_string(rd()));
+    const fs::path staging =
+        fs::path(captures_dir) / (".upload-" + std::to_string(rd()) + std::to_string(rd()));
     std::error_code ec;
     try {
       for (const auto* part : files) {
@@ -664,9 +717,11 @@ struct OperatorServer::Impl {
     const json body = JsonBody(req);
     const DecisionRequest request = DecisionRequestFromJson(body);
     const PlanRecord rec = PlanOr404(row);
-    const bool moves = request.action == DecisionAction::kApprove || request.action == DecisionAction::kOverride;
+    const bool moves =
+        request.action == DecisionAction::kApprove || request.action == DecisionAction::kOverride;
     if (moves && rec.superseded)
-      throw HttpError(409, "plan " + std::to_string(row) + " is no longer current: " + rec.superseded_reason +
+      throw HttpError(409, "plan " + std::to_string(row) +
+                               " is no longer current: " + rec.superseded_reason +
                                "; review the current plan before approving");
     DecisionRecord record;
     if (moves) {
@@ -675,7 +730,8 @@ struct OperatorServer::Impl {
     } else {
       // Reject / replan need no context (no goal).
       if (request.reason.empty())
-        throw InputError("decision", "reason", std::string(ToString(request.action)) + " needs a reason");
+        throw InputError("decision", "reason",
+                         std::string(ToString(request.action)) + " needs a reason");
       record.plan = row;
       record.operator_name = request.operator_name;
       record.action = request.action;
@@ -689,7 +745,10 @@ struct OperatorServer::Impl {
       throw HttpError(status, out.refusal);
     }
     std::cerr << "serve: plan " << row << ": " << ToString(out.record.action) << " by "
-              << out.record.operator_name << (out.record.candidate_id ? " (candidate " + std::to_string(*out.record.candidate_id) + ")" : "")
+              << out.record.operator_name
+              << (out.record.candidate_id
+                      ? " (candidate " + std::to_string(*out.record.candidate_id) + ")"
+                      : "")
               << (out.record.custom_pose.empty() ? "" : " (custom viewpoint)") << "\n";
     json j = {{"decision", DecisionJson(out.record)}};
     const PlanRecord now = PlanOr404(row);
@@ -723,7 +782,8 @@ struct OperatorServer::Impl {
 
   void WaitDecision(int64_t row, const httplib::Request& req, httplib::Response& res) {
     const double wait = std::clamp(ParamNumber(req, "wait", 0.0), 0.0, options.max_wait_seconds);
-    const int64_t since = req.has_param("since") ? static_cast<int64_t>(ParamNumber(req, "since", 0)) : 0;
+    const int64_t since =
+        req.has_param("since") ? static_cast<int64_t>(ParamNumber(req, "since", 0)) : 0;
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(wait);
     for (;;) {
       uint64_t seen;
@@ -764,7 +824,8 @@ struct OperatorServer::Impl {
           dj["preview_url"] = base + "/previews/" + std::to_string(*d.candidate_id) + ".png";
         } else if (dj["custom"].is_object() && dj["custom"].contains("cell")) {
           const auto& c = dj["custom"];
-          dj["preview_url"] = base + "/viewpoint.png?ix=" + std::to_string(c["cell"][0].get<int>()) +
+          dj["preview_url"] = base +
+                              "/viewpoint.png?ix=" + std::to_string(c["cell"][0].get<int>()) +
                               "&iy=" + std::to_string(c["cell"][1].get<int>()) +
                               "&pitch=" + json(c["pitch"].get<double>()).dump();
         }
@@ -774,7 +835,9 @@ struct OperatorServer::Impl {
       // The capture the robot took after moving to this plan's goal: the next plan's.
       if (store->GoalDecision(p.id) && i + 1 < plans.size()) {
         const auto& n = plans[i + 1];
-        e["after_move"] = {{"plan", n.id}, {"capture_hash", n.capture_hash}, {"capture_dir", n.capture_dir},
+        e["after_move"] = {{"plan", n.id},
+                           {"capture_hash", n.capture_hash},
+                           {"capture_dir", n.capture_dir},
                            {"overlay", "/api/plans/" + std::to_string(n.id) + "/overlay.png"},
                            {"camera", "/api/plans/" + std::to_string(n.id) + "/camera.png"}};
       } else {
@@ -782,8 +845,11 @@ struct OperatorServer::Impl {
       }
       entries.push_back(e);
     }
-    json j = {{"session", {{"id", session->id}, {"name", session->name}, {"mission", session->mission_id},
-                           {"created", session->created}}},
+    json j = {{"session",
+               {{"id", session->id},
+                {"name", session->name},
+                {"mission", session->mission_id},
+                {"created", session->created}}},
               {"entries", entries}};
     for (const auto& m : store->Missions())
       if (m.id == session->mission_id) j["mission"] = {{"id", m.id}, {"name", m.name}};
@@ -798,8 +864,12 @@ struct OperatorServer::Impl {
         const auto plans = store->Plans(s.id);
         size_t n_dec = 0;
         for (const auto& p : plans) n_dec += store->Decisions(p.id).size();
-        ss.push_back({{"id", s.id}, {"name", s.name}, {"created", s.created}, {"plans", plans.size()},
-                      {"decisions", n_dec}, {"active", s.id == active_session.id}});
+        ss.push_back({{"id", s.id},
+                      {"name", s.name},
+                      {"created", s.created},
+                      {"plans", plans.size()},
+                      {"decisions", n_dec},
+                      {"active", s.id == active_session.id}});
       }
       out.push_back({{"id", m.id}, {"name", m.name}, {"created", m.created}, {"sessions", ss}});
     }
@@ -819,22 +889,28 @@ struct OperatorServer::Impl {
       html.replace(p, mark.size(), q);
     const std::string three_mark = "__OANBV_THREE__";
     const std::string three = vendor_dir.empty() ? "false" : "true";
-    for (size_t p = html.find(three_mark); p != std::string::npos; p = html.find(three_mark, p + three.size()))
+    for (size_t p = html.find(three_mark); p != std::string::npos;
+         p = html.find(three_mark, p + three.size()))
       html.replace(p, three_mark.size(), three);
     return html;
   }
 
   void ServeVendor(const std::string& rel, httplib::Response& res) {
-    if (!IsSafeRelativePath(rel, 8)) throw HttpError(400, "refusing asset path '" + rel + "' (path traversal)");
+    if (!IsSafeRelativePath(rel, 8))
+      throw HttpError(400, "refusing asset path '" + rel + "' (path traversal)");
     if (vendor_dir.empty())
-      throw HttpError(404, "three.js is not installed: run `npm install` in the source tree (or pass --vendor-dir)");
+      throw HttpError(
+          404,
+          "three.js is not installed: run `npm install` in the source tree (or pass --vendor-dir)");
     const std::string ext = fs::path(rel).extension().string();
-    if (ext != ".js" && ext != ".mjs") throw HttpError(404, "only JavaScript modules are served from /vendor");
+    if (ext != ".js" && ext != ".mjs")
+      throw HttpError(404, "only JavaScript modules are served from /vendor");
     const fs::path root = fs::path(vendor_dir) / "three";
     std::error_code ec;
     const fs::path p = fs::weakly_canonical(root / rel, ec);
     const std::string root_s = fs::weakly_canonical(root, ec).string() + "/";
-    if (ec || p.string().rfind(root_s, 0) != 0) throw HttpError(400, "refusing asset path '" + rel + "' (outside three/)");
+    if (ec || p.string().rfind(root_s, 0) != 0)
+      throw HttpError(400, "refusing asset path '" + rel + "' (outside three/)");
     if (!fs::is_regular_file(p, ec)) throw HttpError(404, "no such asset: three/" + rel);
     res.set_header("Cache-Control", "max-age=3600");
     res.set_content(ReadFileBytes(p), MimeOf(p.string()).c_str());
@@ -854,7 +930,8 @@ struct OperatorServer::Impl {
       } catch (const json::exception& e) {
         SendError(res, 400, std::string("bad JSON value: ") + e.what());
       } catch (const std::exception& e) {
-        std::cerr << "serve: " << req.method << " " << req.path << ": internal error: " << e.what() << "\n";
+        std::cerr << "serve: " << req.method << " " << req.path << ": internal error: " << e.what()
+                  << "\n";
         SendError(res, 500, std::string("internal error: ") + e.what());
       } catch (...) {
         SendError(res, 500, "internal error");
@@ -878,62 +955,71 @@ struct OperatorServer::Impl {
   void Routes() {
     auto& s = http;
     s.Get("/", Wrap([this](const auto& req, auto& res) {
-      res.set_header("Cache-Control", "no-cache");
-      res.set_content(IndexHtml(req), "text/html; charset=utf-8");
-    }));
+            res.set_header("Cache-Control", "no-cache");
+            res.set_content(IndexHtml(req), "text/html; charset=utf-8");
+          }));
     s.Get("/index.html", Wrap([this](const auto& req, auto& res) {
-      res.set_content(IndexHtml(req), "text/html; charset=utf-8");
-    }));
+            res.set_content(IndexHtml(req), "text/html; charset=utf-8");
+          }));
     s.Get(R"(/assets/(.+))", Wrap([](const auto& req, auto& res) {
-      const std::string name = req.matches[1];
-      if (!IsSafeRelativePath(name, 1)) throw HttpError(400, "refusing asset path '" + name + "' (path traversal)");
-      const WebAsset* a = FindWebAsset(name);
-      if (!a || name == "index.html") throw HttpError(404, "no such asset: " + name);
-      res.set_header("Cache-Control", "no-cache");
-      res.set_content(std::string(reinterpret_cast<const char*>(a->data), a->size), MimeOf(name).c_str());
-    }));
-    s.Get(R"(/vendor/three/(.+))", Wrap([this](const auto& req, auto& res) { ServeVendor(req.matches[1], res); }));
+            const std::string name = req.matches[1];
+            if (!IsSafeRelativePath(name, 1))
+              throw HttpError(400, "refusing asset path '" + name + "' (path traversal)");
+            const WebAsset* a = FindWebAsset(name);
+            if (!a || name == "index.html") throw HttpError(404, "no such asset: " + name);
+            res.set_header("Cache-Control", "no-cache");
+            res.set_content(std::string(reinterpret_cast<const char*>(a->data), a->size),
+                            MimeOf(name).c_str());
+          }));
+    s.Get(R"(/vendor/three/(.+))",
+          Wrap([this](const auto& req, auto& res) { ServeVendor(req.matches[1], res); }));
 
     s.Get("/api/health", Wrap([this](const auto&, auto& res) {
-      SendJson(res, 200, {{"ok", true}, {"version", OANBV_VERSION}, {"three", !vendor_dir.empty()},
-                          {"session", active_session.id}, {"mission", active_mission.name}});
-    }));
+            SendJson(res, 200,
+                     {{"ok", true},
+                      {"version", OANBV_VERSION},
+                      {"three", !vendor_dir.empty()},
+                      {"session", active_session.id},
+                      {"mission", active_mission.name}});
+          }));
     s.Get("/api/state", Wrap([this](const auto& req, auto& res) {
-      const int64_t session = SessionParam(req, nullptr);
-      json j = {{"session", session}, {"active_session", active_session.id},
-                {"mission", {{"id", active_mission.id}, {"name", active_mission.name}}}};
-      {
-        std::lock_guard<std::mutex> lock(events_mu);
-        j["version"] = version;
-      }
-      const int64_t cur = CurrentRow(session);
-      j["current_plan"] = cur ? json(cur) : json(nullptr);
-      json busy = json::array();
-      {
-        std::lock_guard<std::mutex> lock(jobs_mu);
-        for (const auto& [id, job] : jobs)
-          if (job.state == "queued" || job.state == "running") busy.push_back(job.ToJson());
-      }
-      j["jobs"] = busy;
-      SendJson(res, 200, j);
-    }));
+            const int64_t session = SessionParam(req, nullptr);
+            json j = {{"session", session},
+                      {"active_session", active_session.id},
+                      {"mission", {{"id", active_mission.id}, {"name", active_mission.name}}}};
+            {
+              std::lock_guard<std::mutex> lock(events_mu);
+              j["version"] = version;
+            }
+            const int64_t cur = CurrentRow(session);
+            j["current_plan"] = cur ? json(cur) : json(nullptr);
+            json busy = json::array();
+            {
+              std::lock_guard<std::mutex> lock(jobs_mu);
+              for (const auto& [id, job] : jobs)
+                if (job.state == "queued" || job.state == "running") busy.push_back(job.ToJson());
+            }
+            j["jobs"] = busy;
+            SendJson(res, 200, j);
+          }));
 
     s.Post("/api/captures", Wrap([this](const auto& req, auto& res) { SubmitCapture(req, res); }));
     s.Get(R"(/api/jobs/(\d+))", Wrap([this](const auto& req, auto& res) {
-      const int64_t id = ParseId(req.matches[1], "job");
-      const double wait = std::clamp(ParamNumber(req, "wait", 0.0), 0.0, options.max_wait_seconds);
-      const Job job = WaitJob(id, wait);
-      SendJson(res, 200, job.ToJson());
-    }));
+            const int64_t id = ParseId(req.matches[1], "job");
+            const double wait =
+                std::clamp(ParamNumber(req, "wait", 0.0), 0.0, options.max_wait_seconds);
+            const Job job = WaitJob(id, wait);
+            SendJson(res, 200, job.ToJson());
+          }));
 
     s.Get("/api/plans", Wrap([this](const auto& req, auto& res) {
-      const int64_t session = SessionParam(req, nullptr);
-      const auto plans = store->Plans(session);
-      const int64_t cur = plans.empty() ? 0 : plans.back().id;
-      json list = json::array();
-      for (const auto& p : plans) list.push_back(PlanSummary(p, store->Decisions(p.id), cur));
-      SendJson(res, 200, {{"session", session}, {"plans", list}});
-    }));
+            const int64_t session = SessionParam(req, nullptr);
+            const auto plans = store->Plans(session);
+            const int64_t cur = plans.empty() ? 0 : plans.back().id;
+            json list = json::array();
+            for (const auto& p : plans) list.push_back(PlanSummary(p, store->Decisions(p.id), cur));
+            SendJson(res, 200, {{"session", session}, {"plans", list}});
+          }));
     auto full_plan = [this](const PlanRecord& rec, httplib::Response& res) {
       const auto decisions = store->Decisions(rec.id);
       json j = PlanSummary(rec, decisions, CurrentRow(rec.session_id));
@@ -946,115 +1032,134 @@ struct OperatorServer::Impl {
       SendJson(res, 200, j);
     };
     s.Get("/api/plans/current", Wrap([this, full_plan](const auto& req, auto& res) {
-      const int64_t session = SessionParam(req, nullptr);
-      const auto cur = store->CurrentPlan(session);
-      if (!cur) throw HttpError(404, "session " + std::to_string(session) + " has no plan yet");
-      full_plan(*cur, res);
-    }));
+            const int64_t session = SessionParam(req, nullptr);
+            const auto cur = store->CurrentPlan(session);
+            if (!cur)
+              throw HttpError(404, "session " + std::to_string(session) + " has no plan yet");
+            full_plan(*cur, res);
+          }));
     s.Get(R"(/api/plans/(\d+))", Wrap([this, full_plan](const auto& req, auto& res) {
-      full_plan(PlanOr404(Row(req)), res);
-    }));
+            full_plan(PlanOr404(Row(req)), res);
+          }));
     s.Get(R"(/api/plans/(\d+)/overlay\.png)", Wrap([this](const auto& req, auto& res) {
-      PlanOr404(Row(req));
-      SendPng(res, Context(Row(req))->OverlayPng());
-    }));
+            PlanOr404(Row(req));
+            SendPng(res, Context(Row(req))->OverlayPng());
+          }));
     s.Get(R"(/api/plans/(\d+)/camera\.png)", Wrap([this](const auto& req, auto& res) {
-      PlanOr404(Row(req));
-      SendPng(res, Context(Row(req))->CameraPng());
-    }));
+            PlanOr404(Row(req));
+            SendPng(res, Context(Row(req))->CameraPng());
+          }));
     s.Get(R"(/api/plans/(\d+)/previews/(-?\d+)\.png)", Wrap([this](const auto& req, auto& res) {
-      PlanOr404(Row(req));
-      const int id = std::stoi(req.matches[2].str());
-      auto ctx = Context(Row(req));
-      if (!ctx->plan().FindCandidate(id)) throw HttpError(404, "plan has no candidate " + std::to_string(id));
-      SendPng(res, ctx->CandidatePreviewPng(id, PreviewWidth(req)));
-    }));
+            PlanOr404(Row(req));
+            const int id = std::stoi(req.matches[2].str());
+            auto ctx = Context(Row(req));
+            if (!ctx->plan().FindCandidate(id))
+              throw HttpError(404, "plan has no candidate " + std::to_string(id));
+            SendPng(res, ctx->CandidatePreviewPng(id, PreviewWidth(req)));
+          }));
     s.Get(R"(/api/plans/(\d+)/scene)", Wrap([this](const auto& req, auto& res) {
-      PlanOr404(Row(req));
-      SendJson(res, 200, Context(Row(req))->SceneJson(options.scene_max_points));
-    }));
+            PlanOr404(Row(req));
+            SendJson(res, 200, Context(Row(req))->SceneJson(options.scene_max_points));
+          }));
     s.Post(R"(/api/plans/(\d+)/viewpoint)", Wrap([this](const auto& req, auto& res) {
-      const json body = JsonBody(req);
-      const PlanRecord rec = PlanOr404(Row(req));
-      const CustomViewpointRequest v = CustomViewpointFromJson(body, "viewpoint");
-      auto ctx = Context(rec.id);
-      const Weights w = body.contains("weights") && !body["weights"].is_null()
-                            ? WeightsFromJson(body["weights"], "viewpoint")
-                            : PlanWeights(ctx->plan());
-      json j = ctx->EvaluateCustom(v, w).ToJson();
-      j["preview_url"] = "/api/plans/" + std::to_string(rec.id) + "/viewpoint.png?ix=" + std::to_string(v.ix) +
-                         "&iy=" + std::to_string(v.iy) + "&pitch=" + json(v.pitch).dump();
-      SendJson(res, 200, j);
-    }));
+             const json body = JsonBody(req);
+             const PlanRecord rec = PlanOr404(Row(req));
+             const CustomViewpointRequest v = CustomViewpointFromJson(body, "viewpoint");
+             auto ctx = Context(rec.id);
+             const Weights w = body.contains("weights") && !body["weights"].is_null()
+                                   ? WeightsFromJson(body["weights"], "viewpoint")
+                                   : PlanWeights(ctx->plan());
+             json j = ctx->EvaluateCustom(v, w).ToJson();
+             j["preview_url"] = "/api/plans/" + std::to_string(rec.id) +
+                                "/viewpoint.png?ix=" + std::to_string(v.ix) +
+                                "&iy=" + std::to_string(v.iy) + "&pitch=" + json(v.pitch).dump();
+             SendJson(res, 200, j);
+           }));
     s.Get(R"(/api/plans/(\d+)/viewpoint\.png)", Wrap([this](const auto& req, auto& res) {
-      const PlanRecord rec = PlanOr404(Row(req));
-      for (const char* k : {"ix", "iy", "pitch"})
-        if (!req.has_param(k)) throw HttpError(400, std::string("query parameter '") + k + "' is required");
-      CustomViewpointRequest v;
-      v.ix = static_cast<int>(ParamNumber(req, "ix", 0));
-      v.iy = static_cast<int>(ParamNumber(req, "iy", 0));
-      v.pitch = ParamNumber(req, "pitch", 0);
-      auto ctx = Context(rec.id);
-      const CustomViewpoint cv = ctx->EvaluateCustom(v, PlanWeights(ctx->plan()));
-      const std::string key = "v" + std::to_string(v.ix) + "_" + std::to_string(v.iy) + "_" + json(v.pitch).dump();
-      SendPng(res, ctx->PreviewPng(cv.candidate, PreviewWidth(req), key));
-    }));
-    s.Post(R"(/api/plans/(\d+)/decisions)", Wrap([this](const auto& req, auto& res) { Decide(Row(req), req, res); }));
-    s.Get(R"(/api/plans/(\d+)/decision)", Wrap([this](const auto& req, auto& res) { WaitDecision(Row(req), req, res); }));
+            const PlanRecord rec = PlanOr404(Row(req));
+            for (const char* k : {"ix", "iy", "pitch"})
+              if (!req.has_param(k))
+                throw HttpError(400, std::string("query parameter '") + k + "' is required");
+            CustomViewpointRequest v;
+            v.ix = static_cast<int>(ParamNumber(req, "ix", 0));
+            v.iy = static_cast<int>(ParamNumber(req, "iy", 0));
+            v.pitch = ParamNumber(req, "pitch", 0);
+            auto ctx = Context(rec.id);
+            const CustomViewpoint cv = ctx->EvaluateCustom(v, PlanWeights(ctx->plan()));
+            const std::string key = "v" + std::to_string(v.ix) + "_" + std::to_string(v.iy) + "_" +
+                                    json(v.pitch).dump();
+            SendPng(res, ctx->PreviewPng(cv.candidate, PreviewWidth(req), key));
+          }));
+    s.Post(R"(/api/plans/(\d+)/decisions)",
+           Wrap([this](const auto& req, auto& res) { Decide(Row(req), req, res); }));
+    s.Get(R"(/api/plans/(\d+)/decision)",
+          Wrap([this](const auto& req, auto& res) { WaitDecision(Row(req), req, res); }));
     s.Get(R"(/api/plans/(\d+)/goal)", Wrap([this](const auto& req, auto& res) {
-      const PlanRecord rec = PlanOr404(Row(req));
-      const auto goal = store->GoalDecision(rec.id);
-      if (!goal)
-        throw HttpError(404, "plan " + std::to_string(rec.id) + " has no approved goal yet (state: " +
-                                 PlanState(rec, store->Decisions(rec.id)) + ")");
-      SendJson(res, 200, GoalJson(rec, *goal));
-    }));
+            const PlanRecord rec = PlanOr404(Row(req));
+            const auto goal = store->GoalDecision(rec.id);
+            if (!goal)
+              throw HttpError(404, "plan " + std::to_string(rec.id) +
+                                       " has no approved goal yet (state: " +
+                                       PlanState(rec, store->Decisions(rec.id)) + ")");
+            SendJson(res, 200, GoalJson(rec, *goal));
+          }));
 
-    s.Get("/api/missions", Wrap([this](const auto&, auto& res) {
-      SendJson(res, 200, {{"missions", MissionsJson()}, {"active_session", active_session.id}});
-    }));
+    s.Get(
+        "/api/missions", Wrap([this](const auto&, auto& res) {
+          SendJson(res, 200, {{"missions", MissionsJson()}, {"active_session", active_session.id}});
+        }));
     s.Post("/api/sessions", Wrap([this](const auto& req, auto& res) {
-      const json body = JsonBody(req);
-      if (!body.is_object() || !body.contains("name") || !body["name"].is_string() ||
-          body["name"].get<std::string>().empty() || body["name"].get<std::string>().size() > 200)
-        throw HttpError(400, "field 'name' (1..200 characters) is required");
-      std::string mission = active_mission.name;
-      if (body.contains("mission")) {
-        if (!body["mission"].is_string() || body["mission"].get<std::string>().empty())
-          throw HttpError(400, "field 'mission' must be a mission name");
-        mission = body["mission"].get<std::string>();
-      }
-      const SessionRecord s = OpenOperatorSession(*store, mission, body["name"].get<std::string>());
-      SendJson(res, 201, {{"id", s.id}, {"name", s.name}, {"mission", s.mission_id}});
-    }));
+             const json body = JsonBody(req);
+             if (!body.is_object() || !body.contains("name") || !body["name"].is_string() ||
+                 body["name"].get<std::string>().empty() ||
+                 body["name"].get<std::string>().size() > 200)
+               throw HttpError(400, "field 'name' (1..200 characters) is required");
+             std::string mission = active_mission.name;
+             if (body.contains("mission")) {
+               if (!body["mission"].is_string() || body["mission"].get<std::string>().empty())
+                 throw HttpError(400, "field 'mission' must be a mission name");
+               mission = body["mission"].get<std::string>();
+             }
+             const SessionRecord s =
+                 OpenOperatorSession(*store, mission, body["name"].get<std::string>());
+             SendJson(res, 201, {{"id", s.id}, {"name", s.name}, {"mission", s.mission_id}});
+           }));
     s.Get(R"(/api/sessions/(\d+)/timeline)", Wrap([this](const auto& req, auto& res) {
-      SendJson(res, 200, Timeline(ParseId(req.matches[1], "session")));
-    }));
+            SendJson(res, 200, Timeline(ParseId(req.matches[1], "session")));
+          }));
     s.Get("/api/audit", Wrap([this](const auto& req, auto& res) {
-      const double limit = std::clamp(ParamNumber(req, "limit", 100), 1.0, 10000.0);
-      SendJson(res, 200, {{"events", store->Audit(static_cast<int64_t>(limit))}});
-    }));
+            const double limit = std::clamp(ParamNumber(req, "limit", 100), 1.0, 10000.0);
+            SendJson(res, 200, {{"events", store->Audit(static_cast<int64_t>(limit))}});
+          }));
   }
 
   void Configure() {
     const int threads = options.threads;
-    http.new_task_queue = [threads] { return new httplib::ThreadPool(static_cast<size_t>(threads)); };
+    http.new_task_queue = [threads] {
+      return new httplib::ThreadPool(static_cast<size_t>(threads));
+    };
     http.set_payload_max_length(options.max_upload_bytes);
     http.set_read_timeout(30, 0);
     http.set_write_timeout(30, 0);
     http.set_keep_alive_timeout(10);
-    http.set_default_headers({{"X-Content-Type-Options", "nosniff"}, {"Referrer-Policy", "no-referrer"}});
+    http.set_default_headers(
+        {{"X-Content-Type-Options", "nosniff"}, {"Referrer-Policy", "no-referrer"}});
     http.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
       if (options.token.empty()) return httplib::Server::HandlerResponse::Unhandled;
       std::string got;
       const std::string auth = req.get_header_value("Authorization");
-      if (auth.rfind("Bearer ", 0) == 0) got = auth.substr(7);
-      else if (req.has_param("token")) got = req.get_param_value("token");
-      if (ConstantTimeEquals(got, options.token)) return httplib::Server::HandlerResponse::Unhandled;
+      if (auth.rfind("Bearer ", 0) == 0)
+        got = auth.substr(7);
+      else if (req.has_param("token"))
+        got = req.get_param_value("token");
+      if (ConstantTimeEquals(got, options.token))
+        return httplib::Server::HandlerResponse::Unhandled;
       res.set_header("WWW-Authenticate", "Bearer");
-      SendError(res, 401,
-                got.empty() ? "this server requires a token: send 'Authorization: Bearer TOKEN' or ?token=TOKEN"
-                            : "wrong token");
+      SendError(
+          res, 401,
+          got.empty()
+              ? "this server requires a token: send 'Authorization: Bearer TOKEN' or ?token=TOKEN"
+              : "wrong token");
       return httplib::Server::HandlerResponse::Handled;
     });
     http.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
@@ -1063,16 +1168,17 @@ struct OperatorServer::Impl {
       if (res.status == 404) msg = "no such endpoint: " + req.method + " " + req.path;
       SendError(res, res.status, msg);
     });
-    http.set_exception_handler([](const httplib::Request&, httplib::Response& res, std::exception_ptr ep) {
-      std::string msg = "internal error";
-      try {
-        if (ep) std::rethrow_exception(ep);
-      } catch (const std::exception& e) {
-        msg += std::string(": ") + e.what();
-      } catch (...) {
-      }
-      SendError(res, 500, msg);
-    });
+    http.set_exception_handler(
+        [](const httplib::Request&, httplib::Response& res, std::exception_ptr ep) {
+          std::string msg = "internal error";
+          try {
+            if (ep) std::rethrow_exception(ep);
+          } catch (const std::exception& e) {
+            msg += std::string(": ") + e.what();
+          } catch (...) {
+          }
+          SendError(res, 500, msg);
+        });
     if (options.verbose)
       http.set_logger([](const httplib::Request& req, const httplib::Response& res) {
         std::cerr << "serve: " << req.method << " " << req.path << " -> " << res.status << "\n";
@@ -1081,7 +1187,8 @@ struct OperatorServer::Impl {
   }
 };
 
-OperatorServer::OperatorServer(const ServerOptions& options) : impl_(std::make_unique<Impl>(options)) {
+OperatorServer::OperatorServer(const ServerOptions& options)
+    : impl_(std::make_unique<Impl>(options)) {
   impl_->Configure();
 }
 

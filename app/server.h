@@ -32,22 +32,22 @@ struct ServerOptions {
   // Bearer TOKEN" or "?token=TOKEN"). 8..200 characters of [A-Za-z0-9._~-].
   std::string token;
   std::string db_path = "oanbv-sessions.db";  // SQLite session store (WAL)
-  std::string captures_dir;  // uploaded captures land here; "" = <db_path>.captures
-  std::string mission = "default";  // active mission name (found or created)
-  std::string session;              // active session name; "" = today's date (UTC)
+  std::string captures_dir;                // uploaded captures land here; "" = <db_path>.captures
+  std::string mission = "default";         // active mission name (found or created)
+  std::string session;                     // active session name; "" = today's date (UTC)
   std::vector<std::string> plan_at_start;  // capture directories planned when the server starts
-  std::string port_file;   // when set, the bound port is written here (tests, scripts)
-  std::string vendor_dir;  // node_modules holding three/; "" = search (see docs/API.md)
-  std::string body_model;  // SMPL .npz; "" = $OANBV_BODY_MODEL, else the open model
+  std::string port_file;     // when set, the bound port is written here (tests, scripts)
+  std::string vendor_dir;    // node_modules holding three/; "" = search (see docs/API.md)
+  std::string body_model;    // SMPL .npz; "" = $OANBV_BODY_MODEL, else the open model
   PipelineOptions pipeline;  // defaults for submitted captures (seed, M, P, weights, ...)
   size_t max_upload_bytes = size_t{256} << 20;  // multipart capture uploads
   size_t max_json_bytes = size_t{1} << 20;      // every JSON request body
-  double max_wait_seconds = 60;   // longest long-poll / synchronous-submit wait, s
-  int preview_width = 320;        // default preview width, px
-  size_t scene_max_points = 25000;  // cloud points sent to the 3D view
-  size_t cached_plans = 6;        // plan contexts (capture + extraction + renders) kept in memory
-  int threads = 32;               // HTTP worker threads (long-polls hold one each)
-  bool verbose = false;           // log every request to stderr
+  double max_wait_seconds = 60;                 // longest long-poll / synchronous-submit wait, s
+  int preview_width = 320;                      // default preview width, px
+  size_t scene_max_points = 25000;              // cloud points sent to the 3D view
+  size_t cached_plans = 6;  // plan contexts (capture + extraction + renders) kept in memory
+  int threads = 32;         // HTTP worker threads (long-polls hold one each)
+  bool verbose = false;     // log every request to stderr
   bool IsValid(std::string* error) const;
 };
 

@@ -44,7 +44,8 @@ function(oanbv_test name)
   oanbv_apply_standard(${name})
   target_link_libraries(${name} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
-                       PROPERTIES ENVIRONMENT "OANBV_TEST_OUTPUT=${CMAKE_BINARY_DIR}/test-output")
+                       PROPERTIES TIMEOUT 300
+                                  ENVIRONMENT "OANBV_TEST_OUTPUT=${CMAKE_BINARY_DIR}/test-output")
 endfunction()
 
 # oanbv_benchmark(NAME SOURCES... DEPS...) — a Google Benchmark program in build/bin.

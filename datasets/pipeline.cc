@@ -2,6 +2,9 @@
 
 #include <chrono>
 #include <filesystem>
+#include <fstream>
+
+#include <nlohmann/json.hpp>
 
 #include "core/error.h"
 
@@ -113,11 +116,24 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
   run.plan.capture_dir = c.directory;
   run.plan.capture_stamp = c.stamp;
   run.plan.providers.push_back("human estimate: " + in.human_provider + " (" + in.estimate.source + ")");
-  run.plan.providers.push_back(std::string("mask: ") + ToString(run.extraction.segmentation.provider) +
-                               (run.extraction.segmentation.provider == SegmentationProvider::kCapture &&
-                                        c.human
-                                    ? " (stored in the capture)"
-                                    : " (classical fallback)"));
+  // Who made the stored mask: the simulator and importers name it in an
+  // optional provenance.json next to the manifest (not part of the v1
+  // contract; absent for robot captures, where it is e.g. SAM 2's output).
+  std::string stored_mask_by = "stored in the capture";
+  {
+    const fs::path prov = fs::path(c.directory) / "provenance.json";
+    std::ifstream f(prov);
+    if (f) {
+      const nlohmann::json j = nlohmann::json::parse(f, nullptr, false);
+      if (j.is_object() && j.contains("mask") && j["mask"].is_object() && j["mask"].contains("provider") &&
+          j["mask"]["provider"].is_string())
+        stored_mask_by = "stored in the capture, made by " + j["mask"]["provider"].get<std::string>();
+    }
+  }
+  const SegmentationProvider ran = run.extraction.segmentation.provider;
+  run.plan.providers.push_back(std::string("mask: ") + ToString(ran) +
+                               (ran == SegmentationProvider::kCapture ? " (" + stored_mask_by + ")"
+                                                                      : " (classical fallback)"));
   run.plan.providers.push_back("cloud: " + run.cloud_source);
   run.plan.providers.push_back(std::string("alignment: ") + ToString(run.extraction.alignment.mode));
   for (const auto& f : run.extraction.fallbacks) run.plan.notes.push_back(f);

@@ -236,12 +236,17 @@ int ApplyLpNumThreads(int requested) {
 }
 
 std::mutex& InstanceMutex() {
-  static std::mutex m;
-  return m;
+  static auto* m = new std::mutex();  // never destroyed, like the slot below
+  return *m;
 }
 std::unique_ptr<GlContext>& InstanceSlot() {
-  static std::unique_ptr<GlContext> slot;
-  return slot;
+  // Never destroyed: static objects elsewhere (cached renderers, scenes) may
+  // still release GL objects during exit, after this slot's destructor
+  // would have run; tearing the context down first crashed test processes
+  // at exit now and then (seen as a SEGFAULT after "[  PASSED  ]"). The OS
+  // frees it with the process.
+  static auto* slot = new std::unique_ptr<GlContext>();
+  return *slot;
 }
 
 }  // namespace

@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <filesystem>
+
 #include <nlohmann/json.hpp>
 
 #include "datasets/capture.h"
@@ -73,11 +75,17 @@ TEST(Cli, HelpVersionAndUsageErrors) {
   EXPECT_EQ(r.exit_code, 2);
 }
 
-TEST(Cli, DemoWritesAValidCapture) {
+TEST(Cli, DemoRunsTheWholeLoopHeadless) {
+  // The README's main command on the built-in scene, end to end (~2 s).
   const std::string out = test::TempDir("demo");
-  const auto r = test::RunCli("demo --out " + out);
-  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto r = test::RunCli("demo --headless --out " + out);
+  ASSERT_EQ(r.exit_code, 0) << r.err << r.out;
   EXPECT_TRUE(ValidateCapture(out + "/capture").ok);
+  EXPECT_TRUE(ValidateCapture(out + "/after").ok);
+  for (const char* f : {"plan.json", "overlay.png", "contact_sheet.png", "report.html"})
+    EXPECT_TRUE(std::filesystem::exists(out + "/plan/" + f)) << f;
+  EXPECT_NE(r.out.find("keypoint visibility (ground-truth oracle)"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("provider        human estimate: sim-noisy-gt"), std::string::npos) << r.out;
 }
 
 }  // namespace

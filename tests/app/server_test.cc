@@ -54,17 +54,21 @@ class ServerProcess {
     db_ = dir + "/sessions.db";
     const std::string port_file = dir + "/port";
     fs::remove(port_file);
-    std::vector<std::string> args = {OANBV_CLI, "serve", "--port", "0", "--port-file", port_file, "--db", db_,
-                                     "--captures", dir + "/captures", "--positions", "8", "--pitches", "3",
-                                     "--max-wait", "20"};
+    std::vector<std::string> args = {
+        OANBV_CLI,     "serve", "--port",    "0",          "--port-file",
+        port_file,     "--db",  db_,         "--captures", dir + "/captures",
+        "--positions", "8",     "--pitches", "3",          "--max-wait",
+        "20"};
     args.insert(args.end(), extra.begin(), extra.end());
     std::vector<char*> argv;
     for (auto& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);
     posix_spawn_file_actions_t fa;
     posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_addopen(&fa, 1, (dir + "/stdout").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_addopen(&fa, 2, (dir + "/stderr").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    posix_spawn_file_actions_addopen(&fa, 1, (dir + "/stdout").c_str(),
+                                     O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    posix_spawn_file_actions_addopen(&fa, 2, (dir + "/stderr").c_str(),
+                                     O_WRONLY | O_CREAT | O_TRUNC, 0644);
     const int rc = posix_spawn(&pid_, argv[0], &fa, nullptr, argv.data(), environ);
     posix_spawn_file_actions_destroy(&fa);
     if (rc != 0) {
@@ -99,7 +103,9 @@ class ServerProcess {
   int port() const { return port_; }
   int exit_code() const { return exit_code_; }
   const std::string& db() const { return db_; }
-  std::string Log() const { return test::ReadText(dir_ + "/stdout") + test::ReadText(dir_ + "/stderr"); }
+  std::string Log() const {
+    return test::ReadText(dir_ + "/stdout") + test::ReadText(dir_ + "/stderr");
+  }
 
   httplib::Client Client(const std::string& token = "") const {
     httplib::Client c("127.0.0.1", port_);
@@ -135,7 +141,9 @@ json GetJson(httplib::Client& c, const std::string& path) {
   return j;
 }
 
-size_t AuditCount(httplib::Client& c) { return GetJson(c, "/api/audit?limit=10000")["events"].size(); }
+size_t AuditCount(httplib::Client& c) {
+  return GetJson(c, "/api/audit?limit=10000")["events"].size();
+}
 
 class ServerTest : public ::testing::Test {
  protected:
@@ -198,9 +206,10 @@ TEST_F(ServerTest, ServesThePageAndItsAssets) {
 
 TEST_F(ServerTest, PathTraversalInAssetUrlsIsRefused) {
   auto c = server_->Client();
-  for (const char* path : {"/vendor/three/../../../etc/passwd", "/vendor/three/..%2f..%2fpackage.json",
-                           "/vendor/three/build/../../../package.json", "/assets/..%2fserver.cc",
-                           "/assets/../../CMakeLists.txt", "/vendor/three/%2e%2e/%2e%2e/package.json"}) {
+  for (const char* path :
+       {"/vendor/three/../../../etc/passwd", "/vendor/three/..%2f..%2fpackage.json",
+        "/vendor/three/build/../../../package.json", "/assets/..%2fserver.cc",
+        "/assets/../../CMakeLists.txt", "/vendor/three/%2e%2e/%2e%2e/package.json"}) {
     auto r = c.Get(path);
     ASSERT_TRUE(r) << path;
     EXPECT_GE(r->status, 400) << path;
@@ -227,8 +236,8 @@ TEST_F(ServerTest, SubmitPlanPreviewsDecideAndReadTheGoal) {
   EXPECT_EQ(plan["plan_json"]["candidates"].size(), 24u);  // 8 positions x 3 pitches
 
   for (const std::string& img : {base + "/overlay.png", base + "/camera.png",
-                                base + "/previews/" + std::to_string(rec) + ".png",
-                                base + "/previews/" + std::to_string(rec) + ".png?width=96"}) {
+                                 base + "/previews/" + std::to_string(rec) + ".png",
+                                 base + "/previews/" + std::to_string(rec) + ".png?width=96"}) {
     auto r = c.Get(img);
     ASSERT_TRUE(r) << img;
     EXPECT_EQ(r->status, 200) << img << r->body;
@@ -261,7 +270,8 @@ TEST_F(ServerTest, SubmitPlanPreviewsDecideAndReadTheGoal) {
   const auto t0 = std::chrono::steady_clock::now();
   const json d = PostJson(c, base + "/decisions", {{"operator", "ana"}, {"action", "approve"}});
   robot.join();
-  const double waited = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double waited =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   ASSERT_EQ(d["_status"], 201) << d.dump();
   EXPECT_EQ(d["state"], "approved");
   EXPECT_LT(waited, 5.0) << "the long-poll must return as soon as the decision is stored";
@@ -274,7 +284,8 @@ TEST_F(ServerTest, SubmitPlanPreviewsDecideAndReadTheGoal) {
   EXPECT_EQ(goal["plan"], row);
   EXPECT_EQ(goal["plan_id"], plan["plan_id"]);
   EXPECT_EQ(goal["operator"], "ana");
-  for (const char* k : {"x", "y", "z", "yaw"}) EXPECT_TRUE(goal["base_pose_in_world"][k].is_number()) << k;
+  for (const char* k : {"x", "y", "z", "yaw"})
+    EXPECT_TRUE(goal["base_pose_in_world"][k].is_number()) << k;
   EXPECT_TRUE(goal["camera_pitch"].is_number());
   EXPECT_EQ(goal["world_from_camera"].size(), 16u);
   // The goal is the plan's candidate, exactly.
@@ -308,12 +319,17 @@ TEST_F(ServerTest, OverrideWithACustomCellIsCheckedAndScored) {
   const auto [ux, uy] = CellInState(row, 1);  // step too high
   if (ux >= 0) {
     const json bad = PostJson(c, base + "/decisions",
-                              {{"operator", "ana"}, {"action", "override"}, {"custom", {{"cell", {ux, uy}}, {"pitch", 0.0}}}});
+                              {{"operator", "ana"},
+                               {"action", "override"},
+                               {"custom", {{"cell", {ux, uy}}, {"pitch", 0.0}}}});
     EXPECT_EQ(bad["_status"], 400) << bad.dump();
-    EXPECT_NE(bad["error"].get<std::string>().find("not reachable"), std::string::npos) << bad.dump();
+    EXPECT_NE(bad["error"].get<std::string>().find("not reachable"), std::string::npos)
+        << bad.dump();
   }
   const json off = PostJson(c, base + "/decisions",
-                            {{"operator", "ana"}, {"action", "override"}, {"custom", {{"cell", {-3, 5000}}, {"pitch", 0.0}}}});
+                            {{"operator", "ana"},
+                             {"action", "override"},
+                             {"custom", {{"cell", {-3, 5000}}, {"pitch", 0.0}}}});
   EXPECT_EQ(off["_status"], 400) << off.dump();
   const json pitch = PostJson(c, base + "/viewpoint", {{"cell", {rx, ry}}, {"pitch", 3.0}});
   EXPECT_EQ(pitch["_status"], 400) << pitch.dump();
@@ -321,8 +337,11 @@ TEST_F(ServerTest, OverrideWithACustomCellIsCheckedAndScored) {
   EXPECT_EQ(GetJson(c, base)["decision_list"].size(), 0u);
 
   const json d = PostJson(c, base + "/decisions",
-                          {{"operator", "bo"}, {"action", "override"}, {"custom", {{"cell", {rx, ry}}, {"pitch", 0.1}}},
-                           {"weights", {{"w_v", 0.5}, {"w_a", 0.2}, {"w_o", 0.3}}}, {"reason", "closer"}});
+                          {{"operator", "bo"},
+                           {"action", "override"},
+                           {"custom", {{"cell", {rx, ry}}, {"pitch", 0.1}}},
+                           {"weights", {{"w_v", 0.5}, {"w_a", 0.2}, {"w_o", 0.3}}},
+                           {"reason", "closer"}});
   ASSERT_EQ(d["_status"], 201) << d.dump();
   EXPECT_EQ(d["state"], "overridden");
   const json goal = GetJson(c, base + "/goal");
@@ -345,7 +364,8 @@ TEST_F(ServerTest, StaleApprovalIsRefusedWithTheReason) {
   EXPECT_EQ(r["_status"], 409) << r.dump();
   EXPECT_NE(r["error"].get<std::string>().find("no longer current"), std::string::npos) << r.dump();
   EXPECT_NE(r["error"].get<std::string>().find("newer capture"), std::string::npos) << r.dump();
-  const json o = PostJson(c, base + "/decisions", {{"operator", "ana"}, {"action", "override"}, {"candidate_id", 0}});
+  const json o = PostJson(c, base + "/decisions",
+                          {{"operator", "ana"}, {"action", "override"}, {"candidate_id", 0}});
   EXPECT_EQ(o["_status"], 409) << o.dump();
   EXPECT_EQ(AuditCount(c), audit);
   const json p = GetJson(c, base);
@@ -358,8 +378,10 @@ TEST_F(ServerTest, StaleApprovalIsRefusedWithTheReason) {
   EXPECT_EQ(w["current"], false);
   // The current plan can be approved; rejecting the old one is allowed (a record, no goal).
   EXPECT_EQ(PostJson(c, "/api/plans/" + std::to_string(second) + "/decisions",
-                     {{"operator", "ana"}, {"action", "approve"}})["_status"], 201);
-  EXPECT_EQ(PostJson(c, base + "/decisions", {{"operator", "ana"}, {"action", "reject"}, {"reason", "old"}})["_status"],
+                     {{"operator", "ana"}, {"action", "approve"}})["_status"],
+            201);
+  EXPECT_EQ(PostJson(c, base + "/decisions",
+                     {{"operator", "ana"}, {"action", "reject"}, {"reason", "old"}})["_status"],
             201);
 }
 
@@ -375,23 +397,28 @@ TEST_F(ServerTest, BadRequestsGetA4xxAndChangeNothing) {
   };
   const std::string big(2u << 20, ' ');
   const std::vector<Case> cases = {
-      {dec, "{\"operator\": \"ana\", \"action\": ", 400},                      // malformed JSON
-      {dec, "[1, 2]", 400},                                                    // not an object
-      {dec, R"({"operator": "ana", "action": "launch"})", 400},               // unknown action
-      {dec, R"({"action": "approve"})", 400},                                  // no operator
-      {dec, R"({"operator": "", "action": "approve"})", 400},                  // empty operator
-      {dec, R"({"operator": "ana", "action": "reject"})", 400},                // reject without reason
-      {dec, R"({"operator": "ana", "action": "approve", "candidate_id": 99999})", 400},  // unknown candidate
+      {dec, "{\"operator\": \"ana\", \"action\": ", 400},        // malformed JSON
+      {dec, "[1, 2]", 400},                                      // not an object
+      {dec, R"({"operator": "ana", "action": "launch"})", 400},  // unknown action
+      {dec, R"({"action": "approve"})", 400},                    // no operator
+      {dec, R"({"operator": "", "action": "approve"})", 400},    // empty operator
+      {dec, R"({"operator": "ana", "action": "reject"})", 400},  // reject without reason
+      {dec, R"({"operator": "ana", "action": "approve", "candidate_id": 99999})",
+       400},  // unknown candidate
       {dec, R"({"operator": "ana", "action": "approve", "candidate_id": "x"})", 400},
       {dec, R"({"operator": "ana", "action": "approve", "weights": [0.5, 0.5, 0.5]})", 400},
-      {dec, R"({"operator": "ana", "action": "override"})", 400},              // override of nothing
-      {"/api/plans/9999/decisions", R"({"operator": "ana", "action": "approve"})", 404},  // unknown plan
-      {dec, "{\"operator\": \"ana\", \"action\": \"approve\", \"reason\": \"" + big + "\"}", 413},  // > 1 MiB
+      {dec, R"({"operator": "ana", "action": "override"})", 400},  // override of nothing
+      {"/api/plans/9999/decisions", R"({"operator": "ana", "action": "approve"})",
+       404},  // unknown plan
+      {dec, "{\"operator\": \"ana\", \"action\": \"approve\", \"reason\": \"" + big + "\"}",
+       413},  // > 1 MiB
       {"/api/captures", "{nope", 400},
       {"/api/captures", R"({"capture_dir": "/nonexistent/capture"})", 400},
       {"/api/captures", R"({"capture_dir": 42})", 400},
-      {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "options": {"positions": -5}})", 400},
-      {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "options": {"bogus": 1}})", 400},
+      {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "options": {"positions": -5}})",
+       400},
+      {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "options": {"bogus": 1}})",
+       400},
       {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "session": 777})", 404},
       {"/api/plans/" + std::to_string(row) + "/viewpoint", R"({"cell": [1], "pitch": 0})", 400},
   };
@@ -411,8 +438,9 @@ TEST_F(ServerTest, BadRequestsGetA4xxAndChangeNothing) {
   EXPECT_EQ(b["_status"], 400) << b.dump();
   EXPECT_NE(b["error"].get<std::string>().find("capture.json"), std::string::npos) << b.dump();
 
-  for (const char* path : {"/api/plans/9999", "/api/plans/9999/goal", "/api/plans/9999/overlay.png",
-                           "/api/sessions/9999/timeline", "/api/jobs/9999", "/api/no/such/endpoint"}) {
+  for (const char* path :
+       {"/api/plans/9999", "/api/plans/9999/goal", "/api/plans/9999/overlay.png",
+        "/api/sessions/9999/timeline", "/api/jobs/9999", "/api/no/such/endpoint"}) {
     const json j = GetJson(c, path);
     EXPECT_EQ(j["_status"], 404) << path << j.dump();
     EXPECT_TRUE(j["error"].is_string()) << path;
@@ -470,7 +498,8 @@ TEST_F(ServerTest, OversizeUploadIs413) {
   ServerProcess small(test::TempDir("small"), {"--max-upload-mb", "0.5"});
   ASSERT_TRUE(small.running()) << small.Log();
   auto c = small.Client();
-  httplib::MultipartFormDataItems items = {{"rgb.png", std::string(1u << 20, 'x'), "rgb.png", "image/png"}};
+  httplib::MultipartFormDataItems items = {
+      {"rgb.png", std::string(1u << 20, 'x'), "rgb.png", "image/png"}};
   auto r = c.Post("/api/captures", items);
   ASSERT_TRUE(r);
   EXPECT_EQ(r->status, 413);
@@ -496,7 +525,8 @@ TEST_F(ServerTest, ReplanMakesANewPlanThatSupersedesTheOld) {
 
 TEST_F(ServerTest, PlanningDoesNotBlockOtherRequests) {
   auto c = server_->Client();
-  const json r = PostJson(c, "/api/captures?wait=false", {{"capture_dir", capture_a_}, {"options", {{"positions", 60}}}});
+  const json r = PostJson(c, "/api/captures?wait=false",
+                          {{"capture_dir", capture_a_}, {"options", {{"positions", 60}}}});
   ASSERT_EQ(r["_status"], 202) << r.dump();
   const auto t0 = std::chrono::steady_clock::now();
   EXPECT_EQ(GetJson(c, "/api/health")["ok"], true);
@@ -510,7 +540,8 @@ TEST_F(ServerTest, ReviewTimelineShowsDecisionsAndTheAfterMoveCapture) {
   const int64_t first = Submit(capture_a_);
   auto c = server_->Client();
   ASSERT_EQ(PostJson(c, "/api/plans/" + std::to_string(first) + "/decisions",
-                     {{"operator", "ana"}, {"action", "approve"}})["_status"], 201);
+                     {{"operator", "ana"}, {"action", "approve"}})["_status"],
+            201);
   const int64_t second = Submit(capture_b_);
   const json state = GetJson(c, "/api/state");
   const int64_t session = state["session"];
@@ -542,7 +573,8 @@ TEST(ServerAuth, EveryRequestMustCarryTheToken) {
   ServerProcess s(dir, {"--host", "0.0.0.0", "--token", token});
   ASSERT_TRUE(s.running()) << s.Log();
   auto anon = s.Client();
-  for (const char* path : {"/", "/api/health", "/api/plans", "/assets/app.js", "/vendor/three/build/three.module.js"}) {
+  for (const char* path : {"/", "/api/health", "/api/plans", "/assets/app.js",
+                           "/vendor/three/build/three.module.js"}) {
     auto r = anon.Get(path);
     ASSERT_TRUE(r) << path;
     EXPECT_EQ(r->status, 401) << path;
@@ -581,7 +613,8 @@ TEST(ServerDurability, KillNineLosesNoAcknowledgedDecision) {
     wc.set_read_timeout(2, 0);
     for (int i = 0; !stop; ++i) {
       const json d = PostJson(wc, "/api/plans/" + std::to_string(row) + "/decisions",
-                              {{"operator", "w" + std::to_string(w)}, {"action", "reject"},
+                              {{"operator", "w" + std::to_string(w)},
+                               {"action", "reject"},
                                {"reason", "burst " + std::to_string(i)}});
       if (d["_status"] == 201) {
         std::lock_guard<std::mutex> lock(mu);
@@ -607,7 +640,81 @@ TEST(ServerDurability, KillNineLosesNoAcknowledgedDecision) {
   auto store = OpenSqliteSessionStore(s.db());
   std::set<int64_t> stored;
   for (const auto& d : store->Decisions(row)) stored.insert(d.id);
-  for (int64_t id : acked) EXPECT_TRUE(stored.count(id)) << "acknowledged decision " << id << " was lost";
+  for (int64_t id : acked)
+    EXPECT_TRUE(stored.count(id)) << "acknowledged decision " << id << " was lost";
+}
+
+}  // namespace
+}  // namespace oanbv
+
+namespace oanbv {
+namespace {
+
+// `oanbv plan --ask` reads the decision from stdin and stores it in the same
+// store; `oanbv review` and `oanbv report` read it back.
+TEST(TerminalMode, AskStoresDecisionsReviewAndReportReadThem) {
+  const std::string dir = test::TempDir("ask");
+  const std::string capture = WriteFixture(dir + "/capture", 1);
+  const std::string db = dir + "/sessions.db";
+  const std::string flags =
+      " --positions 8 --pitches 3 --ask --db " + db + " --operator tom --mission m --session s";
+  test::WriteText(dir + "/in1", "a 99999\nw 0.5 0.2 0.3\na\n");
+  auto r = test::RunCli("plan " + capture + flags + " < " + dir + "/in1");
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  EXPECT_NE(r.out.find("not recorded"), std::string::npos)
+      << "an unknown candidate is refused, then re-asked";
+  EXPECT_NE(r.out.find("stored: approve"), std::string::npos) << r.out;
+  test::WriteText(dir + "/in2", "r\nr too dark\n");
+  r = test::RunCli("plan " + capture + flags + " < " + dir + "/in2");
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  test::WriteText(dir + "/in3", "");
+  r = test::RunCli("plan " + capture + flags + " < " + dir + "/in3");
+  EXPECT_EQ(r.exit_code, 2) << "end of input without a decision";
+
+  auto store = OpenSqliteSessionStore(db);
+  ASSERT_EQ(store->Missions().size(), 1u);
+  const auto sessions = store->Sessions(store->Missions()[0].id);
+  ASSERT_EQ(sessions.size(), 1u);
+  const auto plans = store->Plans(sessions[0].id);
+  ASSERT_EQ(plans.size(), 3u);
+  const auto d1 = store->Decisions(plans[0].id);
+  ASSERT_EQ(d1.size(), 1u);
+  EXPECT_EQ(d1[0].action, DecisionAction::kApprove);
+  EXPECT_EQ(d1[0].operator_name, "tom");
+  EXPECT_DOUBLE_EQ(nlohmann::json::parse(d1[0].goal)["weights"]["w_v"].get<double>(), 0.5);
+  const auto d2 = store->Decisions(plans[1].id);
+  ASSERT_EQ(d2.size(), 1u);
+  EXPECT_EQ(d2[0].action, DecisionAction::kReject);
+  EXPECT_EQ(d2[0].reason, "too dark");
+  EXPECT_TRUE(store->Decisions(plans[2].id).empty());
+  store.reset();
+
+  r = test::RunCli("review --db " + db);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("3 plans, 2 decisions"), std::string::npos) << r.out;
+  r = test::RunCli("review --db " + db + " --session " + std::to_string(sessions[0].id) +
+                   " --json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto timeline = nlohmann::json::parse(r.out);
+  ASSERT_EQ(timeline.size(), 3u);
+  EXPECT_EQ(timeline[0]["state"], "approved");
+  EXPECT_EQ(timeline[1]["state"], "rejected");
+  EXPECT_EQ(timeline[2]["state"], "pending");
+  r = test::RunCli("review --db " + dir + "/missing.db");
+  EXPECT_EQ(r.exit_code, 2);
+
+  r = test::RunCli("report " + std::to_string(sessions[0].id) + " --db " + db + " --out " + dir +
+                   "/report");
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  const std::string html = test::ReadText(dir + "/report/report.html");
+  EXPECT_NE(html.find("data:image/png;base64,"), std::string::npos);
+  EXPECT_NE(html.find("too dark"), std::string::npos);
+  EXPECT_EQ(html.find("<script"), std::string::npos) << "self-contained and static";
+  EXPECT_TRUE(
+      fs::exists(dir + "/report/images/plan" + std::to_string(plans[0].id) + "_overlay.png"));
+  r = test::RunCli("report 999 --db " + db + " --out " + dir + "/report2");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_FALSE(fs::exists(dir + "/report2"));
 }
 
 }  // namespace

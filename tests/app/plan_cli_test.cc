@@ -1,0 +1,81 @@
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include <nlohmann/json.hpp>
+
+#include "datasets/capture.h"
+#include "datasets/fixture_scene.h"
+#include "tests/test_util.h"
+
+namespace oanbv {
+namespace {
+namespace fs = std::filesystem;
+
+std::string FixtureDir(bool with_human = true) {
+  FixtureOptions o;
+  o.width = 320;
+  o.height = 240;
+  o.with_human = with_human;
+  const std::string dir = test::TempDir("fixture") + "/cap";
+  WriteCapture(MakeFixtureCapture(o), dir);
+  return dir;
+}
+
+TEST(PlanCli, WritesPlanPreviewsAndReport) {
+  const std::string cap = FixtureDir();
+  const std::string out = test::TempDir("out") + "/plan";
+  const auto r = test::RunCli("plan " + cap + " --positions 20 --pitches 4 --top-k 4 --out " + out);
+  ASSERT_EQ(r.exit_code, 0) << r.err << r.out;
+  for (const char* f : {"plan.json", "overlay.png", "contact_sheet.png", "report.html", "extraction.txt"})
+    EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
+  const auto plan = nlohmann::json::parse(test::ReadText(out + "/plan.json"));
+  EXPECT_EQ(plan["schema"], "oanbv-plan");
+  EXPECT_EQ(plan["candidates"].size(), 80u);
+  EXPECT_GE(plan["recommended_id"].get<int>(), 0);
+  EXPECT_NE(r.out.find("recommended: candidate"), std::string::npos);
+  const std::string html = test::ReadText(out + "/report.html");
+  EXPECT_NE(html.find("data:image/png;base64,"), std::string::npos);  // self-contained
+  EXPECT_EQ(html.find("http://"), std::string::npos);
+  EXPECT_EQ(html.find("https://"), std::string::npos);
+}
+
+TEST(PlanCli, JsonIsThePlanAndSameSeedSamePlan) {
+  const std::string cap = FixtureDir();
+  const auto a = test::RunCli("plan " + cap + " --positions 10 --pitches 3 --json --seed 5");
+  const auto b = test::RunCli("plan " + cap + " --positions 10 --pitches 3 --json --seed 5");
+  ASSERT_EQ(a.exit_code, 0) << a.err;
+  const auto ja = nlohmann::json::parse(a.out), jb = nlohmann::json::parse(b.out);
+  EXPECT_EQ(ja["plan_id"], jb["plan_id"]);
+  EXPECT_EQ(ja["candidates"], jb["candidates"]);
+}
+
+TEST(PlanCli, BadInputExitsTwoAndWritesNothing) {
+  const std::string cap = FixtureDir();
+  const std::string out = test::TempDir("out") + "/plan";
+  for (const std::string flags : {"--weights 0.5,0.6,-0.1", "--weights 0.2,0.2,0.2", "--weights a,b,c",
+                                  "--generator sphere", "--positions 0", "--segmentation sam2",
+                                  "--alignment icp"}) {
+    const auto r = test::RunCli("plan " + cap + " " + flags + " --out " + out);
+    EXPECT_EQ(r.exit_code, 2) << flags << ": " << r.err;
+    EXPECT_FALSE(r.err.empty()) << flags;
+    EXPECT_FALSE(fs::exists(out)) << flags;
+  }
+  const auto no_human = test::RunCli("plan " + FixtureDir(false) + " --out " + out);
+  EXPECT_EQ(no_human.exit_code, 2);
+  EXPECT_NE(no_human.err.find("no human estimate"), std::string::npos) << no_human.err;
+  EXPECT_FALSE(fs::exists(out));
+}
+
+TEST(ExtractCli, JsonNamesProvidersAndAlignment) {
+  const auto r = test::RunCli("extract " + FixtureDir() + " --json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["human_provider"], "fixture");
+  EXPECT_EQ(j["segmentation"]["provider"], "capture");
+  EXPECT_GT(j["lifting"]["target_points"].get<int>(), 100);
+  EXPECT_TRUE(j["alignment"].contains("inlier_rmse"));
+}
+
+}  // namespace
+}  // namespace oanbv

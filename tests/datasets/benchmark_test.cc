@@ -1,0 +1,148 @@
+#include "datasets/benchmark.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <set>
+
+#include "core/error.h"
+#include "datasets/sweep.h"
+#include "tests/test_util.h"
+
+namespace oanbv {
+namespace {
+
+BenchOptions Tiny() {
+  BenchOptions o;
+  o.families = {SceneFamily::kIndoor};
+  o.trials = 2;
+  o.iterations = 1;
+  o.width = 160;
+  o.height = 120;
+  o.shell.per_shell = 6;
+  o.methods = {{NbvMethod::kOaNbv, GeneratorKind::kShell}, {NbvMethod::kRandom, GeneratorKind::kShell}};
+  o.scorers.prednbv.max_predicted_points = 300;
+  return o;
+}
+
+TEST(BenchMethod, LabelsRoundTrip) {
+  BenchMethod m;
+  ASSERT_TRUE(FromString("prednbv:elevation", &m));
+  EXPECT_EQ(m.scorer, NbvMethod::kPredNbv);
+  EXPECT_EQ(m.generator, GeneratorKind::kElevation);
+  EXPECT_EQ(m.Label(), "prednbv:elevation");
+  ASSERT_TRUE(FromString("volumetric", &m));
+  EXPECT_EQ(m.Label(), "volumetric:shell");
+  EXPECT_FALSE(FromString("octomap:shell", &m));
+  EXPECT_FALSE(FromString("oanbv:sphere", &m));
+}
+
+TEST(BenchOptions, RejectsBadShardsAndDuplicates) {
+  BenchOptions o = Tiny();
+  std::string e;
+  EXPECT_TRUE(o.IsValid(&e)) << e;
+  o.shard_index = 2;
+  o.shard_count = 2;
+  EXPECT_FALSE(o.IsValid(&e));
+  o = Tiny();
+  o.methods.push_back(o.methods[0]);
+  EXPECT_FALSE(o.IsValid(&e));
+  EXPECT_THROW(RunBenchmark(o, test::TempDir("bad") + "/b.csv"), InputError);
+}
+
+TEST(Benchmark, ShardsPartitionTheTrials) {
+  BenchOptions o = Tiny();
+  o.families = {SceneFamily::kIndoor, SceneFamily::kOutdoor};
+  o.trials = 5;
+  std::set<int> seen;
+  for (int i = 0; i < 3; ++i) {
+    o.shard_index = i;
+    o.shard_count = 3;
+    for (const auto& t : ShardTrials(o)) EXPECT_TRUE(seen.insert(t.global_index).second);
+  }
+  EXPECT_EQ(seen.size(), 10u);
+}
+
+TEST(Benchmark, CsvRoundTripsAndToleratesATornLine) {
+  BenchRow r;
+  r.family = "outdoor";
+  r.trial = 3;
+  r.method = "oanbv:shell";
+  r.iteration = 2;
+  r.success = true;
+  r.area = 0.0123;
+  r.r_vis = 0.5;
+  r.mpvpe_mm = 234.5;
+  const std::string path = test::TempDir("csv") + "/b.csv";
+  {
+    std::ofstream out(path);
+    out << BenchCsvHeader() << "\n" << ToCsvLine(r) << "\n" << ToCsvLine(r).substr(0, 20);
+  }
+  int skipped = 0;
+  const auto rows = ReadBenchCsv(path, &skipped);
+  ASSERT_EQ(rows.size(), 1u);
+  EXPECT_EQ(skipped, 1);
+  EXPECT_EQ(rows[0].method, "oanbv:shell");
+  EXPECT_DOUBLE_EQ(rows[0].area, 0.0123);
+  EXPECT_DOUBLE_EQ(rows[0].mpvpe_mm, 234.5);
+}
+
+TEST(Benchmark, SummaryTakesThePeakOverIterations) {
+  std::vector<BenchRow> rows;
+  for (int t = 0; t < 4; ++t)
+    for (int it = 0; it <= 3; ++it) {
+      BenchRow r;
+      r.family = "indoor";
+      r.trial = t;
+      r.method = "m";
+      r.iteration = it;
+      r.success = it == 2 || (it == 3 && t < 2);
+      r.r_vis = r.success ? 0.5 : 0;
+      rows.push_back(r);
+    }
+  const auto s = Summarize(rows);
+  ASSERT_EQ(s.size(), 1u);
+  EXPECT_EQ(s[0].peak_success_it, 2);
+  EXPECT_DOUBLE_EQ(s[0].peak_success.mean, 1.0);
+  EXPECT_LE(s[0].peak_success.lo, 1.0);
+  EXPECT_DOUBLE_EQ(s[0].iterations[3].success.mean, 0.5);
+  const std::string svg = MetricPlotSvg(s, "success");
+  EXPECT_NE(svg.find("<svg"), std::string::npos);
+  EXPECT_NE(svg.find("polyline"), std::string::npos);
+}
+
+TEST(Benchmark, ResumesWithoutRedoingCompleteUnits) {
+  const BenchOptions o = Tiny();
+  const std::string path = test::TempDir("resume") + "/bench.csv";
+  const int first = RunBenchmark(o, path);
+  EXPECT_EQ(first, 4);  // 2 trials x 2 methods
+  const auto rows = ReadBenchCsv(path);
+  EXPECT_EQ(rows.size(), 4u * (o.iterations + 1));
+  for (const auto& r : rows) {
+    EXPECT_GE(r.area, 0);
+    EXPECT_LE(r.r_vis, 1);
+    if (!r.success) {
+      EXPECT_EQ(r.r_vis, 0);
+    }
+  }
+  EXPECT_EQ(RunBenchmark(o, path), 0);
+  EXPECT_EQ(ReadBenchCsv(path).size(), rows.size());
+}
+
+TEST(Sweep, GridCoversTheSimplexAndFindsAPlantedOptimum) {
+  // Two candidates per trial: one best by S_o with high R_vis, one by S_a.
+  std::vector<SweepCandidate> c;
+  for (int t = 0; t < 6; ++t) {
+    c.push_back({t, "indoor", 0, 0.5, 0.01, 0.9, 0.8 + 0.02 * t});
+    c.push_back({t, "indoor", 1, 0.9, 0.05, 0.2, 0.1});
+  }
+  const SweepResult r = SweepWeights(c, 0.02);
+  EXPECT_EQ(r.cells.size(), 51u * 52u / 2u);
+  EXPECT_GT(r.best.w_o, 0.05);
+  EXPECT_NEAR(r.paper.w_o, 0.82, 0.011);
+  EXPECT_THROW(SweepWeights(c, 0.03), InputError);
+}
+
+}  // namespace
+}  // namespace oanbv

@@ -1,0 +1,184 @@
+// The planning step on captures: extraction on a simulated capture, the
+// fixture through PlanCapture, plan JSON round trip, re-weighting, and the
+// bad-input cases of issue 7.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "core/body_template.h"
+#include "core/error.h"
+#include "core/plan.h"
+#include "datasets/fixture_scene.h"
+#include "datasets/mesh_io.h"
+#include "datasets/pipeline.h"
+#include "datasets/simulator.h"
+#include "tests/test_util.h"
+
+namespace oanbv {
+namespace {
+
+Capture Fixture(int w = 320, int h = 240) {
+  FixtureOptions o;
+  o.width = w;
+  o.height = h;
+  return MakeFixtureCapture(o);
+}
+
+PipelineOptions SmallPlan() {
+  PipelineOptions o;
+  o.plan.generator.elevation.num_positions = 30;
+  o.plan.generator.elevation.num_pitches = 5;
+  return o;
+}
+
+TEST(Pipeline, FixtureEstimateIsLyingOnTheGround) {
+  // The fixture's SMPL estimate (camera frame) lies along world +y at z ~ 0.14.
+  const Capture c = Fixture();
+  const EstimatedMesh m = EstimateFromCapture(c, OpenBodyModel());
+  Eigen::Vector3d lo(1e9, 1e9, 1e9), hi(-1e9, -1e9, -1e9);
+  for (Eigen::Index i = 0; i < m.vertices_in_camera.rows(); ++i) {
+    const Eigen::Vector3d w = c.world_from_camera() * Eigen::Vector3d(m.vertices_in_camera.row(i));
+    lo = lo.cwiseMin(w);
+    hi = hi.cwiseMax(w);
+  }
+  EXPECT_GT(hi.y() - lo.y(), 1.4);  // length along +y
+  EXPECT_LT(hi.z() - lo.z(), 0.6);  // flat, not standing
+  EXPECT_NEAR(0.5 * (lo.x() + hi.x()), 3.05, 0.3);
+}
+
+TEST(Pipeline, PlanOnTheFixtureRanksReachableCandidates) {
+  const Capture c = Fixture();
+  const PlanRun run = PlanCapture(c, "hash", OpenBodyModel(), SmallPlan());
+  ASSERT_EQ(run.plan.ranked.size(), 150u);
+  ASSERT_GE(run.plan.recommended_id, 0) << (run.plan.notes.empty() ? "" : run.plan.notes[0]);
+  const RankedCandidate* best = run.plan.Recommended();
+  ASSERT_NE(best, nullptr);
+  EXPECT_EQ(best->rank, 1);
+  EXPECT_TRUE(best->candidate.reachable);
+  EXPECT_GT(best->score.n_in, 0u);
+  for (size_t i = 1; i < run.plan.ranked.size(); ++i) {
+    const auto& a = run.plan.ranked[i - 1];
+    const auto& b = run.plan.ranked[i];
+    const bool ea = a.candidate.reachable && a.score.n_in > 0, eb = b.candidate.reachable && b.score.n_in > 0;
+    if (ea == eb) EXPECT_GE(a.score.S_total, b.score.S_total);
+    else EXPECT_TRUE(ea);
+  }
+  // Providers are named.
+  bool mask = false, human = false;
+  for (const auto& p : run.plan.providers) {
+    mask |= p.rfind("mask: capture", 0) == 0;
+    human |= p.find("fixture") != std::string::npos;
+  }
+  EXPECT_TRUE(mask && human);
+  // Same inputs, same plan.
+  const PlanRun again = PlanCapture(c, "hash", OpenBodyModel(), SmallPlan());
+  EXPECT_EQ(again.plan.plan_id, run.plan.plan_id);
+  EXPECT_EQ(again.plan.recommended_id, run.plan.recommended_id);
+  PipelineOptions other = SmallPlan();
+  other.plan.generator.seed = 99;
+  EXPECT_NE(PlanCapture(c, "hash", OpenBodyModel(), other).plan.plan_id, run.plan.plan_id);
+}
+
+TEST(Pipeline, PlanJsonRoundTripsAndReweights) {
+  const PlanRun run = PlanCapture(Fixture(), "hash", OpenBodyModel(), SmallPlan());
+  const Plan back = Plan::FromJson(run.plan.ToJson());
+  EXPECT_EQ(back.plan_id, run.plan.plan_id);
+  EXPECT_EQ(back.recommended_id, run.plan.recommended_id);
+  ASSERT_EQ(back.ranked.size(), run.plan.ranked.size());
+  for (size_t i = 0; i < back.ranked.size(); ++i) {
+    EXPECT_EQ(back.ranked[i].candidate.id, run.plan.ranked[i].candidate.id);
+    EXPECT_EQ(back.ranked[i].score.n_occ, run.plan.ranked[i].score.n_occ);
+    EXPECT_DOUBLE_EQ(back.ranked[i].score.S_total, run.plan.ranked[i].score.S_total);
+    EXPECT_TRUE(back.ranked[i].candidate.world_from_camera.isApprox(run.plan.ranked[i].candidate.world_from_camera, 0));
+  }
+  // Same weights: same ranking. All weight on S_v: the top candidate has the largest S_v.
+  const Plan same = Reweighted(run.plan, 0.03, 0.14, 0.83);
+  EXPECT_EQ(same.recommended_id, run.plan.recommended_id);
+  const Plan sv = Reweighted(run.plan, 1.0, 0.0, 0.0);
+  double best_sv = 0;
+  for (const auto& r : run.plan.ranked)
+    if (r.candidate.reachable && r.score.n_in > 0) best_sv = std::max(best_sv, r.score.S_v);
+  EXPECT_DOUBLE_EQ(sv.Recommended()->score.S_v, best_sv);
+  EXPECT_THROW(Reweighted(run.plan, 0.5, 0.6, -0.1), InputError);
+  EXPECT_THROW(Reweighted(run.plan, 0.5, 0.6, 0.1), InputError);
+  nlohmann::json broken = run.plan.ToJson();
+  broken.erase("candidates");
+  EXPECT_THROW(Plan::FromJson(broken), InputError);
+}
+
+TEST(Pipeline, BadInputGetsClearErrors) {
+  Capture no_human = Fixture();
+  no_human.human.reset();
+  try {
+    PlanCapture(no_human, "h", OpenBodyModel(), SmallPlan());
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("no human estimate"), std::string::npos) << e.what();
+  }
+  Capture no_map = Fixture();
+  no_map.elevation.reset();
+  try {
+    PlanCapture(no_map, "h", OpenBodyModel(), SmallPlan());
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("--generator shell"), std::string::npos) << e.what();
+  }
+  PipelineOptions shell = SmallPlan();
+  shell.plan.generator.kind = GeneratorKind::kShell;
+  shell.plan.generator.shell.per_shell = 10;
+  EXPECT_GT(PlanCapture(no_map, "h", OpenBodyModel(), shell).plan.ranked.size(), 0u);
+  PipelineOptions bad = SmallPlan();
+  bad.plan.evaluator.w_v = -0.1;
+  bad.plan.evaluator.w_o = 0.96;
+  EXPECT_THROW(PlanCapture(Fixture(), "h", OpenBodyModel(), bad), InputError);
+  bad = SmallPlan();
+  bad.plan.evaluator.w_o = 0.5;  // sums to 0.67
+  EXPECT_THROW(PlanCapture(Fixture(), "h", OpenBodyModel(), bad), InputError);
+  Capture no_geometry = Fixture();
+  no_geometry.cloud.reset();
+  no_geometry.depth = cv::Mat();
+  EXPECT_THROW(PlanCapture(no_geometry, "h", OpenBodyModel(), SmallPlan()), InputError);
+}
+
+TEST(Pipeline, NoPersonInTheMaskFallsBackToTheEstimate) {
+  Capture c = Fixture();
+  c.mask.setTo(0);
+  const PlanRun run = PlanCapture(c, "h", OpenBodyModel(), SmallPlan());
+  EXPECT_FALSE(run.extraction.segmentation.ok);
+  EXPECT_TRUE(run.extraction.state.target_points_in_world.empty());
+  EXPECT_FALSE(run.extraction.alignment.ran);
+  ASSERT_FALSE(run.plan.notes.empty());
+  bool noted = false;
+  for (const auto& n : run.plan.notes) noted |= n.find("segmentation found no person") != std::string::npos;
+  EXPECT_TRUE(noted);
+  EXPECT_EQ(run.extraction.aligned_in_world, run.extraction.estimate_in_world);
+}
+
+TEST(Pipeline, PartAwareAlignmentImprovesASimulatedEstimate) {
+  // One simulated outdoor capture: the noisy estimate is pulled towards the
+  // truth by part-aware ICP (the full acceptance run over >= 100 captures is
+  // `oanbv bench` and docs/RESULTS.md).
+  SimulatorOptions so;
+  so.scene.family = SceneFamily::kOutdoor;
+  so.scene.env = 3;
+  so.scene.seed = 7;
+  so.sensor.camera.width = 320;
+  so.sensor.camera.height = 240;
+  so.write_scene_meshes = false;
+  const SimulateResult s = SimulateCapture(so);
+  ASSERT_TRUE(s.ok) << s.message;
+  const std::string dir = test::TempDir() + "/cap";
+  WriteCapture(s.observation.capture, dir);
+  const Capture c = ReadCapture(dir);
+  const ExtractionResult r = ExtractTarget(ExtractionInputFromCapture(c, OpenBodyModel()), ExtractionOptions());
+  ASSERT_TRUE(r.alignment.ran) << r.alignment.message;
+  const MeshData truth = LoadMesh(dir + "/truth/person.ply");
+  ASSERT_EQ(truth.vertices.rows(), r.aligned_in_world.rows());
+  const double before = Mpvpe(r.estimate_in_world, truth.vertices);
+  const double after = Mpvpe(r.aligned_in_world, truth.vertices);
+  EXPECT_LT(after, before) << r.Summary();
+  EXPECT_GE(r.alignment.inlier_fraction, r.alignment.initial_inlier_fraction);
+}
+
+}  // namespace
+}  // namespace oanbv

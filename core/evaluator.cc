@@ -10,6 +10,9 @@
 #include <numeric>
 #include <sstream>
 #include <thread>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "core/error.h"
 
@@ -70,6 +73,38 @@ inline bool MakeOccluder(float px, float py, float pz, const float* eye, const F
   *chord = c;
   return true;
 }
+
+#if defined(__SSE2__)
+// MakeOccluder for the 4 points px[0..3]: the same IEEE operations in the
+// same order (the build does not contract a * b + c into FMA), so the
+// records are bit-identical. Returns the mask of valid records.
+inline int MakeOccluders4(const float* px, const float* py, const float* pz, const float* eye,
+                          const Footprint& fp, OccluderRec* o, float* chord) {
+  const __m128 ax = _mm_sub_ps(_mm_loadu_ps(px), _mm_set1_ps(eye[0]));
+  const __m128 ay = _mm_sub_ps(_mm_loadu_ps(py), _mm_set1_ps(eye[1]));
+  const __m128 az = _mm_sub_ps(_mm_loadu_ps(pz), _mm_set1_ps(eye[2]));
+  const __m128 r2 =
+      _mm_add_ps(_mm_add_ps(_mm_mul_ps(ax, ax), _mm_mul_ps(ay, ay)), _mm_mul_ps(az, az));
+  const int ok = _mm_movemask_ps(_mm_cmpge_ps(r2, _mm_set1_ps(kMinRange2)));
+  if (!ok) return 0;
+  const __m128 r = _mm_sqrt_ps(r2);
+  const __m128 inv = _mm_div_ps(_mm_set1_ps(1.0f), r);
+  // Finite, non-NaN operands for the valid lanes: max/min equal std::max/min.
+  const __m128 c = _mm_min_ps(_mm_max_ps(_mm_mul_ps(_mm_set1_ps(fp.s), inv), _mm_set1_ps(fp.cmin)),
+                              _mm_set1_ps(fp.cmax));
+  alignas(16) float dx[4], dy[4], dz[4], rr[4], cc[4];
+  _mm_store_ps(dx, _mm_mul_ps(ax, inv));
+  _mm_store_ps(dy, _mm_mul_ps(ay, inv));
+  _mm_store_ps(dz, _mm_mul_ps(az, inv));
+  _mm_store_ps(rr, r);
+  _mm_store_ps(cc, c);
+  for (int t = 0; t < 4; ++t) {
+    o[t] = {dx[t], dy[t], dz[t], rr[t], cc[t] * cc[t]};
+    chord[t] = cc[t];
+  }
+  return ok;
+}
+#endif
 
 inline bool MakeVertex(float vx, float vy, float vz, const float* eye, const Footprint& fp,
                        VertexRec* v) {
@@ -329,23 +364,91 @@ EvaluationResult ReferenceScore(const TargetState& state, const std::vector<Cand
 // Fast scorer.
 //
 // 1. Once per scene: points into a voxel grid (counting sort).
-// 2. Candidates grouped by occlusion eye; the occlusion flag of a vertex
-//    depends on the eye only, so one group computes it once for all its
-//    candidates (all pitches of a position in "position" mode).
-// 3. Per group: project the mesh for every candidate (n_in, in-image flags);
-//    occlusion is needed only for vertices inside some candidate's image.
-// 4. Cull voxels to the cone from the eye around those vertices (widened by
-//    the largest footprint), make occluder records for their points, and
-//    splat each record into a 2D grid over the orthographic coordinates
+// 2. Candidates grouped by occlusion eye (bitwise-equal float triples); the
+//    occlusion flag of a vertex depends on the eye only, so one eye computes
+//    it once for all its candidates (all pitches of a position in "position"
+//    mode). Eyes are grouped into clusters: the eyes of one base position
+//    (same generator and position_index, within kMaxClusterRadius of their
+//    centre). A cluster is one work unit of the thread pool.
+// 3. Per candidate: project the mesh (n_in, in-image flags); occlusion is
+//    needed only for vertices inside some candidate's image.
+// 4. Per cluster, once for all its eyes: the scene points that can occlude a
+//    needed vertex from any of its eyes. If p occludes v from e, then with
+//    theta = angle(a, b): |a^ - b^| = 2 sin(theta / 2) <= rho_p, so p lies
+//    at distance r_p sin(theta) <= r_p rho_p <= max(s, cmin r_v) from the
+//    line e + t b^, at t = r_p cos(theta) in [0, r_v] (theta < 90 deg when
+//    cmax <= 1). So p is within delta = max(s, cmin r_max) of the segment
+//    [e, v], hence of the convex hull of the eyes' bounding sphere and the
+//    needed vertices' bounding sphere (a round cone). Voxels, then points,
+//    farther than delta (plus margins) from that round cone are dropped.
+// 5. Per eye: occluder records for the cluster's points, culled to the cone
+//    around the eye's needed vertices (widened by the largest footprint), and
+//    splatted into a 2D grid over the orthographic coordinates
 //    (a^ . e1, a^ . e2) of a frame around the target direction e3. The map
 //    a^ -> (a^ . e1, a^ . e2) is 1-Lipschitz, so |a^ - b^| <= rho_p implies
 //    both coordinates differ by <= rho_p: a record splatted over
 //    [coord +- (rho_p + margin)] reaches every cell holding a vertex it can
 //    occlude.
-// 5. Per needed vertex: reject at once when no record in its cell is near
+// 6. Per needed vertex: reject at once when no record in its cell is near
 //    enough (per-cell minimum range), else run Occludes() over the cell.
 // Every prune is conservative and the final decision is Occludes(), so n_in
 // and n_occ equal ReferenceScore's exactly.
+
+constexpr double kMaxClusterRadius = 1.0;  // m; eyes farther apart are not clustered
+
+// floor() for |x| < 2^31, without the libm call (SSE2 has no roundss).
+inline int FloorToInt(float x) {
+  const int i = static_cast<int>(x);
+  return i - (static_cast<float>(i) > x ? 1 : 0);
+}
+
+// Convex hull of two spheres (a round cone), as a signed distance: <= 0
+// inside. Exact for the hull; used with explicit margins only.
+class RoundCone {
+ public:
+  RoundCone(const Eigen::Vector3d& c1, double r1, const Eigen::Vector3d& c2, double r2) {
+    const double L = (c2 - c1).norm();
+    if (L <= std::abs(r1 - r2) + 1e-12) {  // one sphere holds the other
+      sphere_ = true;
+      c1_ = r1 >= r2 ? c1 : c2;
+      r1_ = std::max(r1, r2);
+      return;
+    }
+    c1_ = c1;
+    c2_ = c2;
+    r1_ = r1;
+    r2_ = r2;
+    L_ = L;
+    u_ = (c2 - c1) / L;
+    // The tangent lines of the two circles in an axial half-plane (x along
+    // the axis, y >= 0 away from it) have outward normal (sa, ca).
+    sa_ = (r1 - r2) / L;
+    ca_ = std::sqrt(std::max(0.0, 1.0 - sa_ * sa_));
+  }
+  double Distance(const Eigen::Vector3d& q) const {
+    const Eigen::Vector3d d = q - c1_;
+    if (sphere_) return d.norm() - r1_;
+    const double x = d.dot(u_);
+    const double y = std::sqrt(std::max(0.0, d.squaredNorm() - x * x));
+    const double t = x * ca_ - y * sa_;  // position along the tangent line
+    if (t < 0) return d.norm() - r1_;
+    if (t > L_ * ca_) return std::hypot(x - L_, y) - r2_;
+    return x * sa_ + y * ca_ - r1_;
+  }
+  // Axis-aligned box holding the round cone.
+  void Bounds(Eigen::Vector3d* lo, Eigen::Vector3d* hi) const {
+    *lo = c1_.array() - r1_;
+    *hi = c1_.array() + r1_;
+    if (sphere_) return;
+    *lo = lo->cwiseMin((c2_.array() - r2_).matrix());
+    *hi = hi->cwiseMax((c2_.array() + r2_).matrix());
+  }
+
+ private:
+  bool sphere_ = false;
+  Eigen::Vector3d c1_ = Eigen::Vector3d::Zero(), c2_ = Eigen::Vector3d::Zero(), u_ = Eigen::Vector3d::UnitX();
+  double r1_ = 0, r2_ = 0, L_ = 0, sa_ = 0, ca_ = 1;
+};
 
 struct OaNbvScorer::Impl {
   PinholeCamera camera;
@@ -359,14 +462,32 @@ struct OaNbvScorer::Impl {
   double voxel = 0.25;  // m
   int nx = 0, ny = 0, nz = 0;
   std::vector<std::uint32_t> voxel_start;  // nx*ny*nz + 1
-  std::vector<float> px, py, pz;           // points in voxel order
+  std::vector<float> px, py, pz;           // points in voxel order, then sub-cell order
+  // Each voxel is split into kSub^3 sub-cells; a non-empty sub-cell is a
+  // chunk: points [chunk_first[c], chunk_first[c + 1]). Voxel v holds chunks
+  // [chunk_begin[v], chunk_begin[v + 1]).
+  static constexpr int kSub = 3;
+  std::vector<std::uint32_t> chunk_begin, chunk_first;
+  std::vector<std::uint8_t> chunk_sub;
 
+  // Per-thread buffers, reused across clusters (no allocation once warm).
   struct Scratch {
-    std::vector<std::uint8_t> flags;  // group size x n_m in-image flags
-    std::vector<std::uint8_t> needed, occ;
+    std::vector<std::uint8_t> flags;       // cluster candidates x n_m in-image flags
+    std::vector<size_t> n_in, n_front;     // per cluster candidate
+    std::vector<std::uint8_t> any_needed;  // n_m: needed by some eye of the cluster
+    std::vector<std::uint8_t> needed;      // n_m: needed by the current eye
+    std::vector<std::uint8_t> occ;         // n_m: occluded from the current eye
+    std::vector<float> cpx, cpy, cpz;      // step 4: the cluster's candidate occluders
+    struct Chunk {
+      Eigen::Vector3d centre;  // of its sub-cell; every point within chunk_radius
+      std::uint32_t begin, end;  // into cpx, cpy, cpz
+    };
+    std::vector<Chunk> chunks;
+    double chunk_radius = 0;  // m
     std::vector<std::uint32_t> vidx;
     std::vector<VertexRec> vrec;
     std::vector<float> vu, vw;
+    std::vector<std::uint32_t> vcell;  // grid cell of each needed vertex
     std::vector<OccluderRec> recs;
     std::vector<std::array<std::int16_t, 4>> rects;
     std::vector<std::uint32_t> cell_start, cell_fill;
@@ -404,9 +525,23 @@ struct OaNbvScorer::Impl {
     return inside ? SphereSide::kInside : SphereSide::kStraddles;
   }
 
+  // An occlusion eye and the candidates (indices into the input) that share it.
+  struct EyeGroup {
+    EyeF eye;
+    std::vector<int> members;
+  };
+
   void Build(const TargetState& state);
-  void ScoreGroup(const std::vector<Candidate>& candidates, const std::vector<int>& members,
-                  const EyeF& eye, Scratch* s, std::vector<CandidateScore>* out) const;
+  void ProjectCandidate(const Rigid3d& world_from_camera, std::uint8_t* flags, size_t* n_in,
+                        size_t* n_front) const;
+  // Steps 3-6 for the eyes of one cluster. occluded_flags (optional, for a
+  // cluster of one candidate) receives that candidate's per-vertex flags.
+  void ScoreCluster(const std::vector<Candidate>& candidates,
+                    const std::vector<const EyeGroup*>& eyes, Scratch* s,
+                    std::vector<CandidateScore>* out,
+                    std::vector<std::uint8_t>* occluded_flags) const;
+  void GatherClusterPoints(const std::vector<const EyeGroup*>& eyes, Scratch* s) const;
+  void OccludeFromEye(const EyeF& eye, Scratch* s) const;
 };
 
 void OaNbvScorer::Impl::Build(const TargetState& state) {
@@ -437,6 +572,8 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
   if (n_scene == 0) {
     nx = ny = nz = 0;
     voxel_start.assign(1, 0);
+    chunk_begin.assign(1, 0);
+    chunk_first.assign(1, 0);
     return;
   }
   Eigen::Vector3f plo = point(0), phi = point(0);
@@ -456,307 +593,471 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
   }
   const size_t n_cells = static_cast<size_t>(nx) * ny * nz;
   std::vector<std::uint32_t> cell_of(n_scene);
+  std::vector<std::uint8_t> sub_of(n_scene);
   voxel_start.assign(n_cells + 1, 0);
   const double inv = 1.0 / voxel;
   for (size_t i = 0; i < n_scene; ++i) {
     const Eigen::Vector3f& p = point(i);
-    const int ix = std::min(nx - 1, static_cast<int>((p.x() - grid_min.x()) * inv));
-    const int iy = std::min(ny - 1, static_cast<int>((p.y() - grid_min.y()) * inv));
-    const int iz = std::min(nz - 1, static_cast<int>((p.z() - grid_min.z()) * inv));
-    cell_of[i] = static_cast<std::uint32_t>((static_cast<size_t>(iz) * ny + iy) * nx + ix);
+    const double t[3] = {(p.x() - grid_min.x()) * inv, (p.y() - grid_min.y()) * inv,
+                         (p.z() - grid_min.z()) * inv};
+    const int n[3] = {nx, ny, nz};
+    int c[3], sc[3];
+    for (int a = 0; a < 3; ++a) {
+      c[a] = std::min(n[a] - 1, static_cast<int>(t[a]));
+      sc[a] = std::min(kSub - 1, static_cast<int>((t[a] - c[a]) * kSub));
+    }
+    cell_of[i] = static_cast<std::uint32_t>((static_cast<size_t>(c[2]) * ny + c[1]) * nx + c[0]);
+    sub_of[i] = static_cast<std::uint8_t>((sc[2] * kSub + sc[1]) * kSub + sc[0]);
     ++voxel_start[cell_of[i] + 1];
   }
   std::partial_sum(voxel_start.begin(), voxel_start.end(), voxel_start.begin());
+  // Counting sort by voxel, then by sub-cell inside each voxel, so that each
+  // non-empty sub-cell is one contiguous chunk.
   std::vector<std::uint32_t> fill(voxel_start.begin(), voxel_start.end() - 1);
+  std::vector<std::uint32_t> by_cell(n_scene);
+  for (size_t i = 0; i < n_scene; ++i) by_cell[fill[cell_of[i]]++] = static_cast<std::uint32_t>(i);
   px.resize(n_scene);
   py.resize(n_scene);
   pz.resize(n_scene);
-  for (size_t i = 0; i < n_scene; ++i) {
-    const std::uint32_t k = fill[cell_of[i]]++;
-    const Eigen::Vector3f& p = point(i);
-    px[k] = p.x();
-    py[k] = p.y();
-    pz[k] = p.z();
+  chunk_begin.assign(n_cells + 1, 0);
+  chunk_first.clear();
+  chunk_sub.clear();
+  constexpr int kSubCells = kSub * kSub * kSub;
+  for (size_t cell = 0; cell < n_cells; ++cell) {
+    const std::uint32_t b = voxel_start[cell], e = voxel_start[cell + 1];
+    chunk_begin[cell] = static_cast<std::uint32_t>(chunk_first.size());
+    if (b == e) continue;
+    std::uint32_t count[kSubCells + 1] = {};
+    for (std::uint32_t k = b; k < e; ++k) ++count[sub_of[by_cell[k]] + 1];
+    for (int q = 0; q < kSubCells; ++q) {
+      if (count[q + 1] > 0) {
+        chunk_first.push_back(b + count[q]);
+        chunk_sub.push_back(static_cast<std::uint8_t>(q));
+      }
+      count[q + 1] += count[q];
+    }
+    for (std::uint32_t k = b; k < e; ++k) {
+      const std::uint32_t i = by_cell[k];
+      const std::uint32_t dst = b + count[sub_of[i]]++;
+      const Eigen::Vector3f& p = point(i);
+      px[dst] = p.x();
+      py[dst] = p.y();
+      pz[dst] = p.z();
+    }
+  }
+  chunk_begin[n_cells] = static_cast<std::uint32_t>(chunk_first.size());
+  chunk_first.push_back(static_cast<std::uint32_t>(n_scene));  // end of the last chunk
+}
+
+
+void OaNbvScorer::Impl::ProjectCandidate(const Rigid3d& world_from_camera, std::uint8_t* flags,
+                                         size_t* n_in, size_t* n_front) const {
+  const size_t nm = vx.size();
+  // Shortcut, exact: when the mesh's bounding sphere lies inside the view
+  // frustum with a margin far above float rounding, every vertex passes.
+  const SphereSide side = ClassifySphere(world_from_camera);
+  if (side == SphereSide::kInside) {
+    std::fill(flags, flags + nm, std::uint8_t{1});
+    *n_in = *n_front = nm;
+    return;
+  }
+  if (side == SphereSide::kOutsideInFront || side == SphereSide::kBehind) {
+    std::fill(flags, flags + nm, std::uint8_t{0});
+    *n_in = 0;
+    *n_front = side == SphereSide::kBehind ? 0 : nm;
+    return;
+  }
+  const CameraF cf = MakeCameraF(camera, world_from_camera);
+  int sum_in = 0, sum_front = 0;
+  for (size_t i = 0; i < nm; ++i) {
+    int front, in;
+    ProjectVertex(cf, vx[i], vy[i], vz[i], &front, &in);
+    flags[i] = static_cast<std::uint8_t>(in);
+    sum_in += in;
+    sum_front += front;
+  }
+  *n_in = static_cast<size_t>(sum_in);
+  *n_front = static_cast<size_t>(sum_front);
+}
+
+void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
+                                     const std::vector<const EyeGroup*>& eyes, Scratch* s,
+                                     std::vector<CandidateScore>* out,
+                                     std::vector<std::uint8_t>* occluded_flags) const {
+  const size_t nm = vx.size();
+  const size_t n_I = static_cast<size_t>(camera.width) * camera.height;
+  size_t nk = 0;
+  for (const EyeGroup* g : eyes) nk += g->members.size();
+
+  // 3. In-image flags of every candidate of the cluster (n_in, n_front).
+  s->flags.resize(nk * nm);
+  s->n_in.assign(nk, 0);
+  s->n_front.assign(nk, 0);
+  s->any_needed.assign(nm, 0);
+  size_t k = 0;
+  for (const EyeGroup* g : eyes) {
+    for (const int m : g->members) {
+      std::uint8_t* row = s->flags.data() + k * nm;
+      ProjectCandidate(candidates[m].world_from_camera, row, &s->n_in[k], &s->n_front[k]);
+      std::uint8_t* any = s->any_needed.data();
+      for (size_t i = 0; i < nm; ++i) any[i] |= row[i];
+      ++k;
+    }
+  }
+
+  // 4. The cluster's candidate occluders, shared by its eyes.
+  GatherClusterPoints(eyes, s);
+
+  // 5-6. Occlusion per eye, then n_occ of its candidates.
+  s->occ.assign(nm, 0);
+  k = 0;
+  for (const EyeGroup* g : eyes) {
+    const size_t kn = g->members.size();
+    const std::uint8_t* needed = s->flags.data() + k * nm;
+    if (kn > 1) {
+      s->needed.assign(needed, needed + nm);
+      for (size_t j = 1; j < kn; ++j) {
+        const std::uint8_t* row = s->flags.data() + (k + j) * nm;
+        for (size_t i = 0; i < nm; ++i) s->needed[i] |= row[i];
+      }
+      needed = s->needed.data();
+    }
+    s->vidx.clear();
+    s->vrec.clear();
+    for (size_t i = 0; i < nm; ++i) {
+      if (!needed[i]) continue;
+      VertexRec vr;
+      if (!MakeVertex(vx[i], vy[i], vz[i], g->eye.data(), fp, &vr)) continue;
+      s->vidx.push_back(static_cast<std::uint32_t>(i));
+      s->vrec.push_back(vr);
+    }
+    OccludeFromEye(g->eye, s);  // sets occ[i] = 1 for occluded i in vidx
+
+    for (size_t j = 0; j < kn; ++j, ++k) {
+      const std::uint8_t* row = s->flags.data() + k * nm;
+      size_t n_occ = 0;
+      for (const std::uint32_t i : s->vidx) n_occ += row[i] & s->occ[i];
+      const Candidate& c = candidates[g->members[j]];
+      CandidateScore sc = ScoreFromCounts(s->n_in[k], n_occ, s->n_front[k], nm, n_I, options);
+      sc.candidate_id = c.id;
+      sc.reachable = c.reachable;
+      (*out)[g->members[j]] = std::move(sc);
+      if (occluded_flags) {
+        occluded_flags->assign(nm, 0);
+        for (const std::uint32_t i : s->vidx) (*occluded_flags)[i] = row[i] & s->occ[i];
+      }
+    }
+    for (const std::uint32_t i : s->vidx) s->occ[i] = 0;
   }
 }
 
-void OaNbvScorer::Impl::ScoreGroup(const std::vector<Candidate>& candidates,
-                                   const std::vector<int>& members, const EyeF& eye, Scratch* s,
-                                   std::vector<CandidateScore>* out) const {
+void OaNbvScorer::Impl::GatherClusterPoints(const std::vector<const EyeGroup*>& eyes,
+                                            Scratch* s) const {
+  s->cpx.clear();
+  s->cpy.clear();
+  s->cpz.clear();
+  s->chunks.clear();
+  if (n_scene == 0 || eyes.empty()) return;
   const size_t nm = vx.size();
-  const size_t nk = members.size();
-  const size_t n_I = static_cast<size_t>(camera.width) * camera.height;
-
-  // 3. In-image flags for every candidate of the group (n_in, n_front).
-  s->flags.resize(nk * nm);
-  s->needed.assign(nm, 0);
-  std::vector<size_t> n_in(nk, 0), n_front(nk, 0);
-  for (size_t k = 0; k < nk; ++k) {
-    const Rigid3d& world_from_camera = candidates[members[k]].world_from_camera;
-    std::uint8_t* flags = s->flags.data() + k * nm;
-    std::uint8_t* needed = s->needed.data();
-    // Shortcut, exact: when the mesh's bounding sphere lies inside the view
-    // frustum with a margin far above float rounding, every vertex passes.
-    const SphereSide side = ClassifySphere(world_from_camera);
-    if (side == SphereSide::kInside) {
-      std::fill(flags, flags + nm, std::uint8_t{1});
-      std::fill(needed, needed + nm, std::uint8_t{1});
-      n_in[k] = n_front[k] = nm;
-      continue;
-    }
-    if (side == SphereSide::kOutsideInFront || side == SphereSide::kBehind) {
-      std::fill(flags, flags + nm, std::uint8_t{0});
-      n_in[k] = 0;
-      n_front[k] = side == SphereSide::kBehind ? 0 : nm;
-      continue;
-    }
-    const CameraF cf = MakeCameraF(camera, world_from_camera);
-    int sum_in = 0, sum_front = 0;
-    for (size_t i = 0; i < nm; ++i) {
-      int front, in;
-      ProjectVertex(cf, vx[i], vy[i], vz[i], &front, &in);
-      flags[i] = static_cast<std::uint8_t>(in);
-      needed[i] |= static_cast<std::uint8_t>(in);
-      sum_in += in;
-      sum_front += front;
-    }
-    n_in[k] = sum_in;
-    n_front[k] = sum_front;
-  }
-
-  // Vertex records for the vertices some candidate sees.
-  s->vidx.clear();
-  s->vrec.clear();
+  // Bounding spheres of the needed vertices and of the eyes (double, from
+  // the exact float inputs).
+  float lo[3] = {std::numeric_limits<float>::infinity(), std::numeric_limits<float>::infinity(),
+                 std::numeric_limits<float>::infinity()};
+  float hi[3] = {-lo[0], -lo[1], -lo[2]};
+  bool any = false;
   for (size_t i = 0; i < nm; ++i) {
-    if (!s->needed[i]) continue;
-    VertexRec vr;
-    if (!MakeVertex(vx[i], vy[i], vz[i], eye.data(), fp, &vr)) continue;
-    s->vidx.push_back(static_cast<std::uint32_t>(i));
-    s->vrec.push_back(vr);
+    if (!s->any_needed[i]) continue;
+    any = true;
+    lo[0] = std::min(lo[0], vx[i]);
+    lo[1] = std::min(lo[1], vy[i]);
+    lo[2] = std::min(lo[2], vz[i]);
+    hi[0] = std::max(hi[0], vx[i]);
+    hi[1] = std::max(hi[1], vy[i]);
+    hi[2] = std::max(hi[2], vz[i]);
   }
-  s->occ.assign(nm, 0);
+  if (!any) return;
+  const Eigen::Vector3d cv(0.5 * (double(lo[0]) + hi[0]), 0.5 * (double(lo[1]) + hi[1]),
+                           0.5 * (double(lo[2]) + hi[2]));
+  double rv = 0;
+  for (size_t i = 0; i < nm; ++i)
+    if (s->any_needed[i]) rv = std::max(rv, (Eigen::Vector3d(vx[i], vy[i], vz[i]) - cv).norm());
+  Eigen::Vector3d elo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector3d ehi = -elo;
+  for (const EyeGroup* g : eyes) {
+    const Eigen::Vector3d e(g->eye[0], g->eye[1], g->eye[2]);
+    elo = elo.cwiseMin(e);
+    ehi = ehi.cwiseMax(e);
+  }
+  const Eigen::Vector3d ce = 0.5 * (elo + ehi);
+  double re = 0;
+  for (const EyeGroup* g : eyes)
+    re = std::max(re, (Eigen::Vector3d(g->eye[0], g->eye[1], g->eye[2]) - ce).norm());
 
-  if (!s->vrec.empty() && n_scene > 0) {
-    // 4a. Frame around the target direction.
-    const Eigen::Vector3d e(eye[0], eye[1], eye[2]);
-    Eigen::Vector3d e3 = sphere_centre - e;
-    e3 = e3.norm() > 1e-9 ? e3.normalized() : Eigen::Vector3d::UnitX();
-    Eigen::Vector3d e1 = e3.unitOrthogonal();
-    Eigen::Vector3d e2 = e3.cross(e1);
-    const float f1[3] = {float(e1.x()), float(e1.y()), float(e1.z())};
-    const float f2[3] = {float(e2.x()), float(e2.y()), float(e2.z())};
-    double min_dot = 1.0;
-    float thr_max = -std::numeric_limits<float>::infinity();
-    const size_t nv = s->vrec.size();
-    s->vu.resize(nv);
-    s->vw.resize(nv);
-    float u0 = std::numeric_limits<float>::infinity(), u1 = -u0, w0 = u0, w1 = -u0;
-    for (size_t j = 0; j < nv; ++j) {
-      const VertexRec& v = s->vrec[j];
-      min_dot = std::min(min_dot, v.dx * e3.x() + v.dy * e3.y() + v.dz * e3.z());
-      thr_max = std::max(thr_max, v.thr);
-      const float u = v.dx * f1[0] + v.dy * f1[1] + v.dz * f1[2];
-      const float w = v.dx * f2[0] + v.dy * f2[1] + v.dz * f2[2];
-      s->vu[j] = u;
-      s->vw[j] = w;
-      u0 = std::min(u0, u);
-      u1 = std::max(u1, u);
-      w0 = std::min(w0, w);
-      w1 = std::max(w1, w);
-    }
-    // Cone half-angle that holds every possible occluder direction.
-    const double beta = std::acos(std::clamp(min_dot - 1e-6, -1.0, 1.0));
-    const double theta_max = 2.0 * std::asin(std::min(1.0, 0.5 * fp.cmax));
-    const double gamma = beta + theta_max + kAngleMargin;
-    const float cos_gamma_pt = gamma >= kPi ? -2.f : static_cast<float>(std::cos(gamma));
-
-    // 2D grid over the orthographic coordinates of the needed vertices.
-    const double dist = std::max(1e-3, (sphere_centre - e).norm());
-    const double typical = std::clamp(static_cast<double>(fp.s) / dist, double(fp.cmin), double(fp.cmax));
-    const double ext = std::max(double(u1 - u0), double(w1 - w0));
-    const float hc = static_cast<float>(std::max({2.0 * typical, ext / 256.0, 1e-6}));
-    const float inv_hc = 1.0f / hc;
-    auto cell_u = [&](float u) { return static_cast<int>(std::floor((u - u0) * inv_hc)); };
-    auto cell_w = [&](float w) { return static_cast<int>(std::floor((w - w0) * inv_hc)); };
-    // Same function as the lookups, so every vertex cell is in range (<= 257).
-    const int gu = cell_u(u1) + 1, gw = cell_w(w1) + 1;
-    // Which cells hold a needed vertex (only those are ever queried), and its
-    // integral image for O(1) "any vertex in this rectangle?".
-    s->cell_has_vertex.assign(static_cast<size_t>(gu) * gw, 0);
-    for (size_t j = 0; j < nv; ++j)
-      s->cell_has_vertex[static_cast<size_t>(cell_w(s->vw[j])) * gu + cell_u(s->vu[j])] = 1;
-    s->integral.assign(static_cast<size_t>(gu + 1) * (gw + 1), 0);
-    for (int cw = 0; cw < gw; ++cw)
-      for (int cu = 0; cu < gu; ++cu)
-        s->integral[(cw + 1) * (gu + 1) + cu + 1] =
-            s->cell_has_vertex[static_cast<size_t>(cw) * gu + cu] +
-            s->integral[cw * (gu + 1) + cu + 1] + s->integral[(cw + 1) * (gu + 1) + cu] -
-            s->integral[cw * (gu + 1) + cu];
-    auto any_vertex = [&](int a0, int a1, int c0, int c1) {  // inclusive, in range
-      const auto& I = s->integral;
-      const int g1 = gu + 1;
-      return I[(c1 + 1) * g1 + a1 + 1] - I[c0 * g1 + a1 + 1] - I[(c1 + 1) * g1 + a0] +
-                 I[c0 * g1 + a0] > 0;
-    };
-
-    // 4b. Voxels that can hold an occluder: inside the cone (gamma) and the
-    // ball of radius thr_max around the eye.
-    s->recs.clear();
-    s->rects.clear();
-    // thr_max bounds every occluder's range; widened against rounding.
-    const double L = std::max(0.0, double(thr_max)) * (1.0 + 1e-4) + 1e-4;
-    Eigen::Vector3d box_lo, box_hi;
-    for (int a = 0; a < 3; ++a) {
-      double dmax = 1, dmin = -1;  // range of direction component a inside the cone
-      if (gamma < kPi) {
-        const double ang_pos = std::acos(std::clamp(e3(a), -1.0, 1.0));
-        const double ang_neg = kPi - ang_pos;
-        dmax = std::cos(std::max(0.0, ang_pos - gamma));
-        dmin = -std::cos(std::max(0.0, ang_neg - gamma));
-      }
-      box_lo(a) = e(a) + L * std::min(0.0, dmin);
-      box_hi(a) = e(a) + L * std::max(0.0, dmax);
-    }
-    auto vlo = [&](int a, int n) {
-      return std::clamp(static_cast<int>(std::floor((box_lo(a) - grid_min(a)) / voxel)), 0, n - 1);
-    };
-    auto vhi = [&](int a, int n) {
-      return std::clamp(static_cast<int>(std::floor((box_hi(a) - grid_min(a)) / voxel)), 0, n - 1);
-    };
-    const bool box_empty = box_hi.x() < grid_min.x() || box_hi.y() < grid_min.y() ||
-                           box_hi.z() < grid_min.z() || box_lo.x() > grid_min.x() + nx * voxel ||
-                           box_lo.y() > grid_min.y() + ny * voxel ||
-                           box_lo.z() > grid_min.z() + nz * voxel;
-    const double rv = 0.5 * std::sqrt(3.0) * voxel;
-    const double cg = std::cos(gamma), sg = std::sin(gamma);
-    const float margin = kGridMargin;
-    if (!box_empty) {
-      const int x0 = vlo(0, nx), x1 = vhi(0, nx), y0 = vlo(1, ny), y1 = vhi(1, ny),
-                z0 = vlo(2, nz), z1 = vhi(2, nz);
-      for (int iz = z0; iz <= z1; ++iz) {
-        for (int iy = y0; iy <= y1; ++iy) {
-          for (int ix = x0; ix <= x1; ++ix) {
-            const size_t cell = (static_cast<size_t>(iz) * ny + iy) * nx + ix;
-            const std::uint32_t b = voxel_start[cell], end = voxel_start[cell + 1];
-            if (b == end) continue;
-            const Eigen::Vector3d q =
-                grid_min + voxel * Eigen::Vector3d(ix + 0.5, iy + 0.5, iz + 0.5);
-            const Eigen::Vector3d wv = q - e;
-            const double d = wv.norm();
-            if (d > rv) {
-              if (d - rv >= L) continue;
-              const double sd = rv / d, cd = std::sqrt(1.0 - sd * sd);
-              // angle(w, e3) <= gamma + delta, with sin(delta) = rv / d.
-              const double delta = std::asin(sd);
-              if (gamma + delta < kPi && wv.dot(e3) / d < cg * cd - sg * sd - 1e-9) continue;
-              // Every point of the voxel has orthographic coordinates within
-              // delta (chord <= angle, 1-Lipschitz map) of the voxel centre's,
-              // and splats at most cmax further.
-              const double qu = wv.dot(e1) / d, qw = wv.dot(e2) / d;
-              const double reach = delta + fp.cmax + 1e-4;
-              if (qu + reach < u0 || qu - reach > u1 || qw + reach < w0 || qw - reach > w1) continue;
-            }
-            for (std::uint32_t k = b; k < end; ++k) {
-              OccluderRec o;
-              float chord;
-              if (!MakeOccluder(px[k], py[k], pz[k], eye.data(), fp, &o, &chord)) continue;
-              if (!(o.range < thr_max)) continue;
-              const float d3 = o.dx * float(e3.x()) + o.dy * float(e3.y()) + o.dz * float(e3.z());
-              if (d3 < cos_gamma_pt) continue;
-              const float u = o.dx * f1[0] + o.dy * f1[1] + o.dz * f1[2];
-              const float w = o.dx * f2[0] + o.dy * f2[1] + o.dz * f2[2];
-              const float rad = chord + margin;
-              int a0 = cell_u(u - rad), a1 = cell_u(u + rad);
-              int c0 = cell_w(w - rad), c1 = cell_w(w + rad);
-              if (a1 < 0 || c1 < 0 || a0 >= gu || c0 >= gw) continue;
-              a0 = std::max(a0, 0);
-              c0 = std::max(c0, 0);
-              a1 = std::min(a1, gu - 1);
-              c1 = std::min(c1, gw - 1);
-              if (!any_vertex(a0, a1, c0, c1)) continue;
-              s->recs.push_back(o);
-              s->rects.push_back({static_cast<std::int16_t>(a0), static_cast<std::int16_t>(a1),
-                                  static_cast<std::int16_t>(c0), static_cast<std::int16_t>(c1)});
-            }
+  if (!(fp.cmax <= 1.0f)) {  // footprints up to 60 deg and more: no cull
+    s->cpx = px;
+    s->cpy = py;
+    s->cpz = pz;
+    s->chunks.push_back({Eigen::Vector3d::Zero(), 0, static_cast<std::uint32_t>(px.size())});
+    s->chunk_radius = std::numeric_limits<double>::infinity();
+    return;
+  }
+  s->chunk_radius = 0.5 * std::sqrt(3.0) * (voxel / kSub) * (1.0 + 1e-6) + 1e-6;
+  // delta (step 4) with a relative and an absolute margin far above float
+  // rounding of the records (~1e-7 relative).
+  const double r_max = (cv - ce).norm() + rv + re;
+  const double delta =
+      std::max(double(fp.s), double(fp.cmin) * r_max) * (1.0 + 1e-3) + 1e-4 * (1.0 + r_max);
+  const RoundCone hull(ce, re + delta + 1e-9, cv, rv + delta + 1e-9);
+  Eigen::Vector3d box_lo, box_hi;
+  hull.Bounds(&box_lo, &box_hi);
+  if (box_hi.x() < grid_min.x() || box_hi.y() < grid_min.y() || box_hi.z() < grid_min.z() ||
+      box_lo.x() > grid_min.x() + nx * voxel || box_lo.y() > grid_min.y() + ny * voxel ||
+      box_lo.z() > grid_min.z() + nz * voxel)
+    return;
+  auto index = [&](double x, int a, int n) {
+    return std::clamp(static_cast<int>(std::floor((x - grid_min(a)) / voxel)), 0, n - 1);
+  };
+  const int x0 = index(box_lo.x(), 0, nx), x1 = index(box_hi.x(), 0, nx);
+  const int y0 = index(box_lo.y(), 1, ny), y1 = index(box_hi.y(), 1, ny);
+  const int z0 = index(box_lo.z(), 2, nz), z1 = index(box_hi.z(), 2, nz);
+  // Half diagonal of a voxel, widened: points sit in their voxel up to the
+  // rounding of the counting sort (and the clamp at the grid's far faces,
+  // which only moves points that are on those faces).
+  const double half_diag = 0.5 * std::sqrt(3.0) * voxel * (1.0 + 1e-6) + 1e-6;
+  const double sub_size = voxel / kSub;
+  const double sub_half_diag = 0.5 * std::sqrt(3.0) * sub_size * (1.0 + 1e-6) + 1e-6;
+  for (int iz = z0; iz <= z1; ++iz) {
+    for (int iy = y0; iy <= y1; ++iy) {
+      for (int ix = x0; ix <= x1; ++ix) {
+        const size_t cell = (static_cast<size_t>(iz) * ny + iy) * nx + ix;
+        const std::uint32_t b = voxel_start[cell], end = voxel_start[cell + 1];
+        if (b == end) continue;
+        const Eigen::Vector3d q = grid_min + voxel * Eigen::Vector3d(ix + 0.5, iy + 0.5, iz + 0.5);
+        const double dq = hull.Distance(q);
+        if (dq > half_diag) continue;
+        const Eigen::Vector3d corner = grid_min + voxel * Eigen::Vector3d(ix, iy, iz);
+        for (std::uint32_t c = chunk_begin[cell]; c < chunk_begin[cell + 1]; ++c) {
+          const int sub = chunk_sub[c];
+          const Eigen::Vector3d qc =
+              corner + sub_size * Eigen::Vector3d(sub % kSub + 0.5, (sub / kSub) % kSub + 0.5,
+                                                  sub / (kSub * kSub) + 0.5);
+          const double dc = hull.Distance(qc);
+          if (dc > sub_half_diag) continue;
+          const bool inside = dc <= -sub_half_diag;
+          const std::uint32_t first = static_cast<std::uint32_t>(s->cpx.size());
+          for (std::uint32_t j = chunk_first[c]; j < chunk_first[c + 1]; ++j) {
+            if (!inside && hull.Distance(Eigen::Vector3d(px[j], py[j], pz[j])) > 0) continue;
+            s->cpx.push_back(px[j]);
+            s->cpy.push_back(py[j]);
+            s->cpz.push_back(pz[j]);
           }
-        }
-      }
-    }
-
-    // 4c. Counting sort of the splats into cells; per-cell minimum range.
-    const size_t n_cells = static_cast<size_t>(gu) * gw;
-    s->cell_start.assign(n_cells + 1, 0);
-    s->cell_min.assign(n_cells, std::numeric_limits<float>::infinity());
-    for (size_t j = 0; j < s->recs.size(); ++j) {
-      const auto& rc = s->rects[j];
-      const float range = s->recs[j].range;
-      for (int cw = rc[2]; cw <= rc[3]; ++cw) {
-        for (int cu = rc[0]; cu <= rc[1]; ++cu) {
-          const size_t cell = static_cast<size_t>(cw) * gu + cu;
-          if (!s->cell_has_vertex[cell]) continue;
-          ++s->cell_start[cell + 1];
-          s->cell_min[cell] = std::min(s->cell_min[cell], range);
-        }
-      }
-    }
-    std::partial_sum(s->cell_start.begin(), s->cell_start.end(), s->cell_start.begin());
-    s->cell_fill.assign(s->cell_start.begin(), s->cell_start.end() - 1);
-    s->entries.resize(s->cell_start.back());
-    // Records in order of range buckets of width bw, so each cell's list is
-    // sorted by bucket and a query can stop early (step 5).
-    constexpr int kBuckets = 512;
-    const float bw = static_cast<float>(L) / kBuckets;
-    const float inv_bw = 1.0f / bw;
-    s->bucket_start.assign(kBuckets + 1, 0);
-    s->rec_bucket.resize(s->recs.size());
-    for (size_t j = 0; j < s->recs.size(); ++j) {
-      const int b = std::min(kBuckets - 1, static_cast<int>(s->recs[j].range * inv_bw));
-      s->rec_bucket[j] = static_cast<std::uint16_t>(b);
-      ++s->bucket_start[b + 1];
-    }
-    std::partial_sum(s->bucket_start.begin(), s->bucket_start.end(), s->bucket_start.begin());
-    s->order.resize(s->recs.size());
-    for (size_t j = 0; j < s->recs.size(); ++j)
-      s->order[s->bucket_start[s->rec_bucket[j]]++] = static_cast<std::uint32_t>(j);
-    for (const std::uint32_t j : s->order) {
-      const auto& rc = s->rects[j];
-      for (int cw = rc[2]; cw <= rc[3]; ++cw)
-        for (int cu = rc[0]; cu <= rc[1]; ++cu) {
-          const size_t cell = static_cast<size_t>(cw) * gu + cu;
-          if (s->cell_has_vertex[cell]) s->entries[s->cell_fill[cell]++] = s->recs[j];
-        }
-    }
-
-    // 5. Occlusion of each needed vertex.
-    for (size_t j = 0; j < nv; ++j) {
-      const VertexRec& v = s->vrec[j];
-      const int cu = cell_u(s->vu[j]), cw = cell_w(s->vw[j]);
-      const size_t cell = static_cast<size_t>(cw) * gu + cu;
-      if (!(s->cell_min[cell] < v.thr)) continue;
-      const OccluderRec* p = s->entries.data() + s->cell_start[cell];
-      const OccluderRec* end = s->entries.data() + s->cell_start[cell + 1];
-      // Entries are sorted by range bucket: once one is 2 buckets beyond thr,
-      // every later one is at least a full bucket beyond it.
-      const float stop = v.thr + 2.0f * bw;
-      for (; p != end && p->range < stop; ++p) {
-        if (Occludes(*p, v)) {
-          s->occ[s->vidx[j]] = 1;
-          break;
+          const std::uint32_t last = static_cast<std::uint32_t>(s->cpx.size());
+          if (last > first) s->chunks.push_back({qc, first, last});
         }
       }
     }
   }
+}
 
-  // 6. n_occ per candidate.
-  for (size_t k = 0; k < nk; ++k) {
-    const std::uint8_t* flags = s->flags.data() + k * nm;
-    size_t n_occ = 0;
-    for (size_t i = 0; i < nm; ++i) n_occ += flags[i] & s->occ[i];
-    const Candidate& c = candidates[members[k]];
-    CandidateScore sc = ScoreFromCounts(n_in[k], n_occ, n_front[k], nm, n_I, options);
-    sc.candidate_id = c.id;
-    sc.reachable = c.reachable;
-    (*out)[members[k]] = std::move(sc);
+void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
+  const size_t nv = s->vrec.size();
+  const size_t np = s->cpx.size();
+  if (nv == 0 || np == 0) return;
+  // 5a. Frame around the target direction.
+  const Eigen::Vector3d e(eye[0], eye[1], eye[2]);
+  Eigen::Vector3d e3 = sphere_centre - e;
+  e3 = e3.norm() > 1e-9 ? e3.normalized() : Eigen::Vector3d::UnitX();
+  const Eigen::Vector3d e1 = e3.unitOrthogonal();
+  const Eigen::Vector3d e2 = e3.cross(e1);
+  const float f1[3] = {float(e1.x()), float(e1.y()), float(e1.z())};
+  const float f2[3] = {float(e2.x()), float(e2.y()), float(e2.z())};
+  const float f3[3] = {float(e3.x()), float(e3.y()), float(e3.z())};
+  double min_dot = 1.0;
+  float thr_max = -std::numeric_limits<float>::infinity();
+  s->vu.resize(nv);
+  s->vw.resize(nv);
+  float u0 = std::numeric_limits<float>::infinity(), u1 = -u0, w0 = u0, w1 = -u0;
+  for (size_t j = 0; j < nv; ++j) {
+    const VertexRec& v = s->vrec[j];
+    min_dot = std::min(min_dot, v.dx * e3.x() + v.dy * e3.y() + v.dz * e3.z());
+    thr_max = std::max(thr_max, v.thr);
+    const float u = v.dx * f1[0] + v.dy * f1[1] + v.dz * f1[2];
+    const float w = v.dx * f2[0] + v.dy * f2[1] + v.dz * f2[2];
+    s->vu[j] = u;
+    s->vw[j] = w;
+    u0 = std::min(u0, u);
+    u1 = std::max(u1, u);
+    w0 = std::min(w0, w);
+    w1 = std::max(w1, w);
+  }
+  // Cone half-angle that holds every possible occluder direction.
+  const double beta = std::acos(std::clamp(min_dot - 1e-6, -1.0, 1.0));
+  const double theta_max = 2.0 * std::asin(std::min(1.0, 0.5 * fp.cmax));
+  const double gamma = beta + theta_max + kAngleMargin;
+  const float cos_gamma_pt = gamma >= kPi ? -2.f : static_cast<float>(std::cos(gamma));
+
+  // 2D grid over the orthographic coordinates of the needed vertices.
+  const double dist = std::max(1e-3, (sphere_centre - e).norm());
+  const double typical =
+      std::clamp(static_cast<double>(fp.s) / dist, double(fp.cmin), double(fp.cmax));
+  const double ext = std::max(double(u1 - u0), double(w1 - w0));
+  const float hc = static_cast<float>(std::max({2.0 * typical, ext / 256.0, 1e-6}));
+  const float inv_hc = 1.0f / hc;
+  auto cell_u = [&](float u) { return FloorToInt((u - u0) * inv_hc); };
+  auto cell_w = [&](float w) { return FloorToInt((w - w0) * inv_hc); };
+  // Same function as the lookups, so every vertex cell is in range (<= 257).
+  const int gu = cell_u(u1) + 1, gw = cell_w(w1) + 1;
+  // Which cells hold a needed vertex (only those are ever queried), and its
+  // integral image for O(1) "any vertex in this rectangle?".
+  s->cell_has_vertex.assign(static_cast<size_t>(gu) * gw, 0);
+  s->vcell.resize(nv);
+  for (size_t j = 0; j < nv; ++j) {
+    s->vcell[j] = static_cast<std::uint32_t>(cell_w(s->vw[j]) * gu + cell_u(s->vu[j]));
+    s->cell_has_vertex[s->vcell[j]] = 1;
+  }
+  s->integral.assign(static_cast<size_t>(gu + 1) * (gw + 1), 0);
+  for (int cw = 0; cw < gw; ++cw)
+    for (int cu = 0; cu < gu; ++cu)
+      s->integral[(cw + 1) * (gu + 1) + cu + 1] =
+          s->cell_has_vertex[static_cast<size_t>(cw) * gu + cu] +
+          s->integral[cw * (gu + 1) + cu + 1] + s->integral[(cw + 1) * (gu + 1) + cu] -
+          s->integral[cw * (gu + 1) + cu];
+  auto any_vertex = [&](int a0, int a1, int c0, int c1) {  // inclusive, in range
+    const auto& I = s->integral;
+    const int g1 = gu + 1;
+    return I[(c1 + 1) * g1 + a1 + 1] - I[c0 * g1 + a1 + 1] - I[(c1 + 1) * g1 + a0] +
+               I[c0 * g1 + a0] >
+           0;
+  };
+
+  // 5b. Records for the cluster's points that this eye's vertices can see:
+  // nearer than max(r_v - tau), inside the cone (gamma), splat rectangle
+  // over a cell holding a vertex.
+  s->recs.clear();
+  s->rects.clear();
+  // thr_max bounds every occluder's range; widened against rounding.
+  const double L = std::max(0.0, double(thr_max)) * (1.0 + 1e-4) + 1e-4;
+  const float margin = kGridMargin;
+  const double rc = s->chunk_radius;
+  for (const Scratch::Chunk& ch : s->chunks) {
+    // Chunk cull, exact in effect: when the chunk's angular rectangle
+    // (centre direction +- (asin(rc / d) + cmax + slack)) covers no cell with
+    // a vertex, every record of its points would fail any_vertex() below,
+    // since the rectangle holds each of their splat rectangles.
+    const Eigen::Vector3d q = ch.centre - e;
+    const double d = q.norm();
+    if (d > rc) {
+      if (d - rc >= L) continue;
+      const double ang = rc / std::sqrt(d * d - rc * rc);  // tan >= the angle
+      const double reach = ang + fp.cmax + 1e-4;
+      const double qu = q.dot(e1) / d, qw = q.dot(e2) / d;
+      int a0 = cell_u(static_cast<float>(qu - reach)), a1 = cell_u(static_cast<float>(qu + reach));
+      int c0 = cell_w(static_cast<float>(qw - reach)), c1 = cell_w(static_cast<float>(qw + reach));
+      if (a1 < 0 || c1 < 0 || a0 >= gu || c0 >= gw) continue;
+      if (!any_vertex(std::max(a0, 0), std::min(a1, gu - 1), std::max(c0, 0), std::min(c1, gw - 1)))
+        continue;
+    }
+    for (std::uint32_t k0 = ch.begin; k0 < ch.end; k0 += 4) {
+      OccluderRec block[4];
+      float chords[4];
+      const std::uint32_t m = std::min<std::uint32_t>(4, ch.end - k0);
+      int ok = 0;
+#if defined(__SSE2__)
+      if (m == 4) {
+        ok = MakeOccluders4(&s->cpx[k0], &s->cpy[k0], &s->cpz[k0], eye.data(), fp, block, chords);
+      } else
+#endif
+      {
+        for (std::uint32_t t = 0; t < m; ++t)
+          if (MakeOccluder(s->cpx[k0 + t], s->cpy[k0 + t], s->cpz[k0 + t], eye.data(), fp,
+                           &block[t], &chords[t]))
+            ok |= 1 << t;
+      }
+      for (std::uint32_t t = 0; t < m; ++t) {
+      if (!((ok >> t) & 1)) continue;
+      const OccluderRec& o = block[t];
+      const float chord = chords[t];
+      if (!(o.range < thr_max)) continue;
+      const float d3 = o.dx * f3[0] + o.dy * f3[1] + o.dz * f3[2];
+      if (d3 < cos_gamma_pt) continue;
+      const float u = o.dx * f1[0] + o.dy * f1[1] + o.dz * f1[2];
+      const float w = o.dx * f2[0] + o.dy * f2[1] + o.dz * f2[2];
+      const float rad = chord + margin;
+      int a0 = cell_u(u - rad), a1 = cell_u(u + rad);
+      int c0 = cell_w(w - rad), c1 = cell_w(w + rad);
+      if (a1 < 0 || c1 < 0 || a0 >= gu || c0 >= gw) continue;
+      a0 = std::max(a0, 0);
+      c0 = std::max(c0, 0);
+      a1 = std::min(a1, gu - 1);
+      c1 = std::min(c1, gw - 1);
+      if (!any_vertex(a0, a1, c0, c1)) continue;
+      s->recs.push_back(o);
+      s->rects.push_back({static_cast<std::int16_t>(a0), static_cast<std::int16_t>(a1),
+                          static_cast<std::int16_t>(c0), static_cast<std::int16_t>(c1)});
+    }
+    }
+  }
+  if (s->recs.empty()) return;
+  // 5c. Counting sort of the splats into cells; per-cell minimum range.
+  const size_t n_cells = static_cast<size_t>(gu) * gw;
+  s->cell_start.assign(n_cells + 1, 0);
+  s->cell_min.assign(n_cells, std::numeric_limits<float>::infinity());
+  for (size_t j = 0; j < s->recs.size(); ++j) {
+    const auto& rc = s->rects[j];
+    const float range = s->recs[j].range;
+    for (int cw = rc[2]; cw <= rc[3]; ++cw) {
+      for (int cu = rc[0]; cu <= rc[1]; ++cu) {
+        const size_t cell = static_cast<size_t>(cw) * gu + cu;
+        if (!s->cell_has_vertex[cell]) continue;
+        ++s->cell_start[cell + 1];
+        s->cell_min[cell] = std::min(s->cell_min[cell], range);
+      }
+    }
+  }
+  std::partial_sum(s->cell_start.begin(), s->cell_start.end(), s->cell_start.begin());
+  s->cell_fill.assign(s->cell_start.begin(), s->cell_start.end() - 1);
+  s->entries.resize(s->cell_start.back());
+  // Records in order of range buckets of width bw, so each cell's list is
+  // sorted by bucket and a query can stop early (step 6).
+  constexpr int kBuckets = 512;
+  const float bw = static_cast<float>(L) / kBuckets;
+  const float inv_bw = 1.0f / bw;
+  s->bucket_start.assign(kBuckets + 1, 0);
+  s->rec_bucket.resize(s->recs.size());
+  for (size_t j = 0; j < s->recs.size(); ++j) {
+    const int b = std::min(kBuckets - 1, static_cast<int>(s->recs[j].range * inv_bw));
+    s->rec_bucket[j] = static_cast<std::uint16_t>(b);
+    ++s->bucket_start[b + 1];
+  }
+  std::partial_sum(s->bucket_start.begin(), s->bucket_start.end(), s->bucket_start.begin());
+  s->order.resize(s->recs.size());
+  for (size_t j = 0; j < s->recs.size(); ++j)
+    s->order[s->bucket_start[s->rec_bucket[j]]++] = static_cast<std::uint32_t>(j);
+  for (const std::uint32_t j : s->order) {
+    const auto& rc = s->rects[j];
+    for (int cw = rc[2]; cw <= rc[3]; ++cw)
+      for (int cu = rc[0]; cu <= rc[1]; ++cu) {
+        const size_t cell = static_cast<size_t>(cw) * gu + cu;
+        if (s->cell_has_vertex[cell]) s->entries[s->cell_fill[cell]++] = s->recs[j];
+      }
+  }
+
+  // 6. Occlusion of each needed vertex.
+  for (size_t j = 0; j < nv; ++j) {
+    const VertexRec& v = s->vrec[j];
+    const size_t cell = s->vcell[j];
+    if (!(s->cell_min[cell] < v.thr)) continue;
+    const OccluderRec* p = s->entries.data() + s->cell_start[cell];
+    const OccluderRec* end = s->entries.data() + s->cell_start[cell + 1];
+    // Entries are sorted by range bucket: once one is 2 buckets beyond thr,
+    // every later one is at least a full bucket beyond it.
+    const float stop = v.thr + 2.0f * bw;
+    for (; p != end && p->range < stop; ++p) {
+      if (Occludes(*p, v)) {
+        s->occ[s->vidx[j]] = 1;
+        break;
+      }
+    }
   }
 }
 
@@ -783,7 +1084,8 @@ EvaluationResult OaNbvScorer::Score(const std::vector<Candidate>& candidates) co
   r.n_scene = m.n_scene;
   r.scores.resize(candidates.size());
 
-  // Group candidates by their occlusion eye (bitwise equal float triples).
+  // Step 2: candidates grouped by their occlusion eye (bitwise equal float
+  // triples), in order of first appearance.
   std::vector<EyeF> eyes(candidates.size());
   for (size_t i = 0; i < candidates.size(); ++i) eyes[i] = EyeOf(candidates[i], m.options.eye);
   std::vector<int> order(candidates.size());
@@ -794,21 +1096,52 @@ EvaluationResult OaNbvScorer::Score(const std::vector<Candidate>& candidates) co
     return k;
   };
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return key(a) < key(b); });
-  std::vector<std::vector<int>> groups;
+  std::vector<Impl::EyeGroup> groups;
   for (size_t i = 0; i < order.size(); ++i) {
-    if (i == 0 || key(order[i]) != key(order[i - 1])) groups.emplace_back();
-    groups.back().push_back(order[i]);
+    if (i == 0 || key(order[i]) != key(order[i - 1])) groups.push_back({eyes[order[i]], {}});
+    groups.back().members.push_back(order[i]);
   }
   r.n_eyes = groups.size();
+
+  // Clusters: the eyes of one base position (generator, position_index of
+  // their first candidate), kept together only when they lie within
+  // kMaxClusterRadius of their centre (else one cluster per eye).
+  std::vector<int> gorder(groups.size());
+  std::iota(gorder.begin(), gorder.end(), 0);
+  auto gkey = [&](int g) {
+    const Candidate& c = candidates[groups[g].members[0]];
+    return std::make_pair(static_cast<int>(c.generator), c.position_index);
+  };
+  std::stable_sort(gorder.begin(), gorder.end(),
+                   [&](int a, int b) { return gkey(a) < gkey(b); });
+  std::vector<std::vector<const Impl::EyeGroup*>> clusters;
+  for (size_t i = 0; i < gorder.size();) {
+    size_t j = i + 1;
+    while (j < gorder.size() && gkey(gorder[j]) == gkey(gorder[i])) ++j;
+    Eigen::Vector3d lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+    Eigen::Vector3d hi = -lo;
+    for (size_t t = i; t < j; ++t) {
+      const EyeF& e = groups[gorder[t]].eye;
+      lo = lo.cwiseMin(Eigen::Vector3d(e[0], e[1], e[2]));
+      hi = hi.cwiseMax(Eigen::Vector3d(e[0], e[1], e[2]));
+    }
+    if (0.5 * (hi - lo).norm() <= kMaxClusterRadius) {
+      clusters.emplace_back();
+      for (size_t t = i; t < j; ++t) clusters.back().push_back(&groups[gorder[t]]);
+    } else {
+      for (size_t t = i; t < j; ++t) clusters.push_back({&groups[gorder[t]]});
+    }
+    i = j;
+  }
 
   std::atomic<size_t> next{0};
   auto worker = [&]() {
     Impl::Scratch scratch;
-    for (size_t g; (g = next.fetch_add(1)) < groups.size();)
-      m.ScoreGroup(candidates, groups[g], eyes[groups[g][0]], &scratch, &r.scores);
+    for (size_t c; (c = next.fetch_add(1)) < clusters.size();)
+      m.ScoreCluster(candidates, clusters[c], &scratch, &r.scores, nullptr);
   };
-  const int n_threads =
-      static_cast<int>(std::min<size_t>(m.options.num_threads, std::max<size_t>(1, groups.size())));
+  const int n_threads = static_cast<int>(
+      std::min<size_t>(m.options.num_threads, std::max<size_t>(1, clusters.size())));
   std::vector<std::thread> threads;
   for (int t = 1; t < n_threads; ++t) threads.emplace_back(worker);
   worker();
@@ -823,9 +1156,9 @@ std::vector<std::uint8_t> OaNbvScorer::OccludedFlags(const Candidate& candidate)
   const Impl& m = *impl_;
   Impl::Scratch scratch;
   std::vector<CandidateScore> scores(1);
-  m.ScoreGroup(one, {0}, EyeOf(candidate, m.options.eye), &scratch, &scores);
-  std::vector<std::uint8_t> flags(m.vx.size());
-  for (size_t i = 0; i < flags.size(); ++i) flags[i] = scratch.flags[i] & scratch.occ[i];
+  const Impl::EyeGroup group{EyeOf(candidate, m.options.eye), {0}};
+  std::vector<std::uint8_t> flags;
+  m.ScoreCluster(one, {&group}, &scratch, &scores, &flags);
   return flags;
 }
 
@@ -842,3 +1175,4 @@ EvaluationResult ScoreCandidates(const TargetState& state,
 }
 
 }  // namespace oanbv
+

@@ -59,10 +59,12 @@ const Workload& GetWorkload() {
   return w;
 }
 
-EvaluatorOptions Options(int eye, int threads) {
+// eye: 0 camera (default), 1 position; occluders: 0 background (default), 1 all.
+EvaluatorOptions Options(int eye, int threads, int occluders = 0) {
   EvaluatorOptions o;
   o.eye = eye == 0 ? OcclusionEye::kCamera : OcclusionEye::kPosition;
   o.num_threads = threads;
+  o.occluders = occluders == 0 ? OccluderSet::kBackground : OccluderSet::kAll;
   return o;
 }
 
@@ -78,10 +80,12 @@ void AddCounters(benchmark::State& state, const EvaluationResult& r) {
   state.counters["sum_n_occ"] = static_cast<double>(n_occ);
 }
 
-// Whole call: scene index + scoring. Args: eye (0 camera, 1 position), threads.
+// Whole call: scene index + scoring. Args: eye (0 camera, 1 position),
+// threads, occluders (0 background = default, 1 all = P_tgt too).
 void BM_ScoreCandidates(benchmark::State& state) {
   const Workload& w = GetWorkload();
-  const EvaluatorOptions o = Options(static_cast<int>(state.range(0)), static_cast<int>(state.range(1)));
+  const EvaluatorOptions o = Options(static_cast<int>(state.range(0)), static_cast<int>(state.range(1)),
+                                     static_cast<int>(state.range(2)));
   EvaluationResult r;
   for (auto _ : state) {
     r = ScoreCandidates(w.state, w.candidates, w.camera, o);
@@ -90,11 +94,13 @@ void BM_ScoreCandidates(benchmark::State& state) {
   AddCounters(state, r);
 }
 BENCHMARK(BM_ScoreCandidates)
-    ->ArgNames({"eye", "threads"})
-    ->Args({0, 2})
-    ->Args({1, 2})
-    ->Args({0, 1})
-    ->Args({1, 1})
+    ->ArgNames({"eye", "threads", "all"})
+    ->Args({0, 2, 0})
+    ->Args({1, 2, 0})
+    ->Args({0, 1, 0})
+    ->Args({1, 1, 0})
+    ->Args({0, 2, 1})
+    ->Args({1, 2, 1})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 

@@ -255,6 +255,57 @@ TEST(Evaluator, FastEqualsReferenceOnSeededRandomScenes) {
   EXPECT_GT(total_occ, 10000u);
 }
 
+TEST(Evaluator, FastEqualsReferenceWhenEyesShareAPosition) {
+  // The fast scorer culls the scene once per cluster: the eyes of one
+  // (generator, position_index) that lie within 1 m of their centre. Here
+  // position 7 has 12 eyes spread over ~1.5 m (one cluster), position 8 has
+  // 12 eyes spread over ~6 m (too far apart: scored one eye at a time).
+  TargetState s = Person(800);
+  s.target_points_in_world =
+      test::VisibleEllipsoidPoints(kCentre, kRadii, Eigen::Vector3d(0, 0, 1.0), 1500, 4);
+  std::mt19937 rng(21);
+  test::AddGroundPoints(-1.0, 5.0, -3.0, 3.0, 0.0, 3000, &rng, &s.background_points_in_world);
+  test::AddBoxPoints(Eigen::Vector3d(1.4, -0.6, 0.0), Eigen::Vector3d(1.7, 0.3, 1.1), 3000, &rng,
+                     &s.background_points_in_world);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::vector<Candidate> cands;
+  for (int k = 0; k < 24; ++k) {
+    const double spread = k < 12 ? 0.5 : 2.0;
+    const Eigen::Vector3d eye =
+        Eigen::Vector3d(0.8, 0.0, 1.0) + spread * Eigen::Vector3d(u(rng), u(rng), 0.4 * u(rng));
+    const Eigen::Vector3d look = kCentre + Eigen::Vector3d(0.3 * u(rng), 0.3 * u(rng), 0.6 * u(rng));
+    Candidate c = FromPose(k, LookAt(eye, look));
+    c.generator = GeneratorKind::kElevation;
+    c.position_index = k < 12 ? 7 : 8;
+    cands.push_back(c);
+  }
+  size_t partial = 0;
+  for (OccluderSet set : {OccluderSet::kBackground, OccluderSet::kAll}) {
+    for (OcclusionEye eye : {OcclusionEye::kCamera, OcclusionEye::kPosition}) {
+      EvaluatorOptions o;
+      o.occluders = set;
+      o.eye = eye;
+      const std::string what = std::string(ToString(set)) + " " + ToString(eye);
+      const EvaluationResult ref = ReferenceScore(s, cands, Camera(), o);
+      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), o), ref, what);
+      for (const auto& sc : ref.scores) partial += sc.n_occ > 0 && sc.n_occ < sc.n_in ? 1 : 0;
+    }
+  }
+  EXPECT_GT(partial, 20u);
+
+  // Footprints wider than a unit chord (f = 40 px, up to 64 px): the fast
+  // scorer skips its cluster cull, the counts still agree.
+  const PinholeCamera wide = PinholeCamera::FromK(64, 48, {40, 0, 31.5, 0, 40, 23.5, 0, 0, 1});
+  EvaluatorOptions big;
+  big.max_footprint_px = 64;
+  big.point_radius = 0.2;
+  const EvaluationResult ref = ReferenceScore(s, cands, wide, big);
+  ExpectSameCounts(ScoreCandidates(s, cands, wide, big), ref, "huge footprints");
+  size_t occ = 0;
+  for (const auto& sc : ref.scores) occ += sc.n_occ;
+  EXPECT_GT(occ, 0u);
+}
+
 TEST(Evaluator, AddingAnOccluderNeverRaisesSo) {
   TargetState s = Person(3000);
   s.background_points_in_world = OpenBackground(4);

@@ -1,5 +1,7 @@
 #include "datasets/benchmark.h"
 
+#include <optional>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -156,6 +158,7 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
     const auto t0 = Clock::now();
     if (est.has_state) last = est;
     RobotPose pose = ob.pose;
+    std::optional<Rigid3d> free_camera;  // a shell viewpoint executed as a free camera
     int chosen = -1;
     int n_cand = 0, n_reach = 0, n_obst = 0;
     if (last.has_state) {
@@ -192,11 +195,14 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
       if (ms.best >= 0) {
         chosen = ms.best;
         pose = PoseFromCandidate(cs.candidates[ms.best], gi.robot, last.state.target_centroid_in_world);
+        if (cs.candidates[ms.best].generator == GeneratorKind::kShell && o.shell_free)
+          free_camera = cs.candidates[ms.best].world_from_camera;
       }
     }
     const double plan_s = Since(t0);
     // 4. Move and observe (same noise stream per iteration for every method).
-    ob = sim.Observe(pose, it, SubSeed(ts.seed, 7000u + static_cast<uint32_t>(it)));
+    const uint32_t view_seed = SubSeed(ts.seed, 7000u + static_cast<uint32_t>(it));
+    ob = free_camera ? sim.ObserveCamera(*free_camera, it, view_seed) : sim.Observe(pose, it, view_seed);
     // 5. Metrics (and the estimate the next step plans on).
     est = Estimate(ob, sim, truth, o.extraction);
     BenchRow r = RowOf(ts, family, trial, label, it, ob, o.detector, est.mpvpe_mm);

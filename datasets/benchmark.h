@@ -19,12 +19,14 @@
 //   5. metrics of the new view (below).
 //
 // Moving: elevation candidates are robot poses (x, y, yaw, pitch). A shell
-// candidate is a free camera pose; the simulated robot cannot hover, so it
-// is executed as the robot pose whose camera sits above the candidate's
-// ground point: base placed so the camera's xy is the candidate's, heading
-// to the target, pitch = the candidate's depression angle clamped to the
-// robot's pitch range. Its camera height is then the robot's, not the
-// shell's (docs/RESULTS.md discusses what this changes).
+// candidate is a free camera pose. With shell_free (default, the paper's
+// simulation protocol: Blender's camera flies to the shell viewpoint) it is
+// observed as a free camera (Simulator::ObserveCamera). Without it (the
+// real robot, --shell-map) it is executed as the robot pose whose camera
+// sits above the candidate's ground point: base placed so the camera's xy
+// is the candidate's, heading to the target, pitch = the candidate's
+// depression angle clamped to the robot's pitch range; its camera height is
+// then the robot's, not the shell's (docs/RESULTS.md).
 //
 // Metrics of a view (paper Sec. IV "Metrics"):
 //   success   the detector model: the simulator wrote a person (enough mask
@@ -91,9 +93,10 @@ struct BenchOptions {
     e.num_pitches = 5;  // the paper uses 10 (time)
     return e;
   }();
-  // Shell candidates selectable regardless of the elevation map (the
-  // paper's simulation: free cameras on the shell). false = only those whose
-  // ground projection is a reachable cell of the current map.
+  // Shell candidates are free cameras (the paper's simulation): selectable
+  // regardless of the elevation map and observed from the shell pose itself.
+  // false = only those whose ground projection is a reachable cell of the
+  // current map, executed as a robot pose under them (see "Moving").
   bool shell_free = true;
   ScorerOptions scorers = [] {
     ScorerOptions s;

@@ -157,7 +157,10 @@ class SensorRig {
   SensorRig& operator=(const SensorRig&) = delete;
 
   // Renders RGB-D and scans the elevation map from `pose`; noise from `seed`.
-  SensorFrame Observe(const RobotPose& pose, uint32_t seed) const;
+  // `world_from_base`, when given, replaces the pose-derived base (a free
+  // camera: the base frame is then wherever the camera mount puts it).
+  SensorFrame Observe(const RobotPose& pose, uint32_t seed,
+                      const Rigid3d* world_from_base = nullptr) const;
   // Only the noiseless render (rgb, depth, ids) from any camera pose.
   render::RenderResult Render(const PinholeCamera& camera, const Rigid3d& world_from_camera) const;
 

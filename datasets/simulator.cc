@@ -468,7 +468,24 @@ InitialView Simulator::SampleInitialView(uint32_t seed) const {
   return out;
 }
 
+SimObservation Simulator::ObserveCamera(const Rigid3d& world_from_camera, int view_index,
+                                        uint32_t view_seed) const {
+  const Rigid3d world_from_base = world_from_camera * options_.sensor.robot.BaseFromCamera().inverse();
+  RobotPose pose;
+  pose.x = world_from_base.translation().x();
+  pose.y = world_from_base.translation().y();
+  const Eigen::Vector3d forward = world_from_base.linear().col(0);
+  pose.yaw = std::atan2(forward.y(), forward.x());
+  pose.pitch = std::atan2(-forward.z(), std::hypot(forward.x(), forward.y()));
+  return ObserveImpl(pose, view_index, view_seed, &world_from_base);
+}
+
 SimObservation Simulator::Observe(const RobotPose& pose, int view_index, uint32_t view_seed) const {
+  return ObserveImpl(pose, view_index, view_seed, nullptr);
+}
+
+SimObservation Simulator::ObserveImpl(const RobotPose& pose, int view_index, uint32_t view_seed,
+                                      const Rigid3d* world_from_base) const {
   const auto t0 = std::chrono::steady_clock::now();
   if (!rig_) rig_ = std::make_unique<SensorRig>(scene_, human_, *oracle_, options_.sensor);
   SimObservation ob;
@@ -479,17 +496,22 @@ SimObservation Simulator::Observe(const RobotPose& pose, int view_index, uint32_
   const EstimatorNoiseOptions& en = options_.estimator;
 
   // 4. Sensors.
-  SensorFrame f = rig_->Observe(pose, view_seed);
+  SensorFrame f = rig_->Observe(pose, view_seed, world_from_base);
   ob.lidar = f.lidar;
   const PinholeCamera& camera = f.camera;
   const Rigid3d cam_from_world = f.world_from_camera.inverse();
   {
     const Eigen::Vector3d base = f.world_from_base.translation();
     const Eigen::Vector3d eye = f.world_from_camera.translation();
-    ob.pose_in_collision = SupportHeight(pose.x, pose.y) - scene_.GroundHeightAt(pose.x, pose.y) >
-                               so.robot.step_height ||
-                           SupportHeight(eye.x(), eye.y()) > eye.z() - 0.05 ||
-                           PenetrationDepth(scene_, base) > 0;
+    if (world_from_base) {  // a free camera: only the camera itself can collide
+      ob.pose_in_collision =
+          SupportHeight(eye.x(), eye.y()) > eye.z() - 0.05 || PenetrationDepth(scene_, eye) > 0;
+    } else {
+      ob.pose_in_collision = SupportHeight(pose.x, pose.y) - scene_.GroundHeightAt(pose.x, pose.y) >
+                                 so.robot.step_height ||
+                             SupportHeight(eye.x(), eye.y()) > eye.z() - 0.05 ||
+                             PenetrationDepth(scene_, base) > 0;
+    }
   }
 
   // Ground truth of this view.

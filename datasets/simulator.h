@@ -172,6 +172,12 @@ class Simulator {
   InitialView SampleInitialView(uint32_t seed) const;
   // Steps 4-5 from `pose`. `view_index` sets the stamp; `view_seed` the noise.
   SimObservation Observe(const RobotPose& pose, int view_index, uint32_t view_seed) const;
+  // A free camera (the paper's simulated shell viewpoints: Blender's camera
+  // flies there). The capture's base frame is the one the camera mount
+  // implies, world_from_base = world_from_camera * camera_from_base, so
+  // frames stay consistent; `pose` in the result is that base's x, y, yaw.
+  SimObservation ObserveCamera(const Rigid3d& world_from_camera, int view_index,
+                               uint32_t view_seed) const;
 
   // The scene description written to truth/scene.json.
   nlohmann::ordered_json SceneDescription() const;
@@ -179,6 +185,8 @@ class Simulator {
  private:
   Simulator(const SimulatorOptions& options, BodyModel model, SimScene scene, PlacedHuman human);
   void Init();
+  SimObservation ObserveImpl(const RobotPose& pose, int view_index, uint32_t view_seed,
+                             const Rigid3d* world_from_base) const;
 
   SimulatorOptions options_;
   BodyModel model_;

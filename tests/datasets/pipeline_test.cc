@@ -182,3 +182,33 @@ TEST(Pipeline, PartAwareAlignmentImprovesASimulatedEstimate) {
 
 }  // namespace
 }  // namespace oanbv
+
+namespace oanbv {
+namespace {
+
+TEST(Simulator, ObserveCameraRendersFromTheRequestedFreeCamera) {
+  // The paper's simulated shell viewpoints are free cameras: the capture must
+  // be taken from exactly the requested pose, with consistent frames.
+  SimulatorOptions so;
+  so.scene.family = SceneFamily::kIndoor;
+  so.scene.env = 2;
+  so.scene.seed = 3;
+  so.sensor.camera.width = 160;
+  so.sensor.camera.height = 120;
+  so.write_scene_meshes = false;
+  const Simulator sim(so);
+  const Eigen::Vector3d target = sim.human().centroid_in_world;
+  const Eigen::Vector3d eye = target + Eigen::Vector3d(2.0, 1.0, 2.5);  // 2.5 m up: no robot gets there
+  const Rigid3d world_from_camera = LookAt(eye, target);
+  const SimObservation ob = sim.ObserveCamera(world_from_camera, 1, 11);
+  EXPECT_TRUE(ob.capture.world_from_camera().isApprox(world_from_camera, 1e-9));
+  EXPECT_TRUE(ob.capture.base_from_camera.isApprox(so.sensor.robot.BaseFromCamera(), 0));
+  EXPECT_NEAR(ob.pose.x, ob.capture.world_from_base.translation().x(), 1e-12);
+  std::string err;
+  EXPECT_TRUE(IsValidRigid(ob.capture.world_from_base.matrix(), &err)) << err;
+  // Looking straight at a body vertex from above: the person is in view.
+  EXPECT_GT(ob.keypoints.n_in_view, 0);
+}
+
+}  // namespace
+}  // namespace oanbv

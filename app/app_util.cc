@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <random>
 #include <sstream>
@@ -66,6 +67,36 @@ std::vector<double> ParseNumberList(const std::string& text, const std::string& 
     throw InputError(flag, "", "expected " + std::to_string(count) + " comma-separated numbers, got " +
                                    std::to_string(out.size()));
   return out;
+}
+
+render::TriangleMesh ToRenderMesh(const MeshVertices& v, const MeshFaces& f) {
+  render::TriangleMesh m;
+  m.vertices.reserve(v.rows());
+  for (Eigen::Index i = 0; i < v.rows(); ++i) m.vertices.push_back(v.row(i).transpose().cast<float>());
+  m.triangles.reserve(f.rows());
+  for (Eigen::Index i = 0; i < f.rows(); ++i) m.triangles.push_back(f.row(i).transpose());
+  return m;
+}
+
+Cloud ToCloud(const std::vector<Eigen::Vector3f>& points, uint8_t grey) {
+  Cloud c;
+  c.reserve(points.size());
+  for (const auto& p : points) {
+    PointT q;
+    q.x = p.x(), q.y = p.y(), q.z = p.z();
+    q.r = q.g = q.b = grey;
+    c.push_back(q);
+  }
+  return c;
+}
+
+std::string TodayUtc() {
+  const std::time_t t = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char b[32];
+  std::strftime(b, sizeof b, "%Y-%m-%d", &tm);
+  return b;
 }
 
 std::string EncodePng(const cv::Mat& image) {

@@ -6,6 +6,10 @@
 
 #include <opencv2/core.hpp>
 
+#include "core/alignment.h"
+#include "core/point_cloud.h"
+#include "render/renderer.h"
+
 namespace oanbv::app {
 
 // Output directory written all-or-nothing: files go into a hidden staging
@@ -28,6 +32,14 @@ class StagedDir {
 
 // "a,b,c" -> numbers; throws InputError naming `flag` when malformed.
 std::vector<double> ParseNumberList(const std::string& text, const std::string& flag, size_t count);
+
+// A mesh for the renderer (vertices to float; faces as triangles).
+render::TriangleMesh ToRenderMesh(const MeshVertices& vertices, const MeshFaces& faces);
+// Points as a PCL cloud, all one grey (overlays colour them themselves).
+Cloud ToCloud(const std::vector<Eigen::Vector3f>& points, uint8_t grey = 160);
+
+// Today's date in UTC, "YYYY-MM-DD" (default session names).
+std::string TodayUtc();
 
 // PNG bytes of an image (throws RuntimeError on encoder failure).
 std::string EncodePng(const cv::Mat& image);

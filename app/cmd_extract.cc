@@ -89,16 +89,8 @@ int RunExtract(const ExtractArgs& a) {
   }
   if (!a.out.empty()) {
     StagedDir staged(a.out);
-    render::TriangleMesh mesh;
-    for (Eigen::Index i = 0; i < r.aligned_in_world.rows(); ++i)
-      mesh.vertices.push_back(r.aligned_in_world.row(i).transpose().cast<float>());
-    for (Eigen::Index i = 0; i < r.faces.rows(); ++i) mesh.triangles.push_back(r.faces.row(i).transpose());
-    Cloud tgt;
-    for (const auto& p : r.state.target_points_in_world) {
-      PointT q;
-      q.x = p.x(), q.y = p.y(), q.z = p.z();
-      tgt.push_back(q);
-    }
+    const render::TriangleMesh mesh = ToRenderMesh(r.aligned_in_world, r.faces);
+    const Cloud tgt = ToCloud(r.state.target_points_in_world);
     render::OverlayInputs oi;
     oi.mesh = &mesh;
     oi.target_points = &tgt;

@@ -81,14 +81,6 @@ const char* kAskHelp =
     "  l [N]        list the top N candidates again\n"
     "  q            quit without a decision\n";
 
-std::string TodayUtc() {
-  const std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char b[32];
-  std::strftime(b, sizeof b, "%Y-%m-%d", &tm);
-  return b;
-}
 
 int AskDecision(const PlanArgs& a, Capture capture, PlanRun run) {
   std::string op = a.operator_name;

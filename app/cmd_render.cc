@@ -85,15 +85,6 @@ cv::Size ParseSize(const std::string& text) {
   return {w, h};
 }
 
-render::TriangleMesh ToRenderMesh(const MeshVertices& v, const MeshFaces& f) {
-  render::TriangleMesh m;
-  m.vertices.reserve(v.rows());
-  for (Eigen::Index i = 0; i < v.rows(); ++i) m.vertices.push_back(v.row(i).transpose().cast<float>());
-  m.triangles.reserve(f.rows());
-  for (Eigen::Index i = 0; i < f.rows(); ++i) m.triangles.push_back(f.row(i).transpose());
-  return m;
-}
-
 render::TriangleMesh CameraToWorld(render::TriangleMesh mesh, const Rigid3d& world_from_camera) {
   const Eigen::Matrix4f m = world_from_camera.matrix().cast<float>();
   for (auto& v : mesh.vertices) v = (m * v.homogeneous()).head<3>();

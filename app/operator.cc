@@ -23,15 +23,7 @@ json RowMajorJson(const Rigid3d& b_from_a) {
 }
 
 render::TriangleMesh RenderMesh(const ExtractionResult& ex) {
-  render::TriangleMesh m;
-  const MeshVertices& v = ex.aligned_in_world;
-  m.vertices.reserve(v.rows());
-  for (Eigen::Index i = 0; i < v.rows(); ++i)
-    m.vertices.push_back(v.row(i).transpose().cast<float>());
-  m.triangles.reserve(ex.faces.rows());
-  for (Eigen::Index i = 0; i < ex.faces.rows(); ++i)
-    m.triangles.push_back(ex.faces.row(i).transpose());
-  return m;
+  return ToRenderMesh(ex.aligned_in_world, ex.faces);
 }
 
 const json& Field(const json& j, const char* key) {

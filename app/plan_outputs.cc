@@ -15,27 +15,6 @@ namespace oanbv::app {
 
 namespace {
 
-render::TriangleMesh ToRenderMesh(const MeshVertices& v, const MeshFaces& f) {
-  render::TriangleMesh m;
-  m.vertices.reserve(v.rows());
-  for (Eigen::Index i = 0; i < v.rows(); ++i) m.vertices.push_back(v.row(i).transpose().cast<float>());
-  m.triangles.reserve(f.rows());
-  for (Eigen::Index i = 0; i < f.rows(); ++i) m.triangles.push_back(f.row(i).transpose());
-  return m;
-}
-
-Cloud ToCloud(const std::vector<Eigen::Vector3f>& pts) {
-  Cloud c;
-  c.reserve(pts.size());
-  for (const auto& p : pts) {
-    PointT q;
-    q.x = p.x(), q.y = p.y(), q.z = p.z();
-    q.r = q.g = q.b = 160;
-    c.push_back(q);
-  }
-  return c;
-}
-
 std::string Fixed(double v, int d = 3) {
   char b[64];
   std::snprintf(b, sizeof b, "%.*f", d, v);

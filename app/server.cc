@@ -1,5 +1,7 @@
 #include "app/server.h"
 
+#include "app/app_util.h"
+
 #include <signal.h>
 #include <unistd.h>
 
@@ -80,14 +82,6 @@ double Now() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
-std::string TodayUtc() {
-  const std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char b[32];
-  std::strftime(b, sizeof b, "%Y-%m-%d", &tm);
-  return b;
-}
 
 // An HTTP error with its status; what() is the message sent as {"error"}.
 class HttpError : public std::runtime_error {

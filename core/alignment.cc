@@ -12,9 +12,8 @@
 #include <pcl/registration/icp.h>
 #include <pcl/search/kdtree.h>
 
-#include <pcl/console/print.h>
-
 #include "core/error.h"
+#include "core/pcl_quiet.h"
 
 namespace oanbv {
 
@@ -229,11 +228,7 @@ AlignmentResult AlignMesh(const AlignmentInput& in, const AlignmentOptions& opt)
     // solver diverged by 2 m on a simulated outdoor capture at 8 m).
     // PCL reports "not enough correspondences" on its console; the outcome
     // is in the result instead.
-    struct QuietPcl {
-      pcl::console::VERBOSITY_LEVEL saved = pcl::console::getVerbosityLevel();
-      QuietPcl() { pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS); }
-      ~QuietPcl() { pcl::console::setVerbosityLevel(saved); }
-    } quiet;
+    QuietPcl quiet;
     Rigid3d centred_from_world = Rigid3d::Identity();
     centred_from_world.translation() = -tgt_centroid;
     auto current = std::make_shared<pcl::PointCloud<PN>>();

@@ -11,16 +11,6 @@
 namespace oanbv {
 using json = nlohmann::json;
 
-std::string Fnv1aHex(const std::string& bytes) {
-  uint64_t h = 1469598103934665603ULL;
-  for (unsigned char c : bytes) {
-    h ^= c;
-    h *= 1099511628211ULL;
-  }
-  char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
-  return buf;
-}
 
 bool PlanOptions::IsValid(std::string* error) const {
   std::string e;

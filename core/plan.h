@@ -11,6 +11,7 @@
 
 #include "core/candidates.h"
 #include "core/evaluator.h"
+#include "core/hash.h"
 #include "core/target_state.h"
 
 namespace oanbv {
@@ -68,7 +69,5 @@ Plan MakePlan(const TargetState& state, const PinholeCamera& camera, const Gener
 // components S_v, S_a, S_o do not depend on the weights.
 Plan Reweighted(const Plan& plan, double w_v, double w_a, double w_o);
 
-// 64-bit FNV-1a of bytes, hex.
-std::string Fnv1aHex(const std::string& bytes);
 
 }  // namespace oanbv

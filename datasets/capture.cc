@@ -16,6 +16,7 @@
 
 #include "core/body_parts.h"
 #include "core/error.h"
+#include "core/hash.h"
 #include "datasets/cloud_io.h"
 
 namespace oanbv {
@@ -647,13 +648,8 @@ void WriteCapture(const Capture& c, const std::string& dir_str, const WriteOptio
 
 std::string CaptureHash(const std::string& dir_str) {
   const fs::path dir(dir_str);
-  uint64_t h = 1469598103934665603ULL;
-  auto feed = [&](const std::string& bytes) {
-    for (unsigned char ch : bytes) {
-      h ^= ch;
-      h *= 1099511628211ULL;
-    }
-  };
+  Fnv1a h;
+  auto feed = [&](const std::string& bytes) { h.Feed(bytes); };
   const fs::path manifest = dir / kManifestName;
   feed(ReadFileBytes(manifest));
   const json m = ParseJsonFile(manifest);
@@ -667,9 +663,7 @@ std::string CaptureHash(const std::string& dir_str) {
       }
     }
   }
-  char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
-  return buf;
+  return h.Hex();
 }
 
 // ------------------------------------------------------------------ info --

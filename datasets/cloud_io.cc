@@ -5,11 +5,11 @@
 
 #include <pcl/PCLPointCloud2.h>
 #include <pcl/conversions.h>
-#include <pcl/console/print.h>
 #include <pcl/io/pcd_io.h>
 #include <pcl/io/ply_io.h>
 
 #include "core/error.h"
+#include "core/pcl_quiet.h"
 
 namespace oanbv {
 namespace fs = std::filesystem;
@@ -27,14 +27,6 @@ bool HasField(const pcl::PCLPointCloud2& blob, const std::string& name) {
   return false;
 }
 
-// PCL reports through its console; we report through InputError instead.
-struct QuietPcl {
-  QuietPcl() : saved(pcl::console::getVerbosityLevel()) {
-    pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
-  }
-  ~QuietPcl() { pcl::console::setVerbosityLevel(saved); }
-  pcl::console::VERBOSITY_LEVEL saved;
-};
 
 }  // namespace
 

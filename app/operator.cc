@@ -160,7 +160,7 @@ PlanContext::~PlanContext() = default;
 render::PreviewRenderer& PlanContext::Previews() {
   if (!previews_) {
     std::string source;
-    const Cloud::Ptr scene = SceneCloud(capture_, &source);
+    const Cloud::ConstPtr scene = run_.scene_cloud ? run_.scene_cloud : SceneCloud(capture_, &source);
     previews_ = std::make_unique<render::PreviewRenderer>(*scene, RenderMesh(run_.extraction));
   }
   return *previews_;
@@ -307,7 +307,7 @@ json PlanContext::SceneJson(size_t max_points) {
   if (!scene_json_.empty()) return json::parse(scene_json_);
   json j;
   std::string source;
-  const Cloud::Ptr cloud = SceneCloud(capture_, &source);
+  const Cloud::ConstPtr cloud = run_.scene_cloud ? run_.scene_cloud : SceneCloud(capture_, &source);
   const size_t n = cloud->size();
   const size_t stride = std::max<size_t>(1, (n + max_points - 1) / std::max<size_t>(1, max_points));
   json pos = json::array(), col = json::array();

@@ -41,7 +41,7 @@ PlanOutputs RenderPlanOutputs(const Capture& c, const PlanRun& run, const PlanOu
   std::vector<ReportImage> images{{"Aligned estimate over the camera image (target points red)", out.overlay_png}};
   if (opt.previews && !run.plan.ranked.empty()) {
     std::string source;
-    const Cloud::Ptr scene = SceneCloud(c, &source);
+    const Cloud::ConstPtr scene = run.scene_cloud ? run.scene_cloud : SceneCloud(c, &source);
     render::PreviewRenderer previews(*scene, mesh);
     const int w = opt.preview_width;
     const int h = static_cast<int>(std::lround(static_cast<double>(w) * c.camera.height / c.camera.width));

@@ -72,13 +72,13 @@ EstimatedMesh EstimateFromCapture(const Capture& c, const BodyModel& model) {
 #endif
 }
 
-ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& model) {
+ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& model,
+                                           std::string* cloud_source) {
   ExtractionInput in;
   in.rgb = c.rgb;
   in.depth = c.depth;
   in.capture_mask = c.mask;
-  std::string source;
-  in.cloud_in_world = SceneCloud(c, &source);
+  in.cloud_in_world = SceneCloud(c, cloud_source);
   in.camera = c.camera;
   in.world_from_camera = c.world_from_camera();
   in.estimate = EstimateFromCapture(c, model);
@@ -96,8 +96,10 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
   if (!options.IsValid(&err)) throw InputError("options", "", err);
   PlanRun run;
   const auto t0 = std::chrono::steady_clock::now();
-  const ExtractionInput in = ExtractionInputFromCapture(c, model);
-  SceneCloud(c, &run.cloud_source);
+  // The cloud is lifted from depth at most once per step (when the capture
+  // has no cloud file); previews reuse it through run.scene_cloud.
+  const ExtractionInput in = ExtractionInputFromCapture(c, model, &run.cloud_source);
+  run.scene_cloud = in.cloud_in_world;
   run.extraction = ExtractTarget(in, options.extraction);
   run.seconds_extract =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

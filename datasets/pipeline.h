@@ -32,12 +32,15 @@ Cloud::Ptr SceneCloud(const Capture& capture, std::string* source);
 // capture has no human estimate ("person not found" upstream).
 EstimatedMesh EstimateFromCapture(const Capture& capture, const BodyModel& model);
 
-ExtractionInput ExtractionInputFromCapture(const Capture& capture, const BodyModel& model);
+// `cloud_source` (optional) receives SceneCloud's description of the cloud.
+ExtractionInput ExtractionInputFromCapture(const Capture& capture, const BodyModel& model,
+                                           std::string* cloud_source = nullptr);
 
 struct PlanRun {
   ExtractionResult extraction;
   Plan plan;
   std::string cloud_source;
+  Cloud::ConstPtr scene_cloud;  // the cloud the step ran on (previews reuse it)
   double seconds_extract = 0;
 };
 

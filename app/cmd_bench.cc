@@ -3,6 +3,9 @@
 //   oanbv bench --out DIR [--trials 20] [--families indoor,outdoor]
 //               [--methods oanbv:shell,volumetric:shell,prednbv:shell]
 //               [--shard i/n] [--iterations 5]          (resumable: rerun to continue)
+//               [--detector model|hog|both] [--hog-upscale 1.5] [--person-preset NAME]
+//               [--threads N]                           (N threads per process: scorers,
+//                                                        llvmpipe, OpenCV; 0 = their defaults)
 //   oanbv bench merge --out DIR SHARD_DIR_OR_CSV...      (shards -> one CSV + reports)
 //   oanbv bench align --out DIR [--trials 100]           (part vs full mesh ablation)
 //
@@ -20,6 +23,7 @@
 #include "app/command.h"
 #include "core/error.h"
 #include "datasets/benchmark.h"
+#include "render/gl_context.h"
 
 namespace oanbv::app {
 namespace {
@@ -43,6 +47,10 @@ struct BenchArgs {
   double min_visible = 0.10, max_visible = 0.60;
   bool quiet = false;
   bool shell_map = false;
+  std::string detector = "model";
+  double hog_upscale = HogDetectorOptions().upscale;
+  std::string person_preset;
+  int threads = 0;  // 0 = each component's default
   std::vector<std::string> inputs;  // merge
 };
 
@@ -101,6 +109,15 @@ BenchOptions ToOptions(const BenchArgs& a) {
   o.min_visible = a.min_visible;
   o.max_visible = a.max_visible;
   o.shell_free = !a.shell_map;
+  if (!FromString(a.detector, &o.success_detector))
+    throw InputError("--detector", "", "must be \"model\", \"hog\" or \"both\", got \"" + a.detector + "\"");
+  o.hog.upscale = a.hog_upscale;
+  o.person_preset = a.person_preset;
+  if (a.threads < 0 || a.threads > 64) throw InputError("--threads", "", "must be in 0..64 (0 = defaults)");
+  if (a.threads > 0) {
+    o.scorers.oanbv.num_threads = a.threads;
+    o.scorers.volumetric.num_threads = a.threads;
+  }
   std::string error;
   if (!o.IsValid(&error)) throw InputError("bench", "", error);
   return o;
@@ -109,6 +126,15 @@ BenchOptions ToOptions(const BenchArgs& a) {
 int RunBench(const BenchArgs& a) {
   if (a.out.empty()) throw InputError("--out", "", "is required");
   const BenchOptions o = ToOptions(a);
+  if (a.threads > 0) {
+    // The whole process on N threads: OpenCV's pool (TBB on Debian) and
+    // llvmpipe's rasteriser (LP_NUM_THREADS, read when the context is made,
+    // so it is created here, before the first render).
+    cv::setNumThreads(a.threads);
+    render::GlContextOptions gl = render::GlContextOptions::FromEnvironment();
+    gl.lp_num_threads = a.threads;
+    render::GlContext::Instance(gl);
+  }
   fs::create_directories(a.out);
   const std::string csv = (fs::path(a.out) / "bench.csv").string();
   const auto t0 = std::chrono::steady_clock::now();
@@ -214,6 +240,18 @@ void Setup(CLI::App& parent, Action* action) {
     c->add_option("--prediction", a->prediction, "Pred-NBV completion: mesh | symmetric")->capture_default_str();
     c->add_flag("--shell-map-reachability", a->shell_map,
                 "Shell candidates must project onto reachable map cells (default: free cameras, as the paper's simulation)");
+    c->add_option("--detector", a->detector,
+                  "Success detector: model (visibility-based detector model) | hog (OpenCV HOG people detector "
+                  "on the rendered RGB) | both (model decides, HOG recorded beside it)")
+        ->capture_default_str();
+    c->add_option("--hog-upscale", a->hog_upscale, "HOG: image scale before detection (64x128 window)")
+        ->capture_default_str();
+    c->add_option("--person-preset", a->person_preset,
+                  "Force the person's pose preset (e.g. standing); default: lying / sitting by placement");
+    c->add_option("--threads", a->threads,
+                  "Threads per process for scorers, llvmpipe (sets LP_NUM_THREADS) and OpenCV; 0 = defaults "
+                  "(scorers 2, llvmpipe = cores). --threads 1 gives one core per shard")
+        ->capture_default_str();
     c->add_option("--wv", a->w_v, "OA-NBV w_v")->capture_default_str();
     c->add_option("--wa", a->w_a, "OA-NBV w_a")->capture_default_str();
     c->add_option("--wo", a->w_o, "OA-NBV w_o")->capture_default_str();

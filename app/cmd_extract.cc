@@ -25,6 +25,7 @@ namespace fs = std::filesystem;
 
 struct ExtractArgs {
   std::string capture, out, segmentation = "auto", alignment = "part", body_model;
+  std::string initial_guess = "ray-depth", icp_dof = "translation";
   bool json = false;
 };
 
@@ -50,6 +51,11 @@ nlohmann::json ResultJson(const ExtractionResult& r) {
                          {"inlier_fraction", a.inlier_fraction},
                          {"initial_inlier_fraction", a.initial_inlier_fraction},
                          {"kept_initial", a.kept_initial},
+                         {"initial_guess", ToString(a.initial_guess)},
+                         {"ray_shift", a.ray_shift},
+                         {"ray_matched_points", a.ray_matched_pixels},
+                         {"depth_residual_mad", a.depth_residual_mad},
+                         {"inlier_distance", a.inlier_distance},
                          {"source_points", a.source_points},
                          {"part_vertices", r.part_vertices.size()},
                          {"world_from_estimate", ToRowMajor(a.world_from_estimate)},
@@ -63,6 +69,10 @@ int RunExtract(const ExtractArgs& a) {
     throw InputError("--segmentation", "", "must be auto, capture, grabcut or silhouette");
   if (!AlignmentModeFromString(a.alignment, &o.extraction.alignment.mode))
     throw InputError("--alignment", "", "must be part, full or none");
+  if (!InitialGuessFromString(a.initial_guess, &o.extraction.alignment.initial_guess))
+    throw InputError("--initial-guess", "", "must be ray-depth, centroid or none");
+  if (!IcpDofFromString(a.icp_dof, &o.extraction.alignment.dof))
+    throw InputError("--icp-dof", "", "must be translation or rigid");
   const Capture c = ReadCapture(a.capture);
   const BodyModel model = SelectBodyModel(a.body_model);
   const ExtractionInput in = ExtractionInputFromCapture(c, model);
@@ -125,6 +135,10 @@ void Setup(CLI::App& parent, Action* action) {
   cmd->add_flag("--json", a->json, "Print the result as JSON");
   cmd->add_option("--segmentation", a->segmentation, "auto, capture, grabcut or silhouette")->capture_default_str();
   cmd->add_option("--alignment", a->alignment, "part, full or none")->capture_default_str();
+  cmd->add_option("--initial-guess", a->initial_guess,
+                  "ray-depth (slide m* along the viewing ray to the observed depth), centroid or none")
+      ->capture_default_str();
+  cmd->add_option("--icp-dof", a->icp_dof, "translation or rigid (rotation too)")->capture_default_str();
   cmd->add_option("--body-model", a->body_model, "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
   cmd->callback([a, action] { *action = [a] { return RunExtract(*a); }; });
 }

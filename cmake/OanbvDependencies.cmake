@@ -1,7 +1,7 @@
 # Every find_package of the project. Packages come from Debian 12 (scripts/setup.sh).
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(PCL 1.13 REQUIRED COMPONENTS common io kdtree search registration features)
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs objdetect)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(SQLite3 REQUIRED)

@@ -149,6 +149,8 @@ ExtractionResult ExtractTarget(const ExtractionInput& in, const ExtractionOption
   al.part_vertices = r.part_vertices;
   al.target_in_world = lift.target_in_world;
   al.camera_in_world = in.world_from_camera.translation();
+  al.camera = in.camera;
+  al.world_from_camera = in.world_from_camera;
   r.alignment = AlignMesh(al, opt.alignment);
   if (!r.alignment.ran && !lift.empty())
     r.fallbacks.push_back("too few target points for ICP: " + r.alignment.message);

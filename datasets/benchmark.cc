@@ -12,6 +12,8 @@
 #include <sstream>
 #include <tuple>
 
+#include <opencv2/imgcodecs.hpp>
+
 #include "core/error.h"
 #include "datasets/pipeline.h"
 #include "datasets/simulator.h"
@@ -35,8 +37,9 @@ uint32_t TrialSeed(uint32_t base, SceneFamily family, int trial, int attempt) {
 }
 
 SimulatorOptions TrialSimulatorOptions(SceneFamily family, int env, uint32_t seed, int width, int height,
-                                       double min_visible, double max_visible) {
+                                       double min_visible, double max_visible, const std::string& preset) {
   SimulatorOptions so;
+  so.human.preset = preset;
   so.scene.family = family;
   so.scene.env = env;
   so.scene.seed = seed;
@@ -56,13 +59,13 @@ struct TrialScene {
   int env = 0;
 };
 TrialScene MakeTrialScene(SceneFamily family, int trial, uint32_t base_seed, int width, int height,
-                          double min_visible, double max_visible) {
+                          double min_visible, double max_visible, const std::string& preset = "") {
   TrialScene ts;
   ts.env = trial % kNumSubEnvironments;
   for (int attempt = 0; attempt < 8; ++attempt) {
     ts.seed = TrialSeed(base_seed, family, trial, attempt);
     ts.sim = std::make_unique<Simulator>(
-        TrialSimulatorOptions(family, ts.env, ts.seed, width, height, min_visible, max_visible));
+        TrialSimulatorOptions(family, ts.env, ts.seed, width, height, min_visible, max_visible, preset));
     if (!ts.sim->human().ok) continue;
     ts.view = ts.sim->SampleInitialView(ts.seed);
     if (ts.view.found) return ts;
@@ -126,7 +129,7 @@ ViewEstimate Estimate(const SimObservation& ob, const Simulator& sim, const Mesh
 }
 
 BenchRow RowOf(const TrialScene& ts, SceneFamily family, int trial, const std::string& method, int it,
-               const SimObservation& ob, const DetectorModelOptions& det, double mpvpe_mm) {
+               const SimObservation& ob, const BenchOptions& o, double mpvpe_mm) {
   BenchRow r;
   r.family = ToString(family);
   r.env = ts.env;
@@ -134,7 +137,14 @@ BenchRow RowOf(const TrialScene& ts, SceneFamily family, int trial, const std::s
   r.trial = trial;
   r.method = method;
   r.iteration = it;
-  r.success = Detected(ob, det);
+  r.success_model = Detected(ob, o.detector);
+  if (o.success_detector != SuccessDetector::kModel) {
+    const HogDetectionResult hog = DetectHog(ob, o.hog);
+    r.success_hog = hog.success ? 1 : 0;
+    r.hog_boxes = static_cast<int>(hog.boxes.size());
+  }
+  r.detector = o.success_detector == SuccessDetector::kHog ? "hog" : "model";
+  r.success = o.success_detector == SuccessDetector::kHog ? r.success_hog == 1 : r.success_model;
   r.area = r.success ? ob.normalized_area : 0.0;
   r.r_vis = r.success ? ob.keypoints.fraction() : 0.0;
   r.n_visible = ob.keypoints.n_visible;
@@ -150,7 +160,7 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
   std::vector<BenchRow> rows;
   const Simulator& sim = *ts.sim;
   const std::string label = method.Label();
-  rows.push_back(RowOf(ts, family, trial, label, 0, ob0, o.detector, est0.mpvpe_mm));
+  rows.push_back(RowOf(ts, family, trial, label, 0, ob0, o, est0.mpvpe_mm));
   SimObservation ob = ob0;
   ViewEstimate est = est0;
   ViewEstimate last = est0;
@@ -205,7 +215,7 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
     ob = free_camera ? sim.ObserveCamera(*free_camera, it, view_seed) : sim.Observe(pose, it, view_seed);
     // 5. Metrics (and the estimate the next step plans on).
     est = Estimate(ob, sim, truth, o.extraction);
-    BenchRow r = RowOf(ts, family, trial, label, it, ob, o.detector, est.mpvpe_mm);
+    BenchRow r = RowOf(ts, family, trial, label, it, ob, o, est.mpvpe_mm);
     r.n_candidates = n_cand;
     r.n_reachable = n_reach;
     r.n_in_obstacle = n_obst;
@@ -231,7 +241,12 @@ std::vector<std::string> SplitCsv(const std::string& line) {
   return out;
 }
 
-constexpr int kBenchColumns = 19;
+constexpr int kBenchColumns = 23;
+constexpr int kBenchColumnsV1 = 19;  // before the detector columns
+// The header before the detector columns; still read (docs/results/ holds such files).
+const char* kBenchHeaderV1 =
+    "family,env,seed,trial,method,iteration,success,area,r_vis,n_visible,mpvpe_mm,"
+    "n_candidates,n_reachable,n_in_obstacle,chosen,in_collision,seconds_plan,seconds_observe,end";
 
 MetricStat MeanCi(const std::vector<double>& v) {
   MetricStat s;
@@ -295,6 +310,24 @@ bool DetectorModelOptions::IsValid(std::string* error) const {
   return true;
 }
 
+const char* ToString(SuccessDetector d) {
+  switch (d) {
+    case SuccessDetector::kModel: return "model";
+    case SuccessDetector::kHog: return "hog";
+    case SuccessDetector::kBoth: return "both";
+  }
+  return "model";
+}
+
+bool FromString(const std::string& text, SuccessDetector* d) {
+  for (SuccessDetector c : {SuccessDetector::kModel, SuccessDetector::kHog, SuccessDetector::kBoth})
+    if (text == ToString(c)) {
+      *d = c;
+      return true;
+    }
+  return false;
+}
+
 bool BenchOptions::IsValid(std::string* error) const {
   if (families.empty()) return Fail(error, "families must not be empty");
   if (trials < 1 || trials > 100000) return Fail(error, "trials must be in [1, 100000]");
@@ -309,8 +342,13 @@ bool BenchOptions::IsValid(std::string* error) const {
   std::set<std::string> labels;
   for (const auto& m : methods)
     if (!labels.insert(m.Label()).second) return Fail(error, "method " + m.Label() + " given twice");
+  if (!person_preset.empty()) {
+    BodyPreset p;
+    if (!BodyPresetFromString(person_preset, &p))
+      return Fail(error, "person_preset \"" + person_preset + "\" is not a body preset (core/body_presets.h)");
+  }
   return shell.IsValid(error) && elevation.IsValid(error) && scorers.IsValid(error) &&
-         extraction.IsValid(error) && detector.IsValid(error);
+         extraction.IsValid(error) && detector.IsValid(error) && hog.IsValid(error);
 }
 
 bool AlignmentAblationOptions::IsValid(std::string* error) const {
@@ -325,7 +363,8 @@ bool AlignmentAblationOptions::IsValid(std::string* error) const {
 
 std::string BenchCsvHeader() {
   return "family,env,seed,trial,method,iteration,success,area,r_vis,n_visible,mpvpe_mm,"
-         "n_candidates,n_reachable,n_in_obstacle,chosen,in_collision,seconds_plan,seconds_observe,end";
+         "n_candidates,n_reachable,n_in_obstacle,chosen,in_collision,seconds_plan,seconds_observe,"
+         "detector,success_model,success_hog,hog_boxes,end";
 }
 
 std::string ToCsvLine(const BenchRow& r) {
@@ -334,7 +373,9 @@ std::string ToCsvLine(const BenchRow& r) {
     << ',' << (r.success ? 1 : 0) << ',' << Num(r.area) << ',' << Num(r.r_vis) << ',' << r.n_visible << ','
     << (r.mpvpe_mm >= 0 ? Num(r.mpvpe_mm) : "") << ',' << r.n_candidates << ',' << r.n_reachable << ','
     << r.n_in_obstacle << ',' << r.chosen << ',' << (r.in_collision ? 1 : 0) << ',' << Num(r.seconds_plan, 4)
-    << ',' << Num(r.seconds_observe, 4) << ",1";
+    << ',' << Num(r.seconds_observe, 4) << ',' << r.detector << ',' << (r.success_model ? 1 : 0) << ','
+    << (r.success_hog >= 0 ? std::to_string(r.success_hog) : "") << ','
+    << (r.hog_boxes >= 0 ? std::to_string(r.hog_boxes) : "") << ",1";
   return s.str();
 }
 
@@ -344,12 +385,14 @@ std::vector<BenchRow> ReadBenchCsv(const std::string& path, int* skipped) {
   std::ifstream in(path);
   if (!in) throw InputError(path, "", "cannot open the bench CSV");
   std::string line;
-  if (!std::getline(in, line) || line != BenchCsvHeader())
+  if (!std::getline(in, line) || (line != BenchCsvHeader() && line != kBenchHeaderV1))
     throw InputError(path, "header", "not a bench CSV (expected \"" + BenchCsvHeader() + "\")");
+  const bool v1 = line == kBenchHeaderV1;
+  const int columns = v1 ? kBenchColumnsV1 : kBenchColumns;
   while (std::getline(in, line)) {
     const auto f = SplitCsv(line);
     // The trailing "end" column guards against torn lines.
-    if (static_cast<int>(f.size()) != kBenchColumns || f.back() != "1") {
+    if (static_cast<int>(f.size()) != columns || f.back() != "1") {
       ++bad;
       continue;
     }
@@ -373,6 +416,15 @@ std::vector<BenchRow> ReadBenchCsv(const std::string& path, int* skipped) {
       r.in_collision = f[15] == "1";
       r.seconds_plan = std::stod(f[16]);
       r.seconds_observe = std::stod(f[17]);
+      if (v1) {
+        r.success_model = r.success;
+      } else {
+        if (f[18] != "model" && f[18] != "hog") throw std::invalid_argument(f[18]);
+        r.detector = f[18];
+        r.success_model = f[19] == "1";
+        r.success_hog = f[20].empty() ? -1 : std::stoi(f[20]);
+        r.hog_boxes = f[21].empty() ? -1 : std::stoi(f[21]);
+      }
       rows.push_back(r);
     } catch (const std::exception&) {
       ++bad;
@@ -405,7 +457,8 @@ std::vector<BenchRow> RunTrial(const BenchOptions& o, const TrialId& id) {
   std::string error;
   if (!o.IsValid(&error)) throw InputError("bench options", "", error);
   std::vector<BenchRow> rows;
-  TrialScene ts = MakeTrialScene(id.family, id.trial, o.seed, o.width, o.height, o.min_visible, o.max_visible);
+  TrialScene ts = MakeTrialScene(id.family, id.trial, o.seed, o.width, o.height, o.min_visible, o.max_visible,
+                                 o.person_preset);
   if (!ts.sim) return rows;  // no scene with a view in the band (rare): no rows
   const MeshVertices truth = TruthVertices(*ts.sim);
   const SimObservation ob0 = ts.sim->Observe(ts.view.pose, 0, SubSeed(ts.seed, 7000));
@@ -415,6 +468,19 @@ std::vector<BenchRow> RunTrial(const BenchOptions& o, const TrialId& id) {
     rows.insert(rows.end(), r.begin(), r.end());
   }
   return rows;
+}
+
+cv::Mat TruthPersonMask(const SimObservation& ob) {
+  const auto it = ob.capture.extra_files.find("truth/instance_mask.png");
+  if (it == ob.capture.extra_files.end()) return cv::Mat();
+  const std::vector<uchar> bytes(it->second.begin(), it->second.end());
+  const cv::Mat ids = cv::imdecode(bytes, cv::IMREAD_UNCHANGED);
+  if (ids.empty() || ids.type() != CV_16UC1) throw RuntimeError("truth/instance_mask.png is not a 16-bit PNG");
+  return ids == kSimPersonInstanceId;
+}
+
+HogDetectionResult DetectHog(const SimObservation& ob, const HogDetectorOptions& options) {
+  return DetectPersonHog(ob.capture.rgb, TruthPersonMask(ob), options);
 }
 
 int RunBenchmark(const BenchOptions& o, const std::string& csv_path,
@@ -435,10 +501,30 @@ int RunBenchmark(const BenchOptions& o, const std::string& csv_path,
     if (fs::file_size(csv_path) == 0) {
       std::ofstream(csv_path) << BenchCsvHeader() << "\n";
     } else {
+      const std::vector<BenchRow> old_rows = ReadBenchCsv(csv_path);
+      // Rows of another detector setting would be mixed into one summary.
+      const std::string deciding = o.success_detector == SuccessDetector::kHog ? "hog" : "model";
+      const bool want_hog = o.success_detector != SuccessDetector::kModel;
+      for (const auto& r : old_rows)
+        if (r.detector != deciding || (r.success_hog >= 0) != want_hog)
+          throw InputError(csv_path, "detector",
+                           "was written with another --detector setting (rows decided by \"" + r.detector +
+                               "\", HOG " + (r.success_hog >= 0 ? "run" : "not run") +
+                               "); rerun with that setting or use another --out");
       std::map<std::tuple<std::string, int, std::string>, std::set<int>> its;
-      for (const auto& r : ReadBenchCsv(csv_path)) its[{r.family, r.trial, r.method}].insert(r.iteration);
+      for (const auto& r : old_rows) its[{r.family, r.trial, r.method}].insert(r.iteration);
       for (const auto& [k, s] : its)
         if (static_cast<int>(s.size()) == o.iterations + 1) done.insert(k);
+      // A file with the older header is rewritten in the current format
+      // before rows are appended to it.
+      std::ifstream in(csv_path);
+      std::string header;
+      std::getline(in, header);
+      if (header != BenchCsvHeader()) {
+        std::string text = BenchCsvHeader() + "\n";
+        for (const auto& r : old_rows) text += ToCsvLine(r) + "\n";
+        WriteFileAtomically(csv_path, text);
+      }
     }
   } else {
     if (fs::path(csv_path).has_parent_path()) fs::create_directories(fs::path(csv_path).parent_path());
@@ -491,14 +577,26 @@ std::vector<MethodSummary> Summarize(const std::vector<BenchRow>& all_rows) {
     const int max_it = by_it.rbegin()->first;
     s.iterations.resize(max_it + 1);
     std::set<int> trials;
+    std::set<std::string> detectors;
     for (const auto& [it, rs] : by_it) {
       IterationStat& st = s.iterations[it];
-      int succ = 0;
+      int succ = 0, succ_model = 0, succ_hog = 0, n_hog = 0;
       std::vector<double> a, rv, mp;
       double cand = 0, reach = 0, obst = 0;
       for (const BenchRow* r : rs) {
         trials.insert(r->trial);
+        detectors.insert(r->detector);
         succ += r->success;
+        succ_model += r->success_model;
+        if (r->success_hog >= 0) {
+          ++n_hog;
+          succ_hog += r->success_hog;
+          ++st.hog_steps;
+          const bool h = r->success_hog == 1;
+          st.hog_both += h && r->success_model;
+          st.hog_model_only += !h && r->success_model;
+          st.hog_only += h && !r->success_model;
+        }
         a.push_back(r->area);
         rv.push_back(r->r_vis);
         if (r->mpvpe_mm >= 0) mp.push_back(r->mpvpe_mm);
@@ -507,6 +605,8 @@ std::vector<MethodSummary> Summarize(const std::vector<BenchRow>& all_rows) {
         obst += r->n_in_obstacle;
       }
       st.success = WilsonCi(succ, static_cast<int>(rs.size()));
+      st.success_model = WilsonCi(succ_model, static_cast<int>(rs.size()));
+      st.success_hog = WilsonCi(succ_hog, n_hog);
       st.area = MeanCi(a);
       st.r_vis = MeanCi(rv);
       st.mpvpe_mm = MeanCi(mp);
@@ -515,8 +615,11 @@ std::vector<MethodSummary> Summarize(const std::vector<BenchRow>& all_rows) {
       st.in_obstacle_share = cand > 0 ? obst / cand : 0;
     }
     s.trials = static_cast<int>(trials.size());
+    s.detector = detectors.size() == 1 ? *detectors.begin() : "mixed";
     for (int it = 1; it <= max_it; ++it) {
       const IterationStat& st = s.iterations[it];
+      if (st.success_hog.n > 0 && (s.peak_success_hog.n == 0 || st.success_hog.mean > s.peak_success_hog.mean))
+        s.peak_success_hog = st.success_hog, s.peak_success_hog_it = it;
       if (it == 1 || st.success.mean > s.peak_success.mean) s.peak_success = st.success, s.peak_success_it = it;
       if (it == 1 || st.area.mean > s.peak_area.mean) s.peak_area = st.area, s.peak_area_it = it;
       if (it == 1 || st.r_vis.mean > s.peak_r_vis.mean) s.peak_r_vis = st.r_vis, s.peak_r_vis_it = it;
@@ -528,6 +631,23 @@ std::vector<MethodSummary> Summarize(const std::vector<BenchRow>& all_rows) {
 
 std::string SummaryMarkdown(const std::vector<MethodSummary>& summary) {
   std::ostringstream s;
+  std::set<std::string> detectors;
+  bool any_hog = false;
+  for (const auto& m : summary) {
+    detectors.insert(m.detector);
+    for (const auto& st : m.iterations) any_hog |= st.success_hog.n > 0;
+  }
+  std::string deciding;
+  for (const auto& d : detectors) deciding += (deciding.empty() ? "" : ", ") + d;
+  s << "Success detector: " << deciding
+    << (detectors.count("model") ? " (model = the visibility-based detector model: person mask written, >= 3 "
+                                   "oracle-visible keypoints, A >= 0.2 %)"
+                                 : "")
+    << (detectors.count("hog") ? " (hog = OpenCV HOG people detector on the rendered RGB, matched to the "
+                                 "ground-truth mask box)"
+                               : "")
+    << "; it also gates A and R_vis." << (any_hog && !detectors.count("hog") ? " HOG also ran (table below)." : "")
+    << "\n\n";
   s << "Peak over iterations 1-K of the mean (%, 95 % CI; @k = iteration of the peak).\n\n";
   s << "| family | method | trials | keypoint visibility R_vis | normalized area A | success rate | "
        "iteration-0 success |\n|---|---|---|---|---|---|---|\n";
@@ -549,6 +669,27 @@ std::string SummaryMarkdown(const std::vector<MethodSummary>& summary) {
         << " | " << st.candidates << " | " << std::setprecision(2) << st.reachable_share << " | "
         << st.in_obstacle_share << " |\n";
     }
+  if (any_hog) {
+    s << "\nHOG people detector vs the detector model, over every step with both verdicts (iterations "
+         "0-K): success rates, agreement (same verdict) and the peak HOG success over 1-K.\n\n"
+         "| family | method | steps | model success | HOG success | agreement | both | model only | HOG only | "
+         "peak HOG success |\n|---|---|---|---|---|---|---|---|---|---|\n";
+    for (const auto& m : summary) {
+      int n = 0, both = 0, model_only = 0, hog_only = 0;
+      for (const auto& st : m.iterations) {
+        n += st.hog_steps;
+        both += st.hog_both;
+        model_only += st.hog_model_only;
+        hog_only += st.hog_only;
+      }
+      if (n == 0) continue;
+      s << "| " << m.family << " | " << m.method << " | " << n << " | " << std::fixed << std::setprecision(1)
+        << 100.0 * (both + model_only) / n << " | " << 100.0 * (both + hog_only) / n << " | "
+        << 100.0 * (n - model_only - hog_only) / n << " | " << both << " | " << model_only << " | " << hog_only
+        << " | " << Pct(m.peak_success_hog) << " @"
+        << m.peak_success_hog_it << " |\n";
+    }
+  }
   return s.str();
 }
 
@@ -561,15 +702,22 @@ nlohmann::ordered_json SummaryJson(const std::vector<MethodSummary>& summary) {
                      {"area", StatJson(st.area)},
                      {"r_vis", StatJson(st.r_vis)},
                      {"mpvpe_mm", StatJson(st.mpvpe_mm)},
+                     {"success_model", StatJson(st.success_model)},
+                     {"success_hog", StatJson(st.success_hog)},
+                     {"hog_confusion", {{"steps", st.hog_steps}, {"both", st.hog_both},
+                                        {"model_only", st.hog_model_only}, {"hog_only", st.hog_only}}},
                      {"candidates", st.candidates},
                      {"reachable_share", st.reachable_share},
                      {"in_obstacle_share", st.in_obstacle_share}});
     j.push_back({{"family", m.family},
                  {"method", m.method},
                  {"trials", m.trials},
+                 {"detector", m.detector},
                  {"peak", {{"r_vis", StatJson(m.peak_r_vis)}, {"r_vis_iteration", m.peak_r_vis_it},
                            {"area", StatJson(m.peak_area)}, {"area_iteration", m.peak_area_it},
-                           {"success", StatJson(m.peak_success)}, {"success_iteration", m.peak_success_it}}},
+                           {"success", StatJson(m.peak_success)}, {"success_iteration", m.peak_success_it},
+                           {"success_hog", StatJson(m.peak_success_hog)},
+                           {"success_hog_iteration", m.peak_success_hog_it}}},
                  {"iterations", its}});
   }
   return j;
@@ -719,6 +867,8 @@ std::vector<AlignmentAblationRow> RunAlignmentAblation(const AlignmentAblationOp
     ai.part_vertices = ex.part_vertices;
     ai.target_in_world = ex.state.target_points_in_world;
     ai.camera_in_world = ob.capture.world_from_camera().translation();
+    ai.camera = ob.capture.camera;
+    ai.world_from_camera = ob.capture.world_from_camera();
     AlignmentOptions part = eo.alignment, full = eo.alignment;
     part.mode = AlignmentMode::kPart;
     full.mode = AlignmentMode::kFull;
@@ -728,6 +878,10 @@ std::vector<AlignmentAblationRow> RunAlignmentAblation(const AlignmentAblationOp
     t0 = Clock::now();
     const AlignmentResult rf = AlignMesh(ai, full);
     r.seconds_full = Since(t0);
+    AlignmentOptions guess_only = eo.alignment;
+    guess_only.mode = AlignmentMode::kNone;
+    const AlignmentResult rg = AlignMesh(ai, guess_only);
+    r.mpvpe_guess_mm = MpvpeMm(rg.aligned_vertices, truth);
     r.part_fell_back = ex.part_vertices.empty();
     r.mpvpe_part_mm = MpvpeMm(rp.aligned_vertices, truth);
     r.mpvpe_full_mm = MpvpeMm(rf.aligned_vertices, truth);
@@ -738,21 +892,22 @@ std::vector<AlignmentAblationRow> RunAlignmentAblation(const AlignmentAblationOp
 
 std::string AlignmentAblationCsv(const std::vector<AlignmentAblationRow>& rows) {
   std::ostringstream s;
-  s << "trial,env,seed,keypoint_visibility,n_parts,n_target_points,mpvpe_unaligned_mm,mpvpe_full_mm,"
-       "mpvpe_part_mm,seconds_full,seconds_part,part_fell_back\n";
+  s << "trial,env,seed,keypoint_visibility,n_parts,n_target_points,mpvpe_unaligned_mm,mpvpe_guess_mm,"
+       "mpvpe_full_mm,mpvpe_part_mm,seconds_full,seconds_part,part_fell_back\n";
   for (const auto& r : rows)
     s << r.trial << ',' << r.env << ',' << r.seed << ',' << Num(r.keypoint_visibility) << ',' << r.n_parts << ','
-      << r.n_target_points << ',' << Num(r.mpvpe_unaligned_mm) << ',' << Num(r.mpvpe_full_mm) << ','
-      << Num(r.mpvpe_part_mm) << ',' << Num(r.seconds_full, 4) << ',' << Num(r.seconds_part, 4) << ','
+      << r.n_target_points << ',' << Num(r.mpvpe_unaligned_mm) << ',' << Num(r.mpvpe_guess_mm) << ','
+      << Num(r.mpvpe_full_mm) << ',' << Num(r.mpvpe_part_mm) << ',' << Num(r.seconds_full, 4) << ',' << Num(r.seconds_part, 4) << ','
       << (r.part_fell_back ? 1 : 0) << "\n";
   return s.str();
 }
 
 std::string AlignmentAblationMarkdown(const std::vector<AlignmentAblationRow>& rows) {
-  std::vector<double> un, full, part, tf, tp;
+  std::vector<double> un, guess, full, part, tf, tp;
   int part_better_full = 0, part_better_un = 0;
   for (const auto& r : rows) {
     un.push_back(r.mpvpe_unaligned_mm);
+    guess.push_back(r.mpvpe_guess_mm);
     full.push_back(r.mpvpe_full_mm);
     part.push_back(r.mpvpe_part_mm);
     tf.push_back(1000 * r.seconds_full);
@@ -769,6 +924,7 @@ std::string AlignmentAblationMarkdown(const std::vector<AlignmentAblationRow>& r
       << " | " << d.min << " | " << d.max << " |\n";
   };
   line("unaligned estimate (MPVPE mm)", un);
+  line("initial guess only, no ICP (MPVPE mm)", guess);
   line("full-mesh ICP (MPVPE mm)", full);
   line("part-mesh ICP (MPVPE mm)", part);
   line("AlignMesh full (ms)", tf);

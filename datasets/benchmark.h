@@ -29,10 +29,19 @@
 // then the robot's, not the shell's (docs/RESULTS.md).
 //
 // Metrics of a view (paper Sec. IV "Metrics"):
-//   success   the detector model: the simulator wrote a person (enough mask
-//             pixels), at least `min_keypoints` COCO keypoints are visible to
-//             the ground-truth oracle and A >= min_area — a stand-in for
-//             "SAT-HMR returns a box with confidence > 0.3";
+//   success   of the detector chosen by BenchOptions::success_detector:
+//             model (default): the detector model: the simulator wrote a
+//             person (enough mask pixels), at least `min_keypoints` COCO
+//             keypoints are visible to the ground-truth oracle and
+//             A >= min_area — a stand-in for "SAT-HMR returns a box with
+//             confidence > 0.3";
+//             hog: OpenCV's HOG people detector on the rendered RGB matched
+//             against the ground-truth person mask's box
+//             (datasets/hog_detector.h has the rule);
+//             both: runs both; `model` decides success, A and R_vis (so
+//             Table I stays comparable) and HOG's verdict is recorded beside
+//             it. Every row names its deciding detector (column `detector`)
+//             and carries success_model and, when HOG ran, success_hog;
 //   A         person pixels / image pixels (rendered instance ids); 0 when
 //             the detector fails (paper: "If detection fails, we set A = 0");
 //   R_vis     oracle-visible COCO keypoints / 17; 0 when detection fails;
@@ -54,9 +63,12 @@
 #include "core/baselines.h"
 #include "core/candidates.h"
 #include "core/extraction.h"
+#include "datasets/hog_detector.h"
 #include "datasets/sim_scene.h"
 
 namespace oanbv {
+
+struct SimObservation;  // datasets/simulator.h
 
 // A method of the benchmark: a scorer and the candidate generator it uses.
 struct BenchMethod {
@@ -72,6 +84,11 @@ struct DetectorModelOptions {
   double min_area = 0.002;  // A floor (share of the image)
   bool IsValid(std::string* error) const;
 };
+
+// Which detector decides success (see "Metrics of a view" above).
+enum class SuccessDetector { kModel, kHog, kBoth };
+const char* ToString(SuccessDetector detector);  // "model" | "hog" | "both"
+bool FromString(const std::string& text, SuccessDetector* detector);
 
 struct BenchOptions {
   std::vector<SceneFamily> families = {SceneFamily::kIndoor, SceneFamily::kOutdoor};
@@ -105,6 +122,11 @@ struct BenchOptions {
   }();  // weights, volumetric and Pred-NBV settings
   ExtractionOptions extraction;
   DetectorModelOptions detector;
+  SuccessDetector success_detector = SuccessDetector::kModel;
+  HogDetectorOptions hog;
+  // Forces the person's pose preset (core/body_presets.h, e.g. "standing");
+  // empty = the placement mode's own (lying / sitting, datasets/sim_human.h).
+  std::string person_preset;
   int shard_index = 0, shard_count = 1;  // this process runs trials g with g mod count == index
   bool IsValid(std::string* error) const;
 };
@@ -117,7 +139,11 @@ struct BenchRow {
   int trial = 0;
   std::string method;  // BenchMethod::Label()
   int iteration = 0;
-  bool success = false;
+  bool success = false;   // of the deciding detector (`detector`)
+  std::string detector = "model";  // "model" | "hog": which detector `success` is
+  bool success_model = false;      // the detector model's verdict (always computed)
+  int success_hog = -1;   // HOG's verdict: 1 / 0, -1 = not run (empty in the CSV)
+  int hog_boxes = -1;     // HOG detections anywhere in the image, -1 = not run
   double area = 0;        // A (0 when not detected)
   double r_vis = 0;       // R_vis (0 when not detected)
   int n_visible = 0;      // oracle keypoints visible (regardless of detection)
@@ -131,7 +157,9 @@ struct BenchRow {
 std::string BenchCsvHeader();
 std::string ToCsvLine(const BenchRow& row);
 // Reads a bench CSV; malformed or torn (incomplete last) lines are skipped
-// and counted in *skipped. Throws InputError when the header is wrong.
+// and counted in *skipped. Also reads the older header without the detector
+// columns (rows get detector "model", success_model = success, no HOG).
+// Throws InputError when the header is neither.
 std::vector<BenchRow> ReadBenchCsv(const std::string& path, int* skipped = nullptr);
 // Later rows with the same (family, trial, method, iteration) replace earlier ones.
 std::vector<BenchRow> Deduplicated(const std::vector<BenchRow>& rows);
@@ -159,6 +187,12 @@ int RunBenchmark(const BenchOptions& options, const std::string& csv_path,
 // Runs one trial for every method (no files); for tests.
 std::vector<BenchRow> RunTrial(const BenchOptions& options, const TrialId& trial);
 
+// The ground-truth person mask of an observation (CV_8UC1, 255 = person;
+// from the rendered instance ids in truth/instance_mask.png), and HOG on the
+// observation's rendered RGB against it: exactly what the loop records.
+cv::Mat TruthPersonMask(const SimObservation& observation);
+HogDetectionResult DetectHog(const SimObservation& observation, const HogDetectorOptions& options);
+
 // ---- summary (Table I) ----
 
 struct MetricStat {
@@ -167,6 +201,9 @@ struct MetricStat {
 };
 struct IterationStat {
   MetricStat success, area, r_vis, mpvpe_mm;
+  MetricStat success_model, success_hog;  // success_hog.n = 0 when HOG did not run
+  // Rows with a HOG verdict, by (model, HOG) verdicts; agreement = steps - model_only - hog_only.
+  int hog_steps = 0, hog_both = 0, hog_model_only = 0, hog_only = 0;
   double candidates = 0, reachable_share = 0, in_obstacle_share = 0;
 };
 struct MethodSummary {
@@ -176,6 +213,9 @@ struct MethodSummary {
   MetricStat peak_success, peak_area, peak_r_vis;
   int peak_success_it = 0, peak_area_it = 0, peak_r_vis_it = 0;
   int trials = 0;
+  std::string detector;  // the rows' deciding detector ("model" | "hog" | "mixed")
+  MetricStat peak_success_hog;  // peak over 1..K of the HOG success (n = 0: not run)
+  int peak_success_hog_it = 0;
 };
 std::vector<MethodSummary> Summarize(const std::vector<BenchRow>& rows);
 std::string SummaryMarkdown(const std::vector<MethodSummary>& summary);
@@ -205,6 +245,7 @@ struct AlignmentAblationRow {
   double keypoint_visibility = 0;
   int n_parts = 0, n_target_points = 0;
   double mpvpe_unaligned_mm = 0, mpvpe_full_mm = 0, mpvpe_part_mm = 0;
+  double mpvpe_guess_mm = 0;  // the initial guess alone (AlignmentMode::kNone)
   double seconds_full = 0, seconds_part = 0;  // AlignMesh wall time
   bool part_fell_back = false;  // no parts reported: part = full
 };

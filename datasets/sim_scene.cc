@@ -1101,9 +1101,53 @@ void AppendCylinder(const SolidCylinder& c, int segments, render::TriangleMesh* 
   }
 }
 
+namespace {
+
+// Binary little-endian PLY of all `meshes` in one vertex/face list, with
+// 8-bit RGBA vertex colours when every mesh has them. Written here because
+// assimp 5.2's binary PLY exporter ("plyb") writes colours as four floats
+// under a header that declares uchar, so no reader (assimp's own included)
+// can read its files back.
+std::string BinaryPly(const std::vector<NamedMesh>& meshes) {
+  size_t nv = 0, nf = 0;
+  bool colours = true;
+  for (const auto& m : meshes) {
+    nv += m.mesh->vertices.size();
+    nf += m.mesh->triangles.size();
+    colours = colours && m.mesh->vertex_colors.size() == m.mesh->vertices.size();
+  }
+  std::string out = "ply\nformat binary_little_endian 1.0\ncomment written by oanbv\nelement vertex " +
+                    std::to_string(nv) + "\nproperty float x\nproperty float y\nproperty float z\n";
+  if (colours) out += "property uchar red\nproperty uchar green\nproperty uchar blue\nproperty uchar alpha\n";
+  out += "element face " + std::to_string(nf) + "\nproperty list uchar int vertex_index\nend_header\n";
+  auto put = [&out](const auto& value) {  // x86-64 and ARM64 are little-endian
+    out.append(reinterpret_cast<const char*>(&value), sizeof(value));
+  };
+  for (const auto& m : meshes)
+    for (size_t v = 0; v < m.mesh->vertices.size(); ++v) {
+      for (int k = 0; k < 3; ++k) put(static_cast<float>(m.mesh->vertices[v][k]));
+      if (colours) {
+        const auto& c = m.mesh->vertex_colors[v];
+        for (uint8_t b : {c.r, c.g, c.b, uint8_t{255}}) put(b);
+      }
+    }
+  int32_t offset = 0;
+  for (const auto& m : meshes) {
+    for (const auto& t : m.mesh->triangles) {
+      put(uint8_t{3});
+      for (int k = 0; k < 3; ++k) put(static_cast<int32_t>(t[k] + offset));
+    }
+    offset += static_cast<int32_t>(m.mesh->vertices.size());
+  }
+  return out;
+}
+
+}  // namespace
+
 std::map<std::string, std::string> ExportMeshes(const std::vector<NamedMesh>& meshes,
                                                 const std::string& format_id,
                                                 const std::string& base_name) {
+  if (format_id == "plyb") return {{base_name + ".ply", BinaryPly(meshes)}};
   auto scene = std::make_unique<aiScene>();
   scene->mRootNode = new aiNode();
   scene->mRootNode->mName = aiString("root");

@@ -254,9 +254,15 @@ TEST(Alignment, PointToPlaneIcpRecoversTheTruePose) {
   in.camera_in_world = a.camera;
   AlignmentOptions o;
   o.mode = AlignmentMode::kFull;
+  o.dof = IcpDof::kRigid;  // the estimate is turned 12 degrees
+  o.trim_ratio = 0.85;
+  o.correspondence_schedule = {0.3, 0.12, 0.05};
+  o.max_iterations = 60;
   const auto r = AlignMesh(in, o);
   ASSERT_TRUE(r.ran) << r.message;
   EXPECT_EQ(r.mode, AlignmentMode::kFull);
+  EXPECT_EQ(r.initial_guess, InitialGuess::kCentroid);  // no camera given
+  EXPECT_NE(r.message.find("no camera given"), std::string::npos);
   const double before = Mpvpe(a.estimate, a.truth), after = Mpvpe(r.aligned_vertices, a.truth);
   EXPECT_GT(before, 0.2);
   EXPECT_LT(after, 0.03) << r.message;
@@ -321,7 +327,7 @@ TEST(Alignment, IcpThatEndsWorseKeepsTheInitialGuess) {
                                                    float(c.z() - 0.6 + 0.03 * k)));
   AlignmentOptions o;
   o.mode = AlignmentMode::kFull;
-  o.initial_guess = false;
+  o.initial_guess = InitialGuess::kNone;
   o.front_facing_only = false;
   o.trim_ratio = 1.0;
   o.correspondence_schedule = {1.0};
@@ -331,6 +337,109 @@ TEST(Alignment, IcpThatEndsWorseKeepsTheInitialGuess) {
   EXPECT_EQ(r.aligned_vertices, a.truth);
   EXPECT_NE(r.message.find("kept the initial guess"), std::string::npos);
   EXPECT_DOUBLE_EQ(r.inlier_fraction, r.initial_inlier_fraction);
+}
+
+// The fixture's truth seen by a 640x480 camera at the fixture's camera
+// centre, looking at the ellipsoid.
+PinholeCamera FixtureCamera() { return PinholeCamera::FromFov(640, 480, 1.0); }
+Rigid3d FixtureWorldFromCamera(const AlignFixture& a) {
+  return LookAt(a.camera, a.truth.colwise().mean().transpose());
+}
+
+// m* = the truth slid `along` metres along the camera ray through its
+// centroid (SAT-HMR's depth error), plus a sideways offset.
+MeshVertices SlideAlongRay(const AlignFixture& a, double along, const Eigen::Vector3d& sideways) {
+  const Eigen::Vector3d c = a.truth.colwise().mean().transpose();
+  const Eigen::Vector3d ray = (c - a.camera).normalized();
+  MeshVertices v = a.truth;
+  v.rowwise() += (along * ray + sideways).transpose();
+  return v;
+}
+
+TEST(Alignment, RayDepthGuessUndoesTheDepthError) {
+  const AlignFixture a = MakeAlignFixture(6, 0.004);
+  AlignmentInput in;
+  in.faces = a.faces;
+  in.target_in_world = a.target;
+  in.camera = FixtureCamera();
+  in.world_from_camera = FixtureWorldFromCamera(a);
+  for (double along : {-0.45, 0.6}) {
+    in.vertices_in_world = SlideAlongRay(a, along, Eigen::Vector3d::Zero());
+    AlignmentOptions o;
+    o.mode = AlignmentMode::kNone;  // the guess alone
+    const auto r = AlignMesh(in, o);
+    EXPECT_EQ(r.initial_guess, InitialGuess::kRayDepth) << r.message;
+    EXPECT_GT(r.ray_matched_pixels, 100);
+    EXPECT_NEAR(r.ray_shift, -along, 0.03) << r.message;
+    EXPECT_GT(Mpvpe(in.vertices_in_world, a.truth), 0.4);
+    EXPECT_LT(Mpvpe(r.aligned_vertices, a.truth), 0.03) << r.message;
+    EXPECT_LT(r.depth_residual_mad, 0.02);
+  }
+}
+
+TEST(Alignment, TranslationIcpRefinesTheRayDepthGuess) {
+  // Depth error plus 6 cm sideways: the ray-depth guess fixes the depth, the
+  // translation ICP the rest.
+  const AlignFixture a = MakeAlignFixture(7, 0.003);
+  AlignmentInput in;
+  in.faces = a.faces;
+  in.target_in_world = a.target;
+  in.camera = FixtureCamera();
+  in.world_from_camera = FixtureWorldFromCamera(a);
+  in.vertices_in_world = SlideAlongRay(a, 0.5, Eigen::Vector3d(0, 0.06, -0.03));
+  AlignmentOptions guess_only;
+  guess_only.mode = AlignmentMode::kNone;
+  const double after_guess = Mpvpe(AlignMesh(in, guess_only).aligned_vertices, a.truth);
+  AlignmentOptions o;
+  o.mode = AlignmentMode::kFull;
+  const auto r = AlignMesh(in, o);
+  ASSERT_TRUE(r.ran) << r.message;
+  EXPECT_FALSE(r.kept_initial) << r.message;
+  EXPECT_EQ(r.initial_guess, InitialGuess::kRayDepth);
+  const double after = Mpvpe(r.aligned_vertices, a.truth);
+  EXPECT_GT(after_guess, 0.04);
+  EXPECT_LT(after, 0.015) << r.message;
+  EXPECT_GE(r.inlier_fraction, r.initial_inlier_fraction);
+  // Translation only: the rotation part stays the identity.
+  EXPECT_TRUE(r.world_from_estimate.linear().isApprox(Eigen::Matrix3d::Identity(), 1e-9));
+  EXPECT_GT(r.iterations, 0);
+}
+
+TEST(Alignment, RayDepthFallsBackToTheCentroidOffTheSilhouette) {
+  // The estimate sits 1.5 m to the side: no target pixel falls on it.
+  const AlignFixture a = MakeAlignFixture(8, 0.0);
+  AlignmentInput in;
+  in.faces = a.faces;
+  in.target_in_world = a.target;
+  in.camera = FixtureCamera();
+  in.world_from_camera = FixtureWorldFromCamera(a);
+  in.vertices_in_world = SlideAlongRay(a, 0, Eigen::Vector3d(0, 1.5, 0));
+  AlignmentOptions o;
+  o.mode = AlignmentMode::kNone;
+  const auto r = AlignMesh(in, o);
+  EXPECT_EQ(r.initial_guess, InitialGuess::kCentroid);
+  EXPECT_LT(r.ray_matched_pixels, 10);
+  EXPECT_NE(r.message.find("used the centroid guess"), std::string::npos) << r.message;
+  // The centroid guess still brings it back near the person (the target
+  // covers only the front half, so its centroid is nearer the camera).
+  EXPECT_LT(Mpvpe(r.aligned_vertices, a.truth), 0.25);
+}
+
+TEST(Alignment, OptionNamesRoundTrip) {
+  for (auto g : {InitialGuess::kNone, InitialGuess::kCentroid, InitialGuess::kRayDepth}) {
+    InitialGuess back = InitialGuess::kNone;
+    ASSERT_TRUE(InitialGuessFromString(ToString(g), &back));
+    EXPECT_EQ(back, g);
+  }
+  for (auto d : {IcpDof::kTranslation, IcpDof::kRigid}) {
+    IcpDof back = IcpDof::kRigid;
+    ASSERT_TRUE(IcpDofFromString(ToString(d), &back));
+    EXPECT_EQ(back, d);
+  }
+  InitialGuess g;
+  IcpDof d;
+  EXPECT_FALSE(InitialGuessFromString("depth", &g));
+  EXPECT_FALSE(IcpDofFromString("6", &d));
 }
 
 TEST(Alignment, BadInputIsRejected) {
@@ -349,6 +458,23 @@ TEST(Alignment, BadInputIsRejected) {
   in.vertices_in_world = a.estimate;
   EXPECT_THROW(AlignMesh(in, o), InputError);
   EXPECT_THROW(Mpvpe(a.truth, MeshVertices(3, 3)), InputError);
+  // NaN target points, a bad camera, absurd new options.
+  in.target_in_world = a.target;
+  in.target_in_world[7].x() = std::nanf("");
+  EXPECT_THROW(AlignMesh(in, AlignmentOptions()), InputError);
+  in.target_in_world = a.target;
+  in.camera = PinholeCamera();  // zero size
+  EXPECT_THROW(AlignMesh(in, AlignmentOptions()), InputError);
+  in.camera.reset();
+  AlignmentOptions bad;
+  bad.ray_iterations = 0;
+  EXPECT_THROW(AlignMesh(in, bad), InputError);
+  bad = AlignmentOptions();
+  bad.ray_cell_px = 0.5;
+  EXPECT_THROW(AlignMesh(in, bad), InputError);
+  bad = AlignmentOptions();
+  bad.max_icp_points = 10;
+  EXPECT_THROW(AlignMesh(in, bad), InputError);
 }
 
 }  // namespace

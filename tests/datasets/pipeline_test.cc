@@ -177,6 +177,7 @@ TEST(Pipeline, PartAwareAlignmentImprovesASimulatedEstimate) {
   const double before = Mpvpe(r.estimate_in_world, truth.vertices);
   const double after = Mpvpe(r.aligned_in_world, truth.vertices);
   EXPECT_LT(after, before) << r.Summary();
+  EXPECT_LT(after, 0.3) << r.Summary();  // against the real truth mesh (person.ply reads back right)
   EXPECT_GE(r.alignment.inlier_fraction, r.alignment.initial_inlier_fraction);
 }
 

@@ -12,6 +12,7 @@
 #include "core/error.h"
 #include "core/traversability.h"
 #include "datasets/capture.h"
+#include "datasets/mesh_io.h"
 #include "datasets/simulator.h"
 #include "tests/test_util.h"
 
@@ -150,6 +151,28 @@ TEST(SimCapture, WrittenCaptureValidatesAndCarriesTheSimulatedOutputs) {
     EXPECT_TRUE(fs::exists(fs::path(dir) / f)) << f;
   const json prov = json::parse(test::ReadText(dir + "/provenance.json"));
   EXPECT_EQ(prov["mask"]["provider"], kSimMaskProvider);
+  {
+    // truth/person.ply reads back as the simulated person: the body model's
+    // vertex count, its size, and around the ground-truth keypoints (a
+    // misdeclared binary layout reads colours as coordinates).
+    const std::string ply = test::ReadText(dir + "/truth/person.ply");
+    const MeshData truth = LoadMesh(dir + "/truth/person.ply");
+    const size_t header = ply.find("end_header\n") + 11;
+    EXPECT_EQ(ply.size(), header + truth.vertices.rows() * 16 + truth.faces.rows() * 13);
+    EXPECT_EQ(truth.vertices.rows(), 7514);  // the open body model
+    const Eigen::Vector3d lo = truth.vertices.colwise().minCoeff().cast<double>().transpose();
+    const Eigen::Vector3d hi = truth.vertices.colwise().maxCoeff().cast<double>().transpose();
+    EXPECT_LT((hi - lo).norm(), 2.5);
+    EXPECT_GT((hi - lo).norm(), 0.8);
+    const json kp = json::parse(test::ReadText(dir + "/truth/keypoints.json"));
+    for (const auto& w : kp["world"]) {
+      const Eigen::Vector3d p(w[0].get<double>(), w[1].get<double>(), w[2].get<double>());
+      EXPECT_TRUE(((p - lo).array() > -0.05).all() && ((hi - p).array() > -0.05).all()) << p.transpose();
+    }
+    ASSERT_EQ(truth.colors.rows(), truth.vertices.rows());
+    EXPECT_GE(truth.colors.minCoeff(), 0.0f);
+    EXPECT_LE(truth.colors.maxCoeff(), 1.0f);
+  }
   const json desc = json::parse(test::ReadText(dir + "/truth/scene.json"));
   EXPECT_EQ(desc["scene"]["family"], "outdoor");
   EXPECT_EQ(desc["scene"]["env"], 4);

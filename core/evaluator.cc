@@ -363,7 +363,8 @@ EvaluationResult ReferenceScore(const TargetState& state, const std::vector<Cand
 // ---------------------------------------------------------------------------
 // Fast scorer.
 //
-// 1. Once per scene: points into a voxel grid (counting sort).
+// 1. Once per scene: points into a voxel grid (counting sort); the mesh into
+//    blocks (step 3).
 // 2. Candidates grouped by occlusion eye (bitwise-equal float triples); the
 //    occlusion flag of a vertex depends on the eye only, so one eye computes
 //    it once for all its candidates (all pitches of a position in "position"
@@ -371,7 +372,11 @@ EvaluationResult ReferenceScore(const TargetState& state, const std::vector<Cand
 //    (same generator and position_index, within kMaxClusterRadius of their
 //    centre). A cluster is one work unit of the thread pool.
 // 3. Per candidate: project the mesh (n_in, in-image flags); occlusion is
-//    needed only for vertices inside some candidate's image.
+//    needed only for vertices inside some candidate's image. The mesh is
+//    stored in spatially compact blocks of <= 64 vertices (median splits);
+//    a block whose bounding sphere lies inside, outside or behind the
+//    frustum with a margin far above float rounding is decided at once, only
+//    straddling blocks are projected vertex by vertex (ClassifySphere).
 // 4. Per cluster, once for all its eyes: the scene points that can occlude a
 //    needed vertex from any of its eyes. If p occludes v from e, then with
 //    theta = angle(a, b): |a^ - b^| = 2 sin(theta / 2) <= rho_p, so p lies
@@ -381,7 +386,8 @@ EvaluationResult ReferenceScore(const TargetState& state, const std::vector<Cand
 //    [e, v], hence of the convex hull of the eyes' bounding sphere and the
 //    needed vertices' bounding sphere (a round cone). Voxels, then points,
 //    farther than delta (plus margins) from that round cone are dropped.
-// 5. Per eye: occluder records for the cluster's points, culled to the cone
+// 5. Per eye: vertex records 4 at a time (SSE2, bit-identical to
+//    MakeVertex); occluder records for the cluster's points, culled to the cone
 //    around the eye's needed vertices (widened by the largest footprint), and
 //    splatted into a 2D grid over the orthographic coordinates
 //    (a^ . e1, a^ . e2) of a frame around the target direction e3. The map
@@ -389,6 +395,8 @@ EvaluationResult ReferenceScore(const TargetState& state, const std::vector<Cand
 //    both coordinates differ by <= rho_p: a record splatted over
 //    [coord +- (rho_p + margin)] reaches every cell holding a vertex it can
 //    occlude.
+//    Cells list 4-byte record indices; records are stored in order of range
+//    buckets, so each list is sorted by bucket.
 // 6. Per needed vertex: reject at once when no record in its cell is near
 //    enough (per-cell minimum range), else run Occludes() over the cell.
 // Every prune is conservative and the final decision is Occludes(), so n_in
@@ -450,12 +458,91 @@ class RoundCone {
   double r1_ = 0, r2_ = 0, L_ = 0, sa_ = 0, ca_ = 1;
 };
 
+#if defined(__SSE2__)
+// MakeVertex for 4 vertices: the same IEEE operations in the same order
+// (sqrt, then 3 true divisions, then r - (tau_abs + tau_rel * r)), so the
+// records are bit-identical. Returns the mask of valid records.
+inline int MakeVertices4(const float* vx, const float* vy, const float* vz, const float* eye,
+                         const Footprint& fp, VertexRec* v) {
+  const __m128 bx = _mm_sub_ps(_mm_loadu_ps(vx), _mm_set1_ps(eye[0]));
+  const __m128 by = _mm_sub_ps(_mm_loadu_ps(vy), _mm_set1_ps(eye[1]));
+  const __m128 bz = _mm_sub_ps(_mm_loadu_ps(vz), _mm_set1_ps(eye[2]));
+  const __m128 r2 =
+      _mm_add_ps(_mm_add_ps(_mm_mul_ps(bx, bx), _mm_mul_ps(by, by)), _mm_mul_ps(bz, bz));
+  const int ok = _mm_movemask_ps(_mm_cmpge_ps(r2, _mm_set1_ps(kMinRange2)));
+  if (!ok) return 0;
+  const __m128 r = _mm_sqrt_ps(r2);
+  alignas(16) float dx[4], dy[4], dz[4], thr[4];
+  _mm_store_ps(dx, _mm_div_ps(bx, r));
+  _mm_store_ps(dy, _mm_div_ps(by, r));
+  _mm_store_ps(dz, _mm_div_ps(bz, r));
+  _mm_store_ps(thr, _mm_sub_ps(r, _mm_add_ps(_mm_set1_ps(fp.tau_abs),
+                                             _mm_mul_ps(_mm_set1_ps(fp.tau_rel), r))));
+  for (int t = 0; t < 4; ++t) v[t] = {dx[t], dy[t], dz[t], thr[t]};
+  return ok;
+}
+#endif
+
+// Where a sphere lies relative to the image frustum of a camera.
+enum class SphereSide { kInside, kOutsideInFront, kBehind, kStraddles };
+
+// The four side planes of the image frustum (u = -0.5, u = w - 0.5,
+// v = -0.5, v = h - 0.5), each through the optical centre, as unit normals
+// in the camera frame pointing inside.
+struct FrustumPlanes {
+  Eigen::Vector3d n[4];
+  explicit FrustumPlanes(const PinholeCamera& camera) {
+    const double a0 = camera.cx + 0.5, a1 = camera.width - 0.5 - camera.cx;
+    const double b0 = camera.cy + 0.5, b1 = camera.height - 0.5 - camera.cy;
+    n[0] = Eigen::Vector3d(camera.fx, 0, a0) / std::hypot(camera.fx, a0);
+    n[1] = Eigen::Vector3d(-camera.fx, 0, a1) / std::hypot(camera.fx, a1);
+    n[2] = Eigen::Vector3d(0, camera.fy, b0) / std::hypot(camera.fy, b0);
+    n[3] = Eigen::Vector3d(0, -camera.fy, b1) / std::hypot(camera.fy, b1);
+  }
+  FrustumPlanes() = default;
+};
+
+// The sphere (centre_in_world, radius) against the frustum, with a margin of
+// 1 mm + 1e-5 * range: far above the float rounding of ProjectVertex (~1e-6
+// relative), and a metric margin becomes a pixel margin that scales with
+// 1 / z like the rounding of u, v does. kInside: every point of the sphere
+// has z > 0 and projects inside the image; kOutsideInFront: z > 0 and
+// outside; kBehind: z < 0.
+inline SphereSide ClassifySphere(const FrustumPlanes& planes, const Eigen::Matrix3d& R,
+                                 const Eigen::Vector3d& t, const Eigen::Vector3d& centre_in_world,
+                                 double radius) {
+  const Eigen::Vector3d c = R * centre_in_world + t;
+  const double r = radius + 1e-3 + 1e-5 * c.norm();
+  if (c.z() + r < 0) return SphereSide::kBehind;
+  const bool in_front = c.z() - r > 0;
+  bool inside = in_front;
+  for (const Eigen::Vector3d& n : planes.n) {
+    const double d = n.dot(c);
+    if (d < -r && in_front) return SphereSide::kOutsideInFront;
+    inside = inside && d > r;
+  }
+  return inside ? SphereSide::kInside : SphereSide::kStraddles;
+}
+
 struct OaNbvScorer::Impl {
   PinholeCamera camera;
   EvaluatorOptions options;
   Footprint fp;
-  std::vector<float> vx, vy, vz;  // mesh, SoA
+  FrustumPlanes planes;
+  // Mesh, SoA, in block order: internal vertex i is input vertex perm[i].
+  // Blocks are spatially compact runs of at most kBlockSize vertices with a
+  // bounding sphere, so projection (step 3) decides whole blocks at once.
+  static constexpr size_t kBlockSize = 64;
+  std::vector<float> vx, vy, vz;
+  std::vector<std::uint32_t> perm;
+  struct Block {
+    Eigen::Vector3d centre;
+    double radius;
+    std::uint32_t begin, end;
+  };
+  std::vector<Block> blocks;
   Eigen::Vector3d sphere_centre = Eigen::Vector3d::Zero();
+  double sphere_radius = 0;  // bounding sphere of the mesh about sphere_centre, m
   size_t n_scene = 0;
   // Voxel grid of the scene.
   Eigen::Vector3d grid_min = Eigen::Vector3d::Zero();
@@ -484,46 +571,22 @@ struct OaNbvScorer::Impl {
     };
     std::vector<Chunk> chunks;
     double chunk_radius = 0;  // m
-    std::vector<std::uint32_t> vidx;
-    std::vector<VertexRec> vrec;
-    std::vector<float> vu, vw;
-    std::vector<std::uint32_t> vcell;  // grid cell of each needed vertex
-    std::vector<OccluderRec> recs;
-    std::vector<std::array<std::int16_t, 4>> rects;
+    std::vector<float> gx, gy, gz;     // needed vertices of the eye, gathered
+    std::vector<std::uint32_t> vidx;   // their internal indices
+    std::vector<VertexRec> vrec;       // their records (+ 3 padding)
+    std::vector<std::uint32_t> valid;  // indices into vidx with a valid record
+    std::vector<float> vu, vw;         // per valid vertex
+    std::vector<std::uint32_t> vcell;  // grid cell of each valid vertex
+    std::vector<OccluderRec> recs, sorted;  // records; sorted by range bucket
+    std::vector<std::array<std::int16_t, 4>> rects, sorted_rects;  // their splats
     std::vector<std::uint32_t> cell_start, cell_fill;
     std::vector<float> cell_min;
-    std::vector<OccluderRec> entries;
-    std::vector<std::uint32_t> bucket_start, order;
+    std::vector<std::uint32_t> entries;  // record indices (into sorted), per cell
+    std::vector<std::uint32_t> bucket_start;
     std::vector<std::uint16_t> rec_bucket;
     std::vector<std::uint8_t> cell_has_vertex;
     std::vector<std::int32_t> integral;
   };
-
-  double sphere_radius = 0;  // bounding sphere of the mesh about sphere_centre, m
-
-  enum class SphereSide { kInside, kOutsideInFront, kBehind, kStraddles };
-  // Where the mesh's bounding sphere lies relative to the image frustum.
-  SphereSide ClassifySphere(const Rigid3d& world_from_camera) const {
-    const Eigen::Vector3d c = world_from_camera.inverse(Eigen::Isometry) * sphere_centre;
-    const double m = 1e-3 + 1e-5 * c.norm();  // m; float error of a projection is ~1e-6 m
-    const double r = sphere_radius + m;
-    if (c.z() + r < 0) return SphereSide::kBehind;
-    // Signed distances to the planes u = -0.5, u = w - 0.5, v = -0.5, v = h - 0.5
-    // (positive inside), each plane through the optical centre.
-    const double a0 = camera.cx + 0.5, a1 = camera.width - 0.5 - camera.cx;
-    const double b0 = camera.cy + 0.5, b1 = camera.height - 0.5 - camera.cy;
-    const double d[4] = {(camera.fx * c.x() + a0 * c.z()) / std::hypot(camera.fx, a0),
-                         (-camera.fx * c.x() + a1 * c.z()) / std::hypot(camera.fx, a1),
-                         (camera.fy * c.y() + b0 * c.z()) / std::hypot(camera.fy, b0),
-                         (-camera.fy * c.y() + b1 * c.z()) / std::hypot(camera.fy, b1)};
-    const bool in_front = c.z() - r > 0;
-    bool inside = in_front;
-    for (double di : d) {
-      if (di < -r && in_front) return SphereSide::kOutsideInFront;
-      inside = inside && di > r;
-    }
-    return inside ? SphereSide::kInside : SphereSide::kStraddles;
-  }
 
   // An occlusion eye and the candidates (indices into the input) that share it.
   struct EyeGroup {
@@ -532,6 +595,7 @@ struct OaNbvScorer::Impl {
   };
 
   void Build(const TargetState& state);
+  void BuildMesh(const std::vector<Eigen::Vector3f>& mesh);
   void ProjectCandidate(const Rigid3d& world_from_camera, std::uint8_t* flags, size_t* n_in,
                         size_t* n_front) const;
   // Steps 3-6 for the eyes of one cluster. occluded_flags (optional, for a
@@ -544,23 +608,70 @@ struct OaNbvScorer::Impl {
   void OccludeFromEye(const EyeF& eye, Scratch* s) const;
 };
 
-void OaNbvScorer::Impl::Build(const TargetState& state) {
-  const auto& mesh = state.mesh_vertices_in_world;
-  vx.resize(mesh.size());
-  vy.resize(mesh.size());
-  vz.resize(mesh.size());
+void OaNbvScorer::Impl::BuildMesh(const std::vector<Eigen::Vector3f>& mesh) {
+  const size_t nm = mesh.size();
   Eigen::Vector3f lo = mesh[0], hi = mesh[0];
-  for (size_t i = 0; i < mesh.size(); ++i) {
-    vx[i] = mesh[i].x();
-    vy[i] = mesh[i].y();
-    vz[i] = mesh[i].z();
-    lo = lo.cwiseMin(mesh[i]);
-    hi = hi.cwiseMax(mesh[i]);
+  for (const auto& v : mesh) {
+    lo = lo.cwiseMin(v);
+    hi = hi.cwiseMax(v);
   }
   sphere_centre = (0.5f * (lo + hi)).cast<double>();
   sphere_radius = 0;
   for (const auto& v : mesh)
     sphere_radius = std::max(sphere_radius, (v.cast<double>() - sphere_centre).norm());
+  // Blocks: split the vertex set at the median of its longest axis until a
+  // part has at most kBlockSize vertices (ties by index: deterministic). The
+  // order only affects speed: every count is a sum over the blocks.
+  perm.resize(nm);
+  std::iota(perm.begin(), perm.end(), 0u);
+  blocks.clear();
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> todo = {{0u, static_cast<std::uint32_t>(nm)}};
+  while (!todo.empty()) {
+    const auto [b, e] = todo.back();
+    todo.pop_back();
+    Eigen::Vector3f blo = mesh[perm[b]], bhi = blo;
+    for (std::uint32_t k = b; k < e; ++k) {
+      blo = blo.cwiseMin(mesh[perm[k]]);
+      bhi = bhi.cwiseMax(mesh[perm[k]]);
+    }
+    if (e - b <= kBlockSize) {
+      Block block;
+      block.centre = (0.5f * (blo + bhi)).cast<double>();
+      block.radius = 0;
+      for (std::uint32_t k = b; k < e; ++k)
+        block.radius =
+            std::max(block.radius, (mesh[perm[k]].cast<double>() - block.centre).norm());
+      block.begin = b;
+      block.end = e;
+      blocks.push_back(block);
+      continue;
+    }
+    int axis;
+    (bhi - blo).maxCoeff(&axis);
+    const std::uint32_t mid = b + (e - b) / 2;
+    // A strict total order, so the two halves are unique as sets.
+    std::nth_element(perm.begin() + b, perm.begin() + mid, perm.begin() + e,
+                     [&](std::uint32_t i, std::uint32_t j) {
+                       const float a = mesh[i](axis), c = mesh[j](axis);
+                       return a < c || (a == c && i < j);
+                     });
+    todo.push_back({mid, e});
+    todo.push_back({b, mid});
+  }
+  std::sort(blocks.begin(), blocks.end(),
+            [](const Block& a, const Block& c) { return a.begin < c.begin; });
+  vx.resize(nm);
+  vy.resize(nm);
+  vz.resize(nm);
+  for (size_t i = 0; i < nm; ++i) {
+    vx[i] = mesh[perm[i]].x();
+    vy[i] = mesh[perm[i]].y();
+    vz[i] = mesh[perm[i]].z();
+  }
+}
+
+void OaNbvScorer::Impl::Build(const TargetState& state) {
+  BuildMesh(state.mesh_vertices_in_world);
 
   static const std::vector<Eigen::Vector3f> kNone;
   const auto& tgt = options.occluders == OccluderSet::kAll ? state.target_points_in_world : kNone;
@@ -650,12 +761,18 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
 }
 
 
+
 void OaNbvScorer::Impl::ProjectCandidate(const Rigid3d& world_from_camera, std::uint8_t* flags,
                                          size_t* n_in, size_t* n_front) const {
   const size_t nm = vx.size();
-  // Shortcut, exact: when the mesh's bounding sphere lies inside the view
-  // frustum with a margin far above float rounding, every vertex passes.
-  const SphereSide side = ClassifySphere(world_from_camera);
+  const Rigid3d camera_from_world = world_from_camera.inverse(Eigen::Isometry);
+  const Eigen::Matrix3d R = camera_from_world.linear();
+  const Eigen::Vector3d t = camera_from_world.translation();
+  // Shortcut, exact: when a bounding sphere lies inside the view frustum (or
+  // entirely outside it) with a margin far above float rounding, every
+  // vertex in it passes (fails) ProjectVertex. First the whole mesh, then
+  // block by block; only the vertices of straddling blocks are projected.
+  const SphereSide side = ClassifySphere(planes, R, t, sphere_centre, sphere_radius);
   if (side == SphereSide::kInside) {
     std::fill(flags, flags + nm, std::uint8_t{1});
     *n_in = *n_front = nm;
@@ -668,16 +785,38 @@ void OaNbvScorer::Impl::ProjectCandidate(const Rigid3d& world_from_camera, std::
     return;
   }
   const CameraF cf = MakeCameraF(camera, world_from_camera);
-  int sum_in = 0, sum_front = 0;
-  for (size_t i = 0; i < nm; ++i) {
-    int front, in;
-    ProjectVertex(cf, vx[i], vy[i], vz[i], &front, &in);
-    flags[i] = static_cast<std::uint8_t>(in);
-    sum_in += in;
-    sum_front += front;
+  size_t sum_in = 0, sum_front = 0;
+  for (const Block& b : blocks) {
+    const size_t n = b.end - b.begin;
+    switch (ClassifySphere(planes, R, t, b.centre, b.radius)) {
+      case SphereSide::kInside:
+        std::fill(flags + b.begin, flags + b.end, std::uint8_t{1});
+        sum_in += n;
+        sum_front += n;
+        continue;
+      case SphereSide::kOutsideInFront:
+        std::fill(flags + b.begin, flags + b.end, std::uint8_t{0});
+        sum_front += n;
+        continue;
+      case SphereSide::kBehind:
+        std::fill(flags + b.begin, flags + b.end, std::uint8_t{0});
+        continue;
+      case SphereSide::kStraddles:
+        break;
+    }
+    int block_in = 0, block_front = 0;
+    for (size_t i = b.begin; i < b.end; ++i) {
+      int front, in;
+      ProjectVertex(cf, vx[i], vy[i], vz[i], &front, &in);
+      flags[i] = static_cast<std::uint8_t>(in);
+      block_in += in;
+      block_front += front;
+    }
+    sum_in += static_cast<size_t>(block_in);
+    sum_front += static_cast<size_t>(block_front);
   }
-  *n_in = static_cast<size_t>(sum_in);
-  *n_front = static_cast<size_t>(sum_front);
+  *n_in = sum_in;
+  *n_front = sum_front;
 }
 
 void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
@@ -723,15 +862,16 @@ void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
       needed = s->needed.data();
     }
     s->vidx.clear();
-    s->vrec.clear();
-    for (size_t i = 0; i < nm; ++i) {
-      if (!needed[i]) continue;
-      VertexRec vr;
-      if (!MakeVertex(vx[i], vy[i], vz[i], g->eye.data(), fp, &vr)) continue;
-      s->vidx.push_back(static_cast<std::uint32_t>(i));
-      s->vrec.push_back(vr);
+    if (!s->cpx.empty()) {  // else nothing can occlude
+      s->vidx.resize(nm);
+      size_t nv = 0;
+      for (size_t i = 0; i < nm; ++i) {
+        s->vidx[nv] = static_cast<std::uint32_t>(i);
+        nv += needed[i];
+      }
+      s->vidx.resize(nv);
+      OccludeFromEye(g->eye, s);  // sets occ[i] = 1 for occluded i in vidx
     }
-    OccludeFromEye(g->eye, s);  // sets occ[i] = 1 for occluded i in vidx
 
     for (size_t j = 0; j < kn; ++j, ++k) {
       const std::uint8_t* row = s->flags.data() + k * nm;
@@ -744,7 +884,7 @@ void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
       (*out)[g->members[j]] = std::move(sc);
       if (occluded_flags) {
         occluded_flags->assign(nm, 0);
-        for (const std::uint32_t i : s->vidx) (*occluded_flags)[i] = row[i] & s->occ[i];
+        for (const std::uint32_t i : s->vidx) (*occluded_flags)[perm[i]] = row[i] & s->occ[i];
       }
     }
     for (const std::uint32_t i : s->vidx) s->occ[i] = 0;
@@ -859,11 +999,45 @@ void OaNbvScorer::Impl::GatherClusterPoints(const std::vector<const EyeGroup*>& 
   }
 }
 
+
 void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
-  const size_t nv = s->vrec.size();
-  const size_t np = s->cpx.size();
-  if (nv == 0 || np == 0) return;
-  // 5a. Frame around the target direction.
+  const size_t nv = s->vidx.size();
+  if (nv == 0 || s->cpx.empty()) return;
+  // 5a. Vertex records, 4 at a time (bit-identical to MakeVertex). Invalid
+  // records (r_v < 1 mm, never occluded) get thr = -inf so every test fails.
+  // Gathered coordinates, padded to a multiple of 4.
+  s->gx.assign(nv + 3, 0.f);
+  s->gy.assign(nv + 3, 0.f);
+  s->gz.assign(nv + 3, 0.f);
+  for (size_t j = 0; j < nv; ++j) {
+    const std::uint32_t i = s->vidx[j];
+    s->gx[j] = vx[i];
+    s->gy[j] = vy[i];
+    s->gz[j] = vz[i];
+  }
+  s->vrec.resize(nv + 3);
+  constexpr float kNever = -std::numeric_limits<float>::infinity();
+  for (size_t j = 0; j < nv; j += 4) {
+    int ok = 0;
+#if defined(__SSE2__)
+    ok = MakeVertices4(&s->gx[j], &s->gy[j], &s->gz[j], eye.data(), fp, &s->vrec[j]);
+#else
+    for (int t = 0; t < 4; ++t)
+      if (MakeVertex(s->gx[j + t], s->gy[j + t], s->gz[j + t], eye.data(), fp, &s->vrec[j + t]))
+        ok |= 1 << t;
+#endif
+    for (int t = 0; t < 4; ++t)
+      if (!((ok >> t) & 1)) s->vrec[j + t] = {0.f, 0.f, 0.f, kNever};
+  }
+
+  s->valid.clear();
+  for (size_t j = 0; j < nv; ++j)
+    if (s->vrec[j].thr != kNever) s->valid.push_back(static_cast<std::uint32_t>(j));
+  const size_t no = s->valid.size();
+  if (no == 0) return;
+
+  // 5b. Frame around the target direction and a 2D grid over the
+  // orthographic coordinates of the valid vertices.
   const Eigen::Vector3d e(eye[0], eye[1], eye[2]);
   Eigen::Vector3d e3 = sphere_centre - e;
   e3 = e3.norm() > 1e-9 ? e3.normalized() : Eigen::Vector3d::UnitX();
@@ -874,17 +1048,17 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   const float f3[3] = {float(e3.x()), float(e3.y()), float(e3.z())};
   double min_dot = 1.0;
   float thr_max = -std::numeric_limits<float>::infinity();
-  s->vu.resize(nv);
-  s->vw.resize(nv);
+  s->vu.resize(no);
+  s->vw.resize(no);
   float u0 = std::numeric_limits<float>::infinity(), u1 = -u0, w0 = u0, w1 = -u0;
-  for (size_t j = 0; j < nv; ++j) {
-    const VertexRec& v = s->vrec[j];
+  for (size_t q = 0; q < no; ++q) {
+    const VertexRec& v = s->vrec[s->valid[q]];
     min_dot = std::min(min_dot, v.dx * e3.x() + v.dy * e3.y() + v.dz * e3.z());
     thr_max = std::max(thr_max, v.thr);
     const float u = v.dx * f1[0] + v.dy * f1[1] + v.dz * f1[2];
     const float w = v.dx * f2[0] + v.dy * f2[1] + v.dz * f2[2];
-    s->vu[j] = u;
-    s->vw[j] = w;
+    s->vu[q] = u;
+    s->vw[q] = w;
     u0 = std::min(u0, u);
     u1 = std::max(u1, u);
     w0 = std::min(w0, w);
@@ -896,7 +1070,6 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   const double gamma = beta + theta_max + kAngleMargin;
   const float cos_gamma_pt = gamma >= kPi ? -2.f : static_cast<float>(std::cos(gamma));
 
-  // 2D grid over the orthographic coordinates of the needed vertices.
   const double dist = std::max(1e-3, (sphere_centre - e).norm());
   const double typical =
       std::clamp(static_cast<double>(fp.s) / dist, double(fp.cmin), double(fp.cmax));
@@ -907,13 +1080,13 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   auto cell_w = [&](float w) { return FloorToInt((w - w0) * inv_hc); };
   // Same function as the lookups, so every vertex cell is in range (<= 257).
   const int gu = cell_u(u1) + 1, gw = cell_w(w1) + 1;
-  // Which cells hold a needed vertex (only those are ever queried), and its
+  // Which cells hold a valid vertex (only those are ever queried), and its
   // integral image for O(1) "any vertex in this rectangle?".
   s->cell_has_vertex.assign(static_cast<size_t>(gu) * gw, 0);
-  s->vcell.resize(nv);
-  for (size_t j = 0; j < nv; ++j) {
-    s->vcell[j] = static_cast<std::uint32_t>(cell_w(s->vw[j]) * gu + cell_u(s->vu[j]));
-    s->cell_has_vertex[s->vcell[j]] = 1;
+  s->vcell.resize(no);
+  for (size_t q = 0; q < no; ++q) {
+    s->vcell[q] = static_cast<std::uint32_t>(cell_w(s->vw[q]) * gu + cell_u(s->vu[q]));
+    s->cell_has_vertex[s->vcell[q]] = 1;
   }
   s->integral.assign(static_cast<size_t>(gu + 1) * (gw + 1), 0);
   for (int cw = 0; cw < gw; ++cw)
@@ -930,9 +1103,9 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
            0;
   };
 
-  // 5b. Records for the cluster's points that this eye's vertices can see:
+  // 5c. Records for the cluster's points that the valid vertices can see:
   // nearer than max(r_v - tau), inside the cone (gamma), splat rectangle
-  // over a cell holding a vertex.
+  // over a cell holding a valid vertex.
   s->recs.clear();
   s->rects.clear();
   // thr_max bounds every occluder's range; widened against rounding.
@@ -974,37 +1147,59 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
             ok |= 1 << t;
       }
       for (std::uint32_t t = 0; t < m; ++t) {
-      if (!((ok >> t) & 1)) continue;
-      const OccluderRec& o = block[t];
-      const float chord = chords[t];
-      if (!(o.range < thr_max)) continue;
-      const float d3 = o.dx * f3[0] + o.dy * f3[1] + o.dz * f3[2];
-      if (d3 < cos_gamma_pt) continue;
-      const float u = o.dx * f1[0] + o.dy * f1[1] + o.dz * f1[2];
-      const float w = o.dx * f2[0] + o.dy * f2[1] + o.dz * f2[2];
-      const float rad = chord + margin;
-      int a0 = cell_u(u - rad), a1 = cell_u(u + rad);
-      int c0 = cell_w(w - rad), c1 = cell_w(w + rad);
-      if (a1 < 0 || c1 < 0 || a0 >= gu || c0 >= gw) continue;
-      a0 = std::max(a0, 0);
-      c0 = std::max(c0, 0);
-      a1 = std::min(a1, gu - 1);
-      c1 = std::min(c1, gw - 1);
-      if (!any_vertex(a0, a1, c0, c1)) continue;
-      s->recs.push_back(o);
-      s->rects.push_back({static_cast<std::int16_t>(a0), static_cast<std::int16_t>(a1),
-                          static_cast<std::int16_t>(c0), static_cast<std::int16_t>(c1)});
-    }
+        if (!((ok >> t) & 1)) continue;
+        const OccluderRec& o = block[t];
+        const float chord = chords[t];
+        if (!(o.range < thr_max)) continue;
+        const float d3 = o.dx * f3[0] + o.dy * f3[1] + o.dz * f3[2];
+        if (d3 < cos_gamma_pt) continue;
+        const float u = o.dx * f1[0] + o.dy * f1[1] + o.dz * f1[2];
+        const float w = o.dx * f2[0] + o.dy * f2[1] + o.dz * f2[2];
+        const float rad = chord + margin;
+        int a0 = cell_u(u - rad), a1 = cell_u(u + rad);
+        int c0 = cell_w(w - rad), c1 = cell_w(w + rad);
+        if (a1 < 0 || c1 < 0 || a0 >= gu || c0 >= gw) continue;
+        a0 = std::max(a0, 0);
+        c0 = std::max(c0, 0);
+        a1 = std::min(a1, gu - 1);
+        c1 = std::min(c1, gw - 1);
+        if (!any_vertex(a0, a1, c0, c1)) continue;
+        s->recs.push_back(o);
+        s->rects.push_back({static_cast<std::int16_t>(a0), static_cast<std::int16_t>(a1),
+                            static_cast<std::int16_t>(c0), static_cast<std::int16_t>(c1)});
+      }
     }
   }
-  if (s->recs.empty()) return;
-  // 5c. Counting sort of the splats into cells; per-cell minimum range.
+  const size_t nr = s->recs.size();
+  if (nr == 0) return;
+  // 5d. Records in order of range buckets of width bw (counting sort), so
+  // each cell's list is sorted by bucket and a query can stop early.
+  constexpr int kBuckets = 512;
+  const float bw = static_cast<float>(L) / kBuckets;
+  const float inv_bw = 1.0f / bw;
+  s->bucket_start.assign(kBuckets + 1, 0);
+  s->rec_bucket.resize(nr);
+  for (size_t j = 0; j < nr; ++j) {
+    const int b = std::min(kBuckets - 1, static_cast<int>(s->recs[j].range * inv_bw));
+    s->rec_bucket[j] = static_cast<std::uint16_t>(b);
+    ++s->bucket_start[b + 1];
+  }
+  std::partial_sum(s->bucket_start.begin(), s->bucket_start.end(), s->bucket_start.begin());
+  s->sorted.resize(nr);
+  s->sorted_rects.resize(nr);
+  for (size_t j = 0; j < nr; ++j) {
+    const std::uint32_t to = s->bucket_start[s->rec_bucket[j]]++;
+    s->sorted[to] = s->recs[j];
+    s->sorted_rects[to] = s->rects[j];
+  }
+  // 5e. Splats into the cells that hold a valid vertex (counting sort, in
+  // record order, so each cell's list is ascending); per-cell minimum range.
   const size_t n_cells = static_cast<size_t>(gu) * gw;
   s->cell_start.assign(n_cells + 1, 0);
   s->cell_min.assign(n_cells, std::numeric_limits<float>::infinity());
-  for (size_t j = 0; j < s->recs.size(); ++j) {
-    const auto& rc = s->rects[j];
-    const float range = s->recs[j].range;
+  for (size_t j = 0; j < nr; ++j) {
+    const auto& rc = s->sorted_rects[j];
+    const float range = s->sorted[j].range;
     for (int cw = rc[2]; cw <= rc[3]; ++cw) {
       for (int cu = rc[0]; cu <= rc[1]; ++cu) {
         const size_t cell = static_cast<size_t>(cw) * gu + cu;
@@ -1017,44 +1212,33 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   std::partial_sum(s->cell_start.begin(), s->cell_start.end(), s->cell_start.begin());
   s->cell_fill.assign(s->cell_start.begin(), s->cell_start.end() - 1);
   s->entries.resize(s->cell_start.back());
-  // Records in order of range buckets of width bw, so each cell's list is
-  // sorted by bucket and a query can stop early (step 6).
-  constexpr int kBuckets = 512;
-  const float bw = static_cast<float>(L) / kBuckets;
-  const float inv_bw = 1.0f / bw;
-  s->bucket_start.assign(kBuckets + 1, 0);
-  s->rec_bucket.resize(s->recs.size());
-  for (size_t j = 0; j < s->recs.size(); ++j) {
-    const int b = std::min(kBuckets - 1, static_cast<int>(s->recs[j].range * inv_bw));
-    s->rec_bucket[j] = static_cast<std::uint16_t>(b);
-    ++s->bucket_start[b + 1];
-  }
-  std::partial_sum(s->bucket_start.begin(), s->bucket_start.end(), s->bucket_start.begin());
-  s->order.resize(s->recs.size());
-  for (size_t j = 0; j < s->recs.size(); ++j)
-    s->order[s->bucket_start[s->rec_bucket[j]]++] = static_cast<std::uint32_t>(j);
-  for (const std::uint32_t j : s->order) {
-    const auto& rc = s->rects[j];
+  for (size_t j = 0; j < nr; ++j) {
+    const auto& rc = s->sorted_rects[j];
     for (int cw = rc[2]; cw <= rc[3]; ++cw)
       for (int cu = rc[0]; cu <= rc[1]; ++cu) {
         const size_t cell = static_cast<size_t>(cw) * gu + cu;
-        if (s->cell_has_vertex[cell]) s->entries[s->cell_fill[cell]++] = s->recs[j];
+        if (s->cell_has_vertex[cell])
+          s->entries[s->cell_fill[cell]++] = static_cast<std::uint32_t>(j);
       }
   }
 
-  // 6. Occlusion of each needed vertex.
-  for (size_t j = 0; j < nv; ++j) {
+  // 6. Occlusion of each valid vertex: reject at once when no record in its
+  // cell is near enough, else Occludes() over the cell's list. Entries are
+  // sorted by range bucket: once one is 2 buckets beyond thr, every later
+  // one is at least a full bucket beyond it.
+  const OccluderRec* recs = s->sorted.data();
+  for (size_t q = 0; q < no; ++q) {
+    const std::uint32_t j = s->valid[q];
     const VertexRec& v = s->vrec[j];
-    const size_t cell = s->vcell[j];
+    const size_t cell = s->vcell[q];
     if (!(s->cell_min[cell] < v.thr)) continue;
-    const OccluderRec* p = s->entries.data() + s->cell_start[cell];
-    const OccluderRec* end = s->entries.data() + s->cell_start[cell + 1];
-    // Entries are sorted by range bucket: once one is 2 buckets beyond thr,
-    // every later one is at least a full bucket beyond it.
+    const std::uint32_t* p = s->entries.data() + s->cell_start[cell];
+    const std::uint32_t* end = s->entries.data() + s->cell_start[cell + 1];
     const float stop = v.thr + 2.0f * bw;
-    for (; p != end && p->range < stop; ++p) {
-      if (Occludes(*p, v)) {
-        s->occ[s->vidx[j]] = 1;
+    for (; p != end && recs[*p].range < stop; ++p) {
+      if (Occludes(recs[*p], v)) {
+        const std::uint32_t i = s->vidx[j];
+        s->occ[i] = 1;
         break;
       }
     }
@@ -1068,6 +1252,7 @@ OaNbvScorer::OaNbvScorer(const TargetState& state, const PinholeCamera& camera,
   impl_->camera = camera;
   impl_->options = options;
   impl_->fp = MakeFootprint(options, camera);
+  impl_->planes = FrustumPlanes(camera);
   impl_->Build(state);
 }
 

@@ -325,6 +325,118 @@ TEST(Evaluator, AddingAnOccluderNeverRaisesSo) {
   EXPECT_GT(lowered, 0);
 }
 
+// The fast scorer decides whole blocks of <= 64 mesh vertices by their
+// bounding sphere and projects only the blocks that straddle the frustum.
+// These poses put the frustum's edges, its apex and the image plane z = 0
+// through the mesh: eyes inside the mesh's bounding box and inside the
+// scene's bounding box, the mesh partly behind the camera, views that crop
+// it at every image border, and candidates that see none of it.
+std::vector<Candidate> FrustumCuttingCandidates() {
+  std::vector<Candidate> c;
+  const Eigen::Vector3d inside = kCentre + Eigen::Vector3d(0.02, 0.01, 0.1);
+  for (const Eigen::Vector3d& look :
+       {Eigen::Vector3d(4.0, 0.0, 1.0), Eigen::Vector3d(3.0, 1.0, 0.95),
+        Eigen::Vector3d(3.0, 0.0, 3.0), Eigen::Vector3d(2.0, -0.5, 0.2)})
+    c.push_back(FromPose(0, LookAt(inside, look)));  // eye inside the mesh
+  // Just beside the body, looking along it: half of it behind the camera.
+  for (const Eigen::Vector3d& eye : {Eigen::Vector3d(3.0, 0.3, 0.95), Eigen::Vector3d(2.9, -0.3, 1.5),
+                                     Eigen::Vector3d(3.2, 0.0, 0.2)})
+    c.push_back(FromPose(0, LookAt(eye, eye + Eigen::Vector3d(0.3, -1.0, 0.1))));
+  // 1.2 m away: the image cuts the body at the top, bottom, left, right.
+  const Eigen::Vector3d near(1.8, 0.0, 1.0);
+  for (const Eigen::Vector3d& off :
+       {Eigen::Vector3d(0, 0, 0.6), Eigen::Vector3d(0, 0, -0.6), Eigen::Vector3d(0, 0.45, 0),
+        Eigen::Vector3d(0, -0.45, 0), Eigen::Vector3d(0, 0.3, 0.5)})
+    c.push_back(FromPose(0, LookAt(near, kCentre + off)));
+  // Looking away (nothing needed) and straight down past the head.
+  c.push_back(FromPose(0, LookAt(near, near - Eigen::Vector3d(1, 0, 0))));
+  c.push_back(FromPose(0, LookAt(Eigen::Vector3d(3.0, 0.0, 2.6), Eigen::Vector3d(3.3, 0.1, 0.0))));
+  for (size_t i = 0; i < c.size(); ++i) {
+    c[i].id = static_cast<int>(i);
+    c[i].position_index = static_cast<int>(i);
+  }
+  return c;
+}
+
+TEST(Evaluator, FastEqualsReferenceWhenTheFrustumCutsTheMesh) {
+  TargetState s = Person(1500);
+  s.target_points_in_world =
+      test::VisibleEllipsoidPoints(kCentre, kRadii, Eigen::Vector3d(0, 0, 1.0), 1500, 5);
+  std::mt19937 rng(31);
+  // The scene's bounding box holds every eye above.
+  test::AddGroundPoints(-1.0, 5.0, -3.0, 3.0, 0.0, 4000, &rng, &s.background_points_in_world);
+  test::AddBoxPoints(Eigen::Vector3d(2.2, -0.4, 0.0), Eigen::Vector3d(2.5, 0.5, 1.2), 3000, &rng,
+                     &s.background_points_in_world);
+  test::AddBoxPoints(Eigen::Vector3d(3.3, -0.8, 0.0), Eigen::Vector3d(3.5, -0.2, 1.8), 2000, &rng,
+                     &s.background_points_in_world);
+  const std::vector<Candidate> cands = FrustumCuttingCandidates();
+  size_t cut = 0, behind = 0, none = 0, partial = 0;
+  for (OccluderSet set : {OccluderSet::kBackground, OccluderSet::kAll}) {
+    for (OcclusionEye eye : {OcclusionEye::kCamera, OcclusionEye::kPosition}) {
+      EvaluatorOptions o;
+      o.occluders = set;
+      o.eye = eye;
+      const std::string what = std::string(ToString(set)) + " " + ToString(eye);
+      const EvaluationResult ref = ReferenceScore(s, cands, Camera(), o);
+      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), o), ref, what);
+      o.num_threads = 1;
+      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), o), ref, what + " 1 thread");
+      for (const auto& sc : ref.scores) {
+        cut += sc.n_in > 0 && sc.n_in < s.mesh_vertices_in_world.size();
+        behind += sc.n_front > 0 && sc.n_front < s.mesh_vertices_in_world.size();
+        none += sc.n_in == 0;
+        partial += sc.n_occ > 0 && sc.n_occ < sc.n_in;
+      }
+    }
+  }
+  // The poses do what they are meant to.
+  EXPECT_GE(cut, 4u * 10);
+  EXPECT_GE(behind, 4u * 5);
+  EXPECT_GE(none, 4u * 1);
+  EXPECT_GT(partial, 4u * 3);
+
+  // Nothing between any eye and the person (only a wall behind it): every
+  // cluster's cull is empty.
+  TargetState open = Person(1500);
+  test::AddBoxPoints(Eigen::Vector3d(6.0, -3.0, 0.0), Eigen::Vector3d(6.2, 3.0, 2.5), 4000, &rng,
+                     &open.background_points_in_world);
+  const std::vector<Candidate> far = {FromPose(0, LookAt(Eigen::Vector3d(0, 0, 1.0), kCentre)),
+                                      FromPose(1, LookAt(Eigen::Vector3d(2.2, 0.6, 1.4), kCentre))};
+  ExpectSameCounts(ScoreCandidates(open, far, Camera(), {}), ReferenceScore(open, far, Camera(), {}),
+                   "empty cull");
+}
+
+TEST(Evaluator, OccludedFlagsAreInInputVertexOrder) {
+  // A wall 0.9 m high at x = 1.5 hides the vertices whose ray from the eye
+  // passes below its top. The fast scorer stores the mesh in block order;
+  // the flags must come back in the input order.
+  const TargetState person = Person(3000);
+  TargetState s = person;
+  std::mt19937 rng(17);
+  test::AddBoxPoints(Eigen::Vector3d(1.5, -1.0, 0.0), Eigen::Vector3d(1.6, 1.0, 0.9), 60000, &rng,
+                     &s.background_points_in_world);
+  const Eigen::Vector3d eye(0, 0, 1.0);
+  const Candidate c = FromPose(0, LookAt(eye, kCentre));
+  const std::vector<std::uint8_t> flags = OccludedVertexFlags(s, c, Camera(), {});
+  ASSERT_EQ(flags.size(), s.mesh_vertices_in_world.size());
+  size_t n = 0, low = 0, high = 0;
+  for (size_t i = 0; i < flags.size(); ++i) {
+    const Eigen::Vector3d v = s.mesh_vertices_in_world[i].cast<double>();
+    const double z_at_wall = eye.z() + (v.z() - eye.z()) * (1.5 - eye.x()) / (v.x() - eye.x());
+    n += flags[i];
+    if (z_at_wall < 0.9 - 0.05) {  // well below the top: hidden
+      EXPECT_EQ(flags[i], 1) << "vertex " << i;
+      ++low;
+    } else if (z_at_wall > 0.9 + 0.05) {  // well above: nothing in front
+      EXPECT_EQ(flags[i], 0) << "vertex " << i;
+      ++high;
+    }
+  }
+  EXPECT_GT(low, 300u);
+  EXPECT_GT(high, 300u);
+  EXPECT_EQ(n, ReferenceScore(s, {c}, Camera(), {}).scores[0].n_occ);
+}
+
 TEST(Evaluator, BestIsArgmaxOverReachable) {
   TargetState s = Person(1000);
   s.background_points_in_world = OpenBackground(3);

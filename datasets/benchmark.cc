@@ -121,7 +121,13 @@ ViewEstimate Estimate(const SimObservation& ob, const Simulator& sim, const Mesh
                       const ExtractionOptions& options) {
   ViewEstimate e;
   if (!ob.capture.human) return e;
-  const ExtractionResult r = ExtractTarget(ExtractionInputFromCapture(ob.capture, sim.body_model()), options);
+  // A view can see a person in the image but give no depth at all (e.g. a
+  // robot pose pressed against a wall: every pixel closer than the sensor's
+  // 0.3 m minimum). That is an observation without a usable estimate, like
+  // no person at all, not a reason to stop the run.
+  const ExtractionInput in = ExtractionInputFromCapture(ob.capture, sim.body_model());
+  if (!in.cloud_in_world || in.cloud_in_world->empty()) return e;
+  const ExtractionResult r = ExtractTarget(in, options);
   e.has_state = true;
   e.state = r.state;
   e.mpvpe_mm = MpvpeMm(r.aligned_in_world, truth);

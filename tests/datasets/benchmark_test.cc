@@ -146,3 +146,28 @@ TEST(Sweep, GridCoversTheSimplexAndFindsAPlantedOptimum) {
 
 }  // namespace
 }  // namespace oanbv
+
+namespace oanbv {
+namespace {
+
+TEST(Benchmark, AViewWithoutDepthIsDataNotAnAbort) {
+  // Outdoor trial 5 at the defaults: an elevation-map step moves the robot
+  // to a pose whose camera sees the person but returns no depth (closer than
+  // the sensor's minimum range everywhere). Before the fix the whole run
+  // stopped with "extraction: the scene cloud is empty"; now that step has
+  // no estimate and the loop goes on from the last one.
+  BenchOptions o;
+  o.families = {SceneFamily::kOutdoor};
+  o.trials = 6;
+  o.methods = {{NbvMethod::kOaNbv, GeneratorKind::kElevation}};
+  std::vector<BenchRow> rows;
+  ASSERT_NO_THROW(rows = RunTrial(o, TrialId{SceneFamily::kOutdoor, 5}));
+  ASSERT_EQ(rows.size(), static_cast<size_t>(o.iterations + 1));
+  for (const auto& r : rows) {
+    EXPECT_EQ(r.trial, 5);
+    EXPECT_GE(r.area, 0);
+  }
+}
+
+}  // namespace
+}  // namespace oanbv

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
+#include <limits>
 #include <set>
 #include <sstream>
 #include <tuple>
@@ -254,7 +255,9 @@ const char* kBenchHeaderV1 =
     "family,env,seed,trial,method,iteration,success,area,r_vis,n_visible,mpvpe_mm,"
     "n_candidates,n_reachable,n_in_obstacle,chosen,in_collision,seconds_plan,seconds_observe,end";
 
-MetricStat MeanCi(const std::vector<double>& v) {
+// Normal-approximation CI of the mean, clipped to the metric's range (a
+// share cannot have a negative lower bound, whatever the approximation says).
+MetricStat MeanCi(const std::vector<double>& v, double min_value, double max_value) {
   MetricStat s;
   s.n = static_cast<int>(v.size());
   if (v.empty()) return s;
@@ -265,8 +268,8 @@ MetricStat MeanCi(const std::vector<double>& v) {
   for (double x : v) var += (x - s.mean) * (x - s.mean);
   const double sd = v.size() > 1 ? std::sqrt(var / (v.size() - 1)) : 0.0;
   const double h = 1.96 * sd / std::sqrt(double(v.size()));
-  s.lo = s.mean - h;
-  s.hi = s.mean + h;
+  s.lo = std::max(min_value, s.mean - h);
+  s.hi = std::min(max_value, s.mean + h);
   return s;
 }
 
@@ -613,9 +616,9 @@ std::vector<MethodSummary> Summarize(const std::vector<BenchRow>& all_rows) {
       st.success = WilsonCi(succ, static_cast<int>(rs.size()));
       st.success_model = WilsonCi(succ_model, static_cast<int>(rs.size()));
       st.success_hog = WilsonCi(succ_hog, n_hog);
-      st.area = MeanCi(a);
-      st.r_vis = MeanCi(rv);
-      st.mpvpe_mm = MeanCi(mp);
+      st.area = MeanCi(a, 0, 1);
+      st.r_vis = MeanCi(rv, 0, 1);
+      st.mpvpe_mm = MeanCi(mp, 0, std::numeric_limits<double>::infinity());
       st.candidates = cand / rs.size();
       st.reachable_share = cand > 0 ? reach / cand : 0;
       st.in_obstacle_share = cand > 0 ? obst / cand : 0;

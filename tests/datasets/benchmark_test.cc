@@ -112,6 +112,35 @@ TEST(Benchmark, SummaryTakesThePeakOverIterations) {
   EXPECT_NE(svg.find("polyline"), std::string::npos);
 }
 
+TEST(Benchmark, ConfidenceIntervalsStayInsideTheMetricsRange) {
+  // Three trials, one success with a tiny area and full visibility: the
+  // normal approximation gives a negative lower bound for A and an upper
+  // bound above 1 for R_vis; the summary clips both.
+  std::vector<BenchRow> rows;
+  for (int t = 0; t < 3; ++t)
+    for (int it = 0; it <= 1; ++it) {
+      BenchRow r;
+      r.family = "outdoor";
+      r.trial = t;
+      r.method = "m";
+      r.iteration = it;
+      r.success = it == 1;
+      r.area = (it == 1 && t == 0) ? 0.3 : 0.0;
+      r.r_vis = it == 1 ? (t == 2 ? 0.7 : 1.0) : 0.0;
+      r.mpvpe_mm = t == 0 ? 5 : 400;
+      rows.push_back(r);
+    }
+  const auto s = Summarize(rows);
+  ASSERT_EQ(s.size(), 1u);
+  const IterationStat& i1 = s[0].iterations[1];
+  EXPECT_NEAR(i1.area.mean, 0.1, 1e-12);
+  EXPECT_DOUBLE_EQ(i1.area.lo, 0.0);  // unclipped: 0.1 - 1.96 * 0.173 / sqrt(3) < 0
+  EXPECT_GT(i1.area.hi, i1.area.mean);
+  EXPECT_DOUBLE_EQ(i1.r_vis.hi, 1.0);  // unclipped: 0.9 + 0.196 > 1
+  EXPECT_LT(i1.r_vis.lo, i1.r_vis.mean);
+  EXPECT_GE(i1.mpvpe_mm.lo, 0.0);
+}
+
 TEST(Benchmark, ResumesWithoutRedoingCompleteUnits) {
   const BenchOptions o = Tiny();
   const std::string path = test::TempDir("resume") + "/bench.csv";

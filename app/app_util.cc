@@ -1,5 +1,9 @@
 #include "app/app_util.h"
 
+#include <filesystem>
+
+#include "datasets/mesh_io.h"
+
 #include <unistd.h>
 
 #include <cstdio>
@@ -88,6 +92,16 @@ Cloud ToCloud(const std::vector<Eigen::Vector3f>& points, uint8_t grey) {
     c.push_back(q);
   }
   return c;
+}
+
+std::optional<TruthMpvpe> MpvpeAgainstTruth(const std::string& capture_dir, const Capture& capture,
+                                            const ExtractionResult& r) {
+  if (!capture.truth) return std::nullopt;
+  const std::filesystem::path gt = std::filesystem::path(capture_dir) / *capture.truth / "person.ply";
+  if (!std::filesystem::is_regular_file(gt)) return std::nullopt;
+  const MeshData truth = LoadMesh(gt.string());
+  if (truth.vertices.rows() != r.aligned_in_world.rows()) return std::nullopt;
+  return TruthMpvpe{Mpvpe(r.aligned_in_world, truth.vertices), Mpvpe(r.estimate_in_world, truth.vertices)};
 }
 
 std::string TodayUtc() {

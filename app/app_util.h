@@ -1,12 +1,15 @@
 // Small helpers shared by subcommands.
 #pragma once
 
+#include <optional>
 #include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
 
 #include "core/alignment.h"
+#include "core/extraction.h"
+#include "datasets/capture.h"
 #include "core/point_cloud.h"
 #include "render/renderer.h"
 
@@ -37,6 +40,15 @@ std::vector<double> ParseNumberList(const std::string& text, const std::string& 
 render::TriangleMesh ToRenderMesh(const MeshVertices& vertices, const MeshFaces& faces);
 // Points as a PCL cloud, all one grey (overlays colour them themselves).
 Cloud ToCloud(const std::vector<Eigen::Vector3f>& points, uint8_t grey = 160);
+
+// MPVPE of an extraction against `truth/person.ply` of a simulated capture
+// stored at `capture_dir` (metrics only: the planner never reads truth/).
+// No value when the capture has no truth mesh or its vertex count differs.
+struct TruthMpvpe {
+  double aligned_m = 0, unaligned_m = 0;
+};
+std::optional<TruthMpvpe> MpvpeAgainstTruth(const std::string& capture_dir, const Capture& capture,
+                                            const ExtractionResult& extraction);
 
 // Today's date in UTC, "YYYY-MM-DD" (default session names).
 std::string TodayUtc();

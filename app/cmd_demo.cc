@@ -15,7 +15,6 @@
 #include "app/server.h"
 #include "core/error.h"
 #include "datasets/capture.h"
-#include "datasets/mesh_io.h"
 #include "datasets/pipeline.h"
 #include "datasets/simulator.h"
 
@@ -67,17 +66,10 @@ int RunDemo(const DemoArgs& a) {
   WritePlanOutputs(plan_dir, run, outputs);
   std::cout << run.extraction.Summary();
   // Ground truth for the demo's own report only (the planner never reads truth/).
-  if (capture.truth) {
-    const fs::path gt = fs::path(capture_dir) / *capture.truth / "person.ply";
-    if (fs::is_regular_file(gt)) {
-      const MeshData truth = LoadMesh(gt.string());
-      if (truth.vertices.rows() == run.extraction.aligned_in_world.rows())
-        std::printf("MPVPE           %.0f mm unaligned -> %.0f mm aligned (ground truth, %s guess, %s ICP)\n",
-                    1000 * Mpvpe(run.extraction.estimate_in_world, truth.vertices),
-                    1000 * Mpvpe(run.extraction.aligned_in_world, truth.vertices),
-                    ToString(run.extraction.alignment.initial_guess), ToString(run.extraction.alignment.mode));
-    }
-  }
+  if (const auto mpvpe = MpvpeAgainstTruth(capture_dir, capture, run.extraction))
+    std::printf("MPVPE           %.0f mm unaligned -> %.0f mm aligned (ground truth, %s guess, %s ICP)\n",
+                1000 * mpvpe->unaligned_m, 1000 * mpvpe->aligned_m,
+                ToString(run.extraction.alignment.initial_guess), ToString(run.extraction.alignment.mode));
   for (const auto& p : run.plan.providers) std::cout << "provider        " << p << "\n";
   std::cout << "\n" << PlanTable(run.plan, 5) << "\n";
 

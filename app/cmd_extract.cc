@@ -14,10 +14,7 @@
 #include "render/overlay.h"
 #include "sessions/html_report.h"
 
-#if __has_include("datasets/mesh_io.h")
 #include "datasets/mesh_io.h"
-#define OANBV_EXTRACT_MESH_IO 1
-#endif
 
 namespace oanbv::app {
 namespace {
@@ -80,22 +77,10 @@ int RunExtract(const ExtractArgs& a) {
   nlohmann::json j = ResultJson(r);
 
   // Ground truth (metrics only; the planner never reads truth/).
-  std::optional<double> mpvpe, mpvpe_unaligned;
-#ifdef OANBV_EXTRACT_MESH_IO
-  if (c.truth) {
-    const fs::path gt = fs::path(a.capture) / *c.truth / "person.ply";
-    if (fs::is_regular_file(gt)) {
-      const MeshData truth = LoadMesh(gt.string());
-      if (truth.vertices.rows() == r.aligned_in_world.rows()) {
-        mpvpe = Mpvpe(r.aligned_in_world, truth.vertices);
-        mpvpe_unaligned = Mpvpe(r.estimate_in_world, truth.vertices);
-      }
-    }
-  }
-#endif
+  const std::optional<TruthMpvpe> mpvpe = MpvpeAgainstTruth(a.capture, c, r);
   if (mpvpe) {
-    j["mpvpe_m"] = *mpvpe;
-    j["mpvpe_unaligned_m"] = *mpvpe_unaligned;
+    j["mpvpe_m"] = mpvpe->aligned_m;
+    j["mpvpe_unaligned_m"] = mpvpe->unaligned_m;
   }
   if (!a.out.empty()) {
     StagedDir staged(a.out);
@@ -106,12 +91,10 @@ int RunExtract(const ExtractArgs& a) {
     oi.target_points = &tgt;
     WritePng(staged.Path("overlay.png"), render::DrawOverlay(c.rgb, c.camera, c.world_from_camera().inverse(), oi));
     WritePng(staged.Path("mask.png"), r.segmentation.mask);
-#ifdef OANBV_EXTRACT_MESH_IO
     MeshData out_mesh;
     out_mesh.vertices = r.aligned_in_world;
     out_mesh.faces = r.faces;
     SaveMesh(staged.Path("aligned_mesh.ply"), out_mesh);
-#endif
     WriteTextAtomic(staged.Path("extraction.json"), j.dump(2) + "\n");
     staged.Commit();
   }
@@ -120,8 +103,8 @@ int RunExtract(const ExtractArgs& a) {
   } else {
     std::cout << r.Summary();
     if (mpvpe)
-      std::printf("MPVPE           %.1f mm aligned (%.1f mm unaligned estimate)\n", *mpvpe * 1000,
-                  *mpvpe_unaligned * 1000);
+      std::printf("MPVPE           %.1f mm aligned (%.1f mm unaligned estimate)\n", mpvpe->aligned_m * 1000,
+                  mpvpe->unaligned_m * 1000);
     if (!a.out.empty()) std::cout << "wrote " << a.out << "/{overlay.png, mask.png, aligned_mesh.ply, extraction.json}\n";
   }
   return kExitOk;

@@ -327,25 +327,22 @@ AlignmentResult AlignMesh(const AlignmentInput& in, const AlignmentOptions& opt)
       const auto dz =
           DepthResidualMedian(current, camera_from_world, *in.camera, cell, target_cam, &matched, &mad);
       if (it == 0 || dz) r.ray_matched_pixels = matched;
-      if (dz) r.depth_residual_mad = mad;
       if (!dz) break;
+      r.depth_residual_mad = mad;
       any = true;
       // Slide along the ray through the current centroid so that the
-      // centroid's depth changes by dz.
+      // centroid's depth changes by dz (the centroid stays on that ray).
       const Eigen::Vector3d c = current.colwise().mean().transpose();
       const double depth = (camera_from_world * c).z();
       if (!(depth > 0.05)) break;
       Rigid3d step = Rigid3d::Identity();
       step.translation() = (c - camera_in_world) * (*dz / depth);
       init = step * init;
+      r.ray_shift += *dz * (c - camera_in_world).norm() / depth;
       for (Eigen::Index i = 0; i < n; ++i) current.row(i) += step.translation().transpose();
       if (std::abs(*dz) < 0.005) break;
     }
     if (any) {
-      r.ray_shift = init.translation().norm() *
-                    (init.translation().dot(in.vertices_in_world.colwise().mean().transpose() - camera_in_world) >= 0
-                         ? 1.0
-                         : -1.0);
       msg << "ray-depth guess: slid " << r.ray_shift << " m along the viewing ray (" << r.ray_matched_pixels
           << " target points matched the estimate's front surface). ";
     } else {

@@ -135,6 +135,11 @@ ViewEstimate Estimate(const SimObservation& ob, const Simulator& sim, const Mesh
   return e;
 }
 
+// The detector whose verdict is `success` (kBoth: the model decides).
+const char* DecidingDetector(const BenchOptions& o) {
+  return o.success_detector == SuccessDetector::kHog ? "hog" : "model";
+}
+
 BenchRow RowOf(const TrialScene& ts, SceneFamily family, int trial, const std::string& method, int it,
                const SimObservation& ob, const BenchOptions& o, double mpvpe_mm) {
   BenchRow r;
@@ -150,7 +155,7 @@ BenchRow RowOf(const TrialScene& ts, SceneFamily family, int trial, const std::s
     r.success_hog = hog.success ? 1 : 0;
     r.hog_boxes = static_cast<int>(hog.boxes.size());
   }
-  r.detector = o.success_detector == SuccessDetector::kHog ? "hog" : "model";
+  r.detector = DecidingDetector(o);
   r.success = o.success_detector == SuccessDetector::kHog ? r.success_hog == 1 : r.success_model;
   r.area = r.success ? ob.normalized_area : 0.0;
   r.r_vis = r.success ? ob.keypoints.fraction() : 0.0;
@@ -512,7 +517,7 @@ int RunBenchmark(const BenchOptions& o, const std::string& csv_path,
     } else {
       const std::vector<BenchRow> old_rows = ReadBenchCsv(csv_path);
       // Rows of another detector setting would be mixed into one summary.
-      const std::string deciding = o.success_detector == SuccessDetector::kHog ? "hog" : "model";
+      const std::string deciding = DecidingDetector(o);
       const bool want_hog = o.success_detector != SuccessDetector::kModel;
       for (const auto& r : old_rows)
         if (r.detector != deciding || (r.success_hog >= 0) != want_hog)

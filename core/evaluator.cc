@@ -10,9 +10,12 @@
 #include <numeric>
 #include <sstream>
 #include <thread>
-#if defined(__SSE2__)
-#include <emmintrin.h>
+// The fast scorer is written with SSE2 intrinsics, the x86-64 baseline (no
+// -march is needed or used: see docs/EVALUATOR.md on bit-identical records).
+#if !defined(__SSE2__)
+#error "core/evaluator.cc needs SSE2 (x86-64); a port needs 4-wide float ops with IEEE rounding"
 #endif
+#include <emmintrin.h>
 
 #include "core/error.h"
 
@@ -74,37 +77,6 @@ inline bool MakeOccluder(float px, float py, float pz, const float* eye, const F
   return true;
 }
 
-#if defined(__SSE2__)
-// MakeOccluder for the 4 points px[0..3]: the same IEEE operations in the
-// same order (the build does not contract a * b + c into FMA), so the
-// records are bit-identical. Returns the mask of valid records.
-inline int MakeOccluders4(const float* px, const float* py, const float* pz, const float* eye,
-                          const Footprint& fp, OccluderRec* o, float* chord) {
-  const __m128 ax = _mm_sub_ps(_mm_loadu_ps(px), _mm_set1_ps(eye[0]));
-  const __m128 ay = _mm_sub_ps(_mm_loadu_ps(py), _mm_set1_ps(eye[1]));
-  const __m128 az = _mm_sub_ps(_mm_loadu_ps(pz), _mm_set1_ps(eye[2]));
-  const __m128 r2 =
-      _mm_add_ps(_mm_add_ps(_mm_mul_ps(ax, ax), _mm_mul_ps(ay, ay)), _mm_mul_ps(az, az));
-  const int ok = _mm_movemask_ps(_mm_cmpge_ps(r2, _mm_set1_ps(kMinRange2)));
-  if (!ok) return 0;
-  const __m128 r = _mm_sqrt_ps(r2);
-  const __m128 inv = _mm_div_ps(_mm_set1_ps(1.0f), r);
-  // Finite, non-NaN operands for the valid lanes: max/min equal std::max/min.
-  const __m128 c = _mm_min_ps(_mm_max_ps(_mm_mul_ps(_mm_set1_ps(fp.s), inv), _mm_set1_ps(fp.cmin)),
-                              _mm_set1_ps(fp.cmax));
-  alignas(16) float dx[4], dy[4], dz[4], rr[4], cc[4];
-  _mm_store_ps(dx, _mm_mul_ps(ax, inv));
-  _mm_store_ps(dy, _mm_mul_ps(ay, inv));
-  _mm_store_ps(dz, _mm_mul_ps(az, inv));
-  _mm_store_ps(rr, r);
-  _mm_store_ps(cc, c);
-  for (int t = 0; t < 4; ++t) {
-    o[t] = {dx[t], dy[t], dz[t], rr[t], cc[t] * cc[t]};
-    chord[t] = cc[t];
-  }
-  return ok;
-}
-#endif
 
 inline bool MakeVertex(float vx, float vy, float vz, const float* eye, const Footprint& fp,
                        VertexRec* v) {
@@ -363,7 +335,9 @@ EvaluationResult ReferenceScore(const TargetState& state, const std::vector<Cand
 // ---------------------------------------------------------------------------
 // Fast scorer.
 //
-// 1. Once per scene: points into a voxel grid (counting sort); the mesh into
+// 1. Once per scene: points into a voxel grid and, inside each voxel, by
+//    5 cm sub-cell (counting sorts, on 2 threads), so each non-empty
+//    sub-cell is a contiguous *chunk* with a known centre; the mesh into
 //    blocks (step 3).
 // 2. Candidates grouped by occlusion eye (bitwise-equal float triples); the
 //    occlusion flag of a vertex depends on the eye only, so one eye computes
@@ -377,28 +351,41 @@ EvaluationResult ReferenceScore(const TargetState& state, const std::vector<Cand
 //    a block whose bounding sphere lies inside, outside or behind the
 //    frustum with a margin far above float rounding is decided at once, only
 //    straddling blocks are projected vertex by vertex (ClassifySphere).
-// 4. Per cluster, once for all its eyes: the scene points that can occlude a
-//    needed vertex from any of its eyes. If p occludes v from e, then with
-//    theta = angle(a, b): |a^ - b^| = 2 sin(theta / 2) <= rho_p, so p lies
-//    at distance r_p sin(theta) <= r_p rho_p <= max(s, cmin r_v) from the
-//    line e + t b^, at t = r_p cos(theta) in [0, r_v] (theta < 90 deg when
-//    cmax <= 1). So p is within delta = max(s, cmin r_max) of the segment
-//    [e, v], hence of the convex hull of the eyes' bounding sphere and the
-//    needed vertices' bounding sphere (a round cone). Voxels, then points,
-//    farther than delta (plus margins) from that round cone are dropped.
-// 5. Per eye: vertex records 4 at a time (SSE2, bit-identical to
-//    MakeVertex); occluder records for the cluster's points, culled to the cone
-//    around the eye's needed vertices (widened by the largest footprint), and
-//    splatted into a 2D grid over the orthographic coordinates
-//    (a^ . e1, a^ . e2) of a frame around the target direction e3. The map
-//    a^ -> (a^ . e1, a^ . e2) is 1-Lipschitz, so |a^ - b^| <= rho_p implies
-//    both coordinates differ by <= rho_p: a record splatted over
-//    [coord +- (rho_p + margin)] reaches every cell holding a vertex it can
-//    occlude.
-//    Cells list 4-byte record indices; records are stored in order of range
-//    buckets, so each list is sorted by bucket.
-// 6. Per needed vertex: reject at once when no record in its cell is near
-//    enough (per-cell minimum range), else run Occludes() over the cell.
+// 4. Per cluster, once for all its eyes: the chunks that can hold a point
+//    occluding a needed vertex from any of its eyes. If p occludes v from e,
+//    then with theta = angle(a, b): |a^ - b^| = 2 sin(theta / 2) <= rho_p, so
+//    p lies at distance r_p sin(theta) <= r_p rho_p <= max(s, cmin r_v) from
+//    the line e + t b^, at t = r_p cos(theta) in [0, r_v] (theta < 90 deg
+//    when cmax <= 1). So p is within delta = max(s, cmin r_max) of the
+//    segment [e, v], hence of the convex hull of the eyes' bounding sphere
+//    and the needed blocks' bounding sphere (a round cone). Voxels, then
+//    chunks, farther than delta (plus margins) from that round cone are
+//    dropped.
+// 5. Per eye, in a frame (e1, e2, e3) with e3 towards the mesh and a 2D grid
+//    over the orthographic coordinates (u, w) = (a^ . e1, a^ . e2). The map
+//    is 1-Lipschitz, so |a^ - b^| <= rho_p puts both coordinates within
+//    rho_p. Cells are hc ~ 2 footprints at the person's distance.
+//    a. Per needed block, from its bounding sphere (alpha = asin(r / d)): a
+//       rectangle holding its vertices' (u, w), a bound on their thresholds
+//       and on their angle to e3 (blocks within 1 mm of the eye: from their
+//       vertex records instead).
+//    b. Chunk cull, 4 chunks at a time: a chunk is skipped when it lies
+//       beyond every threshold or its angular rectangle (centre direction +-
+//       (tan of its angular radius + cmax + slack)) covers no block cell.
+//    c. Occluder records of the remaining chunks' points 4 at a time (SSE2,
+//       bit-identical to MakeOccluder), kept when inside the cone of the
+//       blocks and nearer than a block threshold around their cell. A record
+//       whose radius rho_p + margin fits in a cell can only occlude vertices
+//       in its own cell or the 8 neighbours: it is stored once, in its cell.
+//       A wider ("near") record is stored in every covered cell its splat
+//       rectangle reaches. Records are counting-sorted by cell into SoA
+//       lists; per cell the minimum range.
+// 6. Per block: skipped (no vertex occluded) when no cell of its rectangle
+//    grown by one cell holds a record nearer than its threshold bound. Else
+//    per vertex: its record (bit-identical to MakeVertex), reject at once
+//    when no record of the 3 x 3 cells around it is near enough, else
+//    Occludes() over those cells' lists (own cell first), 4 at a time with
+//    the same float operations in the same order, stopping at the first hit.
 // Every prune is conservative and the final decision is Occludes(), so n_in
 // and n_occ equal ReferenceScore's exactly.
 
@@ -458,7 +445,6 @@ class RoundCone {
   double r1_ = 0, r2_ = 0, L_ = 0, sa_ = 0, ca_ = 1;
 };
 
-#if defined(__SSE2__)
 // MakeVertex for 4 vertices: the same IEEE operations in the same order
 // (sqrt, then 3 true divisions, then r - (tau_abs + tau_rel * r)), so the
 // records are bit-identical. Returns the mask of valid records.
@@ -481,7 +467,6 @@ inline int MakeVertices4(const float* vx, const float* vy, const float* vz, cons
   for (int t = 0; t < 4; ++t) v[t] = {dx[t], dy[t], dz[t], thr[t]};
   return ok;
 }
-#endif
 
 // Where a sphere lies relative to the image frustum of a camera.
 enum class SphereSide { kInside, kOutsideInFront, kBehind, kStraddles };
@@ -524,6 +509,31 @@ inline SphereSide ClassifySphere(const FrustumPlanes& planes, const Eigen::Matri
   return inside ? SphereSide::kInside : SphereSide::kStraddles;
 }
 
+namespace {
+// floor() of 4 floats with |x| < 2^31 (SSE2 has no roundps): truncate, then
+// subtract 1 where truncation rounded up. Same values as FloorToInt.
+inline float HMin(__m128 v) {
+  alignas(16) float t[4];
+  _mm_store_ps(t, v);
+  return std::min(std::min(t[0], t[1]), std::min(t[2], t[3]));
+}
+inline float HMax(__m128 v) {
+  alignas(16) float t[4];
+  _mm_store_ps(t, v);
+  return std::max(std::max(t[0], t[1]), std::max(t[2], t[3]));
+}
+// Scratch vectors only grow: resizing down and up again would zero-fill.
+template <class T>
+inline void Grow(std::vector<T>* v, size_t n) {
+  if (v->size() < n) v->resize(std::max(n, v->size() + v->size() / 2));
+}
+inline __m128i Floor4(__m128 x) {
+  const __m128i i = _mm_cvttps_epi32(x);
+  const __m128 fi = _mm_cvtepi32_ps(i);
+  return _mm_add_epi32(i, _mm_castps_si128(_mm_cmpgt_ps(fi, x)));  // -1 where fi > x
+}
+}  // namespace
+
 struct OaNbvScorer::Impl {
   PinholeCamera camera;
   EvaluatorOptions options;
@@ -541,6 +551,7 @@ struct OaNbvScorer::Impl {
     std::uint32_t begin, end;
   };
   std::vector<Block> blocks;
+  std::vector<std::uint32_t> block_of;  // block of each internal vertex
   Eigen::Vector3d sphere_centre = Eigen::Vector3d::Zero();
   double sphere_radius = 0;  // bounding sphere of the mesh about sphere_centre, m
   size_t n_scene = 0;
@@ -555,7 +566,8 @@ struct OaNbvScorer::Impl {
   // [chunk_begin[v], chunk_begin[v + 1]).
   static constexpr int kSub = 3;
   std::vector<std::uint32_t> chunk_begin, chunk_first;
-  std::vector<std::uint8_t> chunk_sub;
+  std::vector<Eigen::Vector3d> chunk_centre;  // centre of each chunk's sub-cell
+  static constexpr double kMaxGrid = 128;  // per-eye grid: at most ~kMaxGrid cells per axis
 
   // Per-thread buffers, reused across clusters (no allocation once warm).
   struct Scratch {
@@ -564,27 +576,42 @@ struct OaNbvScorer::Impl {
     std::vector<std::uint8_t> any_needed;  // n_m: needed by some eye of the cluster
     std::vector<std::uint8_t> needed;      // n_m: needed by the current eye
     std::vector<std::uint8_t> occ;         // n_m: occluded from the current eye
-    std::vector<float> cpx, cpy, cpz;      // step 4: the cluster's candidate occluders
     struct Chunk {
       Eigen::Vector3d centre;  // of its sub-cell; every point within chunk_radius
-      std::uint32_t begin, end;  // into cpx, cpy, cpz
+      std::uint32_t begin, end;  // into px, py, pz
     };
-    std::vector<Chunk> chunks;
+    std::vector<Chunk> chunks;  // step 4: the cluster's candidate occluders
+    std::vector<float> ccx, ccy, ccz;  // their centres in float, padded to 4
+    std::vector<std::uint8_t> chunk_pass;  // per chunk: passed the eye's cull
+    std::vector<std::uint32_t> cluster_blocks;  // blocks with a needed vertex
+    size_t n_cluster_points = 0;
     double chunk_radius = 0;  // m
     std::vector<float> gx, gy, gz;     // needed vertices of the eye, gathered
     std::vector<std::uint32_t> vidx;   // their internal indices
-    std::vector<VertexRec> vrec;       // their records (+ 3 padding)
-    std::vector<std::uint32_t> valid;  // indices into vidx with a valid record
-    std::vector<float> vu, vw;         // per valid vertex
-    std::vector<std::uint32_t> vcell;  // grid cell of each valid vertex
-    std::vector<OccluderRec> recs, sorted;  // records; sorted by range bucket
-    std::vector<std::array<std::int16_t, 4>> rects, sorted_rects;  // their splats
+    // Valid vertex records (SoA), their position in vidx, orthographic
+    // coordinates and grid cell.
+    std::vector<float> vdx, vdy, vdz, vthr, vu, vw;
+    std::vector<std::uint32_t> vpos, vcell;
+    std::vector<float> rdx, rdy, rdz, rrange, rc2;  // occluder records (SoA)
+    std::vector<std::uint32_t> rcell;                // and their cells
+    struct BigRec {
+      float dx, dy, dz, range, c2;
+      std::array<int, 4> rect;  // vertex cells a0..a1 x c0..c1 (unpadded)
+    };
+    std::vector<BigRec> big;  // near records (splat wider than a cell)
+    // The needed vertices of one mesh block for the current eye: vidx[j0, j1),
+    // their orthographic rectangle, threshold bound and grid cells.
+    struct EyeBlock {
+      std::uint32_t j0, j1;
+      float u0, u1, w0, w1, thr;
+      int a0, a1, c0, c1;
+      bool exact;
+    };
+    std::vector<EyeBlock> eye_blocks;
+    // Per cell: largest vertex thr, the same over 3 x 3 cells, smallest range.
+    std::vector<float> cell_thr, nbr_thr, cell_min, row_tmp;
     std::vector<std::uint32_t> cell_start, cell_fill;
-    std::vector<float> cell_min;
-    std::vector<std::uint32_t> entries;  // record indices (into sorted), per cell
-    std::vector<std::uint32_t> bucket_start;
-    std::vector<std::uint16_t> rec_bucket;
-    std::vector<std::uint8_t> cell_has_vertex;
+    std::vector<float> edx, edy, edz, erange, ec2;  // per-cell lists of record copies
     std::vector<std::int32_t> integral;
   };
 
@@ -605,6 +632,7 @@ struct OaNbvScorer::Impl {
                     std::vector<CandidateScore>* out,
                     std::vector<std::uint8_t>* occluded_flags) const;
   void GatherClusterPoints(const std::vector<const EyeGroup*>& eyes, Scratch* s) const;
+  static void ChunkCentresToFloat(Scratch* s);  // s->chunks' centres into s->ccx, ccy, ccz
   void OccludeFromEye(const EyeF& eye, Scratch* s) const;
 };
 
@@ -660,6 +688,9 @@ void OaNbvScorer::Impl::BuildMesh(const std::vector<Eigen::Vector3f>& mesh) {
   }
   std::sort(blocks.begin(), blocks.end(),
             [](const Block& a, const Block& c) { return a.begin < c.begin; });
+  block_of.resize(nm);
+  for (size_t b = 0; b < blocks.size(); ++b)
+    for (std::uint32_t k = blocks[b].begin; k < blocks[b].end; ++k) block_of[k] = static_cast<std::uint32_t>(b);
   vx.resize(nm);
   vy.resize(nm);
   vz.resize(nm);
@@ -687,10 +718,40 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
     chunk_first.assign(1, 0);
     return;
   }
-  Eigen::Vector3f plo = point(0), phi = point(0);
-  for (size_t i = 1; i < n_scene; ++i) {
-    plo = plo.cwiseMin(point(i));
-    phi = phi.cwiseMax(point(i));
+  // The work is split over min(num_threads, 2) threads by point halves
+  // (bounding box, keys, counts) and by voxel ranges (sorting inside voxels);
+  // the result is the same as one thread's: points keep their input order
+  // inside each voxel and sub-cell.
+  const int nt = std::clamp(options.num_threads, 1, 2);
+  auto run = [&](auto&& f) {  // f(t) for t in [0, nt)
+    if (nt == 1) {
+      f(0);
+      return;
+    }
+    std::thread other([&] { f(1); });
+    f(0);
+    other.join();
+  };
+  const size_t half = n_scene / 2;
+  auto range_of = [&](int t) {
+    return nt == 1 ? std::make_pair(size_t{0}, n_scene)
+                   : (t == 0 ? std::make_pair(size_t{0}, half) : std::make_pair(half, n_scene));
+  };
+  Eigen::Vector3f tlo[2], thi[2];
+  run([&](int t) {
+    const auto [b, e] = range_of(t);
+    Eigen::Vector3f lo = point(b), hi = point(b);
+    for (size_t i = b + 1; i < e; ++i) {
+      lo = lo.cwiseMin(point(i));
+      hi = hi.cwiseMax(point(i));
+    }
+    tlo[t] = lo;
+    thi[t] = hi;
+  });
+  Eigen::Vector3f plo = tlo[0], phi = thi[0];
+  if (nt == 2) {
+    plo = plo.cwiseMin(tlo[1]);
+    phi = phi.cwiseMax(thi[1]);
   }
   grid_min = plo.cast<double>();
   const Eigen::Vector3d extent = (phi - plo).cast<double>();
@@ -705,59 +766,97 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
   const size_t n_cells = static_cast<size_t>(nx) * ny * nz;
   std::vector<std::uint32_t> cell_of(n_scene);
   std::vector<std::uint8_t> sub_of(n_scene);
-  voxel_start.assign(n_cells + 1, 0);
+  std::vector<std::uint32_t> count[2];
   const double inv = 1.0 / voxel;
-  for (size_t i = 0; i < n_scene; ++i) {
-    const Eigen::Vector3f& p = point(i);
-    const double t[3] = {(p.x() - grid_min.x()) * inv, (p.y() - grid_min.y()) * inv,
-                         (p.z() - grid_min.z()) * inv};
+  run([&](int t) {
+    const auto [b, e] = range_of(t);
+    count[t].assign(n_cells, 0);
     const int n[3] = {nx, ny, nz};
-    int c[3], sc[3];
-    for (int a = 0; a < 3; ++a) {
-      c[a] = std::min(n[a] - 1, static_cast<int>(t[a]));
-      sc[a] = std::min(kSub - 1, static_cast<int>((t[a] - c[a]) * kSub));
-    }
-    cell_of[i] = static_cast<std::uint32_t>((static_cast<size_t>(c[2]) * ny + c[1]) * nx + c[0]);
-    sub_of[i] = static_cast<std::uint8_t>((sc[2] * kSub + sc[1]) * kSub + sc[0]);
-    ++voxel_start[cell_of[i] + 1];
-  }
-  std::partial_sum(voxel_start.begin(), voxel_start.end(), voxel_start.begin());
-  // Counting sort by voxel, then by sub-cell inside each voxel, so that each
-  // non-empty sub-cell is one contiguous chunk.
-  std::vector<std::uint32_t> fill(voxel_start.begin(), voxel_start.end() - 1);
-  std::vector<std::uint32_t> by_cell(n_scene);
-  for (size_t i = 0; i < n_scene; ++i) by_cell[fill[cell_of[i]]++] = static_cast<std::uint32_t>(i);
-  px.resize(n_scene);
-  py.resize(n_scene);
-  pz.resize(n_scene);
-  chunk_begin.assign(n_cells + 1, 0);
-  chunk_first.clear();
-  chunk_sub.clear();
-  constexpr int kSubCells = kSub * kSub * kSub;
-  for (size_t cell = 0; cell < n_cells; ++cell) {
-    const std::uint32_t b = voxel_start[cell], e = voxel_start[cell + 1];
-    chunk_begin[cell] = static_cast<std::uint32_t>(chunk_first.size());
-    if (b == e) continue;
-    std::uint32_t count[kSubCells + 1] = {};
-    for (std::uint32_t k = b; k < e; ++k) ++count[sub_of[by_cell[k]] + 1];
-    for (int q = 0; q < kSubCells; ++q) {
-      if (count[q + 1] > 0) {
-        chunk_first.push_back(b + count[q]);
-        chunk_sub.push_back(static_cast<std::uint8_t>(q));
-      }
-      count[q + 1] += count[q];
-    }
-    for (std::uint32_t k = b; k < e; ++k) {
-      const std::uint32_t i = by_cell[k];
-      const std::uint32_t dst = b + count[sub_of[i]]++;
+    for (size_t i = b; i < e; ++i) {
       const Eigen::Vector3f& p = point(i);
-      px[dst] = p.x();
-      py[dst] = p.y();
-      pz[dst] = p.z();
+      const double tt[3] = {(p.x() - grid_min.x()) * inv, (p.y() - grid_min.y()) * inv,
+                            (p.z() - grid_min.z()) * inv};
+      int c[3], sc[3];
+      for (int a = 0; a < 3; ++a) {
+        c[a] = std::min(n[a] - 1, static_cast<int>(tt[a]));
+        sc[a] = std::min(kSub - 1, static_cast<int>((tt[a] - c[a]) * kSub));
+      }
+      cell_of[i] = static_cast<std::uint32_t>((static_cast<size_t>(c[2]) * ny + c[1]) * nx + c[0]);
+      sub_of[i] = static_cast<std::uint8_t>((sc[2] * kSub + sc[1]) * kSub + sc[0]);
+      ++count[t][cell_of[i]];
     }
+  });
+  // Voxel starts; thread 1's points of a voxel follow thread 0's. Then the
+  // count arrays become the threads' write positions.
+  voxel_start.assign(n_cells + 1, 0);
+  for (size_t c = 0; c < n_cells; ++c) {
+    const std::uint32_t c0 = count[0][c], c1 = nt == 2 ? count[1][c] : 0;
+    voxel_start[c + 1] = voxel_start[c] + c0 + c1;
+    count[0][c] = voxel_start[c];
+    if (nt == 2) count[1][c] = voxel_start[c] + c0;
   }
-  chunk_begin[n_cells] = static_cast<std::uint32_t>(chunk_first.size());
+  std::vector<std::uint32_t> by_cell(n_scene);
+  run([&](int t) {
+    const auto [b, e] = range_of(t);
+    std::uint32_t* fill = count[t].data();
+    for (size_t i = b; i < e; ++i) by_cell[fill[cell_of[i]]++] = static_cast<std::uint32_t>(i);
+  });
+  // Inside each voxel by sub-cell, so that each non-empty sub-cell is one
+  // contiguous chunk; voxels split in two ranges of about half the points.
+  // Padded by 4 so that 4-wide loads past a chunk's end stay in bounds.
+  px.assign(n_scene + 4, 0.f);
+  py.assign(n_scene + 4, 0.f);
+  pz.assign(n_scene + 4, 0.f);
+  chunk_begin.assign(n_cells + 1, 0);
+  size_t split = n_cells;
+  if (nt == 2)
+    split = static_cast<size_t>(std::lower_bound(voxel_start.begin(), voxel_start.end(),
+                                                 static_cast<std::uint32_t>(half)) -
+                                voxel_start.begin());
+  split = std::min(split, n_cells);
+  std::vector<std::uint32_t> tfirst[2];
+  std::vector<Eigen::Vector3d> tcentre[2];
+  const double sub_size = voxel / kSub;
+  run([&](int t) {
+    const size_t c_begin = t == 0 ? 0 : split, c_end = t == 0 ? split : n_cells;
+    std::vector<std::uint32_t>& first = tfirst[t];
+    std::vector<Eigen::Vector3d>& centre = tcentre[t];
+    constexpr int kSubCells = kSub * kSub * kSub;
+    for (size_t cell = c_begin; cell < c_end; ++cell) {
+      const std::uint32_t b = voxel_start[cell], e = voxel_start[cell + 1];
+      chunk_begin[cell] = static_cast<std::uint32_t>(first.size());
+      if (b == e) continue;
+      std::uint32_t cnt[kSubCells + 1] = {};
+      for (std::uint32_t k = b; k < e; ++k) ++cnt[sub_of[by_cell[k]] + 1];
+      const size_t ix = cell % nx, iy = (cell / nx) % ny, iz = cell / (static_cast<size_t>(nx) * ny);
+      const Eigen::Vector3d corner =
+          grid_min + voxel * Eigen::Vector3d(double(ix), double(iy), double(iz));
+      for (int q = 0; q < kSubCells; ++q) {
+        if (cnt[q + 1] > 0) {
+          first.push_back(b + cnt[q]);
+          centre.push_back(corner + sub_size * Eigen::Vector3d(q % kSub + 0.5, (q / kSub) % kSub + 0.5,
+                                                               q / (kSub * kSub) + 0.5));
+        }
+        cnt[q + 1] += cnt[q];
+      }
+      for (std::uint32_t k = b; k < e; ++k) {
+        const std::uint32_t i = by_cell[k];
+        const std::uint32_t dst = b + cnt[sub_of[i]]++;
+        const Eigen::Vector3f& p = point(i);
+        px[dst] = p.x();
+        py[dst] = p.y();
+        pz[dst] = p.z();
+      }
+    }
+  });
+  const std::uint32_t n0 = static_cast<std::uint32_t>(tfirst[0].size());
+  for (size_t cell = split; cell < n_cells; ++cell) chunk_begin[cell] += n0;
+  chunk_begin[n_cells] = n0 + static_cast<std::uint32_t>(tfirst[1].size());
+  chunk_first = std::move(tfirst[0]);
+  chunk_first.insert(chunk_first.end(), tfirst[1].begin(), tfirst[1].end());
   chunk_first.push_back(static_cast<std::uint32_t>(n_scene));  // end of the last chunk
+  chunk_centre = std::move(tcentre[0]);
+  chunk_centre.insert(chunk_centre.end(), tcentre[1].begin(), tcentre[1].end());
 }
 
 
@@ -862,7 +961,7 @@ void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
       needed = s->needed.data();
     }
     s->vidx.clear();
-    if (!s->cpx.empty()) {  // else nothing can occlude
+    if (!s->chunks.empty()) {  // else nothing can occlude
       s->vidx.resize(nm);
       size_t nv = 0;
       for (size_t i = 0; i < nm; ++i) {
@@ -893,34 +992,29 @@ void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
 
 void OaNbvScorer::Impl::GatherClusterPoints(const std::vector<const EyeGroup*>& eyes,
                                             Scratch* s) const {
-  s->cpx.clear();
-  s->cpy.clear();
-  s->cpz.clear();
   s->chunks.clear();
+  s->n_cluster_points = 0;
   if (n_scene == 0 || eyes.empty()) return;
-  const size_t nm = vx.size();
-  // Bounding spheres of the needed vertices and of the eyes (double, from
-  // the exact float inputs).
-  float lo[3] = {std::numeric_limits<float>::infinity(), std::numeric_limits<float>::infinity(),
-                 std::numeric_limits<float>::infinity()};
-  float hi[3] = {-lo[0], -lo[1], -lo[2]};
-  bool any = false;
-  for (size_t i = 0; i < nm; ++i) {
-    if (!s->any_needed[i]) continue;
-    any = true;
-    lo[0] = std::min(lo[0], vx[i]);
-    lo[1] = std::min(lo[1], vy[i]);
-    lo[2] = std::min(lo[2], vz[i]);
-    hi[0] = std::max(hi[0], vx[i]);
-    hi[1] = std::max(hi[1], vy[i]);
-    hi[2] = std::max(hi[2], vz[i]);
+  // Bounding sphere of the needed vertices (from the spheres of the blocks
+  // that hold one) and of the eyes, in double.
+  Eigen::Vector3d blo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector3d bhi = -blo;
+  s->cluster_blocks.clear();
+  for (size_t b = 0; b < blocks.size(); ++b) {
+    const Block& blk = blocks[b];
+    bool any = false;
+    for (std::uint32_t k = blk.begin; k < blk.end && !any; ++k) any = s->any_needed[k];
+    if (!any) continue;
+    s->cluster_blocks.push_back(static_cast<std::uint32_t>(b));
+    blo = blo.cwiseMin((blk.centre.array() - blk.radius).matrix());
+    bhi = bhi.cwiseMax((blk.centre.array() + blk.radius).matrix());
   }
-  if (!any) return;
-  const Eigen::Vector3d cv(0.5 * (double(lo[0]) + hi[0]), 0.5 * (double(lo[1]) + hi[1]),
-                           0.5 * (double(lo[2]) + hi[2]));
+  if (s->cluster_blocks.empty()) return;
+  const Eigen::Vector3d cv = 0.5 * (blo + bhi);
   double rv = 0;
-  for (size_t i = 0; i < nm; ++i)
-    if (s->any_needed[i]) rv = std::max(rv, (Eigen::Vector3d(vx[i], vy[i], vz[i]) - cv).norm());
+  for (const std::uint32_t b : s->cluster_blocks)
+    rv = std::max(rv, (blocks[b].centre - cv).norm() + blocks[b].radius);
+  rv = rv * (1.0 + 1e-9) + 1e-9;
   Eigen::Vector3d elo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
   Eigen::Vector3d ehi = -elo;
   for (const EyeGroup* g : eyes) {
@@ -934,11 +1028,10 @@ void OaNbvScorer::Impl::GatherClusterPoints(const std::vector<const EyeGroup*>& 
     re = std::max(re, (Eigen::Vector3d(g->eye[0], g->eye[1], g->eye[2]) - ce).norm());
 
   if (!(fp.cmax <= 1.0f)) {  // footprints up to 60 deg and more: no cull
-    s->cpx = px;
-    s->cpy = py;
-    s->cpz = pz;
-    s->chunks.push_back({Eigen::Vector3d::Zero(), 0, static_cast<std::uint32_t>(px.size())});
+    s->chunks.push_back({Eigen::Vector3d::Zero(), 0, static_cast<std::uint32_t>(n_scene)});
+    s->n_cluster_points = n_scene;
     s->chunk_radius = std::numeric_limits<double>::infinity();
+    ChunkCentresToFloat(s);
     return;
   }
   s->chunk_radius = 0.5 * std::sqrt(3.0) * (voxel / kSub) * (1.0 + 1e-6) + 1e-6;
@@ -964,80 +1057,48 @@ void OaNbvScorer::Impl::GatherClusterPoints(const std::vector<const EyeGroup*>& 
   // rounding of the counting sort (and the clamp at the grid's far faces,
   // which only moves points that are on those faces).
   const double half_diag = 0.5 * std::sqrt(3.0) * voxel * (1.0 + 1e-6) + 1e-6;
-  const double sub_size = voxel / kSub;
-  const double sub_half_diag = 0.5 * std::sqrt(3.0) * sub_size * (1.0 + 1e-6) + 1e-6;
+  const double sub_half_diag = s->chunk_radius;
   for (int iz = z0; iz <= z1; ++iz) {
     for (int iy = y0; iy <= y1; ++iy) {
       for (int ix = x0; ix <= x1; ++ix) {
         const size_t cell = (static_cast<size_t>(iz) * ny + iy) * nx + ix;
-        const std::uint32_t b = voxel_start[cell], end = voxel_start[cell + 1];
-        if (b == end) continue;
+        if (chunk_begin[cell] == chunk_begin[cell + 1]) continue;
         const Eigen::Vector3d q = grid_min + voxel * Eigen::Vector3d(ix + 0.5, iy + 0.5, iz + 0.5);
         const double dq = hull.Distance(q);
         if (dq > half_diag) continue;
-        const Eigen::Vector3d corner = grid_min + voxel * Eigen::Vector3d(ix, iy, iz);
+        const bool all_in = dq <= -half_diag;
         for (std::uint32_t c = chunk_begin[cell]; c < chunk_begin[cell + 1]; ++c) {
-          const int sub = chunk_sub[c];
-          const Eigen::Vector3d qc =
-              corner + sub_size * Eigen::Vector3d(sub % kSub + 0.5, (sub / kSub) % kSub + 0.5,
-                                                  sub / (kSub * kSub) + 0.5);
-          const double dc = hull.Distance(qc);
-          if (dc > sub_half_diag) continue;
-          const bool inside = dc <= -sub_half_diag;
-          const std::uint32_t first = static_cast<std::uint32_t>(s->cpx.size());
-          for (std::uint32_t j = chunk_first[c]; j < chunk_first[c + 1]; ++j) {
-            if (!inside && hull.Distance(Eigen::Vector3d(px[j], py[j], pz[j])) > 0) continue;
-            s->cpx.push_back(px[j]);
-            s->cpy.push_back(py[j]);
-            s->cpz.push_back(pz[j]);
-          }
-          const std::uint32_t last = static_cast<std::uint32_t>(s->cpx.size());
-          if (last > first) s->chunks.push_back({qc, first, last});
+          const Eigen::Vector3d& qc = chunk_centre[c];
+          if (!all_in && hull.Distance(qc) > sub_half_diag) continue;
+          s->chunks.push_back({qc, chunk_first[c], chunk_first[c + 1]});
+          s->n_cluster_points += chunk_first[c + 1] - chunk_first[c];
         }
       }
     }
+  }
+  ChunkCentresToFloat(s);
+}
+
+void OaNbvScorer::Impl::ChunkCentresToFloat(Scratch* s) {
+  const size_t nc = s->chunks.size(), nc4 = (nc + 3) & ~size_t{3};
+  if (nc == 0) return;
+  Grow(&s->ccx, nc4);
+  Grow(&s->ccy, nc4);
+  Grow(&s->ccz, nc4);
+  for (size_t c = 0; c < nc4; ++c) {  // padded with copies of the last
+    const Eigen::Vector3d& q = s->chunks[std::min(c, nc - 1)].centre;
+    s->ccx[c] = static_cast<float>(q.x());
+    s->ccy[c] = static_cast<float>(q.y());
+    s->ccz[c] = static_cast<float>(q.z());
   }
 }
 
 
 void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   const size_t nv = s->vidx.size();
-  if (nv == 0 || s->cpx.empty()) return;
-  // 5a. Vertex records, 4 at a time (bit-identical to MakeVertex). Invalid
-  // records (r_v < 1 mm, never occluded) get thr = -inf so every test fails.
-  // Gathered coordinates, padded to a multiple of 4.
-  s->gx.assign(nv + 3, 0.f);
-  s->gy.assign(nv + 3, 0.f);
-  s->gz.assign(nv + 3, 0.f);
-  for (size_t j = 0; j < nv; ++j) {
-    const std::uint32_t i = s->vidx[j];
-    s->gx[j] = vx[i];
-    s->gy[j] = vy[i];
-    s->gz[j] = vz[i];
-  }
-  s->vrec.resize(nv + 3);
+  if (nv == 0 || s->chunks.empty()) return;
   constexpr float kNever = -std::numeric_limits<float>::infinity();
-  for (size_t j = 0; j < nv; j += 4) {
-    int ok = 0;
-#if defined(__SSE2__)
-    ok = MakeVertices4(&s->gx[j], &s->gy[j], &s->gz[j], eye.data(), fp, &s->vrec[j]);
-#else
-    for (int t = 0; t < 4; ++t)
-      if (MakeVertex(s->gx[j + t], s->gy[j + t], s->gz[j + t], eye.data(), fp, &s->vrec[j + t]))
-        ok |= 1 << t;
-#endif
-    for (int t = 0; t < 4; ++t)
-      if (!((ok >> t) & 1)) s->vrec[j + t] = {0.f, 0.f, 0.f, kNever};
-  }
-
-  s->valid.clear();
-  for (size_t j = 0; j < nv; ++j)
-    if (s->vrec[j].thr != kNever) s->valid.push_back(static_cast<std::uint32_t>(j));
-  const size_t no = s->valid.size();
-  if (no == 0) return;
-
-  // 5b. Frame around the target direction and a 2D grid over the
-  // orthographic coordinates of the valid vertices.
+  const std::uint32_t* vidx = s->vidx.data();
   const Eigen::Vector3d e(eye[0], eye[1], eye[2]);
   Eigen::Vector3d e3 = sphere_centre - e;
   e3 = e3.norm() > 1e-9 ? e3.normalized() : Eigen::Vector3d::UnitX();
@@ -1046,201 +1107,506 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   const float f1[3] = {float(e1.x()), float(e1.y()), float(e1.z())};
   const float f2[3] = {float(e2.x()), float(e2.y()), float(e2.z())};
   const float f3[3] = {float(e3.x()), float(e3.y()), float(e3.z())};
-  double min_dot = 1.0;
-  float thr_max = -std::numeric_limits<float>::infinity();
-  s->vu.resize(no);
-  s->vw.resize(no);
+  const __m128 a1 = _mm_set1_ps(f1[0]), b1 = _mm_set1_ps(f1[1]), c1 = _mm_set1_ps(f1[2]);
+  const __m128 a2 = _mm_set1_ps(f2[0]), b2 = _mm_set1_ps(f2[1]), c2 = _mm_set1_ps(f2[2]);
+  const __m128 a3 = _mm_set1_ps(f3[0]), b3 = _mm_set1_ps(f3[1]), c3 = _mm_set1_ps(f3[2]);
+
+  // Vertex records of vidx[j0, j1) (SoA, 4 at a time, bit-identical to
+  // MakeVertex), with u, w; records with r_v < 1 mm (never occluded) are
+  // dropped. Returns the number written at s->v*[0..).
+  auto vertex_records = [&](size_t j0, size_t j1) {
+    const size_t n = j1 - j0, n4 = (n + 3) & ~size_t{3};
+    Grow(&s->gx, n4);
+    Grow(&s->gy, n4);
+    Grow(&s->gz, n4);
+    Grow(&s->vdx, n4 + 4);
+    Grow(&s->vdy, n4 + 4);
+    Grow(&s->vdz, n4 + 4);
+    Grow(&s->vthr, n4 + 4);
+    Grow(&s->vpos, n4 + 4);
+    float* gx = s->gx.data();
+    float* gy = s->gy.data();
+    float* gz = s->gz.data();
+    for (size_t j = 0; j < n; ++j) {
+      const std::uint32_t i = vidx[j0 + j];
+      gx[j] = vx[i];
+      gy[j] = vy[i];
+      gz[j] = vz[i];
+    }
+    for (size_t j = n; j < n4; ++j) gx[j] = gy[j] = gz[j] = 0.f;
+    size_t no = 0;
+    for (size_t j = 0; j < n4; j += 4) {
+      VertexRec rec[4] = {};
+      int ok = 0;
+      ok = MakeVertices4(&gx[j], &gy[j], &gz[j], eye.data(), fp, rec);
+      if (j + 4 > n) ok &= (1 << (n - j)) - 1;
+      for (int t = 0; t < 4; ++t) {
+        s->vdx[no] = rec[t].dx;
+        s->vdy[no] = rec[t].dy;
+        s->vdz[no] = rec[t].dz;
+        s->vthr[no] = rec[t].thr;
+        s->vpos[no] = static_cast<std::uint32_t>(j0 + j + t);
+        no += (ok >> t) & 1;
+      }
+    }
+    const size_t no4 = (no + 3) & ~size_t{3};
+    for (size_t q = no; q < no4 && no > 0; ++q) {  // padding: copies, never queried
+      s->vdx[q] = s->vdx[no - 1];
+      s->vdy[q] = s->vdy[no - 1];
+      s->vdz[q] = s->vdz[no - 1];
+      s->vthr[q] = s->vthr[no - 1];
+    }
+    Grow(&s->vu, no4);
+    Grow(&s->vw, no4);
+    for (size_t q = 0; q < no4; q += 4) {
+      const __m128 dx = _mm_loadu_ps(&s->vdx[q]), dy = _mm_loadu_ps(&s->vdy[q]),
+                   dz = _mm_loadu_ps(&s->vdz[q]);
+      _mm_storeu_ps(&s->vu[q], _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, a1), _mm_mul_ps(dy, b1)),
+                                          _mm_mul_ps(dz, c1)));
+      _mm_storeu_ps(&s->vw[q], _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, a2), _mm_mul_ps(dy, b2)),
+                                          _mm_mul_ps(dz, c2)));
+    }
+    return no;
+  };
+
+  // 5a. The eye's needed vertices by mesh block (vidx is ascending, so each
+  // block's vertices are one run). Per block, from its bounding sphere: an
+  // orthographic rectangle that holds every vertex's (u, w), a bound on its
+  // vertices' thresholds and on their angle to e3. A vertex within angle
+  // alpha = asin(r / d) of the centre direction has |b^ - c^| <= alpha, so
+  // (1-Lipschitz) u, w within alpha of the centre's; the margins hold float
+  // rounding (~1e-7). Blocks whose sphere comes within 1 mm of the eye get
+  // the bounds of their vertices' records instead ("exact" blocks).
+  s->eye_blocks.clear();
+  double cos_beta = 1.0;  // min over vertices of cos(angle to e3), bounded
+  float thr_max = kNever;
   float u0 = std::numeric_limits<float>::infinity(), u1 = -u0, w0 = u0, w1 = -u0;
-  for (size_t q = 0; q < no; ++q) {
-    const VertexRec& v = s->vrec[s->valid[q]];
-    min_dot = std::min(min_dot, v.dx * e3.x() + v.dy * e3.y() + v.dz * e3.z());
-    thr_max = std::max(thr_max, v.thr);
-    const float u = v.dx * f1[0] + v.dy * f1[1] + v.dz * f1[2];
-    const float w = v.dx * f2[0] + v.dy * f2[1] + v.dz * f2[2];
-    s->vu[q] = u;
-    s->vw[q] = w;
-    u0 = std::min(u0, u);
-    u1 = std::max(u1, u);
-    w0 = std::min(w0, w);
-    w1 = std::max(w1, w);
+  const double tau_a = fp.tau_abs, tau_r = fp.tau_rel;
+  for (size_t j = 0; j < nv;) {
+    const std::uint32_t b = block_of[vidx[j]];
+    size_t j1 = j + 1;
+    while (j1 < nv && block_of[vidx[j1]] == b) ++j1;
+    Scratch::EyeBlock eb;
+    eb.j0 = static_cast<std::uint32_t>(j);
+    eb.j1 = static_cast<std::uint32_t>(j1);
+    const Block& blk = blocks[b];
+    const Eigen::Vector3d q = blk.centre - e;
+    const double d = q.norm();
+    const double rb = blk.radius;
+    if (d > rb + 2e-3 + 1e-5 * d) {
+      const double alpha = std::asin(std::min(1.0, rb / d));
+      const Eigen::Vector3d qh = q / d;
+      const double uc = qh.dot(e1), wc = qh.dot(e2);
+      const double m = alpha + 1e-5;
+      eb.u0 = static_cast<float>(uc - m);
+      eb.u1 = static_cast<float>(uc + m);
+      eb.w0 = static_cast<float>(wc - m);
+      eb.w1 = static_cast<float>(wc + m);
+      const double t_lo = (d - rb) - (tau_a + tau_r * (d - rb));
+      const double t_hi = (d + rb) - (tau_a + tau_r * (d + rb));
+      eb.thr = static_cast<float>(std::max(t_lo, t_hi) + 1e-5 * (d + rb) + 1e-6);
+      const double ang = std::acos(std::clamp(qh.dot(e3), -1.0, 1.0)) + alpha + 1e-6;
+      cos_beta = std::min(cos_beta, ang >= kPi ? -1.0 : std::cos(ang));
+      eb.exact = false;
+    } else {
+      const size_t no = vertex_records(j, j1);
+      eb.exact = true;
+      if (no == 0) {  // every vertex within 1 mm of the eye: never occluded
+        j = j1;
+        continue;
+      }
+      float lo_u = std::numeric_limits<float>::infinity(), hi_u = -lo_u, lo_w = lo_u, hi_w = -lo_u;
+      float thr = kNever;
+      for (size_t qv = 0; qv < no; ++qv) {
+        lo_u = std::min(lo_u, s->vu[qv]);
+        hi_u = std::max(hi_u, s->vu[qv]);
+        lo_w = std::min(lo_w, s->vw[qv]);
+        hi_w = std::max(hi_w, s->vw[qv]);
+        thr = std::max(thr, s->vthr[qv]);
+        const float d3 = s->vdx[qv] * f3[0] + s->vdy[qv] * f3[1] + s->vdz[qv] * f3[2];
+        cos_beta = std::min(cos_beta, double(d3) - 1e-6);
+      }
+      eb.u0 = lo_u - 1e-5f;
+      eb.u1 = hi_u + 1e-5f;
+      eb.w0 = lo_w - 1e-5f;
+      eb.w1 = hi_w + 1e-5f;
+      eb.thr = thr;
+    }
+    u0 = std::min(u0, eb.u0);
+    u1 = std::max(u1, eb.u1);
+    w0 = std::min(w0, eb.w0);
+    w1 = std::max(w1, eb.w1);
+    thr_max = std::max(thr_max, eb.thr);
+    s->eye_blocks.push_back(eb);
+    j = j1;
   }
+  if (s->eye_blocks.empty()) return;
   // Cone half-angle that holds every possible occluder direction.
-  const double beta = std::acos(std::clamp(min_dot - 1e-6, -1.0, 1.0));
+  const double beta = std::acos(std::clamp(cos_beta, -1.0, 1.0));
   const double theta_max = 2.0 * std::asin(std::min(1.0, 0.5 * fp.cmax));
   const double gamma = beta + theta_max + kAngleMargin;
   const float cos_gamma_pt = gamma >= kPi ? -2.f : static_cast<float>(std::cos(gamma));
 
+  // 5b. Grid over the orthographic coordinates. Cell size hc about two
+  // typical footprints (the person's distance). A record whose splat radius
+  // (chord + margin, with a relative slack far above the rounding of the
+  // cell coordinates) fits in a cell can only occlude vertices in its own
+  // cell or the 8 neighbours, so it is stored once, in its cell; a larger
+  // ("near") record is stored in every cell of its splat rectangle that a
+  // block covers. The grid has a border of one cell on every side.
   const double dist = std::max(1e-3, (sphere_centre - e).norm());
   const double typical =
       std::clamp(static_cast<double>(fp.s) / dist, double(fp.cmin), double(fp.cmax));
   const double ext = std::max(double(u1 - u0), double(w1 - w0));
-  const float hc = static_cast<float>(std::max({2.0 * typical, ext / 256.0, 1e-6}));
+  const float hc = static_cast<float>(std::max({2.0 * typical, ext / kMaxGrid, 1e-5}));
+  const float rad_small = static_cast<float>((double(hc) - 1e-6) / (1.0 + 1e-3));
   const float inv_hc = 1.0f / hc;
   auto cell_u = [&](float u) { return FloorToInt((u - u0) * inv_hc); };
   auto cell_w = [&](float w) { return FloorToInt((w - w0) * inv_hc); };
-  // Same function as the lookups, so every vertex cell is in range (<= 257).
-  const int gu = cell_u(u1) + 1, gw = cell_w(w1) + 1;
-  // Which cells hold a valid vertex (only those are ever queried), and its
-  // integral image for O(1) "any vertex in this rectangle?".
-  s->cell_has_vertex.assign(static_cast<size_t>(gu) * gw, 0);
-  s->vcell.resize(no);
-  for (size_t q = 0; q < no; ++q) {
-    s->vcell[q] = static_cast<std::uint32_t>(cell_w(s->vw[q]) * gu + cell_u(s->vu[q]));
-    s->cell_has_vertex[s->vcell[q]] = 1;
+  const int gu = cell_u(u1) + 1, gw = cell_w(w1) + 1;  // block cells [0, gu) x [0, gw)
+  const int pu = gu + 2, pw = gw + 2;                  // with the border
+  const size_t n_cells = static_cast<size_t>(pu) * pw;
+  // Per padded cell (index (cw + 1) * pu + cu + 1): the largest block
+  // threshold over the blocks whose rectangle covers it (bthr0) and whose
+  // rectangle grown by one cell covers it (bthr1); the integral image of
+  // "some block covers it" for the chunk cull.
+  Grow(&s->cell_thr, n_cells);
+  Grow(&s->nbr_thr, n_cells);
+  float* bthr0 = s->cell_thr.data();
+  float* bthr1 = s->nbr_thr.data();
+  std::fill(bthr0, bthr0 + n_cells, kNever);
+  std::fill(bthr1, bthr1 + n_cells, kNever);
+  for (Scratch::EyeBlock& eb : s->eye_blocks) {
+    eb.a0 = cell_u(eb.u0);
+    eb.a1 = cell_u(eb.u1);
+    eb.c0 = cell_w(eb.w0);
+    eb.c1 = cell_w(eb.w1);
+    for (int cw = eb.c0; cw <= eb.c1 + 2; ++cw) {
+      float* row1 = bthr1 + static_cast<size_t>(cw) * pu;
+      for (int cu = eb.a0; cu <= eb.a1 + 2; ++cu) row1[cu] = std::max(row1[cu], eb.thr);
+    }
+    for (int cw = eb.c0; cw <= eb.c1; ++cw) {
+      float* row0 = bthr0 + static_cast<size_t>(cw + 1) * pu + 1;
+      for (int cu = eb.a0; cu <= eb.a1; ++cu) row0[cu] = std::max(row0[cu], eb.thr);
+    }
   }
-  s->integral.assign(static_cast<size_t>(gu + 1) * (gw + 1), 0);
-  for (int cw = 0; cw < gw; ++cw)
-    for (int cu = 0; cu < gu; ++cu)
-      s->integral[(cw + 1) * (gu + 1) + cu + 1] =
-          s->cell_has_vertex[static_cast<size_t>(cw) * gu + cu] +
-          s->integral[cw * (gu + 1) + cu + 1] + s->integral[(cw + 1) * (gu + 1) + cu] -
-          s->integral[cw * (gu + 1) + cu];
-  auto any_vertex = [&](int a0, int a1, int c0, int c1) {  // inclusive, in range
-    const auto& I = s->integral;
+  Grow(&s->integral, static_cast<size_t>(gu + 1) * (gw + 1));
+  std::int32_t* integral = s->integral.data();
+  {
+    const size_t g1 = static_cast<size_t>(gu) + 1;
+    std::fill(integral, integral + g1, 0);
+    for (int cw = 0; cw < gw; ++cw) {
+      std::int32_t row = 0;
+      integral[(cw + 1) * g1] = 0;
+      const float* t = bthr0 + static_cast<size_t>(cw + 1) * pu + 1;
+      for (int cu = 0; cu < gu; ++cu) {
+        row += t[cu] != kNever;
+        integral[(cw + 1) * g1 + cu + 1] = integral[cw * g1 + cu + 1] + row;
+      }
+    }
+  }
+  auto any_vertex = [&](int ra0, int ra1, int rc0, int rc1) {  // inclusive, in range
     const int g1 = gu + 1;
-    return I[(c1 + 1) * g1 + a1 + 1] - I[c0 * g1 + a1 + 1] - I[(c1 + 1) * g1 + a0] +
-               I[c0 * g1 + a0] >
+    return integral[(rc1 + 1) * g1 + ra1 + 1] - integral[rc0 * g1 + ra1 + 1] -
+               integral[(rc1 + 1) * g1 + ra0] + integral[rc0 * g1 + ra0] >
            0;
   };
 
-  // 5c. Records for the cluster's points that the valid vertices can see:
-  // nearer than max(r_v - tau), inside the cone (gamma), splat rectangle
-  // over a cell holding a valid vertex.
-  s->recs.clear();
-  s->rects.clear();
+  // 5c. Records (SoA) for the cluster's points that some vertex can see:
+  // nearer than the largest threshold, inside the cone (gamma), in a cell
+  // whose neighbourhood a block with a larger threshold covers.
+  size_t nr = 0;
+  s->big.clear();
+  auto reserve_records = [&](size_t n) {
+    Grow(&s->rdx, n);
+    Grow(&s->rdy, n);
+    Grow(&s->rdz, n);
+    Grow(&s->rrange, n);
+    Grow(&s->rc2, n);
+    Grow(&s->rcell, n);
+  };
   // thr_max bounds every occluder's range; widened against rounding.
   const double L = std::max(0.0, double(thr_max)) * (1.0 + 1e-4) + 1e-4;
-  const float margin = kGridMargin;
   const double rc = s->chunk_radius;
-  for (const Scratch::Chunk& ch : s->chunks) {
-    // Chunk cull, exact in effect: when the chunk's angular rectangle
-    // (centre direction +- (asin(rc / d) + cmax + slack)) covers no cell with
-    // a vertex, every record of its points would fail any_vertex() below,
-    // since the rectangle holds each of their splat rectangles.
-    const Eigen::Vector3d q = ch.centre - e;
-    const double d = q.norm();
-    if (d > rc) {
-      if (d - rc >= L) continue;
-      const double ang = rc / std::sqrt(d * d - rc * rc);  // tan >= the angle
-      const double reach = ang + fp.cmax + 1e-4;
-      const double qu = q.dot(e1) / d, qw = q.dot(e2) / d;
-      int a0 = cell_u(static_cast<float>(qu - reach)), a1 = cell_u(static_cast<float>(qu + reach));
-      int c0 = cell_w(static_cast<float>(qw - reach)), c1 = cell_w(static_cast<float>(qw + reach));
-      if (a1 < 0 || c1 < 0 || a0 >= gu || c0 >= gw) continue;
-      if (!any_vertex(std::max(a0, 0), std::min(a1, gu - 1), std::max(c0, 0), std::min(c1, gw - 1)))
-        continue;
+  const __m128 m_e0 = _mm_set1_ps(eye[0]), m_e1 = _mm_set1_ps(eye[1]), m_e2 = _mm_set1_ps(eye[2]);
+  const __m128 m_s = _mm_set1_ps(fp.s), m_cmin = _mm_set1_ps(fp.cmin), m_cmax = _mm_set1_ps(fp.cmax);
+  const __m128 m_one = _mm_set1_ps(1.0f), m_minr2 = _mm_set1_ps(kMinRange2);
+  const __m128 m_thrmax = _mm_set1_ps(thr_max), m_cosg = _mm_set1_ps(cos_gamma_pt);
+  const __m128 mu = _mm_set1_ps(u0), mw = _mm_set1_ps(w0), mi = _mm_set1_ps(inv_hc);
+  const __m128i m_pu = _mm_set1_epi32(pu);
+  const __m128i m_neg1 = _mm_set1_epi32(-1), m_gu = _mm_set1_epi32(gu), m_gw = _mm_set1_epi32(gw);
+  const __m128 m_margin = _mm_set1_ps(kGridMargin), m_radsmall = _mm_set1_ps(rad_small);
+  // Padded cell of 4 (u, w): (cw + 1) * pu + cu + 1, products via 16-bit halves.
+  auto padded_cell = [&](__m128i cu, __m128i cw) {
+    const __m128i cw1 = _mm_add_epi32(cw, _mm_set1_epi32(1));
+    return _mm_add_epi32(
+        _mm_or_si128(_mm_mullo_epi16(cw1, m_pu), _mm_slli_epi32(_mm_mulhi_epu16(cw1, m_pu), 16)),
+        _mm_add_epi32(cu, _mm_set1_epi32(1)));
+  };
+  // Chunk cull, exact in effect, 4 chunks at a time in float: a chunk is
+  // skipped when its nearest possible point is beyond every threshold, or
+  // when its angular rectangle (centre direction +- (tan of its angular
+  // radius + cmax + slack)) covers no cell of a block — every record of its
+  // points would then fail the tests below. The centres are the double
+  // centres rounded to float (~1e-6 m here), held by widening the radius.
+  const size_t nc = s->chunks.size();
+  Grow(&s->chunk_pass, nc + 4);
+  {
+    const float rcf = static_cast<float>(rc * (1.0 + 1e-4) + 2e-5);
+    const __m128 m_rc = _mm_set1_ps(rcf), m_rc2 = _mm_set1_ps(rcf * rcf);
+    const __m128 m_L = _mm_set1_ps(static_cast<float>(L));
+    const __m128 m_reach0 = _mm_set1_ps(static_cast<float>(fp.cmax + 1e-4));
+    for (size_t c = 0; c < nc; c += 4) {
+      const __m128 qx = _mm_sub_ps(_mm_loadu_ps(&s->ccx[c]), m_e0);
+      const __m128 qy = _mm_sub_ps(_mm_loadu_ps(&s->ccy[c]), m_e1);
+      const __m128 qz = _mm_sub_ps(_mm_loadu_ps(&s->ccz[c]), m_e2);
+      const __m128 d2 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(qx, qx), _mm_mul_ps(qy, qy)), _mm_mul_ps(qz, qz));
+      const __m128 d = _mm_sqrt_ps(d2);
+      // Chunks around the eye (d <= rc) always pass.
+      const __m128 around = _mm_cmple_ps(d, m_rc);
+      const __m128 near_ok = _mm_cmplt_ps(_mm_sub_ps(d, m_rc), m_L);
+      const __m128 inv_d = _mm_div_ps(m_one, d);
+      const __m128 ang = _mm_div_ps(m_rc, _mm_sqrt_ps(_mm_max_ps(_mm_sub_ps(d2, m_rc2), _mm_set1_ps(1e-30f))));
+      // Clamped: a reach of 4 already covers every orthographic coordinate,
+      // and the cell arithmetic must stay far inside the int range.
+      const __m128 reach = _mm_add_ps(_mm_min_ps(ang, _mm_set1_ps(4.f)), m_reach0);
+      const __m128 qu = _mm_mul_ps(_mm_add_ps(_mm_add_ps(_mm_mul_ps(qx, a1), _mm_mul_ps(qy, b1)), _mm_mul_ps(qz, c1)), inv_d);
+      const __m128 qw = _mm_mul_ps(_mm_add_ps(_mm_add_ps(_mm_mul_ps(qx, a2), _mm_mul_ps(qy, b2)), _mm_mul_ps(qz, c2)), inv_d);
+      const __m128i ra0 = Floor4(_mm_mul_ps(_mm_sub_ps(_mm_sub_ps(qu, reach), mu), mi));
+      const __m128i ra1 = Floor4(_mm_mul_ps(_mm_sub_ps(_mm_add_ps(qu, reach), mu), mi));
+      const __m128i rb0 = Floor4(_mm_mul_ps(_mm_sub_ps(_mm_sub_ps(qw, reach), mw), mi));
+      const __m128i rb1 = Floor4(_mm_mul_ps(_mm_sub_ps(_mm_add_ps(qw, reach), mw), mi));
+      const int n4 = static_cast<int>(std::min<size_t>(4, nc - c));
+      const int m_around = _mm_movemask_ps(around);
+      const int m_near = _mm_movemask_ps(near_ok);
+      alignas(16) std::int32_t t0[4], t1[4], t2[4], t3[4];
+      _mm_store_si128(reinterpret_cast<__m128i*>(t0), ra0);
+      _mm_store_si128(reinterpret_cast<__m128i*>(t1), ra1);
+      _mm_store_si128(reinterpret_cast<__m128i*>(t2), rb0);
+      _mm_store_si128(reinterpret_cast<__m128i*>(t3), rb1);
+      for (int t = 0; t < n4; ++t) {
+        bool pass;
+        if ((m_around >> t) & 1) {
+          pass = true;
+        } else if (!((m_near >> t) & 1)) {
+          pass = false;
+        } else if (t1[t] < 0 || t3[t] < 0 || t0[t] >= gu || t2[t] >= gw) {
+          pass = false;
+        } else {
+          pass = any_vertex(std::max(t0[t], 0), std::min(t1[t], gu - 1), std::max(t2[t], 0),
+                            std::min(t3[t], gw - 1));
+        }
+        s->chunk_pass[c + t] = pass;
+      }
     }
+  }
+  for (size_t ci = 0; ci < nc; ++ci) {
+    if (!s->chunk_pass[ci]) continue;
+    const Scratch::Chunk& ch = s->chunks[ci];
+    reserve_records(nr + (ch.end - ch.begin) + 4);
     for (std::uint32_t k0 = ch.begin; k0 < ch.end; k0 += 4) {
-      OccluderRec block[4];
-      float chords[4];
+      // Lanes past the chunk's end read the next points (the arrays are
+      // padded) and are masked off.
       const std::uint32_t m = std::min<std::uint32_t>(4, ch.end - k0);
-      int ok = 0;
-#if defined(__SSE2__)
-      if (m == 4) {
-        ok = MakeOccluders4(&s->cpx[k0], &s->cpy[k0], &s->cpz[k0], eye.data(), fp, block, chords);
-      } else
-#endif
-      {
-        for (std::uint32_t t = 0; t < m; ++t)
-          if (MakeOccluder(s->cpx[k0 + t], s->cpy[k0 + t], s->cpz[k0 + t], eye.data(), fp,
-                           &block[t], &chords[t]))
-            ok |= 1 << t;
+      const __m128 ax = _mm_sub_ps(_mm_loadu_ps(&px[k0]), m_e0);
+      const __m128 ay = _mm_sub_ps(_mm_loadu_ps(&py[k0]), m_e1);
+      const __m128 az = _mm_sub_ps(_mm_loadu_ps(&pz[k0]), m_e2);
+      const __m128 r2 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(ax, ax), _mm_mul_ps(ay, ay)), _mm_mul_ps(az, az));
+      int ok = _mm_movemask_ps(_mm_cmpge_ps(r2, m_minr2)) & ((1 << m) - 1);
+      if (!ok) continue;
+      // MakeOccluder's operations in its order: r, 1 / r, a * (1 / r), clamp.
+      const __m128 r = _mm_sqrt_ps(r2);
+      const __m128 inv = _mm_div_ps(m_one, r);
+      const __m128 dx = _mm_mul_ps(ax, inv), dy = _mm_mul_ps(ay, inv), dz = _mm_mul_ps(az, inv);
+      const __m128 d3 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, a3), _mm_mul_ps(dy, b3)), _mm_mul_ps(dz, c3));
+      ok &= _mm_movemask_ps(_mm_and_ps(_mm_cmplt_ps(r, m_thrmax), _mm_cmpge_ps(d3, m_cosg)));
+      if (!ok) continue;
+      const __m128 chord = _mm_min_ps(_mm_max_ps(_mm_mul_ps(m_s, inv), m_cmin), m_cmax);
+      const __m128 u = _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, a1), _mm_mul_ps(dy, b1)), _mm_mul_ps(dz, c1));
+      const __m128 w = _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, a2), _mm_mul_ps(dy, b2)), _mm_mul_ps(dz, c2));
+      const __m128 rad = _mm_add_ps(chord, m_margin);
+      const int big = _mm_movemask_ps(_mm_cmpgt_ps(rad, m_radsmall)) & ok;
+      if (big) {  // rare: near records, kept with their splat rectangles
+        alignas(16) float tdx[4], tdy[4], tdz[4], tr[4], tc[4], tu[4], tw[4], trad[4];
+        _mm_store_ps(tdx, dx);
+        _mm_store_ps(tdy, dy);
+        _mm_store_ps(tdz, dz);
+        _mm_store_ps(tr, r);
+        _mm_store_ps(tc, _mm_mul_ps(chord, chord));
+        _mm_store_ps(tu, u);
+        _mm_store_ps(tw, w);
+        _mm_store_ps(trad, rad);
+        for (int t = 0; t < 4; ++t) {
+          if (!((big >> t) & 1)) continue;
+          const int ra0 = cell_u(tu[t] - trad[t]), ra1 = cell_u(tu[t] + trad[t]);
+          const int rb0 = cell_w(tw[t] - trad[t]), rb1 = cell_w(tw[t] + trad[t]);
+          if (ra1 < 0 || rb1 < 0 || ra0 >= gu || rb0 >= gw) continue;
+          s->big.push_back({tdx[t], tdy[t], tdz[t], tr[t], tc[t],
+                            {std::max(ra0, 0), std::min(ra1, gu - 1), std::max(rb0, 0), std::min(rb1, gw - 1)}});
+        }
+        ok &= ~big;
+        if (!ok) continue;
       }
-      for (std::uint32_t t = 0; t < m; ++t) {
-        if (!((ok >> t) & 1)) continue;
-        const OccluderRec& o = block[t];
-        const float chord = chords[t];
-        if (!(o.range < thr_max)) continue;
-        const float d3 = o.dx * f3[0] + o.dy * f3[1] + o.dz * f3[2];
-        if (d3 < cos_gamma_pt) continue;
-        const float u = o.dx * f1[0] + o.dy * f1[1] + o.dz * f1[2];
-        const float w = o.dx * f2[0] + o.dy * f2[1] + o.dz * f2[2];
-        const float rad = chord + margin;
-        int a0 = cell_u(u - rad), a1 = cell_u(u + rad);
-        int c0 = cell_w(w - rad), c1 = cell_w(w + rad);
-        if (a1 < 0 || c1 < 0 || a0 >= gu || c0 >= gw) continue;
-        a0 = std::max(a0, 0);
-        c0 = std::max(c0, 0);
-        a1 = std::min(a1, gu - 1);
-        c1 = std::min(c1, gw - 1);
-        if (!any_vertex(a0, a1, c0, c1)) continue;
-        s->recs.push_back(o);
-        s->rects.push_back({static_cast<std::int16_t>(a0), static_cast<std::int16_t>(a1),
-                            static_cast<std::int16_t>(c0), static_cast<std::int16_t>(c1)});
-      }
-    }
-  }
-  const size_t nr = s->recs.size();
-  if (nr == 0) return;
-  // 5d. Records in order of range buckets of width bw (counting sort), so
-  // each cell's list is sorted by bucket and a query can stop early.
-  constexpr int kBuckets = 512;
-  const float bw = static_cast<float>(L) / kBuckets;
-  const float inv_bw = 1.0f / bw;
-  s->bucket_start.assign(kBuckets + 1, 0);
-  s->rec_bucket.resize(nr);
-  for (size_t j = 0; j < nr; ++j) {
-    const int b = std::min(kBuckets - 1, static_cast<int>(s->recs[j].range * inv_bw));
-    s->rec_bucket[j] = static_cast<std::uint16_t>(b);
-    ++s->bucket_start[b + 1];
-  }
-  std::partial_sum(s->bucket_start.begin(), s->bucket_start.end(), s->bucket_start.begin());
-  s->sorted.resize(nr);
-  s->sorted_rects.resize(nr);
-  for (size_t j = 0; j < nr; ++j) {
-    const std::uint32_t to = s->bucket_start[s->rec_bucket[j]]++;
-    s->sorted[to] = s->recs[j];
-    s->sorted_rects[to] = s->rects[j];
-  }
-  // 5e. Splats into the cells that hold a valid vertex (counting sort, in
-  // record order, so each cell's list is ascending); per-cell minimum range.
-  const size_t n_cells = static_cast<size_t>(gu) * gw;
-  s->cell_start.assign(n_cells + 1, 0);
-  s->cell_min.assign(n_cells, std::numeric_limits<float>::infinity());
-  for (size_t j = 0; j < nr; ++j) {
-    const auto& rc = s->sorted_rects[j];
-    const float range = s->sorted[j].range;
-    for (int cw = rc[2]; cw <= rc[3]; ++cw) {
-      for (int cu = rc[0]; cu <= rc[1]; ++cu) {
-        const size_t cell = static_cast<size_t>(cw) * gu + cu;
-        if (!s->cell_has_vertex[cell]) continue;
-        ++s->cell_start[cell + 1];
-        s->cell_min[cell] = std::min(s->cell_min[cell], range);
+      // The record's cell must be a block cell or a border neighbour:
+      // -1 <= cu <= gu and -1 <= cw <= gw.
+      const __m128i cu = Floor4(_mm_mul_ps(_mm_sub_ps(u, mu), mi));
+      const __m128i cw = Floor4(_mm_mul_ps(_mm_sub_ps(w, mw), mi));
+      const __m128i out = _mm_or_si128(
+          _mm_or_si128(_mm_cmplt_epi32(cu, m_neg1), _mm_cmplt_epi32(cw, m_neg1)),
+          _mm_or_si128(_mm_cmpgt_epi32(cu, m_gu), _mm_cmpgt_epi32(cw, m_gw)));
+      ok &= ~_mm_movemask_ps(_mm_castsi128_ps(out));
+      if (!ok) continue;
+      alignas(16) std::int32_t tcell[4];
+      _mm_store_si128(reinterpret_cast<__m128i*>(tcell), padded_cell(cu, cw));
+      alignas(16) float tr[4];
+      _mm_store_ps(tr, r);
+      for (int t = 0; t < 4; ++t)
+        if (((ok >> t) & 1) && !(tr[t] < bthr1[tcell[t]])) ok &= ~(1 << t);
+      if (!ok) continue;
+      alignas(16) float tdx[4], tdy[4], tdz[4], tc[4];
+      _mm_store_ps(tdx, dx);
+      _mm_store_ps(tdy, dy);
+      _mm_store_ps(tdz, dz);
+      _mm_store_ps(tc, _mm_mul_ps(chord, chord));
+      for (int t = 0; t < 4; ++t) {
+        s->rdx[nr] = tdx[t];
+        s->rdy[nr] = tdy[t];
+        s->rdz[nr] = tdz[t];
+        s->rrange[nr] = tr[t];
+        s->rc2[nr] = tc[t];
+        s->rcell[nr] = static_cast<std::uint32_t>(tcell[t]);
+        nr += (ok >> t) & 1;
       }
     }
   }
-  std::partial_sum(s->cell_start.begin(), s->cell_start.end(), s->cell_start.begin());
-  s->cell_fill.assign(s->cell_start.begin(), s->cell_start.end() - 1);
-  s->entries.resize(s->cell_start.back());
+  if (nr == 0 && s->big.empty()) return;
+  // 5d. Records sorted by cell (counting sort) into SoA lists; per cell the
+  // minimum range.
+  Grow(&s->cell_start, n_cells + 1);
+  Grow(&s->cell_min, n_cells);
+  std::uint32_t* cell_start = s->cell_start.data();
+  float* cell_min = s->cell_min.data();
+  std::fill(cell_start, cell_start + n_cells + 1, 0u);
+  std::fill(cell_min, cell_min + n_cells, std::numeric_limits<float>::infinity());
   for (size_t j = 0; j < nr; ++j) {
-    const auto& rc = s->sorted_rects[j];
-    for (int cw = rc[2]; cw <= rc[3]; ++cw)
-      for (int cu = rc[0]; cu <= rc[1]; ++cu) {
-        const size_t cell = static_cast<size_t>(cw) * gu + cu;
-        if (s->cell_has_vertex[cell])
-          s->entries[s->cell_fill[cell]++] = static_cast<std::uint32_t>(j);
-      }
+    const std::uint32_t c = s->rcell[j];
+    ++cell_start[c + 1];
+    cell_min[c] = std::min(cell_min[c], s->rrange[j]);
+  }
+  // Near records: into every cell of their rectangle that a block with a
+  // larger threshold covers.
+  auto for_big_cells = [&](const Scratch::BigRec& bg, auto&& f) {
+    for (int cw = bg.rect[2]; cw <= bg.rect[3]; ++cw) {
+      const size_t row = static_cast<size_t>(cw + 1) * pu + 1;
+      for (int cu = bg.rect[0]; cu <= bg.rect[1]; ++cu)
+        if (bg.range < bthr0[row + cu]) f(row + cu);
+    }
+  };
+  for (const Scratch::BigRec& bg : s->big)
+    for_big_cells(bg, [&](size_t c) {
+      ++cell_start[c + 1];
+      cell_min[c] = std::min(cell_min[c], bg.range);
+    });
+  for (size_t c = 0; c < n_cells; ++c) cell_start[c + 1] += cell_start[c];
+  const size_t ne = cell_start[n_cells];
+  if (ne == 0) return;
+  Grow(&s->cell_fill, n_cells);
+  std::copy(cell_start, cell_start + n_cells, s->cell_fill.data());
+  Grow(&s->edx, ne + 3);
+  Grow(&s->edy, ne + 3);
+  Grow(&s->edz, ne + 3);
+  Grow(&s->erange, ne + 3);
+  Grow(&s->ec2, ne + 3);
+  float* edx = s->edx.data();
+  float* edy = s->edy.data();
+  float* edz = s->edz.data();
+  float* erange = s->erange.data();
+  float* ec2 = s->ec2.data();
+  for (size_t j = 0; j < nr; ++j) {
+    const std::uint32_t to = s->cell_fill[s->rcell[j]]++;
+    edx[to] = s->rdx[j];
+    edy[to] = s->rdy[j];
+    edz[to] = s->rdz[j];
+    erange[to] = s->rrange[j];
+    ec2[to] = s->rc2[j];
+  }
+  for (const Scratch::BigRec& bg : s->big)
+    for_big_cells(bg, [&](size_t c) {
+      const std::uint32_t to = s->cell_fill[c]++;
+      edx[to] = bg.dx;
+      edy[to] = bg.dy;
+      edz[to] = bg.dz;
+      erange[to] = bg.range;
+      ec2[to] = bg.c2;
+    });
+  for (size_t t = ne; t < ne + 3; ++t) {  // padding lanes never occlude
+    edx[t] = edy[t] = edz[t] = 0.f;
+    erange[t] = std::numeric_limits<float>::infinity();
+    ec2[t] = -1.f;
   }
 
-  // 6. Occlusion of each valid vertex: reject at once when no record in its
-  // cell is near enough, else Occludes() over the cell's list. Entries are
-  // sorted by range bucket: once one is 2 buckets beyond thr, every later
-  // one is at least a full bucket beyond it.
-  const OccluderRec* recs = s->sorted.data();
-  for (size_t q = 0; q < no; ++q) {
-    const std::uint32_t j = s->valid[q];
-    const VertexRec& v = s->vrec[j];
-    const size_t cell = s->vcell[q];
-    if (!(s->cell_min[cell] < v.thr)) continue;
-    const std::uint32_t* p = s->entries.data() + s->cell_start[cell];
-    const std::uint32_t* end = s->entries.data() + s->cell_start[cell + 1];
-    const float stop = v.thr + 2.0f * bw;
-    for (; p != end && recs[*p].range < stop; ++p) {
-      if (Occludes(recs[*p], v)) {
-        const std::uint32_t i = s->vidx[j];
-        s->occ[i] = 1;
-        break;
+  // 6. Per block: when no cell in its rectangle grown by one cell holds a
+  // record nearer than the block's threshold bound, none of its vertices is
+  // occluded (a record can only hide vertices in its cell's 3 x 3
+  // neighbourhood; near records are in every cell they reach). Otherwise per
+  // vertex: reject when no record in the 3 x 3 cells around it is near
+  // enough, else Occludes() over those cells' records, 4 at a time with the
+  // same float operations in the same order.
+  const __m128i m_gu1 = m_gu;
+  (void)m_gu1;
+  for (const Scratch::EyeBlock& eb : s->eye_blocks) {
+    float bmin = std::numeric_limits<float>::infinity();
+    for (int cw = eb.c0; cw <= eb.c1 + 2; ++cw) {
+      const float* row = cell_min + static_cast<size_t>(cw) * pu;
+      for (int cu = eb.a0; cu <= eb.a1 + 2; ++cu) bmin = std::min(bmin, row[cu]);
+    }
+    if (!(bmin < eb.thr)) continue;
+    const size_t no = vertex_records(eb.j0, eb.j1);
+    const size_t no4 = (no + 3) & ~size_t{3};
+    Grow(&s->vcell, no4);
+    std::uint32_t* vcell = s->vcell.data();
+    for (size_t q = 0; q < no4; q += 4) {
+      const __m128i cu = Floor4(_mm_mul_ps(_mm_sub_ps(_mm_loadu_ps(&s->vu[q]), mu), mi));
+      const __m128i cw = Floor4(_mm_mul_ps(_mm_sub_ps(_mm_loadu_ps(&s->vw[q]), mw), mi));
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(&vcell[q]), padded_cell(cu, cw));
+    }
+    for (size_t q = 0; q < no; ++q) {
+      const std::uint32_t c = vcell[q];
+      const float thr = s->vthr[q];
+      float nmin = std::min({cell_min[c - pu - 1], cell_min[c - pu], cell_min[c - pu + 1],
+                             cell_min[c - 1], cell_min[c], cell_min[c + 1]});
+      nmin = std::min({nmin, cell_min[c + pu - 1], cell_min[c + pu], cell_min[c + pu + 1]});
+      if (!(nmin < thr)) continue;
+      const __m128 mthr = _mm_set1_ps(thr);
+      const __m128 mdx = _mm_set1_ps(s->vdx[q]), mdy = _mm_set1_ps(s->vdy[q]),
+                   mdz = _mm_set1_ps(s->vdz[q]);
+      // Records of the vertex's own cell first (the likeliest to hide it),
+      // then the rest of its row, then the rows above and below.
+      const std::uint32_t runs[5][2] = {{cell_start[c], cell_start[c + 1]},
+                                        {cell_start[c - 1], cell_start[c]},
+                                        {cell_start[c + 1], cell_start[c + 2]},
+                                        {cell_start[c - pu - 1], cell_start[c - pu + 2]},
+                                        {cell_start[c + pu - 1], cell_start[c + pu + 2]}};
+      bool hit = false;
+      for (const auto& run : runs) {
+        const std::uint32_t rb = run[0], end = run[1];
+        for (std::uint32_t p = rb; p < end; p += 4) {
+          const __m128 ex = _mm_sub_ps(_mm_loadu_ps(&edx[p]), mdx);
+          const __m128 ey = _mm_sub_ps(_mm_loadu_ps(&edy[p]), mdy);
+          const __m128 ez = _mm_sub_ps(_mm_loadu_ps(&edz[p]), mdz);
+          const __m128 d2 =
+              _mm_add_ps(_mm_add_ps(_mm_mul_ps(ex, ex), _mm_mul_ps(ey, ey)), _mm_mul_ps(ez, ez));
+          const __m128 mm = _mm_and_ps(_mm_cmplt_ps(_mm_loadu_ps(&erange[p]), mthr),
+                                       _mm_cmple_ps(d2, _mm_loadu_ps(&ec2[p])));
+          const int mask = _mm_movemask_ps(mm) & (end - p >= 4 ? 15 : (1 << (end - p)) - 1);
+          if (mask) {
+            hit = true;
+            break;
+          }
+        }
+        if (hit) break;
       }
+      if (hit) s->occ[vidx[s->vpos[q]]] = 1;
     }
   }
 }

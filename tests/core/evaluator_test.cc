@@ -406,6 +406,78 @@ TEST(Evaluator, FastEqualsReferenceWhenTheFrustumCutsTheMesh) {
                    "empty cull");
 }
 
+// The per-eye grid (docs/EVALUATOR.md, step 5) has cells of about two
+// footprints at the person's distance: a record stored once, in its cell, can
+// only hide vertices in the 3 x 3 cells around it. Points much nearer the eye
+// than the person have wider footprints and take the other path (stored in
+// every cell they reach); eyes on a vertex, inside a block's sphere or inside
+// a chunk of scene points take the exact-bounds paths; an eye right at the
+// body makes the grid hit its size cap. All must agree with the reference.
+TEST(Evaluator, FastEqualsReferenceForNearOccludersAndEyesAtTheBody) {
+  TargetState s = Person(1200);
+  // P_tgt on the whole surface: with `all` occluders the eyes at the body
+  // have occluders a few cm away.
+  s.target_points_in_world = test::EllipsoidMesh(kCentre, kRadii * 1.01, 4000);
+  std::mt19937 rng(41);
+  test::AddGroundPoints(-1.0, 5.0, -3.0, 3.0, 0.0, 3000, &rng, &s.background_points_in_world);
+  // A sparse bar 0.3-0.6 m in front of eyes near the origin (footprint at the
+  // clamp, 8 px, far wider than a cell for a person 3-6 m away) and a dense
+  // box half way.
+  test::AddBoxPoints(Eigen::Vector3d(0.35, -0.3, 0.9), Eigen::Vector3d(0.6, 0.3, 1.05), 300, &rng,
+                     &s.background_points_in_world);
+  test::AddBoxPoints(Eigen::Vector3d(1.6, -0.5, 0.0), Eigen::Vector3d(1.9, 0.1, 1.0), 3000, &rng,
+                     &s.background_points_in_world);
+  // The same 0.4 m in front of the far eyes (x = -2.5, -3; person 5.5-6 m
+  // away, so the cells are half as wide and these footprints span several).
+  test::AddBoxPoints(Eigen::Vector3d(-2.15, -0.3, 0.9), Eigen::Vector3d(-2.0, 0.3, 1.1), 300, &rng,
+                     &s.background_points_in_world);
+  std::vector<Candidate> cands;
+  int id = 0;
+  for (const Eigen::Vector3d& eye :
+       {Eigen::Vector3d(0, 0, 1.0), Eigen::Vector3d(0.1, 0.1, 0.95), Eigen::Vector3d(-2.5, 0.0, 1.0),
+        Eigen::Vector3d(-3.0, 0.4, 1.2), Eigen::Vector3d(0.3, -0.1, 0.98)})
+    cands.push_back(FromPose(id++, LookAt(eye, kCentre)));
+  // Eyes at the body: on a mesh vertex (r_v = 0 for that vertex), 1 cm
+  // outside the surface, inside the body, and inside the near bar's points.
+  const Eigen::Vector3f v0 = s.mesh_vertices_in_world[17];
+  const Eigen::Vector3d on_vertex = v0.cast<double>();
+  const Eigen::Vector3d outward = (on_vertex - kCentre).normalized();
+  const std::vector<Eigen::Vector3d> at_body = {on_vertex, on_vertex + 0.01 * outward,
+                                                kCentre + Eigen::Vector3d(0.05, 0.02, 0.3),
+                                                Eigen::Vector3d(0.45, 0.0, 0.97)};
+  for (const Eigen::Vector3d& eye : at_body) {
+    const Eigen::Vector3d to_centre = (kCentre - eye).normalized();
+    cands.push_back(FromPose(id++, LookAt(eye, eye + to_centre + Eigen::Vector3d(0, 0, 0.01))));
+    cands.push_back(FromPose(id++, LookAt(eye, eye - to_centre + Eigen::Vector3d(0, 0.01, 0))));
+  }
+  size_t partial = 0;
+  for (OccluderSet set : {OccluderSet::kBackground, OccluderSet::kAll}) {
+    for (OcclusionEye eye : {OcclusionEye::kCamera, OcclusionEye::kPosition}) {
+      EvaluatorOptions o;
+      o.occluders = set;
+      o.eye = eye;
+      const std::string what = std::string(ToString(set)) + " " + ToString(eye);
+      const EvaluationResult ref = ReferenceScore(s, cands, Camera(), o);
+      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), o), ref, what);
+      o.num_threads = 1;
+      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), o), ref, what + " 1 thread");
+      for (const auto& sc : ref.scores) partial += sc.n_occ > 0 && sc.n_occ < sc.n_in;
+    }
+  }
+  EXPECT_GT(partial, 4u * 4);
+  // The near bar really hides part of the person from the first eye.
+  EvaluatorOptions o;
+  TargetState no_bar = Person(1200);
+  std::mt19937 rng2(41);
+  test::AddGroundPoints(-1.0, 5.0, -3.0, 3.0, 0.0, 3000, &rng2, &no_bar.background_points_in_world);
+  for (const int k : {0, 2}) {
+    const std::vector<Candidate> one = {cands[k]};
+    EXPECT_GT(ScoreCandidates(s, one, Camera(), o).scores[0].n_occ,
+              ScoreCandidates(no_bar, one, Camera(), o).scores[0].n_occ + 50)
+        << "eye " << k;
+  }
+}
+
 TEST(Evaluator, OccludedFlagsAreInInputVertexOrder) {
   // A wall 0.9 m high at x = 1.5 hides the vertices whose ray from the eye
   // passes below its top. The fast scorer stores the mesh in block order;

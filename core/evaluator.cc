@@ -587,7 +587,8 @@ struct OaNbvScorer::Impl {
     size_t n_cluster_points = 0;
     double chunk_radius = 0;  // m
     std::vector<float> gx, gy, gz;     // needed vertices of the eye, gathered
-    std::vector<std::uint32_t> vidx;   // their internal indices
+    std::vector<std::uint32_t> vidx;   // their internal indices: vidx[0, nv)
+    size_t nv = 0;
     // Valid vertex records (SoA), their position in vidx, orthographic
     // coordinates and grid cell.
     std::vector<float> vdx, vdy, vdz, vthr, vu, vw;
@@ -609,7 +610,7 @@ struct OaNbvScorer::Impl {
     };
     std::vector<EyeBlock> eye_blocks;
     // Per cell: largest vertex thr, the same over 3 x 3 cells, smallest range.
-    std::vector<float> cell_thr, nbr_thr, cell_min, row_tmp;
+    std::vector<float> cell_thr, nbr_thr, cell_min, nbr_min, row_tmp;
     std::vector<std::uint32_t> cell_start, cell_fill;
     std::vector<float> edx, edy, edz, erange, ec2;  // per-cell lists of record copies
     std::vector<std::int32_t> integral;
@@ -772,18 +773,21 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
     const auto [b, e] = range_of(t);
     count[t].assign(n_cells, 0);
     const int n[3] = {nx, ny, nz};
+    const double g[3] = {grid_min.x(), grid_min.y(), grid_min.z()};
+    std::uint32_t* cnt = count[t].data();
+    std::uint32_t* key = cell_of.data();
+    std::uint8_t* sub = sub_of.data();
     for (size_t i = b; i < e; ++i) {
       const Eigen::Vector3f& p = point(i);
-      const double tt[3] = {(p.x() - grid_min.x()) * inv, (p.y() - grid_min.y()) * inv,
-                            (p.z() - grid_min.z()) * inv};
+      const double tt[3] = {(p.x() - g[0]) * inv, (p.y() - g[1]) * inv, (p.z() - g[2]) * inv};
       int c[3], sc[3];
       for (int a = 0; a < 3; ++a) {
         c[a] = std::min(n[a] - 1, static_cast<int>(tt[a]));
         sc[a] = std::min(kSub - 1, static_cast<int>((tt[a] - c[a]) * kSub));
       }
-      cell_of[i] = static_cast<std::uint32_t>((static_cast<size_t>(c[2]) * ny + c[1]) * nx + c[0]);
-      sub_of[i] = static_cast<std::uint8_t>((sc[2] * kSub + sc[1]) * kSub + sc[0]);
-      ++count[t][cell_of[i]];
+      key[i] = static_cast<std::uint32_t>((static_cast<size_t>(c[2]) * n[1] + c[1]) * n[0] + c[0]);
+      sub[i] = static_cast<std::uint8_t>((sc[2] * kSub + sc[1]) * kSub + sc[0]);
+      ++cnt[key[i]];
     }
   });
   // Voxel starts; thread 1's points of a voxel follow thread 0's. Then the
@@ -795,18 +799,36 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
     count[0][c] = voxel_start[c];
     if (nt == 2) count[1][c] = voxel_start[c] + c0;
   }
-  std::vector<std::uint32_t> by_cell(n_scene);
-  run([&](int t) {
-    const auto [b, e] = range_of(t);
-    std::uint32_t* fill = count[t].data();
-    for (size_t i = b; i < e; ++i) by_cell[fill[cell_of[i]]++] = static_cast<std::uint32_t>(i);
-  });
-  // Inside each voxel by sub-cell, so that each non-empty sub-cell is one
-  // contiguous chunk; voxels split in two ranges of about half the points.
+  // Coordinates and sub-cells scattered into voxel order (sequential reads);
+  // the sort by sub-cell below then stays inside each voxel's range.
   // Padded by 4 so that 4-wide loads past a chunk's end stay in bounds.
   px.assign(n_scene + 4, 0.f);
   py.assign(n_scene + 4, 0.f);
   pz.assign(n_scene + 4, 0.f);
+  std::vector<std::uint8_t> tsub(n_scene);
+  run([&](int t) {
+    const auto [b, e] = range_of(t);
+    // Raw pointers: the byte stores below could alias the vectors' own
+    // pointers, which the compiler would then reload every iteration.
+    std::uint32_t* fill = count[t].data();
+    const std::uint32_t* key = cell_of.data();
+    const std::uint8_t* sub = sub_of.data();
+    float* ox = px.data();
+    float* oy = py.data();
+    float* oz = pz.data();
+    std::uint8_t* osub = tsub.data();
+    for (size_t i = b; i < e; ++i) {
+      const std::uint32_t to = fill[key[i]]++;
+      const Eigen::Vector3f& p = point(i);
+      ox[to] = p.x();
+      oy[to] = p.y();
+      oz[to] = p.z();
+      osub[to] = sub[i];
+    }
+  });
+  // Inside each voxel by sub-cell (stable, through a small buffer), so that
+  // each non-empty sub-cell is one contiguous chunk; voxels split in two
+  // ranges of about half the points.
   chunk_begin.assign(n_cells + 1, 0);
   size_t split = n_cells;
   if (nt == 2)
@@ -822,12 +844,13 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
     std::vector<std::uint32_t>& first = tfirst[t];
     std::vector<Eigen::Vector3d>& centre = tcentre[t];
     constexpr int kSubCells = kSub * kSub * kSub;
+    std::vector<float> buf;
     for (size_t cell = c_begin; cell < c_end; ++cell) {
       const std::uint32_t b = voxel_start[cell], e = voxel_start[cell + 1];
       chunk_begin[cell] = static_cast<std::uint32_t>(first.size());
       if (b == e) continue;
       std::uint32_t cnt[kSubCells + 1] = {};
-      for (std::uint32_t k = b; k < e; ++k) ++cnt[sub_of[by_cell[k]] + 1];
+      for (std::uint32_t k = b; k < e; ++k) ++cnt[tsub[k] + 1];
       const size_t ix = cell % nx, iy = (cell / nx) % ny, iz = cell / (static_cast<size_t>(nx) * ny);
       const Eigen::Vector3d corner =
           grid_min + voxel * Eigen::Vector3d(double(ix), double(iy), double(iz));
@@ -839,13 +862,21 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
         }
         cnt[q + 1] += cnt[q];
       }
-      for (std::uint32_t k = b; k < e; ++k) {
-        const std::uint32_t i = by_cell[k];
-        const std::uint32_t dst = b + cnt[sub_of[i]]++;
-        const Eigen::Vector3f& p = point(i);
-        px[dst] = p.x();
-        py[dst] = p.y();
-        pz[dst] = p.z();
+      const size_t m = e - b;
+      if (buf.size() < 3 * m) buf.resize(3 * m);
+      float* bx = buf.data();
+      float* ox = px.data() + b;
+      float* oy = py.data() + b;
+      float* oz = pz.data() + b;
+      const std::uint8_t* sub = tsub.data() + b;
+      std::copy(ox, ox + m, bx);
+      std::copy(oy, oy + m, bx + m);
+      std::copy(oz, oz + m, bx + 2 * m);
+      for (size_t o = 0; o < m; ++o) {
+        const std::uint32_t dst = cnt[sub[o]]++;
+        ox[dst] = bx[o];
+        oy[dst] = bx[m + o];
+        oz[dst] = bx[2 * m + o];
       }
     }
   });
@@ -960,22 +991,25 @@ void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
       }
       needed = s->needed.data();
     }
-    s->vidx.clear();
+    s->nv = 0;
     if (!s->chunks.empty()) {  // else nothing can occlude
-      s->vidx.resize(nm);
+      Grow(&s->vidx, nm);
+      std::uint32_t* vidx = s->vidx.data();
       size_t nv = 0;
       for (size_t i = 0; i < nm; ++i) {
-        s->vidx[nv] = static_cast<std::uint32_t>(i);
+        vidx[nv] = static_cast<std::uint32_t>(i);
         nv += needed[i];
       }
-      s->vidx.resize(nv);
-      OccludeFromEye(g->eye, s);  // sets occ[i] = 1 for occluded i in vidx
+      s->nv = nv;
+      OccludeFromEye(g->eye, s);  // sets occ[i] = 1 for occluded i in vidx[0, nv)
     }
+    const std::uint32_t* vidx = s->vidx.data();
+    const size_t nv = s->nv;
 
     for (size_t j = 0; j < kn; ++j, ++k) {
       const std::uint8_t* row = s->flags.data() + k * nm;
       size_t n_occ = 0;
-      for (const std::uint32_t i : s->vidx) n_occ += row[i] & s->occ[i];
+      for (size_t q = 0; q < nv; ++q) n_occ += row[vidx[q]] & s->occ[vidx[q]];
       const Candidate& c = candidates[g->members[j]];
       CandidateScore sc = ScoreFromCounts(s->n_in[k], n_occ, s->n_front[k], nm, n_I, options);
       sc.candidate_id = c.id;
@@ -983,10 +1017,10 @@ void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
       (*out)[g->members[j]] = std::move(sc);
       if (occluded_flags) {
         occluded_flags->assign(nm, 0);
-        for (const std::uint32_t i : s->vidx) (*occluded_flags)[perm[i]] = row[i] & s->occ[i];
+        for (size_t q = 0; q < nv; ++q) (*occluded_flags)[perm[vidx[q]]] = row[vidx[q]] & s->occ[vidx[q]];
       }
     }
-    for (const std::uint32_t i : s->vidx) s->occ[i] = 0;
+    for (size_t q = 0; q < nv; ++q) s->occ[vidx[q]] = 0;
   }
 }
 
@@ -1095,7 +1129,7 @@ void OaNbvScorer::Impl::ChunkCentresToFloat(Scratch* s) {
 
 
 void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
-  const size_t nv = s->vidx.size();
+  const size_t nv = s->nv;
   if (nv == 0 || s->chunks.empty()) return;
   constexpr float kNever = -std::numeric_limits<float>::infinity();
   const std::uint32_t* vidx = s->vidx.data();
@@ -1266,6 +1300,7 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   const int gu = cell_u(u1) + 1, gw = cell_w(w1) + 1;  // block cells [0, gu) x [0, gw)
   const int pu = gu + 2, pw = gw + 2;                  // with the border
   const size_t n_cells = static_cast<size_t>(pu) * pw;
+  const std::uint32_t kTrash = static_cast<std::uint32_t>(n_cells);  // one cell past the grid
   // Per padded cell (index (cw + 1) * pu + cu + 1): the largest block
   // threshold over the blocks whose rectangle covers it (bthr0) and whose
   // rectangle grown by one cell covers it (bthr1); the integral image of
@@ -1460,34 +1495,32 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
       _mm_store_si128(reinterpret_cast<__m128i*>(tcell), padded_cell(cu, cw));
       alignas(16) float tr[4];
       _mm_store_ps(tr, r);
-      for (int t = 0; t < 4; ++t)
-        if (((ok >> t) & 1) && !(tr[t] < bthr1[tcell[t]])) ok &= ~(1 << t);
-      if (!ok) continue;
-      alignas(16) float tdx[4], tdy[4], tdz[4], tc[4];
-      _mm_store_ps(tdx, dx);
-      _mm_store_ps(tdy, dy);
-      _mm_store_ps(tdz, dz);
-      _mm_store_ps(tc, _mm_mul_ps(chord, chord));
+      // All 4 lanes are stored; a lane that is not kept goes to the trash
+      // cell (index n_cells), whose list is never read.
+      int kept = 0;
       for (int t = 0; t < 4; ++t) {
-        s->rdx[nr] = tdx[t];
-        s->rdy[nr] = tdy[t];
-        s->rdz[nr] = tdz[t];
-        s->rrange[nr] = tr[t];
-        s->rc2[nr] = tc[t];
-        s->rcell[nr] = static_cast<std::uint32_t>(tcell[t]);
-        nr += (ok >> t) & 1;
+        const bool keep = ((ok >> t) & 1) && tr[t] < bthr1[tcell[t]];
+        s->rcell[nr + t] = keep ? static_cast<std::uint32_t>(tcell[t]) : kTrash;
+        kept |= keep;
       }
+      if (!kept) continue;
+      _mm_storeu_ps(&s->rdx[nr], dx);
+      _mm_storeu_ps(&s->rdy[nr], dy);
+      _mm_storeu_ps(&s->rdz[nr], dz);
+      _mm_storeu_ps(&s->rrange[nr], r);
+      _mm_storeu_ps(&s->rc2[nr], _mm_mul_ps(chord, chord));
+      nr += 4;
     }
   }
   if (nr == 0 && s->big.empty()) return;
   // 5d. Records sorted by cell (counting sort) into SoA lists; per cell the
   // minimum range.
-  Grow(&s->cell_start, n_cells + 1);
-  Grow(&s->cell_min, n_cells);
+  Grow(&s->cell_start, n_cells + 2);
+  Grow(&s->cell_min, n_cells + 1);
   std::uint32_t* cell_start = s->cell_start.data();
   float* cell_min = s->cell_min.data();
-  std::fill(cell_start, cell_start + n_cells + 1, 0u);
-  std::fill(cell_min, cell_min + n_cells, std::numeric_limits<float>::infinity());
+  std::fill(cell_start, cell_start + n_cells + 2, 0u);
+  std::fill(cell_min, cell_min + n_cells + 1, std::numeric_limits<float>::infinity());
   for (size_t j = 0; j < nr; ++j) {
     const std::uint32_t c = s->rcell[j];
     ++cell_start[c + 1];
@@ -1507,11 +1540,33 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
       ++cell_start[c + 1];
       cell_min[c] = std::min(cell_min[c], bg.range);
     });
-  for (size_t c = 0; c < n_cells; ++c) cell_start[c + 1] += cell_start[c];
-  const size_t ne = cell_start[n_cells];
-  if (ne == 0) return;
-  Grow(&s->cell_fill, n_cells);
-  std::copy(cell_start, cell_start + n_cells, s->cell_fill.data());
+  for (size_t c = 0; c <= n_cells; ++c) cell_start[c + 1] += cell_start[c];
+  // Minimum range over the 3 x 3 cells around each cell (separable; the
+  // border cells, which hold no vertex, get only their inner neighbours).
+  Grow(&s->nbr_min, n_cells);
+  Grow(&s->row_tmp, n_cells);
+  float* nbr_min = s->nbr_min.data();
+  {
+    float* rowm = s->row_tmp.data();
+    for (int cw = 0; cw < pw; ++cw) {
+      const float* r = cell_min + static_cast<size_t>(cw) * pu;
+      float* o = rowm + static_cast<size_t>(cw) * pu;
+      o[0] = std::min(r[0], r[1]);
+      for (int cu = 1; cu + 1 < pu; ++cu) o[cu] = std::min({r[cu - 1], r[cu], r[cu + 1]});
+      o[pu - 1] = std::min(r[pu - 2], r[pu - 1]);
+    }
+    for (int cw = 0; cw < pw; ++cw) {
+      const float* up = rowm + static_cast<size_t>(std::max(cw - 1, 0)) * pu;
+      const float* mid = rowm + static_cast<size_t>(cw) * pu;
+      const float* dn = rowm + static_cast<size_t>(std::min(cw + 1, pw - 1)) * pu;
+      float* o = nbr_min + static_cast<size_t>(cw) * pu;
+      for (int cu = 0; cu < pu; ++cu) o[cu] = std::min({up[cu], mid[cu], dn[cu]});
+    }
+  }
+  const size_t ne = cell_start[n_cells + 1];  // the trash cell's entries last
+  if (cell_start[n_cells] == 0) return;      // nothing kept
+  Grow(&s->cell_fill, n_cells + 1);
+  std::copy(cell_start, cell_start + n_cells + 1, s->cell_fill.data());
   Grow(&s->edx, ne + 3);
   Grow(&s->edy, ne + 3);
   Grow(&s->edz, ne + 3);
@@ -1573,10 +1628,7 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
     for (size_t q = 0; q < no; ++q) {
       const std::uint32_t c = vcell[q];
       const float thr = s->vthr[q];
-      float nmin = std::min({cell_min[c - pu - 1], cell_min[c - pu], cell_min[c - pu + 1],
-                             cell_min[c - 1], cell_min[c], cell_min[c + 1]});
-      nmin = std::min({nmin, cell_min[c + pu - 1], cell_min[c + pu], cell_min[c + pu + 1]});
-      if (!(nmin < thr)) continue;
+      if (!(nbr_min[c] < thr)) continue;
       const __m128 mthr = _mm_set1_ps(thr);
       const __m128 mdx = _mm_set1_ps(s->vdx[q]), mdy = _mm_set1_ps(s->vdy[q]),
                    mdz = _mm_set1_ps(s->vdz[q]);

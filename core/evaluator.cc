@@ -361,31 +361,35 @@ EvaluationResult ReferenceScore(const TargetState& state, const std::vector<Cand
 //    and the needed blocks' bounding sphere (a round cone). Voxels, then
 //    chunks, farther than delta (plus margins) from that round cone are
 //    dropped.
-// 5. Per eye, in a frame (e1, e2, e3) with e3 towards the mesh and a 2D grid
+// 5. Per eye, in a frame (e1, e2, e3) with e3 towards the mesh and 2D grids
 //    over the orthographic coordinates (u, w) = (a^ . e1, a^ . e2). The map
 //    is 1-Lipschitz, so |a^ - b^| <= rho_p puts both coordinates within
-//    rho_p. Cells are hc ~ 2 footprints at the person's distance.
+//    rho_p.
 //    a. Per needed block, from its bounding sphere (alpha = asin(r / d)): a
 //       rectangle holding its vertices' (u, w), a bound on their thresholds
 //       and on their angle to e3 (blocks within 1 mm of the eye: from their
 //       vertex records instead).
-//    b. Chunk cull, 4 chunks at a time: a chunk is skipped when it lies
-//       beyond every threshold or its angular rectangle (centre direction +-
-//       (tan of its angular radius + cmax + slack)) covers no block cell.
-//    c. Occluder records of the remaining chunks' points 4 at a time (SSE2,
+//    b. Level 0 has cells of ~2 footprints at the person's distance; level 1
+//       (only when needed) cells as wide as the largest footprint. A record
+//       whose radius rho_p + margin fits in a cell of a level can only
+//       occlude vertices in its own cell or the 8 neighbours there: each
+//       record is stored once, on the finest level it fits.
+//    c. Chunk cull, 4 chunks at a time: a chunk is skipped when it lies
+//       beyond every threshold, or its angular rectangle (centre direction +-
+//       (tan of its angular radius + its largest footprint + slack)) covers
+//       no block cell, or only cells whose blocks are all nearer than it.
+//    d. Occluder records of the remaining chunks' points 4 at a time (SSE2,
 //       bit-identical to MakeOccluder), kept when inside the cone of the
-//       blocks and nearer than a block threshold around their cell. A record
-//       whose radius rho_p + margin fits in a cell can only occlude vertices
-//       in its own cell or the 8 neighbours: it is stored once, in its cell.
-//       A wider ("near") record is stored in every covered cell its splat
-//       rectangle reaches. Records are counting-sorted by cell into SoA
-//       lists; per cell the minimum range.
-// 6. Per block: skipped (no vertex occluded) when no cell of its rectangle
-//    grown by one cell holds a record nearer than its threshold bound. Else
-//    per vertex: its record (bit-identical to MakeVertex), reject at once
-//    when no record of the 3 x 3 cells around it is near enough, else
-//    Occludes() over those cells' lists (own cell first), 4 at a time with
-//    the same float operations in the same order, stopping at the first hit.
+//       blocks and nearer than a block threshold around their cell;
+//       counting-sorted by cell into SoA lists; per cell the minimum range
+//       and its 3 x 3 minimum.
+// 6. Per block: skipped (no vertex occluded) when on no level a cell of its
+//    rectangle grown by one cell holds a record nearer than its threshold
+//    bound. Else per vertex: its record (bit-identical to MakeVertex), its
+//    cells; reject at once when no record of the 3 x 3 cells around it is
+//    near enough on any level, else Occludes() over those cells' lists (own
+//    cell first), 4 at a time with the same float operations in the same
+//    order, stopping at the first hit.
 // Every prune is conservative and the final decision is Occludes(), so n_in
 // and n_occ equal ReferenceScore's exactly.
 
@@ -592,28 +596,37 @@ struct OaNbvScorer::Impl {
     // Valid vertex records (SoA), their position in vidx, orthographic
     // coordinates and grid cell.
     std::vector<float> vdx, vdy, vdz, vthr, vu, vw;
-    std::vector<std::uint32_t> vpos, vcell;
-    std::vector<float> rdx, rdy, rdz, rrange, rc2;  // occluder records (SoA)
-    std::vector<std::uint32_t> rcell;                // and their cells
-    struct BigRec {
-      float dx, dy, dz, range, c2;
-      std::array<int, 4> rect;  // vertex cells a0..a1 x c0..c1 (unpadded)
+    std::vector<std::uint32_t> vpos;
+    // One level of the per-eye grid (step 5b): cell size, dimensions (vertex
+    // cells gu x gw, padded pu x pw, n cells + a trash cell), per cell the
+    // largest block threshold around it, the records (SoA, cell-sorted
+    // lists), per cell the minimum range and its 3 x 3 minimum; the vertex
+    // cells of the current block.
+    struct Level {
+      float h = 0, inv = 0;
+      int gu = 0, gw = 0, pu = 0, pw = 0;
+      size_t n = 0, nr = 0;
+      std::vector<float> bthr1;
+      std::vector<float> rdx, rdy, rdz, rr, rc2;
+      std::vector<std::uint32_t> rcell;
+      std::vector<std::uint32_t> start, fill;
+      std::vector<float> cmin, nmin, tmp;
+      std::vector<float> ex, ey, ez, er, ec2;
+      std::vector<std::uint32_t> vcell;
     };
-    std::vector<BigRec> big;  // near records (splat wider than a cell)
+    Level lv[2];
+    std::vector<float> cell_thr;  // level 0: largest threshold of the blocks covering a cell
+    std::vector<float> tile_thr;  // the same, maximum over tiles of 4 x 4 cells
+    std::vector<std::int32_t> integral;
     // The needed vertices of one mesh block for the current eye: vidx[j0, j1),
     // their orthographic rectangle, threshold bound and grid cells.
     struct EyeBlock {
       std::uint32_t j0, j1;
       float u0, u1, w0, w1, thr;
-      int a0, a1, c0, c1;
+      int a0[2], a1[2], c0[2], c1[2];  // its cells on each level
       bool exact;
     };
     std::vector<EyeBlock> eye_blocks;
-    // Per cell: largest vertex thr, the same over 3 x 3 cells, smallest range.
-    std::vector<float> cell_thr, nbr_thr, cell_min, nbr_min, row_tmp;
-    std::vector<std::uint32_t> cell_start, cell_fill;
-    std::vector<float> edx, edy, edz, erange, ec2;  // per-cell lists of record copies
-    std::vector<std::int32_t> integral;
   };
 
   // An occlusion eye and the candidates (indices into the input) that share it.
@@ -1281,48 +1294,64 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   const double gamma = beta + theta_max + kAngleMargin;
   const float cos_gamma_pt = gamma >= kPi ? -2.f : static_cast<float>(std::cos(gamma));
 
-  // 5b. Grid over the orthographic coordinates. Cell size hc about two
-  // typical footprints (the person's distance). A record whose splat radius
-  // (chord + margin, with a relative slack far above the rounding of the
-  // cell coordinates) fits in a cell can only occlude vertices in its own
-  // cell or the 8 neighbours, so it is stored once, in its cell; a larger
-  // ("near") record is stored in every cell of its splat rectangle that a
-  // block covers. The grid has a border of one cell on every side.
+  // 5b. Grids over the orthographic coordinates, both with the origin
+  // (u0, w0) and a border of one cell on every side. Level 0: cells of about
+  // two typical footprints at the person's distance. A record whose splat
+  // radius (chord + margin, with a relative slack far above the rounding of
+  // the cell coordinates) fits in a cell can only occlude vertices in its
+  // own cell or the 8 neighbours, so it is stored once, in its cell. Wider
+  // ("near") records — points much nearer the eye than the person, with
+  // footprints up to the clamp — go to level 1, whose cells fit the largest
+  // footprint, again once each. Level 1 exists only when level 0's cells are
+  // smaller than that.
   const double dist = std::max(1e-3, (sphere_centre - e).norm());
   const double typical =
       std::clamp(static_cast<double>(fp.s) / dist, double(fp.cmin), double(fp.cmax));
   const double ext = std::max(double(u1 - u0), double(w1 - w0));
-  const float hc = static_cast<float>(std::max({2.0 * typical, ext / kMaxGrid, 1e-5}));
-  const float rad_small = static_cast<float>((double(hc) - 1e-6) / (1.0 + 1e-3));
-  const float inv_hc = 1.0f / hc;
-  auto cell_u = [&](float u) { return FloorToInt((u - u0) * inv_hc); };
-  auto cell_w = [&](float w) { return FloorToInt((w - w0) * inv_hc); };
-  const int gu = cell_u(u1) + 1, gw = cell_w(w1) + 1;  // block cells [0, gu) x [0, gw)
-  const int pu = gu + 2, pw = gw + 2;                  // with the border
-  const size_t n_cells = static_cast<size_t>(pu) * pw;
-  const std::uint32_t kTrash = static_cast<std::uint32_t>(n_cells);  // one cell past the grid
-  // Per padded cell (index (cw + 1) * pu + cu + 1): the largest block
-  // threshold over the blocks whose rectangle covers it (bthr0) and whose
-  // rectangle grown by one cell covers it (bthr1); the integral image of
-  // "some block covers it" for the chunk cull.
-  Grow(&s->cell_thr, n_cells);
-  Grow(&s->nbr_thr, n_cells);
+  auto fits = [](double h) { return static_cast<float>((h - 1e-6) / (1.0 + 1e-3)); };
+  const double h0 = std::max({2.0 * typical, ext / kMaxGrid, 1e-5});
+  const float rad_small = fits(h0);
+  const bool two_levels = !(double(fp.cmax) + kGridMargin <= rad_small);
+  const double h1 = std::max(h0, (double(fp.cmax) + kGridMargin) * (1.0 + 1e-3) + 2e-6);
+  const int n_levels = two_levels ? 2 : 1;
+  for (int l = 0; l < n_levels; ++l) {
+    Scratch::Level& L = s->lv[l];
+    L.h = static_cast<float>(l == 0 ? h0 : h1);
+    L.inv = 1.0f / L.h;
+    L.gu = FloorToInt((u1 - u0) * L.inv) + 1;
+    L.gw = FloorToInt((w1 - w0) * L.inv) + 1;
+    L.pu = L.gu + 2;
+    L.pw = L.gw + 2;
+    L.n = static_cast<size_t>(L.pu) * L.pw;
+    L.nr = 0;
+    Grow(&L.bthr1, L.n);
+    std::fill(L.bthr1.begin(), L.bthr1.begin() + L.n, kNever);
+  }
+  const Scratch::Level& L0 = s->lv[0];
+  const int gu = L0.gu, gw = L0.gw, pu = L0.pu;
+  const float inv_hc = L0.inv;
+  // Per padded cell (index (cw + 1) * pu + cu + 1): the largest threshold of
+  // the blocks whose rectangle grown by one cell covers it (bthr1, per
+  // level), of those whose rectangle covers it (bthr0, level 0) and the
+  // integral image of "some block covers it" for the chunk cull.
+  Grow(&s->cell_thr, L0.n);
   float* bthr0 = s->cell_thr.data();
-  float* bthr1 = s->nbr_thr.data();
-  std::fill(bthr0, bthr0 + n_cells, kNever);
-  std::fill(bthr1, bthr1 + n_cells, kNever);
+  std::fill(bthr0, bthr0 + L0.n, kNever);
   for (Scratch::EyeBlock& eb : s->eye_blocks) {
-    eb.a0 = cell_u(eb.u0);
-    eb.a1 = cell_u(eb.u1);
-    eb.c0 = cell_w(eb.w0);
-    eb.c1 = cell_w(eb.w1);
-    for (int cw = eb.c0; cw <= eb.c1 + 2; ++cw) {
-      float* row1 = bthr1 + static_cast<size_t>(cw) * pu;
-      for (int cu = eb.a0; cu <= eb.a1 + 2; ++cu) row1[cu] = std::max(row1[cu], eb.thr);
+    for (int l = 0; l < n_levels; ++l) {
+      Scratch::Level& L = s->lv[l];
+      eb.a0[l] = FloorToInt((eb.u0 - u0) * L.inv);
+      eb.a1[l] = FloorToInt((eb.u1 - u0) * L.inv);
+      eb.c0[l] = FloorToInt((eb.w0 - w0) * L.inv);
+      eb.c1[l] = FloorToInt((eb.w1 - w0) * L.inv);
+      for (int cw = eb.c0[l]; cw <= eb.c1[l] + 2; ++cw) {
+        float* row1 = L.bthr1.data() + static_cast<size_t>(cw) * L.pu;
+        for (int cu = eb.a0[l]; cu <= eb.a1[l] + 2; ++cu) row1[cu] = std::max(row1[cu], eb.thr);
+      }
     }
-    for (int cw = eb.c0; cw <= eb.c1; ++cw) {
+    for (int cw = eb.c0[0]; cw <= eb.c1[0]; ++cw) {
       float* row0 = bthr0 + static_cast<size_t>(cw + 1) * pu + 1;
-      for (int cu = eb.a0; cu <= eb.a1; ++cu) row0[cu] = std::max(row0[cu], eb.thr);
+      for (int cu = eb.a0[0]; cu <= eb.a1[0]; ++cu) row0[cu] = std::max(row0[cu], eb.thr);
     }
   }
   Grow(&s->integral, static_cast<size_t>(gu + 1) * (gw + 1));
@@ -1346,20 +1375,27 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
                integral[(rc1 + 1) * g1 + ra0] + integral[rc0 * g1 + ra0] >
            0;
   };
+  // The largest block threshold over tiles of 4 x 4 cells, for "can any
+  // vertex in this rectangle be farther than this chunk?".
+  const int tu = (gu + 3) / 4, tw = (gw + 3) / 4;
+  Grow(&s->tile_thr, static_cast<size_t>(tu) * tw);
+  float* tile_thr = s->tile_thr.data();
+  std::fill(tile_thr, tile_thr + static_cast<size_t>(tu) * tw, kNever);
+  for (int cw = 0; cw < gw; ++cw) {
+    const float* t = bthr0 + static_cast<size_t>(cw + 1) * pu + 1;
+    float* o = tile_thr + static_cast<size_t>(cw / 4) * tu;
+    for (int cu = 0; cu < gu; ++cu) o[cu / 4] = std::max(o[cu / 4], t[cu]);
+  }
+  auto max_thr = [&](int ra0, int ra1, int rc0, int rc1) {  // inclusive, in range
+    float m = kNever;
+    for (int b = rc0 / 4; b <= rc1 / 4; ++b)
+      for (int a = ra0 / 4; a <= ra1 / 4; ++a) m = std::max(m, tile_thr[static_cast<size_t>(b) * tu + a]);
+    return m;
+  };
 
   // 5c. Records (SoA) for the cluster's points that some vertex can see:
   // nearer than the largest threshold, inside the cone (gamma), in a cell
   // whose neighbourhood a block with a larger threshold covers.
-  size_t nr = 0;
-  s->big.clear();
-  auto reserve_records = [&](size_t n) {
-    Grow(&s->rdx, n);
-    Grow(&s->rdy, n);
-    Grow(&s->rdz, n);
-    Grow(&s->rrange, n);
-    Grow(&s->rc2, n);
-    Grow(&s->rcell, n);
-  };
   // thr_max bounds every occluder's range; widened against rounding.
   const double L = std::max(0.0, double(thr_max)) * (1.0 + 1e-4) + 1e-4;
   const double rc = s->chunk_radius;
@@ -1368,21 +1404,64 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   const __m128 m_one = _mm_set1_ps(1.0f), m_minr2 = _mm_set1_ps(kMinRange2);
   const __m128 m_thrmax = _mm_set1_ps(thr_max), m_cosg = _mm_set1_ps(cos_gamma_pt);
   const __m128 mu = _mm_set1_ps(u0), mw = _mm_set1_ps(w0), mi = _mm_set1_ps(inv_hc);
-  const __m128i m_pu = _mm_set1_epi32(pu);
-  const __m128i m_neg1 = _mm_set1_epi32(-1), m_gu = _mm_set1_epi32(gu), m_gw = _mm_set1_epi32(gw);
   const __m128 m_margin = _mm_set1_ps(kGridMargin), m_radsmall = _mm_set1_ps(rad_small);
-  // Padded cell of 4 (u, w): (cw + 1) * pu + cu + 1, products via 16-bit halves.
-  auto padded_cell = [&](__m128i cu, __m128i cw) {
-    const __m128i cw1 = _mm_add_epi32(cw, _mm_set1_epi32(1));
-    return _mm_add_epi32(
-        _mm_or_si128(_mm_mullo_epi16(cw1, m_pu), _mm_slli_epi32(_mm_mulhi_epu16(cw1, m_pu), 16)),
-        _mm_add_epi32(cu, _mm_set1_epi32(1)));
+  const __m128i m_neg1 = _mm_set1_epi32(-1), m_one_i = _mm_set1_epi32(1);
+  // Padded cell of 4 (u, w) on a level, and the mask of those outside its
+  // grid and border (-1 <= cu <= gu, -1 <= cw <= gw); products via 16-bit
+  // halves (all values < 2^15 here).
+  auto level_cells = [&](const Scratch::Level& lv, __m128 u, __m128 w, __m128i* cell) {
+    const __m128 li = _mm_set1_ps(lv.inv);
+    const __m128i cu = Floor4(_mm_mul_ps(_mm_sub_ps(u, mu), li));
+    const __m128i cw = Floor4(_mm_mul_ps(_mm_sub_ps(w, mw), li));
+    const __m128i out = _mm_or_si128(
+        _mm_or_si128(_mm_cmplt_epi32(cu, m_neg1), _mm_cmplt_epi32(cw, m_neg1)),
+        _mm_or_si128(_mm_cmpgt_epi32(cu, _mm_set1_epi32(lv.gu)),
+                     _mm_cmpgt_epi32(cw, _mm_set1_epi32(lv.gw))));
+    const __m128i mp = _mm_set1_epi32(lv.pu);
+    const __m128i cw1 = _mm_add_epi32(cw, m_one_i);
+    *cell = _mm_add_epi32(
+        _mm_or_si128(_mm_mullo_epi16(cw1, mp), _mm_slli_epi32(_mm_mulhi_epu16(cw1, mp), 16)),
+        _mm_add_epi32(cu, m_one_i));
+    return _mm_movemask_ps(_mm_castsi128_ps(out));
+  };
+  auto reserve_records = [&](Scratch::Level& lv, size_t n) {
+    Grow(&lv.rdx, n);
+    Grow(&lv.rdy, n);
+    Grow(&lv.rdz, n);
+    Grow(&lv.rr, n);
+    Grow(&lv.rc2, n);
+    Grow(&lv.rcell, n);
+  };
+  // Stores the 4 lanes on a level; a lane not kept there goes to the trash
+  // cell (index n), whose list is never read. Returns whether any was kept.
+  auto store4 = [&](Scratch::Level& lv, int lanes, __m128i cell, __m128 dx, __m128 dy, __m128 dz,
+                    __m128 r, __m128 c2) {
+    alignas(16) std::int32_t tcell[4];
+    alignas(16) float tr[4];
+    _mm_store_si128(reinterpret_cast<__m128i*>(tcell), cell);
+    _mm_store_ps(tr, r);
+    const std::uint32_t trash = static_cast<std::uint32_t>(lv.n);
+    const float* bt = lv.bthr1.data();
+    int kept = 0;
+    for (int t = 0; t < 4; ++t) {
+      const bool keep = ((lanes >> t) & 1) && tr[t] < bt[tcell[t]];
+      lv.rcell[lv.nr + t] = keep ? static_cast<std::uint32_t>(tcell[t]) : trash;
+      kept |= keep;
+    }
+    if (!kept) return;
+    _mm_storeu_ps(&lv.rdx[lv.nr], dx);
+    _mm_storeu_ps(&lv.rdy[lv.nr], dy);
+    _mm_storeu_ps(&lv.rdz[lv.nr], dz);
+    _mm_storeu_ps(&lv.rr[lv.nr], r);
+    _mm_storeu_ps(&lv.rc2[lv.nr], c2);
+    lv.nr += 4;
   };
   // Chunk cull, exact in effect, 4 chunks at a time in float: a chunk is
   // skipped when its nearest possible point is beyond every threshold, or
   // when its angular rectangle (centre direction +- (tan of its angular
-  // radius + cmax + slack)) covers no cell of a block — every record of its
-  // points would then fail the tests below. The centres are the double
+  // radius + its largest footprint + slack)) covers no cell of a block, or
+  // only cells whose blocks are all nearer than the chunk — every record of
+  // its points would then fail the tests below. The centres are the double
   // centres rounded to float (~1e-6 m here), held by widening the radius.
   const size_t nc = s->chunks.size();
   Grow(&s->chunk_pass, nc + 4);
@@ -1390,7 +1469,7 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
     const float rcf = static_cast<float>(rc * (1.0 + 1e-4) + 2e-5);
     const __m128 m_rc = _mm_set1_ps(rcf), m_rc2 = _mm_set1_ps(rcf * rcf);
     const __m128 m_L = _mm_set1_ps(static_cast<float>(L));
-    const __m128 m_reach0 = _mm_set1_ps(static_cast<float>(fp.cmax + 1e-4));
+    const __m128 m_slack = _mm_set1_ps(1e-4f);
     for (size_t c = 0; c < nc; c += 4) {
       const __m128 qx = _mm_sub_ps(_mm_loadu_ps(&s->ccx[c]), m_e0);
       const __m128 qy = _mm_sub_ps(_mm_loadu_ps(&s->ccy[c]), m_e1);
@@ -1404,7 +1483,13 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
       const __m128 ang = _mm_div_ps(m_rc, _mm_sqrt_ps(_mm_max_ps(_mm_sub_ps(d2, m_rc2), _mm_set1_ps(1e-30f))));
       // Clamped: a reach of 4 already covers every orthographic coordinate,
       // and the cell arithmetic must stay far inside the int range.
-      const __m128 reach = _mm_add_ps(_mm_min_ps(ang, _mm_set1_ps(4.f)), m_reach0);
+      // The chunk's largest footprint: its points are at range >= d - rc,
+      // and the chord s / r is clamped to [cmin, cmax] (widened like the rest).
+      const __m128 dmin = _mm_max_ps(_mm_sub_ps(d, m_rc), _mm_set1_ps(1e-6f));
+      const __m128 chord_max = _mm_min_ps(
+          _mm_max_ps(_mm_mul_ps(_mm_div_ps(m_s, dmin), _mm_set1_ps(1.0f + 1e-5f)), m_cmin), m_cmax);
+      const __m128 reach =
+          _mm_add_ps(_mm_add_ps(_mm_min_ps(ang, _mm_set1_ps(4.f)), chord_max), m_slack);
       const __m128 qu = _mm_mul_ps(_mm_add_ps(_mm_add_ps(_mm_mul_ps(qx, a1), _mm_mul_ps(qy, b1)), _mm_mul_ps(qz, c1)), inv_d);
       const __m128 qw = _mm_mul_ps(_mm_add_ps(_mm_add_ps(_mm_mul_ps(qx, a2), _mm_mul_ps(qy, b2)), _mm_mul_ps(qz, c2)), inv_d);
       const __m128i ra0 = Floor4(_mm_mul_ps(_mm_sub_ps(_mm_sub_ps(qu, reach), mu), mi));
@@ -1414,6 +1499,8 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
       const int n4 = static_cast<int>(std::min<size_t>(4, nc - c));
       const int m_around = _mm_movemask_ps(around);
       const int m_near = _mm_movemask_ps(near_ok);
+      alignas(16) float tnear[4];
+      _mm_store_ps(tnear, _mm_sub_ps(d, m_rc));
       alignas(16) std::int32_t t0[4], t1[4], t2[4], t3[4];
       _mm_store_si128(reinterpret_cast<__m128i*>(t0), ra0);
       _mm_store_si128(reinterpret_cast<__m128i*>(t1), ra1);
@@ -1428,8 +1515,11 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
         } else if (t1[t] < 0 || t3[t] < 0 || t0[t] >= gu || t2[t] >= gw) {
           pass = false;
         } else {
-          pass = any_vertex(std::max(t0[t], 0), std::min(t1[t], gu - 1), std::max(t2[t], 0),
-                            std::min(t3[t], gw - 1));
+          const int ra = std::max(t0[t], 0), rb = std::min(t1[t], gu - 1);
+          const int ca = std::max(t2[t], 0), cb = std::min(t3[t], gw - 1);
+          // Beyond every vertex it could reach (same slack as L): skipped.
+          pass = any_vertex(ra, rb, ca, cb) &&
+                 double(tnear[t]) < double(max_thr(ra, rb, ca, cb)) * (1.0 + 1e-4) + 1e-4;
         }
         s->chunk_pass[c + t] = pass;
       }
@@ -1438,7 +1528,7 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   for (size_t ci = 0; ci < nc; ++ci) {
     if (!s->chunk_pass[ci]) continue;
     const Scratch::Chunk& ch = s->chunks[ci];
-    reserve_records(nr + (ch.end - ch.begin) + 4);
+    for (int l = 0; l < n_levels; ++l) reserve_records(s->lv[l], s->lv[l].nr + (ch.end - ch.begin) + 4);
     for (std::uint32_t k0 = ch.begin; k0 < ch.end; k0 += 4) {
       // Lanes past the chunk's end read the next points (the arrays are
       // padded) and are masked off.
@@ -1457,207 +1547,156 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
       ok &= _mm_movemask_ps(_mm_and_ps(_mm_cmplt_ps(r, m_thrmax), _mm_cmpge_ps(d3, m_cosg)));
       if (!ok) continue;
       const __m128 chord = _mm_min_ps(_mm_max_ps(_mm_mul_ps(m_s, inv), m_cmin), m_cmax);
+      const __m128 chord2 = _mm_mul_ps(chord, chord);
       const __m128 u = _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, a1), _mm_mul_ps(dy, b1)), _mm_mul_ps(dz, c1));
       const __m128 w = _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, a2), _mm_mul_ps(dy, b2)), _mm_mul_ps(dz, c2));
-      const __m128 rad = _mm_add_ps(chord, m_margin);
-      const int big = _mm_movemask_ps(_mm_cmpgt_ps(rad, m_radsmall)) & ok;
-      if (big) {  // rare: near records, kept with their splat rectangles
-        alignas(16) float tdx[4], tdy[4], tdz[4], tr[4], tc[4], tu[4], tw[4], trad[4];
-        _mm_store_ps(tdx, dx);
-        _mm_store_ps(tdy, dy);
-        _mm_store_ps(tdz, dz);
-        _mm_store_ps(tr, r);
-        _mm_store_ps(tc, _mm_mul_ps(chord, chord));
-        _mm_store_ps(tu, u);
-        _mm_store_ps(tw, w);
-        _mm_store_ps(trad, rad);
-        for (int t = 0; t < 4; ++t) {
-          if (!((big >> t) & 1)) continue;
-          const int ra0 = cell_u(tu[t] - trad[t]), ra1 = cell_u(tu[t] + trad[t]);
-          const int rb0 = cell_w(tw[t] - trad[t]), rb1 = cell_w(tw[t] + trad[t]);
-          if (ra1 < 0 || rb1 < 0 || ra0 >= gu || rb0 >= gw) continue;
-          s->big.push_back({tdx[t], tdy[t], tdz[t], tr[t], tc[t],
-                            {std::max(ra0, 0), std::min(ra1, gu - 1), std::max(rb0, 0), std::min(rb1, gw - 1)}});
-        }
-        ok &= ~big;
-        if (!ok) continue;
+      const int big = two_levels
+                          ? _mm_movemask_ps(_mm_cmpgt_ps(_mm_add_ps(chord, m_margin), m_radsmall)) & ok
+                          : 0;
+      __m128i cell;
+      const int small = ok & ~big;
+      if (small) {
+        const int out = level_cells(s->lv[0], u, w, &cell);
+        if (small & ~out) store4(s->lv[0], small & ~out, cell, dx, dy, dz, r, chord2);
       }
-      // The record's cell must be a block cell or a border neighbour:
-      // -1 <= cu <= gu and -1 <= cw <= gw.
-      const __m128i cu = Floor4(_mm_mul_ps(_mm_sub_ps(u, mu), mi));
-      const __m128i cw = Floor4(_mm_mul_ps(_mm_sub_ps(w, mw), mi));
-      const __m128i out = _mm_or_si128(
-          _mm_or_si128(_mm_cmplt_epi32(cu, m_neg1), _mm_cmplt_epi32(cw, m_neg1)),
-          _mm_or_si128(_mm_cmpgt_epi32(cu, m_gu), _mm_cmpgt_epi32(cw, m_gw)));
-      ok &= ~_mm_movemask_ps(_mm_castsi128_ps(out));
-      if (!ok) continue;
-      alignas(16) std::int32_t tcell[4];
-      _mm_store_si128(reinterpret_cast<__m128i*>(tcell), padded_cell(cu, cw));
-      alignas(16) float tr[4];
-      _mm_store_ps(tr, r);
-      // All 4 lanes are stored; a lane that is not kept goes to the trash
-      // cell (index n_cells), whose list is never read.
-      int kept = 0;
-      for (int t = 0; t < 4; ++t) {
-        const bool keep = ((ok >> t) & 1) && tr[t] < bthr1[tcell[t]];
-        s->rcell[nr + t] = keep ? static_cast<std::uint32_t>(tcell[t]) : kTrash;
-        kept |= keep;
+      if (big) {
+        const int out = level_cells(s->lv[1], u, w, &cell);
+        if (big & ~out) store4(s->lv[1], big & ~out, cell, dx, dy, dz, r, chord2);
       }
-      if (!kept) continue;
-      _mm_storeu_ps(&s->rdx[nr], dx);
-      _mm_storeu_ps(&s->rdy[nr], dy);
-      _mm_storeu_ps(&s->rdz[nr], dz);
-      _mm_storeu_ps(&s->rrange[nr], r);
-      _mm_storeu_ps(&s->rc2[nr], _mm_mul_ps(chord, chord));
-      nr += 4;
     }
-  }
-  if (nr == 0 && s->big.empty()) return;
-  // 5d. Records sorted by cell (counting sort) into SoA lists; per cell the
-  // minimum range.
-  Grow(&s->cell_start, n_cells + 2);
-  Grow(&s->cell_min, n_cells + 1);
-  std::uint32_t* cell_start = s->cell_start.data();
-  float* cell_min = s->cell_min.data();
-  std::fill(cell_start, cell_start + n_cells + 2, 0u);
-  std::fill(cell_min, cell_min + n_cells + 1, std::numeric_limits<float>::infinity());
-  for (size_t j = 0; j < nr; ++j) {
-    const std::uint32_t c = s->rcell[j];
-    ++cell_start[c + 1];
-    cell_min[c] = std::min(cell_min[c], s->rrange[j]);
-  }
-  // Near records: into every cell of their rectangle that a block with a
-  // larger threshold covers.
-  auto for_big_cells = [&](const Scratch::BigRec& bg, auto&& f) {
-    for (int cw = bg.rect[2]; cw <= bg.rect[3]; ++cw) {
-      const size_t row = static_cast<size_t>(cw + 1) * pu + 1;
-      for (int cu = bg.rect[0]; cu <= bg.rect[1]; ++cu)
-        if (bg.range < bthr0[row + cu]) f(row + cu);
-    }
-  };
-  for (const Scratch::BigRec& bg : s->big)
-    for_big_cells(bg, [&](size_t c) {
-      ++cell_start[c + 1];
-      cell_min[c] = std::min(cell_min[c], bg.range);
-    });
-  for (size_t c = 0; c <= n_cells; ++c) cell_start[c + 1] += cell_start[c];
-  // Minimum range over the 3 x 3 cells around each cell (separable; the
-  // border cells, which hold no vertex, get only their inner neighbours).
-  Grow(&s->nbr_min, n_cells);
-  Grow(&s->row_tmp, n_cells);
-  float* nbr_min = s->nbr_min.data();
-  {
-    float* rowm = s->row_tmp.data();
-    for (int cw = 0; cw < pw; ++cw) {
-      const float* r = cell_min + static_cast<size_t>(cw) * pu;
-      float* o = rowm + static_cast<size_t>(cw) * pu;
-      o[0] = std::min(r[0], r[1]);
-      for (int cu = 1; cu + 1 < pu; ++cu) o[cu] = std::min({r[cu - 1], r[cu], r[cu + 1]});
-      o[pu - 1] = std::min(r[pu - 2], r[pu - 1]);
-    }
-    for (int cw = 0; cw < pw; ++cw) {
-      const float* up = rowm + static_cast<size_t>(std::max(cw - 1, 0)) * pu;
-      const float* mid = rowm + static_cast<size_t>(cw) * pu;
-      const float* dn = rowm + static_cast<size_t>(std::min(cw + 1, pw - 1)) * pu;
-      float* o = nbr_min + static_cast<size_t>(cw) * pu;
-      for (int cu = 0; cu < pu; ++cu) o[cu] = std::min({up[cu], mid[cu], dn[cu]});
-    }
-  }
-  const size_t ne = cell_start[n_cells + 1];  // the trash cell's entries last
-  if (cell_start[n_cells] == 0) return;      // nothing kept
-  Grow(&s->cell_fill, n_cells + 1);
-  std::copy(cell_start, cell_start + n_cells + 1, s->cell_fill.data());
-  Grow(&s->edx, ne + 3);
-  Grow(&s->edy, ne + 3);
-  Grow(&s->edz, ne + 3);
-  Grow(&s->erange, ne + 3);
-  Grow(&s->ec2, ne + 3);
-  float* edx = s->edx.data();
-  float* edy = s->edy.data();
-  float* edz = s->edz.data();
-  float* erange = s->erange.data();
-  float* ec2 = s->ec2.data();
-  for (size_t j = 0; j < nr; ++j) {
-    const std::uint32_t to = s->cell_fill[s->rcell[j]]++;
-    edx[to] = s->rdx[j];
-    edy[to] = s->rdy[j];
-    edz[to] = s->rdz[j];
-    erange[to] = s->rrange[j];
-    ec2[to] = s->rc2[j];
-  }
-  for (const Scratch::BigRec& bg : s->big)
-    for_big_cells(bg, [&](size_t c) {
-      const std::uint32_t to = s->cell_fill[c]++;
-      edx[to] = bg.dx;
-      edy[to] = bg.dy;
-      edz[to] = bg.dz;
-      erange[to] = bg.range;
-      ec2[to] = bg.c2;
-    });
-  for (size_t t = ne; t < ne + 3; ++t) {  // padding lanes never occlude
-    edx[t] = edy[t] = edz[t] = 0.f;
-    erange[t] = std::numeric_limits<float>::infinity();
-    ec2[t] = -1.f;
   }
 
-  // 6. Per block: when no cell in its rectangle grown by one cell holds a
-  // record nearer than the block's threshold bound, none of its vertices is
-  // occluded (a record can only hide vertices in its cell's 3 x 3
-  // neighbourhood; near records are in every cell they reach). Otherwise per
-  // vertex: reject when no record in the 3 x 3 cells around it is near
-  // enough, else Occludes() over those cells' records, 4 at a time with the
-  // same float operations in the same order.
-  const __m128i m_gu1 = m_gu;
-  (void)m_gu1;
+  // 5d. Per level: records sorted by cell (counting sort) into SoA lists;
+  // per cell the minimum range, then over the 3 x 3 cells around it.
+  bool any_record = false;
+  for (int l = 0; l < n_levels; ++l) {
+    Scratch::Level& lv = s->lv[l];
+    const size_t n = lv.n, nr = lv.nr;
+    Grow(&lv.start, n + 2);
+    Grow(&lv.cmin, n + 1);
+    std::uint32_t* start = lv.start.data();
+    float* cmin = lv.cmin.data();
+    std::fill(start, start + n + 2, 0u);
+    std::fill(cmin, cmin + n + 1, std::numeric_limits<float>::infinity());
+    for (size_t j = 0; j < nr; ++j) {
+      const std::uint32_t c = lv.rcell[j];
+      ++start[c + 1];
+      cmin[c] = std::min(cmin[c], lv.rr[j]);
+    }
+    for (size_t c = 0; c <= n; ++c) start[c + 1] += start[c];
+    any_record |= start[n] > 0;  // records kept in real cells
+    const size_t ne = start[n + 1];
+    Grow(&lv.fill, n + 1);
+    std::copy(start, start + n + 1, lv.fill.data());
+    Grow(&lv.ex, ne + 3);
+    Grow(&lv.ey, ne + 3);
+    Grow(&lv.ez, ne + 3);
+    Grow(&lv.er, ne + 3);
+    Grow(&lv.ec2, ne + 3);
+    for (size_t j = 0; j < nr; ++j) {
+      const std::uint32_t to = lv.fill[lv.rcell[j]]++;
+      lv.ex[to] = lv.rdx[j];
+      lv.ey[to] = lv.rdy[j];
+      lv.ez[to] = lv.rdz[j];
+      lv.er[to] = lv.rr[j];
+      lv.ec2[to] = lv.rc2[j];
+    }
+    for (size_t t = ne; t < ne + 3; ++t) {  // padding lanes never occlude
+      lv.ex[t] = lv.ey[t] = lv.ez[t] = 0.f;
+      lv.er[t] = std::numeric_limits<float>::infinity();
+      lv.ec2[t] = -1.f;
+    }
+    // Separable 3 x 3 minimum (the border cells, which hold no vertex, get
+    // only their inner neighbours).
+    Grow(&lv.nmin, n);
+    Grow(&lv.tmp, n);
+    const int lpu = lv.pu, lpw = lv.pw;
+    float* rowm = lv.tmp.data();
+    for (int cw = 0; cw < lpw; ++cw) {
+      const float* rr = cmin + static_cast<size_t>(cw) * lpu;
+      float* o = rowm + static_cast<size_t>(cw) * lpu;
+      o[0] = std::min(rr[0], rr[1]);
+      for (int cu = 1; cu + 1 < lpu; ++cu) o[cu] = std::min({rr[cu - 1], rr[cu], rr[cu + 1]});
+      o[lpu - 1] = std::min(rr[lpu - 2], rr[lpu - 1]);
+    }
+    for (int cw = 0; cw < lpw; ++cw) {
+      const float* up = rowm + static_cast<size_t>(std::max(cw - 1, 0)) * lpu;
+      const float* mid = rowm + static_cast<size_t>(cw) * lpu;
+      const float* dn = rowm + static_cast<size_t>(std::min(cw + 1, lpw - 1)) * lpu;
+      float* o = lv.nmin.data() + static_cast<size_t>(cw) * lpu;
+      for (int cu = 0; cu < lpu; ++cu) o[cu] = std::min({up[cu], mid[cu], dn[cu]});
+    }
+  }
+  if (!any_record) return;
+
+  // 6. Per block: when on no level a cell of its rectangle grown by one cell
+  // holds a record nearer than the block's threshold bound, none of its
+  // vertices is occluded (a record can only hide vertices in the 3 x 3 cells
+  // around its own on its level). Otherwise per vertex: its record
+  // (bit-identical to MakeVertex) and cells; reject at once when no record
+  // in the 3 x 3 cells around it is near enough on any level, else
+  // Occludes() over those cells' lists (own cell first, then the rest of its
+  // row, then the rows above and below; level 0, then level 1), 4 records at
+  // a time with the same float operations in the same order, stopping at the
+  // first hit.
+  // Scans cells [c0, c1) of level lv for a record that hides (mdx, mdy, mdz, thr).
+  auto scan = [](const Scratch::Level& lv, std::uint32_t c0, std::uint32_t c1, __m128 mdx,
+                 __m128 mdy, __m128 mdz, __m128 mthr) {
+    const std::uint32_t b = lv.start[c0], end = lv.start[c1];
+    for (std::uint32_t p = b; p < end; p += 4) {
+      const __m128 ex = _mm_sub_ps(_mm_loadu_ps(&lv.ex[p]), mdx);
+      const __m128 ey = _mm_sub_ps(_mm_loadu_ps(&lv.ey[p]), mdy);
+      const __m128 ez = _mm_sub_ps(_mm_loadu_ps(&lv.ez[p]), mdz);
+      const __m128 d2 =
+          _mm_add_ps(_mm_add_ps(_mm_mul_ps(ex, ex), _mm_mul_ps(ey, ey)), _mm_mul_ps(ez, ez));
+      const __m128 mm = _mm_and_ps(_mm_cmplt_ps(_mm_loadu_ps(&lv.er[p]), mthr),
+                                   _mm_cmple_ps(d2, _mm_loadu_ps(&lv.ec2[p])));
+      if (_mm_movemask_ps(mm) & (end - p >= 4 ? 15 : (1 << (end - p)) - 1)) return true;
+    }
+    return false;
+  };
+  auto scan3x3 = [&](const Scratch::Level& lv, std::uint32_t c, __m128 mdx, __m128 mdy, __m128 mdz,
+                     __m128 mthr) {
+    const std::uint32_t p = static_cast<std::uint32_t>(lv.pu);
+    return scan(lv, c, c + 1, mdx, mdy, mdz, mthr) || scan(lv, c - 1, c, mdx, mdy, mdz, mthr) ||
+           scan(lv, c + 1, c + 2, mdx, mdy, mdz, mthr) ||
+           scan(lv, c - p - 1, c - p + 2, mdx, mdy, mdz, mthr) ||
+           scan(lv, c + p - 1, c + p + 2, mdx, mdy, mdz, mthr);
+  };
   for (const Scratch::EyeBlock& eb : s->eye_blocks) {
     float bmin = std::numeric_limits<float>::infinity();
-    for (int cw = eb.c0; cw <= eb.c1 + 2; ++cw) {
-      const float* row = cell_min + static_cast<size_t>(cw) * pu;
-      for (int cu = eb.a0; cu <= eb.a1 + 2; ++cu) bmin = std::min(bmin, row[cu]);
+    for (int l = 0; l < n_levels; ++l) {
+      const Scratch::Level& lv = s->lv[l];
+      for (int cw = eb.c0[l]; cw <= eb.c1[l] + 2; ++cw) {
+        const float* row = lv.cmin.data() + static_cast<size_t>(cw) * lv.pu;
+        for (int cu = eb.a0[l]; cu <= eb.a1[l] + 2; ++cu) bmin = std::min(bmin, row[cu]);
+      }
     }
     if (!(bmin < eb.thr)) continue;
     const size_t no = vertex_records(eb.j0, eb.j1);
     const size_t no4 = (no + 3) & ~size_t{3};
-    Grow(&s->vcell, no4);
-    std::uint32_t* vcell = s->vcell.data();
-    for (size_t q = 0; q < no4; q += 4) {
-      const __m128i cu = Floor4(_mm_mul_ps(_mm_sub_ps(_mm_loadu_ps(&s->vu[q]), mu), mi));
-      const __m128i cw = Floor4(_mm_mul_ps(_mm_sub_ps(_mm_loadu_ps(&s->vw[q]), mw), mi));
-      _mm_storeu_si128(reinterpret_cast<__m128i*>(&vcell[q]), padded_cell(cu, cw));
+    for (int l = 0; l < n_levels; ++l) {
+      Scratch::Level& lv = s->lv[l];
+      Grow(&lv.vcell, no4);
+      for (size_t q = 0; q < no4; q += 4) {
+        __m128i cell;
+        level_cells(lv, _mm_loadu_ps(&s->vu[q]), _mm_loadu_ps(&s->vw[q]), &cell);
+        _mm_storeu_si128(reinterpret_cast<__m128i*>(&lv.vcell[q]), cell);
+      }
     }
+    const float* nmin0 = s->lv[0].nmin.data();
+    const float* nmin1 = two_levels ? s->lv[1].nmin.data() : nullptr;
     for (size_t q = 0; q < no; ++q) {
-      const std::uint32_t c = vcell[q];
       const float thr = s->vthr[q];
-      if (!(nbr_min[c] < thr)) continue;
+      const std::uint32_t c0 = s->lv[0].vcell[q];
+      const bool near0 = nmin0[c0] < thr;
+      const bool near1 = two_levels && nmin1[s->lv[1].vcell[q]] < thr;
+      if (!near0 && !near1) continue;
       const __m128 mthr = _mm_set1_ps(thr);
       const __m128 mdx = _mm_set1_ps(s->vdx[q]), mdy = _mm_set1_ps(s->vdy[q]),
                    mdz = _mm_set1_ps(s->vdz[q]);
-      // Records of the vertex's own cell first (the likeliest to hide it),
-      // then the rest of its row, then the rows above and below.
-      const std::uint32_t runs[5][2] = {{cell_start[c], cell_start[c + 1]},
-                                        {cell_start[c - 1], cell_start[c]},
-                                        {cell_start[c + 1], cell_start[c + 2]},
-                                        {cell_start[c - pu - 1], cell_start[c - pu + 2]},
-                                        {cell_start[c + pu - 1], cell_start[c + pu + 2]}};
-      bool hit = false;
-      for (const auto& run : runs) {
-        const std::uint32_t rb = run[0], end = run[1];
-        for (std::uint32_t p = rb; p < end; p += 4) {
-          const __m128 ex = _mm_sub_ps(_mm_loadu_ps(&edx[p]), mdx);
-          const __m128 ey = _mm_sub_ps(_mm_loadu_ps(&edy[p]), mdy);
-          const __m128 ez = _mm_sub_ps(_mm_loadu_ps(&edz[p]), mdz);
-          const __m128 d2 =
-              _mm_add_ps(_mm_add_ps(_mm_mul_ps(ex, ex), _mm_mul_ps(ey, ey)), _mm_mul_ps(ez, ez));
-          const __m128 mm = _mm_and_ps(_mm_cmplt_ps(_mm_loadu_ps(&erange[p]), mthr),
-                                       _mm_cmple_ps(d2, _mm_loadu_ps(&ec2[p])));
-          const int mask = _mm_movemask_ps(mm) & (end - p >= 4 ? 15 : (1 << (end - p)) - 1);
-          if (mask) {
-            hit = true;
-            break;
-          }
-        }
-        if (hit) break;
-      }
+      const bool hit = (near0 && scan3x3(s->lv[0], c0, mdx, mdy, mdz, mthr)) ||
+                       (near1 && scan3x3(s->lv[1], s->lv[1].vcell[q], mdx, mdy, mdz, mthr));
       if (hit) s->occ[vidx[s->vpos[q]]] = 1;
     }
   }

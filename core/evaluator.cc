@@ -588,7 +588,6 @@ struct OaNbvScorer::Impl {
     std::vector<float> ccx, ccy, ccz;  // their centres in float, padded to 4
     std::vector<std::uint8_t> chunk_pass;  // per chunk: passed the eye's cull
     std::vector<std::uint32_t> cluster_blocks;  // blocks with a needed vertex
-    size_t n_cluster_points = 0;
     double chunk_radius = 0;  // m
     std::vector<float> gx, gy, gz;     // needed vertices of the eye, gathered
     std::vector<std::uint32_t> vidx;   // their internal indices: vidx[0, nv)
@@ -624,7 +623,6 @@ struct OaNbvScorer::Impl {
       std::uint32_t j0, j1;
       float u0, u1, w0, w1, thr;
       int a0[2], a1[2], c0[2], c1[2];  // its cells on each level
-      bool exact;
     };
     std::vector<EyeBlock> eye_blocks;
   };
@@ -1040,7 +1038,6 @@ void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
 void OaNbvScorer::Impl::GatherClusterPoints(const std::vector<const EyeGroup*>& eyes,
                                             Scratch* s) const {
   s->chunks.clear();
-  s->n_cluster_points = 0;
   if (n_scene == 0 || eyes.empty()) return;
   // Bounding sphere of the needed vertices (from the spheres of the blocks
   // that hold one) and of the eyes, in double.
@@ -1076,7 +1073,6 @@ void OaNbvScorer::Impl::GatherClusterPoints(const std::vector<const EyeGroup*>& 
 
   if (!(fp.cmax <= 1.0f)) {  // footprints up to 60 deg and more: no cull
     s->chunks.push_back({Eigen::Vector3d::Zero(), 0, static_cast<std::uint32_t>(n_scene)});
-    s->n_cluster_points = n_scene;
     s->chunk_radius = std::numeric_limits<double>::infinity();
     ChunkCentresToFloat(s);
     return;
@@ -1118,7 +1114,6 @@ void OaNbvScorer::Impl::GatherClusterPoints(const std::vector<const EyeGroup*>& 
           const Eigen::Vector3d& qc = chunk_centre[c];
           if (!all_in && hull.Distance(qc) > sub_half_diag) continue;
           s->chunks.push_back({qc, chunk_first[c], chunk_first[c + 1]});
-          s->n_cluster_points += chunk_first[c + 1] - chunk_first[c];
         }
       }
     }
@@ -1254,10 +1249,8 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
       eb.thr = static_cast<float>(std::max(t_lo, t_hi) + 1e-5 * (d + rb) + 1e-6);
       const double ang = std::acos(std::clamp(qh.dot(e3), -1.0, 1.0)) + alpha + 1e-6;
       cos_beta = std::min(cos_beta, ang >= kPi ? -1.0 : std::cos(ang));
-      eb.exact = false;
     } else {
       const size_t no = vertex_records(j, j1);
-      eb.exact = true;
       if (no == 0) {  // every vertex within 1 mm of the eye: never occluded
         j = j1;
         continue;

@@ -561,6 +561,7 @@ struct OaNbvScorer::Impl {
   size_t n_scene = 0;
   // Voxel grid of the scene.
   Eigen::Vector3d grid_min = Eigen::Vector3d::Zero();
+  double coord_scale = 0;  // largest |coordinate| of the scene's bounding box, m
   double voxel = 0.25;  // m
   int nx = 0, ny = 0, nz = 0;
   std::vector<std::uint32_t> voxel_start;  // nx*ny*nz + 1
@@ -766,6 +767,7 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
     phi = phi.cwiseMax(thi[1]);
   }
   grid_min = plo.cast<double>();
+  coord_scale = std::max(plo.cast<double>().cwiseAbs().maxCoeff(), phi.cast<double>().cwiseAbs().maxCoeff());
   const Eigen::Vector3d extent = (phi - plo).cast<double>();
   voxel = 0.15;
   for (;;) {
@@ -1455,11 +1457,14 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   // radius + its largest footprint + slack)) covers no cell of a block, or
   // only cells whose blocks are all nearer than the chunk — every record of
   // its points would then fail the tests below. The centres are the double
-  // centres rounded to float (~1e-6 m here), held by widening the radius.
+  // centres rounded to float, held by widening the radius (also for scenes
+  // far from the origin, e.g. in map coordinates).
   const size_t nc = s->chunks.size();
   Grow(&s->chunk_pass, nc + 4);
   {
-    const float rcf = static_cast<float>(rc * (1.0 + 1e-4) + 2e-5);
+    // Rounding a centre to float moves it by up to half an ulp of its
+    // largest coordinate (2^-24 relative): 4 ulps of slack, plus 20 µm.
+    const float rcf = static_cast<float>(rc * (1.0 + 1e-4) + 2e-5 + 2.4e-7 * coord_scale);
     const __m128 m_rc = _mm_set1_ps(rcf), m_rc2 = _mm_set1_ps(rcf * rcf);
     const __m128 m_L = _mm_set1_ps(static_cast<float>(L));
     const __m128 m_slack = _mm_set1_ps(1e-4f);

@@ -478,6 +478,33 @@ TEST(Evaluator, FastEqualsReferenceForNearOccludersAndEyesAtTheBody) {
   }
 }
 
+// Map frames can be far from the origin (UTM-like coordinates): the float
+// chunk cull widens its radius with the coordinates' magnitude, so the fast
+// scorer still matches the reference there.
+TEST(Evaluator, FastEqualsReferenceFarFromTheOrigin) {
+  const Eigen::Vector3d offset(43210.5, -65432.25, 120.0);
+  TargetState s = Person(800);
+  std::mt19937 rng(51);
+  test::AddGroundPoints(-1.0, 5.0, -3.0, 3.0, 0.0, 4000, &rng, &s.background_points_in_world);
+  test::AddBoxPoints(Eigen::Vector3d(1.5, -0.5, 0.0), Eigen::Vector3d(1.8, 0.2, 1.1), 3000, &rng,
+                     &s.background_points_in_world);
+  const Eigen::Vector3f off = offset.cast<float>();
+  for (auto& v : s.mesh_vertices_in_world) v += off;
+  for (auto& p : s.background_points_in_world) p += off;
+  s.target_centroid_in_world += offset;
+  std::vector<Candidate> cands;
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int k = 0; k < 12; ++k) {
+    const Eigen::Vector3d eye = offset + Eigen::Vector3d(0.2 * k - 1.0, 0.8 * u(rng), 0.6 + 0.3 * u(rng));
+    cands.push_back(FromPose(k, LookAt(eye, offset + kCentre + Eigen::Vector3d(0, 0.2 * u(rng), 0))));
+  }
+  const EvaluationResult ref = ReferenceScore(s, cands, Camera(), {});
+  ExpectSameCounts(ScoreCandidates(s, cands, Camera(), {}), ref, "far from the origin");
+  size_t partial = 0;
+  for (const auto& sc : ref.scores) partial += sc.n_occ > 0 && sc.n_occ < sc.n_in;
+  EXPECT_GE(partial, 4u);
+}
+
 TEST(Evaluator, OccludedFlagsAreInInputVertexOrder) {
   // A wall 0.9 m high at x = 1.5 hides the vertices whose ray from the eye
   // passes below its top. The fast scorer stores the mesh in block order;

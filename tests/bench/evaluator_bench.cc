@@ -5,13 +5,25 @@
 // a 300,000-point scene (20k P_tgt on the person's visible side, ground,
 // two boxes between robot and person, a wall behind), a 6,890-vertex
 // person-shaped mesh, 640x480 camera with f = 615 px.
+//
+// BM_ScoreDemoCapture: the demo scene's capture instead (what
+// `oanbv simulate --family outdoor --env 3 --seed 7` writes: a person lying
+// in rubble, 183k scene points), extracted with Algorithm 1 and scored with
+// its own 1,000 elevation candidates, as `oanbv plan` does.
 #include <benchmark/benchmark.h>
 
 #include <chrono>
+#include <filesystem>
 #include <random>
+#include <unistd.h>
 
 #include "core/candidates.h"
 #include "core/evaluator.h"
+#include "core/extraction.h"
+#include "datasets/capture.h"
+#include "datasets/pipeline.h"
+#include "datasets/sim_scene.h"
+#include "datasets/simulator.h"
 #include "tests/core/planning_fixtures.h"
 
 namespace oanbv {
@@ -151,6 +163,79 @@ void BM_ReferenceScore(benchmark::State& state) {
   state.counters["s_per_1000"] = seconds / state.iterations() * 1000.0 / subset.size();
 }
 BENCHMARK(BM_ReferenceScore)->ArgName("eye")->Arg(0)->Arg(1)->Unit(benchmark::kSecond)->UseRealTime()->Iterations(1);
+
+}  // namespace
+}  // namespace oanbv
+
+namespace oanbv {
+namespace {
+
+struct DemoWorkload {
+  TargetState state;
+  PinholeCamera camera;
+  std::vector<Candidate> candidates;
+};
+
+// Simulated, written and read back like a capture on disk, then extracted.
+const DemoWorkload& GetDemoWorkload() {
+  static const DemoWorkload w = [] {
+    SimulatorOptions o;
+    SceneFamilyFromString("outdoor", &o.scene.family);
+    SubEnvironmentFromString(o.scene.family, "3", &o.scene.env);
+    o.scene.seed = 7;
+    o.write_scene_meshes = false;
+    const SimulateResult r = SimulateCapture(o);
+    if (!r.ok) throw std::runtime_error("demo scene: " + r.message);
+    const std::filesystem::path dir = std::filesystem::temp_directory_path() /
+                                      ("oanbv-evaluator-bench-" + std::to_string(::getpid()));
+    WriteCapture(r.observation.capture, dir.string(), WriteOptions{true});
+    const Capture c = ReadCapture(dir.string());
+    std::string cloud_source;
+    const ExtractionInput in = ExtractionInputFromCapture(c, SelectBodyModel(""), &cloud_source);
+    const PipelineOptions options;
+    DemoWorkload w;
+    w.state = ExtractTarget(in, options.extraction).state;
+    w.camera = c.camera;
+    GeneratorInput gi;
+    gi.target_centroid_in_world = w.state.target_centroid_in_world;
+    gi.world_from_base = c.world_from_base;
+    gi.robot = RobotFromCapture(c);
+    gi.elevation = c.elevation ? &*c.elevation : nullptr;
+    w.candidates = GenerateCandidates(gi, options.plan.generator).candidates;
+    std::filesystem::remove_all(dir);
+    return w;
+  }();
+  return w;
+}
+
+// Whole call on the demo capture (index + scoring). Args: eye, threads.
+void BM_ScoreDemoCapture(benchmark::State& state) {
+  const DemoWorkload& w = GetDemoWorkload();
+  EvaluatorOptions o;
+  o.eye = state.range(0) == 0 ? OcclusionEye::kCamera : OcclusionEye::kPosition;
+  o.num_threads = static_cast<int>(state.range(1));
+  EvaluationResult r;
+  for (auto _ : state) {
+    r = ScoreCandidates(w.state, w.candidates, w.camera, o);
+    benchmark::DoNotOptimize(r.best);
+  }
+  size_t n_in = 0, n_occ = 0;
+  for (const auto& s : r.scores) {
+    n_in += s.n_in;
+    n_occ += s.n_occ;
+  }
+  state.counters["candidates"] = static_cast<double>(r.scores.size());
+  state.counters["scene_points"] = static_cast<double>(r.n_scene);
+  state.counters["sum_n_in"] = static_cast<double>(n_in);
+  state.counters["sum_n_occ"] = static_cast<double>(n_occ);
+}
+BENCHMARK(BM_ScoreDemoCapture)
+    ->ArgNames({"eye", "threads"})
+    ->Args({0, 2})
+    ->Args({1, 2})
+    ->Args({0, 1})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 }  // namespace
 }  // namespace oanbv

@@ -219,15 +219,8 @@ void BM_ScoreDemoCapture(benchmark::State& state) {
     r = ScoreCandidates(w.state, w.candidates, w.camera, o);
     benchmark::DoNotOptimize(r.best);
   }
-  size_t n_in = 0, n_occ = 0;
-  for (const auto& s : r.scores) {
-    n_in += s.n_in;
-    n_occ += s.n_occ;
-  }
-  state.counters["candidates"] = static_cast<double>(r.scores.size());
+  AddCounters(state, r);
   state.counters["scene_points"] = static_cast<double>(r.n_scene);
-  state.counters["sum_n_in"] = static_cast<double>(n_in);
-  state.counters["sum_n_occ"] = static_cast<double>(n_occ);
 }
 BENCHMARK(BM_ScoreDemoCapture)
     ->ArgNames({"eye", "threads"})

@@ -59,6 +59,29 @@ void ExpectSameCounts(const EvaluationResult& a, const EvaluationResult& b, cons
   EXPECT_EQ(a.best, b.best) << what;
 }
 
+// The fast scorer against the reference for both occluder sets x both eyes
+// (default threads, and 1 thread when `also_one_thread`). Returns the
+// reference results, in that order.
+std::vector<EvaluationResult> ExpectFastEqualsReferenceInAllModes(const TargetState& s,
+                                                                   const std::vector<Candidate>& cands,
+                                                                   bool also_one_thread) {
+  std::vector<EvaluationResult> refs;
+  for (OccluderSet set : {OccluderSet::kBackground, OccluderSet::kAll}) {
+    for (OcclusionEye eye : {OcclusionEye::kCamera, OcclusionEye::kPosition}) {
+      EvaluatorOptions o;
+      o.occluders = set;
+      o.eye = eye;
+      const std::string what = std::string(ToString(set)) + " " + ToString(eye);
+      refs.push_back(ReferenceScore(s, cands, Camera(), o));
+      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), o), refs.back(), what);
+      if (!also_one_thread) continue;
+      o.num_threads = 1;
+      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), o), refs.back(), what + " 1 thread");
+    }
+  }
+  return refs;
+}
+
 TEST(Evaluator, ScoresFollowEquations2And3) {
   EvaluatorOptions o;
   const CandidateScore s = ScoreFromCounts(100, 25, 150, 200, 1000, o);
@@ -280,17 +303,8 @@ TEST(Evaluator, FastEqualsReferenceWhenEyesShareAPosition) {
     cands.push_back(c);
   }
   size_t partial = 0;
-  for (OccluderSet set : {OccluderSet::kBackground, OccluderSet::kAll}) {
-    for (OcclusionEye eye : {OcclusionEye::kCamera, OcclusionEye::kPosition}) {
-      EvaluatorOptions o;
-      o.occluders = set;
-      o.eye = eye;
-      const std::string what = std::string(ToString(set)) + " " + ToString(eye);
-      const EvaluationResult ref = ReferenceScore(s, cands, Camera(), o);
-      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), o), ref, what);
-      for (const auto& sc : ref.scores) partial += sc.n_occ > 0 && sc.n_occ < sc.n_in ? 1 : 0;
-    }
-  }
+  for (const EvaluationResult& ref : ExpectFastEqualsReferenceInAllModes(s, cands, false))
+    for (const auto& sc : ref.scores) partial += sc.n_occ > 0 && sc.n_occ < sc.n_in ? 1 : 0;
   EXPECT_GT(partial, 20u);
 
   // Footprints wider than a unit chord (f = 40 px, up to 64 px): the fast
@@ -371,22 +385,12 @@ TEST(Evaluator, FastEqualsReferenceWhenTheFrustumCutsTheMesh) {
                      &s.background_points_in_world);
   const std::vector<Candidate> cands = FrustumCuttingCandidates();
   size_t cut = 0, behind = 0, none = 0, partial = 0;
-  for (OccluderSet set : {OccluderSet::kBackground, OccluderSet::kAll}) {
-    for (OcclusionEye eye : {OcclusionEye::kCamera, OcclusionEye::kPosition}) {
-      EvaluatorOptions o;
-      o.occluders = set;
-      o.eye = eye;
-      const std::string what = std::string(ToString(set)) + " " + ToString(eye);
-      const EvaluationResult ref = ReferenceScore(s, cands, Camera(), o);
-      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), o), ref, what);
-      o.num_threads = 1;
-      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), o), ref, what + " 1 thread");
-      for (const auto& sc : ref.scores) {
-        cut += sc.n_in > 0 && sc.n_in < s.mesh_vertices_in_world.size();
-        behind += sc.n_front > 0 && sc.n_front < s.mesh_vertices_in_world.size();
-        none += sc.n_in == 0;
-        partial += sc.n_occ > 0 && sc.n_occ < sc.n_in;
-      }
+  for (const EvaluationResult& ref : ExpectFastEqualsReferenceInAllModes(s, cands, true)) {
+    for (const auto& sc : ref.scores) {
+      cut += sc.n_in > 0 && sc.n_in < s.mesh_vertices_in_world.size();
+      behind += sc.n_front > 0 && sc.n_front < s.mesh_vertices_in_world.size();
+      none += sc.n_in == 0;
+      partial += sc.n_occ > 0 && sc.n_occ < sc.n_in;
     }
   }
   // The poses do what they are meant to.
@@ -451,19 +455,8 @@ TEST(Evaluator, FastEqualsReferenceForNearOccludersAndEyesAtTheBody) {
     cands.push_back(FromPose(id++, LookAt(eye, eye - to_centre + Eigen::Vector3d(0, 0.01, 0))));
   }
   size_t partial = 0;
-  for (OccluderSet set : {OccluderSet::kBackground, OccluderSet::kAll}) {
-    for (OcclusionEye eye : {OcclusionEye::kCamera, OcclusionEye::kPosition}) {
-      EvaluatorOptions o;
-      o.occluders = set;
-      o.eye = eye;
-      const std::string what = std::string(ToString(set)) + " " + ToString(eye);
-      const EvaluationResult ref = ReferenceScore(s, cands, Camera(), o);
-      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), o), ref, what);
-      o.num_threads = 1;
-      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), o), ref, what + " 1 thread");
-      for (const auto& sc : ref.scores) partial += sc.n_occ > 0 && sc.n_occ < sc.n_in;
-    }
-  }
+  for (const EvaluationResult& ref : ExpectFastEqualsReferenceInAllModes(s, cands, true))
+    for (const auto& sc : ref.scores) partial += sc.n_occ > 0 && sc.n_occ < sc.n_in;
   EXPECT_GT(partial, 4u * 4);
   // The near bar really hides part of the person from the first eye.
   EvaluatorOptions o;

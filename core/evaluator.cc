@@ -449,29 +449,6 @@ class RoundCone {
   double r1_ = 0, r2_ = 0, L_ = 0, sa_ = 0, ca_ = 1;
 };
 
-// MakeVertex for 4 vertices: the same IEEE operations in the same order
-// (sqrt, then 3 true divisions, then r - (tau_abs + tau_rel * r)), so the
-// records are bit-identical. Returns the mask of valid records.
-inline int MakeVertices4(const float* vx, const float* vy, const float* vz, const float* eye,
-                         const Footprint& fp, VertexRec* v) {
-  const __m128 bx = _mm_sub_ps(_mm_loadu_ps(vx), _mm_set1_ps(eye[0]));
-  const __m128 by = _mm_sub_ps(_mm_loadu_ps(vy), _mm_set1_ps(eye[1]));
-  const __m128 bz = _mm_sub_ps(_mm_loadu_ps(vz), _mm_set1_ps(eye[2]));
-  const __m128 r2 =
-      _mm_add_ps(_mm_add_ps(_mm_mul_ps(bx, bx), _mm_mul_ps(by, by)), _mm_mul_ps(bz, bz));
-  const int ok = _mm_movemask_ps(_mm_cmpge_ps(r2, _mm_set1_ps(kMinRange2)));
-  if (!ok) return 0;
-  const __m128 r = _mm_sqrt_ps(r2);
-  alignas(16) float dx[4], dy[4], dz[4], thr[4];
-  _mm_store_ps(dx, _mm_div_ps(bx, r));
-  _mm_store_ps(dy, _mm_div_ps(by, r));
-  _mm_store_ps(dz, _mm_div_ps(bz, r));
-  _mm_store_ps(thr, _mm_sub_ps(r, _mm_add_ps(_mm_set1_ps(fp.tau_abs),
-                                             _mm_mul_ps(_mm_set1_ps(fp.tau_rel), r))));
-  for (int t = 0; t < 4; ++t) v[t] = {dx[t], dy[t], dz[t], thr[t]};
-  return ok;
-}
-
 // Where a sphere lies relative to the image frustum of a camera.
 enum class SphereSide { kInside, kOutsideInFront, kBehind, kStraddles };
 
@@ -526,6 +503,65 @@ inline float HMax(__m128 v) {
   _mm_store_ps(t, v);
   return std::max(std::max(t[0], t[1]), std::max(t[2], t[3]));
 }
+// Writes the indices i < n with flags[i] != 0 (flags are 0 or 1), ascending,
+// to out; returns their number. 8 flags at a time: runs of all-set or
+// all-clear words (whole mesh blocks) cost one test.
+inline size_t SetIndices(const std::uint8_t* flags, size_t n, std::uint32_t* out) {
+  constexpr std::uint64_t kAll = 0x0101010101010101ull;
+  size_t m = 0, i = 0;
+  for (; i + 8 <= n; i += 8) {
+    std::uint64_t word;
+    std::memcpy(&word, flags + i, 8);
+    if (word == 0) continue;
+    if (word == kAll) {
+      for (int t = 0; t < 8; ++t) out[m + t] = static_cast<std::uint32_t>(i + t);
+      m += 8;
+      continue;
+    }
+    for (int t = 0; t < 8; ++t) {
+      out[m] = static_cast<std::uint32_t>(i + t);
+      m += flags[i + t];
+    }
+  }
+  for (; i < n; ++i) {
+    out[m] = static_cast<std::uint32_t>(i);
+    m += flags[i];
+  }
+  return m;
+}
+
+// to[0, n) |= from[0, n), 16 bytes at a time (byte pointers may alias
+// anything, which would keep the compiler from vectorising a plain loop).
+inline void OrInto(std::uint8_t* to, const std::uint8_t* from, size_t n) {
+  size_t i = 0;
+  for (; i + 16 <= n; i += 16) {
+    const __m128i a = _mm_loadu_si128(reinterpret_cast<const __m128i*>(to + i));
+    const __m128i b = _mm_loadu_si128(reinterpret_cast<const __m128i*>(from + i));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(to + i), _mm_or_si128(a, b));
+  }
+  for (; i < n; ++i) to[i] |= from[i];
+}
+
+// row[0, n) = max(row, v), 4 at a time (no NaNs here: max is exact).
+inline void MaxInto(float* row, int n, float v) {
+  const __m128 m = _mm_set1_ps(v);
+  int i = 0;
+  for (; i + 4 <= n; i += 4) _mm_storeu_ps(row + i, _mm_max_ps(_mm_loadu_ps(row + i), m));
+  for (; i < n; ++i) row[i] = std::max(row[i], v);
+}
+
+// min(init, row[0, n)), 4 at a time.
+inline float MinOf(const float* row, int n, float init) {
+  __m128 m = _mm_set1_ps(init);
+  int i = 0;
+  for (; i + 4 <= n; i += 4) m = _mm_min_ps(m, _mm_loadu_ps(row + i));
+  alignas(16) float t[4];
+  _mm_store_ps(t, m);
+  float r = std::min(std::min(t[0], t[1]), std::min(t[2], t[3]));
+  for (; i < n; ++i) r = std::min(r, row[i]);
+  return r;
+}
+
 // Scratch vectors only grow: resizing down and up again would zero-fill.
 template <class T>
 inline void Grow(std::vector<T>* v, size_t n) {
@@ -571,7 +607,14 @@ struct OaNbvScorer::Impl {
   // [chunk_begin[v], chunk_begin[v + 1]).
   static constexpr int kSub = 3;
   std::vector<std::uint32_t> chunk_begin, chunk_first;
-  std::vector<Eigen::Vector3d> chunk_centre;  // centre of each chunk's sub-cell
+  std::vector<std::uint8_t> chunk_sub;  // sub-cell of each chunk in its voxel (ChunkCentre)
+  // Centre of chunk c's sub-cell; ix, iy, iz: its voxel.
+  Eigen::Vector3d ChunkCentre(int ix, int iy, int iz, std::uint32_t c) const {
+    const int q = chunk_sub[c];
+    const Eigen::Vector3d corner = grid_min + voxel * Eigen::Vector3d(double(ix), double(iy), double(iz));
+    return corner + (voxel / kSub) * Eigen::Vector3d(q % kSub + 0.5, (q / kSub) % kSub + 0.5,
+                                                     q / (kSub * kSub) + 0.5);
+  }
   static constexpr double kMaxGrid = 128;  // per-eye grid: at most ~kMaxGrid cells per axis
 
   // Per-thread buffers, reused across clusters (no allocation once warm).
@@ -580,7 +623,7 @@ struct OaNbvScorer::Impl {
     std::vector<size_t> n_in, n_front;     // per cluster candidate
     std::vector<std::uint8_t> any_needed;  // n_m: needed by some eye of the cluster
     std::vector<std::uint8_t> needed;      // n_m: needed by the current eye
-    std::vector<std::uint8_t> occ;         // n_m: occluded from the current eye
+    std::vector<std::uint32_t> occ;        // occluded vertices of the current eye (internal)
     struct Chunk {
       Eigen::Vector3d centre;  // of its sub-cell; every point within chunk_radius
       std::uint32_t begin, end;  // into px, py, pz
@@ -593,10 +636,9 @@ struct OaNbvScorer::Impl {
     std::vector<float> gx, gy, gz;     // needed vertices of the eye, gathered
     std::vector<std::uint32_t> vidx;   // their internal indices: vidx[0, nv)
     size_t nv = 0;
-    // Valid vertex records (SoA), their position in vidx, orthographic
-    // coordinates and grid cell.
+    // Vertex records of a run of vidx (SoA; thr = kNever: within 1 mm of
+    // the eye) and their orthographic coordinates.
     std::vector<float> vdx, vdy, vdz, vthr, vu, vw;
-    std::vector<std::uint32_t> vpos;
     // One level of the per-eye grid (step 5b): cell size, dimensions (vertex
     // cells gu x gw, padded pu x pw, n cells + a trash cell), per cell the
     // largest block threshold around it, the records (SoA, cell-sorted
@@ -612,7 +654,6 @@ struct OaNbvScorer::Impl {
       std::vector<std::uint32_t> start, fill;
       std::vector<float> cmin, nmin, tmp;
       std::vector<float> ex, ey, ez, er, ec2;
-      std::vector<std::uint32_t> vcell;
     };
     Level lv[2];
     std::vector<float> cell_thr;  // level 0: largest threshold of the blocks covering a cell
@@ -778,8 +819,8 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
     voxel *= 1.5;
   }
   const size_t n_cells = static_cast<size_t>(nx) * ny * nz;
-  std::vector<std::uint32_t> cell_of(n_scene);
-  std::vector<std::uint8_t> sub_of(n_scene);
+  // Per point: voxel << 5 | sub-cell (n_cells <= 4e6 < 2^27, 27 sub-cells).
+  std::vector<std::uint32_t> key_of(n_scene);
   std::vector<std::uint32_t> count[2];
   const double inv = 1.0 / voxel;
   run([&](int t) {
@@ -788,8 +829,7 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
     const int n[3] = {nx, ny, nz};
     const double g[3] = {grid_min.x(), grid_min.y(), grid_min.z()};
     std::uint32_t* cnt = count[t].data();
-    std::uint32_t* key = cell_of.data();
-    std::uint8_t* sub = sub_of.data();
+    std::uint32_t* key = key_of.data();
     for (size_t i = b; i < e; ++i) {
       const Eigen::Vector3f& p = point(i);
       const double tt[3] = {(p.x() - g[0]) * inv, (p.y() - g[1]) * inv, (p.z() - g[2]) * inv};
@@ -798,9 +838,10 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
         c[a] = std::min(n[a] - 1, static_cast<int>(tt[a]));
         sc[a] = std::min(kSub - 1, static_cast<int>((tt[a] - c[a]) * kSub));
       }
-      key[i] = static_cast<std::uint32_t>((static_cast<size_t>(c[2]) * n[1] + c[1]) * n[0] + c[0]);
-      sub[i] = static_cast<std::uint8_t>((sc[2] * kSub + sc[1]) * kSub + sc[0]);
-      ++cnt[key[i]];
+      const std::uint32_t cell =
+          static_cast<std::uint32_t>((static_cast<size_t>(c[2]) * n[1] + c[1]) * n[0] + c[0]);
+      key[i] = cell << 5 | static_cast<std::uint32_t>((sc[2] * kSub + sc[1]) * kSub + sc[0]);
+      ++cnt[cell];
     }
   });
   // Voxel starts; thread 1's points of a voxel follow thread 0's. Then the
@@ -824,19 +865,18 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
     // Raw pointers: the byte stores below could alias the vectors' own
     // pointers, which the compiler would then reload every iteration.
     std::uint32_t* fill = count[t].data();
-    const std::uint32_t* key = cell_of.data();
-    const std::uint8_t* sub = sub_of.data();
+    const std::uint32_t* key = key_of.data();
     float* ox = px.data();
     float* oy = py.data();
     float* oz = pz.data();
     std::uint8_t* osub = tsub.data();
     for (size_t i = b; i < e; ++i) {
-      const std::uint32_t to = fill[key[i]]++;
+      const std::uint32_t to = fill[key[i] >> 5]++;
       const Eigen::Vector3f& p = point(i);
       ox[to] = p.x();
       oy[to] = p.y();
       oz[to] = p.z();
-      osub[to] = sub[i];
+      osub[to] = static_cast<std::uint8_t>(key[i] & 31);
     }
   });
   // Inside each voxel by sub-cell (stable, through a small buffer), so that
@@ -850,12 +890,15 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
                                 voxel_start.begin());
   split = std::min(split, n_cells);
   std::vector<std::uint32_t> tfirst[2];
-  std::vector<Eigen::Vector3d> tcentre[2];
-  const double sub_size = voxel / kSub;
+  std::vector<std::uint8_t> tsubc[2];
   run([&](int t) {
     const size_t c_begin = t == 0 ? 0 : split, c_end = t == 0 ? split : n_cells;
     std::vector<std::uint32_t>& first = tfirst[t];
-    std::vector<Eigen::Vector3d>& centre = tcentre[t];
+    std::vector<std::uint8_t>& subc = tsubc[t];
+    // At most one chunk per point: no regrowth (untouched capacity costs nothing).
+    const size_t n_pts = voxel_start[c_end] - voxel_start[c_begin];
+    first.reserve(n_pts);
+    subc.reserve(n_pts);
     constexpr int kSubCells = kSub * kSub * kSub;
     std::vector<float> buf;
     for (size_t cell = c_begin; cell < c_end; ++cell) {
@@ -864,14 +907,10 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
       if (b == e) continue;
       std::uint32_t cnt[kSubCells + 1] = {};
       for (std::uint32_t k = b; k < e; ++k) ++cnt[tsub[k] + 1];
-      const size_t ix = cell % nx, iy = (cell / nx) % ny, iz = cell / (static_cast<size_t>(nx) * ny);
-      const Eigen::Vector3d corner =
-          grid_min + voxel * Eigen::Vector3d(double(ix), double(iy), double(iz));
       for (int q = 0; q < kSubCells; ++q) {
         if (cnt[q + 1] > 0) {
           first.push_back(b + cnt[q]);
-          centre.push_back(corner + sub_size * Eigen::Vector3d(q % kSub + 0.5, (q / kSub) % kSub + 0.5,
-                                                               q / (kSub * kSub) + 0.5));
+          subc.push_back(static_cast<std::uint8_t>(q));
         }
         cnt[q + 1] += cnt[q];
       }
@@ -899,8 +938,8 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
   chunk_first = std::move(tfirst[0]);
   chunk_first.insert(chunk_first.end(), tfirst[1].begin(), tfirst[1].end());
   chunk_first.push_back(static_cast<std::uint32_t>(n_scene));  // end of the last chunk
-  chunk_centre = std::move(tcentre[0]);
-  chunk_centre.insert(chunk_centre.end(), tcentre[1].begin(), tcentre[1].end());
+  chunk_sub = std::move(tsubc[0]);
+  chunk_sub.insert(chunk_sub.end(), tsubc[1].begin(), tsubc[1].end());
 }
 
 
@@ -981,8 +1020,7 @@ void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
     for (const int m : g->members) {
       std::uint8_t* row = s->flags.data() + k * nm;
       ProjectCandidate(candidates[m].world_from_camera, row, &s->n_in[k], &s->n_front[k]);
-      std::uint8_t* any = s->any_needed.data();
-      for (size_t i = 0; i < nm; ++i) any[i] |= row[i];
+      OrInto(s->any_needed.data(), row, nm);
       ++k;
     }
   }
@@ -991,7 +1029,6 @@ void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
   GatherClusterPoints(eyes, s);
 
   // 5-6. Occlusion per eye, then n_occ of its candidates.
-  s->occ.assign(nm, 0);
   k = 0;
   for (const EyeGroup* g : eyes) {
     const size_t kn = g->members.size();
@@ -1000,29 +1037,27 @@ void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
       s->needed.assign(needed, needed + nm);
       for (size_t j = 1; j < kn; ++j) {
         const std::uint8_t* row = s->flags.data() + (k + j) * nm;
-        for (size_t i = 0; i < nm; ++i) s->needed[i] |= row[i];
+        OrInto(s->needed.data(), row, nm);
       }
       needed = s->needed.data();
     }
     s->nv = 0;
+    s->occ.clear();
     if (!s->chunks.empty()) {  // else nothing can occlude
       Grow(&s->vidx, nm);
-      std::uint32_t* vidx = s->vidx.data();
-      size_t nv = 0;
-      for (size_t i = 0; i < nm; ++i) {
-        vidx[nv] = static_cast<std::uint32_t>(i);
-        nv += needed[i];
-      }
-      s->nv = nv;
-      OccludeFromEye(g->eye, s);  // sets occ[i] = 1 for occluded i in vidx[0, nv)
+      s->nv = SetIndices(needed, nm, s->vidx.data());
+      OccludeFromEye(g->eye, s);  // appends the occluded vertices of vidx[0, nv) to occ
     }
-    const std::uint32_t* vidx = s->vidx.data();
-    const size_t nv = s->nv;
-
+    const std::vector<std::uint32_t>& occ = s->occ;
     for (size_t j = 0; j < kn; ++j, ++k) {
       const std::uint8_t* row = s->flags.data() + k * nm;
-      size_t n_occ = 0;
-      for (size_t q = 0; q < nv; ++q) n_occ += row[vidx[q]] & s->occ[vidx[q]];
+      // The eye's occluded vertices are needed ones: with one candidate,
+      // all of them are in its image.
+      size_t n_occ = occ.size();
+      if (kn > 1) {
+        n_occ = 0;
+        for (const std::uint32_t i : occ) n_occ += row[i];
+      }
       const Candidate& c = candidates[g->members[j]];
       CandidateScore sc = ScoreFromCounts(s->n_in[k], n_occ, s->n_front[k], nm, n_I, options);
       sc.candidate_id = c.id;
@@ -1030,10 +1065,9 @@ void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
       (*out)[g->members[j]] = std::move(sc);
       if (occluded_flags) {
         occluded_flags->assign(nm, 0);
-        for (size_t q = 0; q < nv; ++q) (*occluded_flags)[perm[vidx[q]]] = row[vidx[q]] & s->occ[vidx[q]];
+        for (const std::uint32_t i : occ) (*occluded_flags)[perm[i]] = row[i];
       }
     }
-    for (size_t q = 0; q < nv; ++q) s->occ[vidx[q]] = 0;
   }
 }
 
@@ -1113,7 +1147,7 @@ void OaNbvScorer::Impl::GatherClusterPoints(const std::vector<const EyeGroup*>& 
         if (dq > half_diag) continue;
         const bool all_in = dq <= -half_diag;
         for (std::uint32_t c = chunk_begin[cell]; c < chunk_begin[cell + 1]; ++c) {
-          const Eigen::Vector3d& qc = chunk_centre[c];
+          const Eigen::Vector3d qc = ChunkCentre(ix, iy, iz, c);
           if (!all_in && hull.Distance(qc) > sub_half_diag) continue;
           s->chunks.push_back({qc, chunk_first[c], chunk_first[c + 1]});
         }
@@ -1155,19 +1189,17 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   const __m128 a2 = _mm_set1_ps(f2[0]), b2 = _mm_set1_ps(f2[1]), c2 = _mm_set1_ps(f2[2]);
   const __m128 a3 = _mm_set1_ps(f3[0]), b3 = _mm_set1_ps(f3[1]), c3 = _mm_set1_ps(f3[2]);
 
-  // Vertex records of vidx[j0, j1) (SoA, 4 at a time, bit-identical to
-  // MakeVertex), with u, w; records with r_v < 1 mm (never occluded) are
-  // dropped. Returns the number written at s->v*[0..).
+  // Vertex records of vidx[j0, j1) at s->v*[0, j1 - j0) (SoA, 4 at a time,
+  // the same IEEE operations in the same order as MakeVertex — sqrt, 3 true
+  // divisions, r - (tau_abs + tau_rel * r) — so bit-identical), with u, w.
+  // A vertex within 1 mm of the eye (never occluded) gets thr = kNever and
+  // direction 0. Returns the number of valid records.
+  const __m128 m_never = _mm_set1_ps(kNever);
+  const __m128 m_tau_a = _mm_set1_ps(fp.tau_abs), m_tau_r = _mm_set1_ps(fp.tau_rel);
   auto vertex_records = [&](size_t j0, size_t j1) {
     const size_t n = j1 - j0, n4 = (n + 3) & ~size_t{3};
-    Grow(&s->gx, n4);
-    Grow(&s->gy, n4);
-    Grow(&s->gz, n4);
-    Grow(&s->vdx, n4 + 4);
-    Grow(&s->vdy, n4 + 4);
-    Grow(&s->vdz, n4 + 4);
-    Grow(&s->vthr, n4 + 4);
-    Grow(&s->vpos, n4 + 4);
+    for (std::vector<float>* v : {&s->gx, &s->gy, &s->gz, &s->vdx, &s->vdy, &s->vdz, &s->vthr, &s->vu, &s->vw})
+      Grow(v, n4);
     float* gx = s->gx.data();
     float* gy = s->gy.data();
     float* gz = s->gz.data();
@@ -1178,39 +1210,31 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
       gz[j] = vz[i];
     }
     for (size_t j = n; j < n4; ++j) gx[j] = gy[j] = gz[j] = 0.f;
-    size_t no = 0;
+    const __m128 ex = _mm_set1_ps(eye[0]), ey = _mm_set1_ps(eye[1]), ez = _mm_set1_ps(eye[2]);
+    size_t valid = 0;
     for (size_t j = 0; j < n4; j += 4) {
-      VertexRec rec[4] = {};
-      int ok = 0;
-      ok = MakeVertices4(&gx[j], &gy[j], &gz[j], eye.data(), fp, rec);
-      if (j + 4 > n) ok &= (1 << (n - j)) - 1;
-      for (int t = 0; t < 4; ++t) {
-        s->vdx[no] = rec[t].dx;
-        s->vdy[no] = rec[t].dy;
-        s->vdz[no] = rec[t].dz;
-        s->vthr[no] = rec[t].thr;
-        s->vpos[no] = static_cast<std::uint32_t>(j0 + j + t);
-        no += (ok >> t) & 1;
-      }
-    }
-    const size_t no4 = (no + 3) & ~size_t{3};
-    for (size_t q = no; q < no4 && no > 0; ++q) {  // padding: copies, never queried
-      s->vdx[q] = s->vdx[no - 1];
-      s->vdy[q] = s->vdy[no - 1];
-      s->vdz[q] = s->vdz[no - 1];
-      s->vthr[q] = s->vthr[no - 1];
-    }
-    Grow(&s->vu, no4);
-    Grow(&s->vw, no4);
-    for (size_t q = 0; q < no4; q += 4) {
-      const __m128 dx = _mm_loadu_ps(&s->vdx[q]), dy = _mm_loadu_ps(&s->vdy[q]),
-                   dz = _mm_loadu_ps(&s->vdz[q]);
-      _mm_storeu_ps(&s->vu[q], _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, a1), _mm_mul_ps(dy, b1)),
+      const __m128 bx = _mm_sub_ps(_mm_loadu_ps(&gx[j]), ex);
+      const __m128 by = _mm_sub_ps(_mm_loadu_ps(&gy[j]), ey);
+      const __m128 bz = _mm_sub_ps(_mm_loadu_ps(&gz[j]), ez);
+      const __m128 r2 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(bx, bx), _mm_mul_ps(by, by)), _mm_mul_ps(bz, bz));
+      const __m128 ok = _mm_cmpge_ps(r2, _mm_set1_ps(kMinRange2));
+      const __m128 r = _mm_sqrt_ps(r2);
+      const __m128 dx = _mm_and_ps(ok, _mm_div_ps(bx, r));
+      const __m128 dy = _mm_and_ps(ok, _mm_div_ps(by, r));
+      const __m128 dz = _mm_and_ps(ok, _mm_div_ps(bz, r));
+      const __m128 thr = _mm_sub_ps(r, _mm_add_ps(m_tau_a, _mm_mul_ps(m_tau_r, r)));
+      _mm_storeu_ps(&s->vdx[j], dx);
+      _mm_storeu_ps(&s->vdy[j], dy);
+      _mm_storeu_ps(&s->vdz[j], dz);
+      _mm_storeu_ps(&s->vthr[j], _mm_or_ps(_mm_and_ps(ok, thr), _mm_andnot_ps(ok, m_never)));
+      _mm_storeu_ps(&s->vu[j], _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, a1), _mm_mul_ps(dy, b1)),
                                           _mm_mul_ps(dz, c1)));
-      _mm_storeu_ps(&s->vw[q], _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, a2), _mm_mul_ps(dy, b2)),
+      _mm_storeu_ps(&s->vw[j], _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, a2), _mm_mul_ps(dy, b2)),
                                           _mm_mul_ps(dz, c2)));
+      const int lanes = j + 4 > n ? (1 << (n - j)) - 1 : 15;
+      valid += static_cast<size_t>(__builtin_popcount(_mm_movemask_ps(ok) & lanes));
     }
-    return no;
+    return valid;
   };
 
   // 5a. The eye's needed vertices by mesh block (vidx is ascending, so each
@@ -1228,8 +1252,16 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   const double tau_a = fp.tau_abs, tau_r = fp.tau_rel;
   for (size_t j = 0; j < nv;) {
     const std::uint32_t b = block_of[vidx[j]];
-    size_t j1 = j + 1;
-    while (j1 < nv && block_of[vidx[j1]] == b) ++j1;
+    // vidx is strictly ascending: the run is the whole rest of the block
+    // when its last possible entry is the block's last vertex.
+    const size_t rest = blocks[b].end - vidx[j];
+    size_t j1;
+    if (j + rest <= nv && vidx[j + rest - 1] == blocks[b].end - 1) {
+      j1 = j + rest;
+    } else {
+      j1 = j + 1;
+      while (j1 < nv && vidx[j1] < blocks[b].end) ++j1;
+    }
     Scratch::EyeBlock eb;
     eb.j0 = static_cast<std::uint32_t>(j);
     eb.j1 = static_cast<std::uint32_t>(j1);
@@ -1252,14 +1284,14 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
       const double ang = std::acos(std::clamp(qh.dot(e3), -1.0, 1.0)) + alpha + 1e-6;
       cos_beta = std::min(cos_beta, ang >= kPi ? -1.0 : std::cos(ang));
     } else {
-      const size_t no = vertex_records(j, j1);
-      if (no == 0) {  // every vertex within 1 mm of the eye: never occluded
+      if (vertex_records(j, j1) == 0) {  // every vertex within 1 mm of the eye: never occluded
         j = j1;
         continue;
       }
       float lo_u = std::numeric_limits<float>::infinity(), hi_u = -lo_u, lo_w = lo_u, hi_w = -lo_u;
       float thr = kNever;
-      for (size_t qv = 0; qv < no; ++qv) {
+      for (size_t qv = 0; qv < j1 - j; ++qv) {
+        if (s->vthr[qv] == kNever) continue;  // within 1 mm of the eye
         lo_u = std::min(lo_u, s->vu[qv]);
         hi_u = std::max(hi_u, s->vu[qv]);
         lo_w = std::min(lo_w, s->vw[qv]);
@@ -1319,8 +1351,8 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
     L.pw = L.gw + 2;
     L.n = static_cast<size_t>(L.pu) * L.pw;
     L.nr = 0;
-    Grow(&L.bthr1, L.n);
-    std::fill(L.bthr1.begin(), L.bthr1.begin() + L.n, kNever);
+    Grow(&L.bthr1, L.n + 1);  // + the trash cell: no record is kept there
+    std::fill(L.bthr1.begin(), L.bthr1.begin() + L.n + 1, kNever);
   }
   const Scratch::Level& L0 = s->lv[0];
   const int gu = L0.gu, gw = L0.gw, pu = L0.pu;
@@ -1339,15 +1371,12 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
       eb.a1[l] = FloorToInt((eb.u1 - u0) * L.inv);
       eb.c0[l] = FloorToInt((eb.w0 - w0) * L.inv);
       eb.c1[l] = FloorToInt((eb.w1 - w0) * L.inv);
-      for (int cw = eb.c0[l]; cw <= eb.c1[l] + 2; ++cw) {
-        float* row1 = L.bthr1.data() + static_cast<size_t>(cw) * L.pu;
-        for (int cu = eb.a0[l]; cu <= eb.a1[l] + 2; ++cu) row1[cu] = std::max(row1[cu], eb.thr);
-      }
+      for (int cw = eb.c0[l]; cw <= eb.c1[l] + 2; ++cw)
+        MaxInto(L.bthr1.data() + static_cast<size_t>(cw) * L.pu + eb.a0[l], eb.a1[l] - eb.a0[l] + 3,
+                eb.thr);
     }
-    for (int cw = eb.c0[0]; cw <= eb.c1[0]; ++cw) {
-      float* row0 = bthr0 + static_cast<size_t>(cw + 1) * pu + 1;
-      for (int cu = eb.a0[0]; cu <= eb.a1[0]; ++cu) row0[cu] = std::max(row0[cu], eb.thr);
-    }
+    for (int cw = eb.c0[0]; cw <= eb.c1[0]; ++cw)
+      MaxInto(bthr0 + static_cast<size_t>(cw + 1) * pu + 1 + eb.a0[0], eb.a1[0] - eb.a0[0] + 1, eb.thr);
   }
   Grow(&s->integral, static_cast<size_t>(gu + 1) * (gw + 1));
   std::int32_t* integral = s->integral.data();
@@ -1431,19 +1460,19 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   // cell (index n), whose list is never read. Returns whether any was kept.
   auto store4 = [&](Scratch::Level& lv, int lanes, __m128i cell, __m128 dx, __m128 dy, __m128 dz,
                     __m128 r, __m128 c2) {
+    // Lanes not in `lanes` look up the trash cell (its threshold is -inf).
+    const __m128i bits = _mm_set_epi32(8, 4, 2, 1);
+    const __m128i in = _mm_cmpeq_epi32(_mm_and_si128(_mm_set1_epi32(lanes), bits), bits);
+    const __m128i trash = _mm_set1_epi32(static_cast<std::int32_t>(lv.n));
+    const __m128i safe = _mm_or_si128(_mm_and_si128(in, cell), _mm_andnot_si128(in, trash));
     alignas(16) std::int32_t tcell[4];
-    alignas(16) float tr[4];
-    _mm_store_si128(reinterpret_cast<__m128i*>(tcell), cell);
-    _mm_store_ps(tr, r);
-    const std::uint32_t trash = static_cast<std::uint32_t>(lv.n);
+    _mm_store_si128(reinterpret_cast<__m128i*>(tcell), safe);
     const float* bt = lv.bthr1.data();
-    int kept = 0;
-    for (int t = 0; t < 4; ++t) {
-      const bool keep = ((lanes >> t) & 1) && tr[t] < bt[tcell[t]];
-      lv.rcell[lv.nr + t] = keep ? static_cast<std::uint32_t>(tcell[t]) : trash;
-      kept |= keep;
-    }
-    if (!kept) return;
+    const __m128 thr = _mm_set_ps(bt[tcell[3]], bt[tcell[2]], bt[tcell[1]], bt[tcell[0]]);
+    const __m128i keep = _mm_castps_si128(_mm_cmplt_ps(r, thr));
+    if (!_mm_movemask_ps(_mm_castsi128_ps(keep))) return;
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(&lv.rcell[lv.nr]),
+                     _mm_or_si128(_mm_and_si128(keep, safe), _mm_andnot_si128(keep, trash)));
     _mm_storeu_ps(&lv.rdx[lv.nr], dx);
     _mm_storeu_ps(&lv.rdy[lv.nr], dy);
     _mm_storeu_ps(&lv.rdz[lv.nr], dz);
@@ -1665,37 +1694,48 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
     float bmin = std::numeric_limits<float>::infinity();
     for (int l = 0; l < n_levels; ++l) {
       const Scratch::Level& lv = s->lv[l];
-      for (int cw = eb.c0[l]; cw <= eb.c1[l] + 2; ++cw) {
-        const float* row = lv.cmin.data() + static_cast<size_t>(cw) * lv.pu;
-        for (int cu = eb.a0[l]; cu <= eb.a1[l] + 2; ++cu) bmin = std::min(bmin, row[cu]);
-      }
+      for (int cw = eb.c0[l]; cw <= eb.c1[l] + 2; ++cw)
+        bmin = MinOf(lv.cmin.data() + static_cast<size_t>(cw) * lv.pu + eb.a0[l], eb.a1[l] - eb.a0[l] + 3,
+                     bmin);
     }
     if (!(bmin < eb.thr)) continue;
-    const size_t no = vertex_records(eb.j0, eb.j1);
-    const size_t no4 = (no + 3) & ~size_t{3};
-    for (int l = 0; l < n_levels; ++l) {
-      Scratch::Level& lv = s->lv[l];
-      Grow(&lv.vcell, no4);
-      for (size_t q = 0; q < no4; q += 4) {
+    if (vertex_records(eb.j0, eb.j1) == 0) continue;
+    const size_t n = eb.j1 - eb.j0;
+    // 4 vertices at a time: their cells on each level (an invalid record's
+    // direction 0 may fall outside the grid: it reads cell 0, and its
+    // threshold kNever is never "near") and which of them have a record
+    // near enough in the 3 x 3 cells around.
+    const __m128i m_cell0 = _mm_setzero_si128();
+    for (size_t q = 0; q < n; q += 4) {
+      const __m128 u = _mm_loadu_ps(&s->vu[q]), w = _mm_loadu_ps(&s->vw[q]);
+      const __m128 thr = _mm_loadu_ps(&s->vthr[q]);
+      alignas(16) std::int32_t c[2][4];
+      int near[2] = {0, 0};
+      for (int l = 0; l < n_levels; ++l) {
+        const Scratch::Level& lv = s->lv[l];
         __m128i cell;
-        level_cells(lv, _mm_loadu_ps(&s->vu[q]), _mm_loadu_ps(&s->vw[q]), &cell);
-        _mm_storeu_si128(reinterpret_cast<__m128i*>(&lv.vcell[q]), cell);
+        const int out = level_cells(lv, u, w, &cell);
+        const __m128i bits = _mm_set_epi32(8, 4, 2, 1);
+        const __m128i outv = _mm_cmpeq_epi32(_mm_and_si128(_mm_set1_epi32(out), bits), bits);
+        cell = _mm_or_si128(_mm_andnot_si128(outv, cell), _mm_and_si128(outv, m_cell0));
+        _mm_store_si128(reinterpret_cast<__m128i*>(c[l]), cell);
+        const float* nm = lv.nmin.data();
+        const __m128 nmin = _mm_set_ps(nm[c[l][3]], nm[c[l][2]], nm[c[l][1]], nm[c[l][0]]);
+        near[l] = _mm_movemask_ps(_mm_cmplt_ps(nmin, thr));
       }
-    }
-    const float* nmin0 = s->lv[0].nmin.data();
-    const float* nmin1 = two_levels ? s->lv[1].nmin.data() : nullptr;
-    for (size_t q = 0; q < no; ++q) {
-      const float thr = s->vthr[q];
-      const std::uint32_t c0 = s->lv[0].vcell[q];
-      const bool near0 = nmin0[c0] < thr;
-      const bool near1 = two_levels && nmin1[s->lv[1].vcell[q]] < thr;
-      if (!near0 && !near1) continue;
-      const __m128 mthr = _mm_set1_ps(thr);
-      const __m128 mdx = _mm_set1_ps(s->vdx[q]), mdy = _mm_set1_ps(s->vdy[q]),
-                   mdz = _mm_set1_ps(s->vdz[q]);
-      const bool hit = (near0 && scan3x3(s->lv[0], c0, mdx, mdy, mdz, mthr)) ||
-                       (near1 && scan3x3(s->lv[1], s->lv[1].vcell[q], mdx, mdy, mdz, mthr));
-      if (hit) s->occ[vidx[s->vpos[q]]] = 1;
+      int todo = (near[0] | near[1]) & (q + 4 > n ? (1 << (n - q)) - 1 : 15);
+      while (todo) {
+        const int t = __builtin_ctz(todo);
+        todo &= todo - 1;
+        const size_t qv = q + t;
+        const __m128 mthr = _mm_set1_ps(s->vthr[qv]);
+        const __m128 mdx = _mm_set1_ps(s->vdx[qv]), mdy = _mm_set1_ps(s->vdy[qv]),
+                     mdz = _mm_set1_ps(s->vdz[qv]);
+        const bool hit =
+            (((near[0] >> t) & 1) && scan3x3(s->lv[0], c[0][t], mdx, mdy, mdz, mthr)) ||
+            (((near[1] >> t) & 1) && scan3x3(s->lv[1], c[1][t], mdx, mdy, mdz, mthr));
+        if (hit) s->occ.push_back(vidx[eb.j0 + qv]);
+      }
     }
   }
 }

@@ -5,8 +5,10 @@
 #include <atomic>
 #include <cmath>
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
 #include <limits>
+#include <new>
 #include <numeric>
 #include <sstream>
 #include <thread>
@@ -16,6 +18,9 @@
 #error "core/evaluator.cc needs SSE2 (x86-64); a port needs 4-wide float ops with IEEE rounding"
 #endif
 #include <emmintrin.h>
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #include "core/error.h"
 
@@ -562,6 +567,41 @@ inline float MinOf(const float* row, int n, float init) {
   return r;
 }
 
+// Allocator for the scene index's large arrays (a 300k-point scene: ~5 MB,
+// written once per index). Blocks of 1 MiB and more are 2 MiB aligned and,
+// on Linux, ask for transparent huge pages, so filling a fresh index takes a
+// few page faults instead of ~1,500 (measured: 6 MB mapped and touched in
+// 0.75 ms instead of 1.5-1.8 ms here). Without THP it is a plain allocation.
+template <class T>
+struct HugeAlloc {
+  using value_type = T;
+  static constexpr size_t kHuge = size_t{1} << 21;
+  HugeAlloc() = default;
+  template <class U>
+  HugeAlloc(const HugeAlloc<U>&) {}
+  T* allocate(size_t n) {
+    const size_t bytes = n * sizeof(T);
+    if (bytes < kHuge / 2) return std::allocator<T>().allocate(n);
+    const size_t rounded = (bytes + kHuge - 1) & ~(kHuge - 1);
+    void* p = std::aligned_alloc(kHuge, rounded);
+    if (p == nullptr) throw std::bad_alloc();
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    madvise(p, rounded, MADV_HUGEPAGE);  // advice only: failure changes nothing
+#endif
+    return static_cast<T*>(p);
+  }
+  void deallocate(T* p, size_t n) {
+    if (n * sizeof(T) < kHuge / 2)
+      std::allocator<T>().deallocate(p, n);
+    else
+      std::free(p);
+  }
+  template <class U>
+  bool operator==(const HugeAlloc<U>&) const { return true; }
+  template <class U>
+  bool operator!=(const HugeAlloc<U>&) const { return false; }
+};
+
 // Scratch vectors only grow: resizing down and up again would zero-fill.
 template <class T>
 inline void Grow(std::vector<T>* v, size_t n) {
@@ -601,7 +641,12 @@ struct OaNbvScorer::Impl {
   double voxel = 0.25;  // m
   int nx = 0, ny = 0, nz = 0;
   std::vector<std::uint32_t> voxel_start;  // nx*ny*nz + 1
-  std::vector<float> px, py, pz;           // points in voxel order, then sub-cell order
+  // Points in voxel order, then sub-cell order: x, y, z arrays of n_scene + 4
+  // (padding for 4-wide loads) in one block.
+  std::vector<float, HugeAlloc<float>> points;
+  float* px = nullptr;
+  float* py = nullptr;
+  float* pz = nullptr;
   // Each voxel is split into kSub^3 sub-cells; a non-empty sub-cell is a
   // chunk: points [chunk_first[c], chunk_first[c + 1]). Voxel v holds chunks
   // [chunk_begin[v], chunk_begin[v + 1]).
@@ -820,7 +865,7 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
   }
   const size_t n_cells = static_cast<size_t>(nx) * ny * nz;
   // Per point: voxel << 5 | sub-cell (n_cells <= 4e6 < 2^27, 27 sub-cells).
-  std::vector<std::uint32_t> key_of(n_scene);
+  std::vector<std::uint32_t, HugeAlloc<std::uint32_t>> key_of(n_scene);
   std::vector<std::uint32_t> count[2];
   const double inv = 1.0 / voxel;
   run([&](int t) {
@@ -844,44 +889,24 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
       ++cnt[cell];
     }
   });
-  // Voxel starts; thread 1's points of a voxel follow thread 0's. Then the
-  // count arrays become the threads' write positions.
+  // Voxel starts; count[0] becomes the write positions.
   voxel_start.assign(n_cells + 1, 0);
   for (size_t c = 0; c < n_cells; ++c) {
     const std::uint32_t c0 = count[0][c], c1 = nt == 2 ? count[1][c] : 0;
     voxel_start[c + 1] = voxel_start[c] + c0 + c1;
     count[0][c] = voxel_start[c];
-    if (nt == 2) count[1][c] = voxel_start[c] + c0;
   }
-  // Coordinates and sub-cells scattered into voxel order (sequential reads);
-  // the sort by sub-cell below then stays inside each voxel's range.
   // Padded by 4 so that 4-wide loads past a chunk's end stay in bounds.
-  px.assign(n_scene + 4, 0.f);
-  py.assign(n_scene + 4, 0.f);
-  pz.assign(n_scene + 4, 0.f);
-  std::vector<std::uint8_t> tsub(n_scene);
-  run([&](int t) {
-    const auto [b, e] = range_of(t);
-    // Raw pointers: the byte stores below could alias the vectors' own
-    // pointers, which the compiler would then reload every iteration.
-    std::uint32_t* fill = count[t].data();
-    const std::uint32_t* key = key_of.data();
-    float* ox = px.data();
-    float* oy = py.data();
-    float* oz = pz.data();
-    std::uint8_t* osub = tsub.data();
-    for (size_t i = b; i < e; ++i) {
-      const std::uint32_t to = fill[key[i] >> 5]++;
-      const Eigen::Vector3f& p = point(i);
-      ox[to] = p.x();
-      oy[to] = p.y();
-      oz[to] = p.z();
-      osub[to] = static_cast<std::uint8_t>(key[i] & 31);
-    }
-  });
-  // Inside each voxel by sub-cell (stable, through a small buffer), so that
-  // each non-empty sub-cell is one contiguous chunk; voxels split in two
-  // ranges of about half the points.
+  points.assign(3 * (n_scene + 4), 0.f);
+  px = points.data();
+  py = px + (n_scene + 4);
+  pz = py + (n_scene + 4);
+  std::vector<std::uint8_t, HugeAlloc<std::uint8_t>> tsub(n_scene);
+  // Each thread owns a range of voxels holding about half the points: it
+  // scatters its points into voxel order (reading every key, in input
+  // order, so points keep their input order inside a voxel), then sorts its
+  // voxels by sub-cell. No cache line is written by both threads but the
+  // one at the boundary, and each thread sorts what it has just written.
   chunk_begin.assign(n_cells + 1, 0);
   size_t split = n_cells;
   if (nt == 2)
@@ -893,6 +918,31 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
   std::vector<std::uint8_t> tsubc[2];
   run([&](int t) {
     const size_t c_begin = t == 0 ? 0 : split, c_end = t == 0 ? split : n_cells;
+    if (c_begin < c_end) {
+      // Branch free: a point of the other range is written to a slot on
+      // this thread's stack.
+      std::uint32_t* fill = count[0].data();
+      const std::uint32_t* key = key_of.data();
+      float* ox = px;
+      float* oy = py;
+      float* oz = pz;
+      std::uint8_t* osub = tsub.data();
+      const std::uint32_t lo = static_cast<std::uint32_t>(c_begin), hi = static_cast<std::uint32_t>(c_end);
+      float dummy[3];
+      std::uint8_t dummy_sub;
+      for (size_t i = 0; i < n_scene; ++i) {
+        const std::uint32_t v = key[i] >> 5;
+        const std::uint32_t mine = (v >= lo) & (v < hi);
+        const std::uint32_t vv = mine ? v : lo;  // a valid index either way
+        const std::uint32_t to = mine ? fill[vv] : 0;
+        fill[vv] += mine;
+        const Eigen::Vector3f& p = point(i);
+        (mine ? ox : dummy)[to] = p.x();
+        (mine ? oy : dummy + 1)[to] = p.y();
+        (mine ? oz : dummy + 2)[to] = p.z();
+        (mine ? osub : &dummy_sub)[to] = static_cast<std::uint8_t>(key[i] & 31);
+      }
+    }
     std::vector<std::uint32_t>& first = tfirst[t];
     std::vector<std::uint8_t>& subc = tsubc[t];
     // At most one chunk per point: no regrowth (untouched capacity costs nothing).
@@ -917,9 +967,9 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
       const size_t m = e - b;
       if (buf.size() < 3 * m) buf.resize(3 * m);
       float* bx = buf.data();
-      float* ox = px.data() + b;
-      float* oy = py.data() + b;
-      float* oz = pz.data() + b;
+      float* ox = px + b;
+      float* oy = py + b;
+      float* oz = pz + b;
       const std::uint8_t* sub = tsub.data() + b;
       std::copy(ox, ox + m, bx);
       std::copy(oy, oy + m, bx + m);

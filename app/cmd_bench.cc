@@ -21,6 +21,7 @@
 
 #include "app/app_util.h"
 #include "app/command.h"
+#include "app/plan_flags.h"
 #include "core/error.h"
 #include "datasets/benchmark.h"
 #include "render/gl_context.h"
@@ -44,6 +45,7 @@ struct BenchArgs {
   double voxel = 0.10;
   std::string prediction = "mesh";
   double w_v = 0.03, w_a = 0.14, w_o = 0.83;
+  std::string occlusion_eye = "camera", occluders = "background";
   double min_visible = 0.10, max_visible = 0.60;
   bool quiet = false;
   bool shell_map = false;
@@ -106,6 +108,7 @@ BenchOptions ToOptions(const BenchArgs& a) {
   o.scorers.oanbv.w_v = a.w_v;
   o.scorers.oanbv.w_a = a.w_a;
   o.scorers.oanbv.w_o = a.w_o;
+  ApplyOcclusionFlags(a.occlusion_eye, a.occluders, &o.scorers.oanbv);
   o.min_visible = a.min_visible;
   o.max_visible = a.max_visible;
   o.shell_free = !a.shell_map;
@@ -255,6 +258,7 @@ void Setup(CLI::App& parent, Action* action) {
     c->add_option("--wv", a->w_v, "OA-NBV w_v")->capture_default_str();
     c->add_option("--wa", a->w_a, "OA-NBV w_a")->capture_default_str();
     c->add_option("--wo", a->w_o, "OA-NBV w_o")->capture_default_str();
+    AddOcclusionFlags(c, &a->occlusion_eye, &a->occluders);
   };
   common(cmd, true);
   auto* merge = cmd->add_subcommand("merge", "Merge shard outputs into one CSV and reports");

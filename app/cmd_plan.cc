@@ -10,6 +10,7 @@
 #include "app/app_util.h"
 #include "app/command.h"
 #include "app/operator.h"
+#include "app/plan_flags.h"
 #include "app/plan_outputs.h"
 #include "core/body_template.h"
 #include "core/error.h"
@@ -23,11 +24,7 @@ struct PlanArgs {
   std::string out;
   bool json = false;
   bool no_previews = false;
-  uint32_t seed = 0;
-  std::string weights;  // "w_v,w_a,w_o"
-  std::string generator = "elevation";
-  int positions = 100;
-  int pitches = 10;
+  PlanFlags planning;  // --seed, --weights, --generator, --positions, --pitches, occlusion
   int top_k = 12;
   std::string segmentation = "auto";
   std::string alignment = "part";
@@ -43,18 +40,8 @@ struct PlanArgs {
 
 PipelineOptions OptionsFrom(const PlanArgs& a) {
   PipelineOptions o;
-  if (!FromString(a.generator, &o.plan.generator.kind))
-    throw InputError("--generator", "", "must be 'elevation' or 'shell' (got '" + a.generator + "')");
-  o.plan.generator.seed = a.seed;
-  o.plan.generator.elevation.num_positions = a.positions;
-  o.plan.generator.elevation.num_pitches = a.pitches;
+  ApplyPlanFlags(a.planning, &o.plan);
   o.plan.top_k = a.top_k;
-  if (!a.weights.empty()) {
-    const auto w = ParseNumberList(a.weights, "--weights", 3);
-    o.plan.evaluator.w_v = w[0];
-    o.plan.evaluator.w_a = w[1];
-    o.plan.evaluator.w_o = w[2];
-  }
   if (!SegmentationProviderFromString(a.segmentation, &o.extraction.segmentation.provider))
     throw InputError("--segmentation", "", "must be auto, capture, grabcut or silhouette");
   if (!AlignmentModeFromString(a.alignment, &o.extraction.alignment.mode))
@@ -246,11 +233,7 @@ void Setup(CLI::App& parent, Action* action) {
   cmd->add_option("--out", a->out, "Output directory (plan.json, overlay.png, contact_sheet.png, report.html)");
   cmd->add_flag("--json", a->json, "Print the plan as JSON (schema: docs/PLAN_SCHEMA.md)");
   cmd->add_flag("--no-previews", a->no_previews, "Skip the preview contact sheet");
-  cmd->add_option("--seed", a->seed, "Candidate sampling seed (same seed, same plan)")->capture_default_str();
-  cmd->add_option("--weights", a->weights, "w_v,w_a,w_o (Eq. 2; >= 0, sum 1; default 0.03,0.14,0.83)");
-  cmd->add_option("--generator", a->generator, "elevation (Eq. 1) or shell")->capture_default_str();
-  cmd->add_option("--positions", a->positions, "M base positions (elevation generator)")->capture_default_str();
-  cmd->add_option("--pitches", a->pitches, "pitches per position")->capture_default_str();
+  AddPlanFlags(cmd, &a->planning, "Candidate sampling seed (same seed, same plan)");
   cmd->add_option("--top-k", a->top_k, "previews in the contact sheet")->capture_default_str();
   cmd->add_option("--segmentation", a->segmentation, "auto, capture, grabcut or silhouette")->capture_default_str();
   cmd->add_option("--alignment", a->alignment, "part, full or none")->capture_default_str();

@@ -5,6 +5,7 @@
 
 #include "app/app_util.h"
 #include "app/command.h"
+#include "app/plan_flags.h"
 #include "app/server.h"
 #include "core/error.h"
 
@@ -13,11 +14,7 @@ namespace {
 
 struct ServeArgs {
   ServerOptions server;
-  std::string weights;
-  std::string generator = "elevation";
-  int positions = 100;
-  int pitches = 10;
-  uint32_t seed = 0;
+  PlanFlags planning;  // for submitted captures
   double max_upload_mb = 256;
 };
 
@@ -25,18 +22,7 @@ int RunServe(ServeArgs a) {
   ServerOptions& o = a.server;
   if (o.token.empty())
     if (const char* env = std::getenv("OANBV_TOKEN")) o.token = env;
-  if (!FromString(a.generator, &o.pipeline.plan.generator.kind))
-    throw InputError("--generator", "",
-                     "must be 'elevation' or 'shell' (got '" + a.generator + "')");
-  o.pipeline.plan.generator.seed = a.seed;
-  o.pipeline.plan.generator.elevation.num_positions = a.positions;
-  o.pipeline.plan.generator.elevation.num_pitches = a.pitches;
-  if (!a.weights.empty()) {
-    const auto w = ParseNumberList(a.weights, "--weights", 3);
-    o.pipeline.plan.evaluator.w_v = w[0];
-    o.pipeline.plan.evaluator.w_a = w[1];
-    o.pipeline.plan.evaluator.w_o = w[2];
-  }
+  ApplyPlanFlags(a.planning, &o.pipeline.plan);
   if (!(a.max_upload_mb >= 0.01 && a.max_upload_mb <= 65536))
     throw InputError("--max-upload-mb", "", "must be in [0.01, 65536] MiB");
   o.max_upload_bytes = static_cast<size_t>(a.max_upload_mb * 1024 * 1024);
@@ -74,12 +60,7 @@ void Setup(CLI::App& parent, Action* action) {
                   "node_modules directory holding three/ (default: searched)");
   cmd->add_option("--body-model", o.body_model,
                   "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
-  cmd->add_option("--seed", a->seed, "Candidate sampling seed for submitted captures")
-      ->capture_default_str();
-  cmd->add_option("--weights", a->weights, "w_v,w_a,w_o (Eq. 2; default 0.03,0.14,0.83)");
-  cmd->add_option("--generator", a->generator, "elevation (Eq. 1) or shell")->capture_default_str();
-  cmd->add_option("--positions", a->positions, "M base positions per plan")->capture_default_str();
-  cmd->add_option("--pitches", a->pitches, "pitches per position")->capture_default_str();
+  AddPlanFlags(cmd, &a->planning, "Candidate sampling seed for submitted captures");
   cmd->add_option("--threads", o.threads, "HTTP worker threads")->capture_default_str();
   cmd->add_option("--max-wait", o.max_wait_seconds, "Longest long-poll wait, s")
       ->capture_default_str();

@@ -84,6 +84,7 @@ json OptionsJson(const PlanOptions& o) {
           {"tau_abs", o.evaluator.tau_abs},
           {"tau_rel", o.evaluator.tau_rel},
           {"occlusion_eye", ToString(o.evaluator.eye)},
+          {"occluders", ToString(o.evaluator.occluders)},
           {"top_k", o.top_k}};
 }
 
@@ -245,6 +246,17 @@ Plan Plan::FromJson(const json& j) {
     p.options.evaluator.w_a = Num(w, "w_a");
     p.options.evaluator.w_o = Num(w, "w_o");
     p.options.top_k = Req(o, "top_k").get<int>();
+    // The occlusion test (optional: plans written before they were recorded
+    // used the defaults).
+    p.options.evaluator.point_radius = o.value("point_radius", p.options.evaluator.point_radius);
+    p.options.evaluator.tau_abs = o.value("tau_abs", p.options.evaluator.tau_abs);
+    p.options.evaluator.tau_rel = o.value("tau_rel", p.options.evaluator.tau_rel);
+    if (o.contains("occlusion_eye") &&
+        !FromString(o["occlusion_eye"].get<std::string>(), &p.options.evaluator.eye))
+      throw InputError("plan", "options.occlusion_eye", "must be \"camera\" or \"position\"");
+    if (o.contains("occluders") &&
+        !FromString(o["occluders"].get<std::string>(), &p.options.evaluator.occluders))
+      throw InputError("plan", "options.occluders", "must be \"background\" or \"all\"");
     p.generator_message = j.value("generator_message", "");
     p.evaluator_message = j.value("evaluator_message", "");
     p.providers = j.value("providers", std::vector<std::string>{});

@@ -50,12 +50,35 @@ TEST(PlanCli, JsonIsThePlanAndSameSeedSamePlan) {
   EXPECT_EQ(ja["candidates"], jb["candidates"]);
 }
 
+TEST(PlanCli, OcclusionFlagsReachThePlan) {
+  const std::string cap = FixtureDir();
+  const std::string common = "plan " + cap + " --positions 10 --pitches 3 --json --seed 5";
+  const auto a = test::RunCli(common);
+  const auto b = test::RunCli(common + " --occlusion-eye position --occluders all");
+  ASSERT_EQ(a.exit_code, 0) << a.err;
+  ASSERT_EQ(b.exit_code, 0) << b.err;
+  const auto ja = nlohmann::json::parse(a.out), jb = nlohmann::json::parse(b.out);
+  EXPECT_EQ(ja["options"]["occlusion_eye"], "camera");
+  EXPECT_EQ(ja["options"]["occluders"], "background");
+  EXPECT_EQ(jb["options"]["occlusion_eye"], "position");
+  EXPECT_EQ(jb["options"]["occluders"], "all");
+  EXPECT_NE(ja["plan_id"], jb["plan_id"]);
+  // The person's own points now hide its far side: more occluded vertices in total.
+  long occ_a = 0, occ_b = 0;
+  for (const auto& c : ja["candidates"]) occ_a += c["n_occ"].get<long>();
+  for (const auto& c : jb["candidates"]) occ_b += c["n_occ"].get<long>();
+  EXPECT_GT(occ_b, occ_a);
+  const auto bad = test::RunCli(common + " --occlusion-eye robot");
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.err.find("--occlusion-eye"), std::string::npos) << bad.err;
+}
+
 TEST(PlanCli, BadInputExitsTwoAndWritesNothing) {
   const std::string cap = FixtureDir();
   const std::string out = test::TempDir("out") + "/plan";
   for (const std::string flags : {"--weights 0.5,0.6,-0.1", "--weights 0.2,0.2,0.2", "--weights a,b,c",
                                   "--generator sphere", "--positions 0", "--segmentation sam2",
-                                  "--alignment icp"}) {
+                                  "--alignment icp", "--occlusion-eye robot", "--occluders none"}) {
     const auto r = test::RunCli("plan " + cap + " " + flags + " --out " + out);
     EXPECT_EQ(r.exit_code, 2) << flags << ": " << r.err;
     EXPECT_FALSE(r.err.empty()) << flags;

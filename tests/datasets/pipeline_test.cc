@@ -106,6 +106,34 @@ TEST(Pipeline, PlanJsonRoundTripsAndReweights) {
   EXPECT_THROW(Plan::FromJson(broken), InputError);
 }
 
+TEST(Pipeline, OcclusionOptionsAreRecordedHashedAndRestored) {
+  const Capture c = Fixture();
+  const PlanRun base = PlanCapture(c, "hash", OpenBodyModel(), SmallPlan());
+  PipelineOptions o = SmallPlan();
+  o.plan.evaluator.eye = OcclusionEye::kPosition;
+  o.plan.evaluator.occluders = OccluderSet::kAll;
+  o.plan.evaluator.tau_abs = 0.04;
+  const PlanRun run = PlanCapture(c, "hash", OpenBodyModel(), o);
+  // Different occlusion test, different inputs: a different plan id.
+  EXPECT_NE(run.plan.plan_id, base.plan.plan_id);
+  const nlohmann::json j = run.plan.ToJson();
+  EXPECT_EQ(j["options"]["occlusion_eye"], "position");
+  EXPECT_EQ(j["options"]["occluders"], "all");
+  const Plan back = Plan::FromJson(j);
+  EXPECT_EQ(back.options.evaluator.eye, OcclusionEye::kPosition);
+  EXPECT_EQ(back.options.evaluator.occluders, OccluderSet::kAll);
+  EXPECT_DOUBLE_EQ(back.options.evaluator.tau_abs, 0.04);
+  // A plan written before the fields existed reads with the defaults.
+  nlohmann::json old = j;
+  old["options"].erase("occluders");
+  old["options"].erase("occlusion_eye");
+  EXPECT_EQ(Plan::FromJson(old).options.evaluator.occluders, OccluderSet::kBackground);
+  EXPECT_EQ(Plan::FromJson(old).options.evaluator.eye, OcclusionEye::kCamera);
+  nlohmann::json bad = j;
+  bad["options"]["occluders"] = "everything";
+  EXPECT_THROW(Plan::FromJson(bad), InputError);
+}
+
 TEST(Pipeline, BadInputGetsClearErrors) {
   Capture no_human = Fixture();
   no_human.human.reset();

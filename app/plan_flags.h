@@ -1,0 +1,36 @@
+// The planning flags `plan` and `serve` share: candidate generator (Eq. 1),
+// seed, Eq. 2 weights and the occlusion test (docs/EVALUATOR.md).
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+#include "core/plan.h"
+
+namespace oanbv::app {
+
+struct PlanFlags {
+  uint32_t seed = 0;
+  std::string weights;  // "w_v,w_a,w_o"; empty: the defaults
+  std::string generator = "elevation";
+  int positions = 100;
+  int pitches = 10;
+  std::string occlusion_eye = "camera";
+  std::string occluders = "background";
+};
+
+// Adds --seed, --weights, --generator, --positions, --pitches,
+// --occlusion-eye and --occluders to cmd.
+void AddPlanFlags(CLI::App* cmd, PlanFlags* flags, const std::string& seed_help);
+
+// Writes the flags into o; throws InputError naming the flag that is wrong.
+void ApplyPlanFlags(const PlanFlags& flags, PlanOptions* o);
+
+// --occlusion-eye and --occluders alone (for `bench`, whose other flags differ).
+void AddOcclusionFlags(CLI::App* cmd, std::string* occlusion_eye, std::string* occluders);
+void ApplyOcclusionFlags(const std::string& occlusion_eye, const std::string& occluders,
+                         EvaluatorOptions* o);
+
+}  // namespace oanbv::app

@@ -149,6 +149,20 @@ EyeF EyeOf(const Candidate& c, OcclusionEye mode) {
 // Validation and bookkeeping shared by both scorers.
 
 void CheckPoints(const std::vector<Eigen::Vector3f>& pts, const char* field) {
+  // Fast pass: x * 0 is 0 for finite x and NaN for NaN or +-Inf, so the sum
+  // over every coordinate is 0 exactly when all are finite. Only then is the
+  // slow loop (which names the first bad point) skipped.
+  const float* f = reinterpret_cast<const float*>(pts.data());
+  const size_t n = 3 * pts.size();
+  __m128 acc = _mm_setzero_ps();
+  const __m128 zero = _mm_setzero_ps();
+  size_t k = 0;
+  for (; k + 4 <= n; k += 4) acc = _mm_add_ps(acc, _mm_mul_ps(_mm_loadu_ps(f + k), zero));
+  alignas(16) float t[4];
+  _mm_store_ps(t, acc);
+  float sum = t[0] + t[1] + t[2] + t[3];
+  for (; k < n; ++k) sum += f[k] * 0.f;
+  if (sum == 0.f) return;
   for (size_t i = 0; i < pts.size(); ++i)
     if (!pts[i].allFinite())
       throw InputError("target state", field,
@@ -807,9 +821,6 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
   const auto& tgt = options.occluders == OccluderSet::kAll ? state.target_points_in_world : kNone;
   const auto& bg = state.background_points_in_world;
   n_scene = tgt.size() + bg.size();
-  auto point = [&](size_t i) -> const Eigen::Vector3f& {
-    return i < tgt.size() ? tgt[i] : bg[i - tgt.size()];
-  };
   if (n_scene == 0) {
     nx = ny = nz = 0;
     voxel_start.assign(1, 0);
@@ -817,40 +828,59 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
     chunk_first.assign(1, 0);
     return;
   }
-  // The work is split over min(num_threads, 2) threads by point halves
-  // (bounding box, keys, counts) and by voxel ranges (sorting inside voxels);
-  // the result is the same as one thread's: points keep their input order
-  // inside each voxel and sub-cell.
-  const int nt = std::clamp(options.num_threads, 1, 2);
-  auto run = [&](auto&& f) {  // f(t) for t in [0, nt)
-    if (nt == 1) {
-      f(0);
-      return;
-    }
-    std::thread other([&] { f(1); });
-    f(0);
-    other.join();
+  // The scene is P_tgt (with "all") then P_bg: two spans, so no loop below
+  // branches per point on which array it reads. One thread: on this
+  // machine a second one made the memory-bound passes no faster (the build
+  // took 6.1-7.6 ms with 2 threads, 6.0-6.5 ms with 1, docs/BENCHMARKS.md).
+  const std::pair<const Eigen::Vector3f*, size_t> spans[2] = {{tgt.data(), tgt.size()},
+                                                              {bg.data(), bg.size()}};
+  auto for_each_point = [&](auto&& f) {  // f(index, point), in scene order
+    size_t i = 0;
+    for (const auto& [p, n] : spans)
+      for (size_t k = 0; k < n; ++k, ++i) f(i, p[k]);
   };
-  const size_t half = n_scene / 2;
-  auto range_of = [&](int t) {
-    return nt == 1 ? std::make_pair(size_t{0}, n_scene)
-                   : (t == 0 ? std::make_pair(size_t{0}, half) : std::make_pair(half, n_scene));
-  };
-  Eigen::Vector3f tlo[2], thi[2];
-  run([&](int t) {
-    const auto [b, e] = range_of(t);
-    Eigen::Vector3f lo = point(b), hi = point(b);
-    for (size_t i = b + 1; i < e; ++i) {
-      lo = lo.cwiseMin(point(i));
-      hi = hi.cwiseMax(point(i));
+  // Bounding box, 4 points (12 floats, 3 registers) at a time: lane j of
+  // register r holds coordinate (4 r + j) mod 3.
+  __m128 lo[3], hi[3];
+  {
+    const Eigen::Vector3f& p0 = tgt.empty() ? bg[0] : tgt[0];
+    const __m128 init[3] = {_mm_setr_ps(p0.x(), p0.y(), p0.z(), p0.x()),
+                            _mm_setr_ps(p0.y(), p0.z(), p0.x(), p0.y()),
+                            _mm_setr_ps(p0.z(), p0.x(), p0.y(), p0.z())};
+    for (int r = 0; r < 3; ++r) lo[r] = hi[r] = init[r];
+    for (const auto& [p, n] : spans) {
+      const float* f = reinterpret_cast<const float*>(p);
+      static_assert(sizeof(Eigen::Vector3f) == 3 * sizeof(float), "packed points");
+      size_t k = 0;
+      for (; k + 4 <= n; k += 4, f += 12) {
+        for (int r = 0; r < 3; ++r) {
+          const __m128 v = _mm_loadu_ps(f + 4 * r);
+          lo[r] = _mm_min_ps(lo[r], v);
+          hi[r] = _mm_max_ps(hi[r], v);
+        }
+      }
+      for (; k < n; ++k) {  // the rest, into lane 0..2 of register 0 / 1 / 2 by coordinate
+        const Eigen::Vector3f& q = p[k];
+        lo[0] = _mm_min_ps(lo[0], _mm_setr_ps(q.x(), q.y(), q.z(), q.x()));
+        hi[0] = _mm_max_ps(hi[0], _mm_setr_ps(q.x(), q.y(), q.z(), q.x()));
+      }
     }
-    tlo[t] = lo;
-    thi[t] = hi;
-  });
-  Eigen::Vector3f plo = tlo[0], phi = thi[0];
-  if (nt == 2) {
-    plo = plo.cwiseMin(tlo[1]);
-    phi = phi.cwiseMax(thi[1]);
+  }
+  alignas(16) float l[3][4], h[3][4];
+  for (int r = 0; r < 3; ++r) {
+    _mm_store_ps(l[r], lo[r]);
+    _mm_store_ps(h[r], hi[r]);
+  }
+  Eigen::Vector3f plo, phi;
+  for (int a = 0; a < 3; ++a) {
+    plo(a) = std::numeric_limits<float>::infinity();
+    phi(a) = -plo(a);
+    for (int r = 0; r < 3; ++r)
+      for (int j = 0; j < 4; ++j)
+        if ((4 * r + j) % 3 == a) {
+          plo(a) = std::min(plo(a), l[r][j]);
+          phi(a) = std::max(phi(a), h[r][j]);
+        }
   }
   grid_min = plo.cast<double>();
   coord_scale = std::max(plo.cast<double>().cwiseAbs().maxCoeff(), phi.cast<double>().cwiseAbs().maxCoeff());
@@ -864,19 +894,17 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
     voxel *= 1.5;
   }
   const size_t n_cells = static_cast<size_t>(nx) * ny * nz;
-  // Per point: voxel << 5 | sub-cell (n_cells <= 4e6 < 2^27, 27 sub-cells).
+  // Per point: voxel << 5 | sub-cell (n_cells <= 4e6 < 2^27, 27 sub-cells),
+  // and the voxels' point counts.
   std::vector<std::uint32_t, HugeAlloc<std::uint32_t>> key_of(n_scene);
-  std::vector<std::uint32_t> count[2];
-  const double inv = 1.0 / voxel;
-  run([&](int t) {
-    const auto [b, e] = range_of(t);
-    count[t].assign(n_cells, 0);
+  std::vector<std::uint32_t> fill(n_cells, 0);
+  {
+    const double inv = 1.0 / voxel;
     const int n[3] = {nx, ny, nz};
     const double g[3] = {grid_min.x(), grid_min.y(), grid_min.z()};
-    std::uint32_t* cnt = count[t].data();
+    std::uint32_t* cnt = fill.data();
     std::uint32_t* key = key_of.data();
-    for (size_t i = b; i < e; ++i) {
-      const Eigen::Vector3f& p = point(i);
+    for_each_point([&](size_t i, const Eigen::Vector3f& p) {
       const double tt[3] = {(p.x() - g[0]) * inv, (p.y() - g[1]) * inv, (p.z() - g[2]) * inv};
       int c[3], sc[3];
       for (int a = 0; a < 3; ++a) {
@@ -887,109 +915,78 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
           static_cast<std::uint32_t>((static_cast<size_t>(c[2]) * n[1] + c[1]) * n[0] + c[0]);
       key[i] = cell << 5 | static_cast<std::uint32_t>((sc[2] * kSub + sc[1]) * kSub + sc[0]);
       ++cnt[cell];
-    }
-  });
-  // Voxel starts; count[0] becomes the write positions.
+    });
+  }
+  // Voxel starts; fill becomes the write positions.
   voxel_start.assign(n_cells + 1, 0);
   for (size_t c = 0; c < n_cells; ++c) {
-    const std::uint32_t c0 = count[0][c], c1 = nt == 2 ? count[1][c] : 0;
-    voxel_start[c + 1] = voxel_start[c] + c0 + c1;
-    count[0][c] = voxel_start[c];
+    voxel_start[c + 1] = voxel_start[c] + fill[c];
+    fill[c] = voxel_start[c];
   }
-  // Padded by 4 so that 4-wide loads past a chunk's end stay in bounds.
+  // Coordinates and sub-cells scattered into voxel order (points keep their
+  // input order inside a voxel). Padded by 4 so that 4-wide loads past a
+  // chunk's end stay in bounds.
   points.assign(3 * (n_scene + 4), 0.f);
   px = points.data();
   py = px + (n_scene + 4);
   pz = py + (n_scene + 4);
   std::vector<std::uint8_t, HugeAlloc<std::uint8_t>> tsub(n_scene);
-  // Each thread owns a range of voxels holding about half the points: it
-  // scatters its points into voxel order (reading every key, in input
-  // order, so points keep their input order inside a voxel), then sorts its
-  // voxels by sub-cell. No cache line is written by both threads but the
-  // one at the boundary, and each thread sorts what it has just written.
+  {
+    std::uint32_t* pos = fill.data();
+    const std::uint32_t* key = key_of.data();
+    float* ox = px;
+    float* oy = py;
+    float* oz = pz;
+    std::uint8_t* osub = tsub.data();  // raw pointers: byte stores may alias anything
+    for_each_point([&](size_t i, const Eigen::Vector3f& p) {
+      const std::uint32_t to = pos[key[i] >> 5]++;
+      ox[to] = p.x();
+      oy[to] = p.y();
+      oz[to] = p.z();
+      osub[to] = static_cast<std::uint8_t>(key[i] & 31);
+    });
+  }
+  // Inside each voxel by sub-cell (stable, through a small buffer), so that
+  // each non-empty sub-cell is one contiguous chunk.
   chunk_begin.assign(n_cells + 1, 0);
-  size_t split = n_cells;
-  if (nt == 2)
-    split = static_cast<size_t>(std::lower_bound(voxel_start.begin(), voxel_start.end(),
-                                                 static_cast<std::uint32_t>(half)) -
-                                voxel_start.begin());
-  split = std::min(split, n_cells);
-  std::vector<std::uint32_t> tfirst[2];
-  std::vector<std::uint8_t> tsubc[2];
-  run([&](int t) {
-    const size_t c_begin = t == 0 ? 0 : split, c_end = t == 0 ? split : n_cells;
-    if (c_begin < c_end) {
-      // Branch free: a point of the other range is written to a slot on
-      // this thread's stack.
-      std::uint32_t* fill = count[0].data();
-      const std::uint32_t* key = key_of.data();
-      float* ox = px;
-      float* oy = py;
-      float* oz = pz;
-      std::uint8_t* osub = tsub.data();
-      const std::uint32_t lo = static_cast<std::uint32_t>(c_begin), hi = static_cast<std::uint32_t>(c_end);
-      float dummy[3];
-      std::uint8_t dummy_sub;
-      for (size_t i = 0; i < n_scene; ++i) {
-        const std::uint32_t v = key[i] >> 5;
-        const std::uint32_t mine = (v >= lo) & (v < hi);
-        const std::uint32_t vv = mine ? v : lo;  // a valid index either way
-        const std::uint32_t to = mine ? fill[vv] : 0;
-        fill[vv] += mine;
-        const Eigen::Vector3f& p = point(i);
-        (mine ? ox : dummy)[to] = p.x();
-        (mine ? oy : dummy + 1)[to] = p.y();
-        (mine ? oz : dummy + 2)[to] = p.z();
-        (mine ? osub : &dummy_sub)[to] = static_cast<std::uint8_t>(key[i] & 31);
+  chunk_first.clear();
+  chunk_sub.clear();
+  chunk_first.reserve(n_scene + 1);  // at most one chunk per point: no regrowth
+  chunk_sub.reserve(n_scene);
+  constexpr int kSubCells = kSub * kSub * kSub;
+  std::vector<float> buf;
+  for (size_t cell = 0; cell < n_cells; ++cell) {
+    const std::uint32_t b = voxel_start[cell], e = voxel_start[cell + 1];
+    chunk_begin[cell] = static_cast<std::uint32_t>(chunk_first.size());
+    if (b == e) continue;
+    std::uint32_t cnt[kSubCells + 1] = {};
+    for (std::uint32_t k = b; k < e; ++k) ++cnt[tsub[k] + 1];
+    for (int q = 0; q < kSubCells; ++q) {
+      if (cnt[q + 1] > 0) {
+        chunk_first.push_back(b + cnt[q]);
+        chunk_sub.push_back(static_cast<std::uint8_t>(q));
       }
+      cnt[q + 1] += cnt[q];
     }
-    std::vector<std::uint32_t>& first = tfirst[t];
-    std::vector<std::uint8_t>& subc = tsubc[t];
-    // At most one chunk per point: no regrowth (untouched capacity costs nothing).
-    const size_t n_pts = voxel_start[c_end] - voxel_start[c_begin];
-    first.reserve(n_pts);
-    subc.reserve(n_pts);
-    constexpr int kSubCells = kSub * kSub * kSub;
-    std::vector<float> buf;
-    for (size_t cell = c_begin; cell < c_end; ++cell) {
-      const std::uint32_t b = voxel_start[cell], e = voxel_start[cell + 1];
-      chunk_begin[cell] = static_cast<std::uint32_t>(first.size());
-      if (b == e) continue;
-      std::uint32_t cnt[kSubCells + 1] = {};
-      for (std::uint32_t k = b; k < e; ++k) ++cnt[tsub[k] + 1];
-      for (int q = 0; q < kSubCells; ++q) {
-        if (cnt[q + 1] > 0) {
-          first.push_back(b + cnt[q]);
-          subc.push_back(static_cast<std::uint8_t>(q));
-        }
-        cnt[q + 1] += cnt[q];
-      }
-      const size_t m = e - b;
-      if (buf.size() < 3 * m) buf.resize(3 * m);
-      float* bx = buf.data();
-      float* ox = px + b;
-      float* oy = py + b;
-      float* oz = pz + b;
-      const std::uint8_t* sub = tsub.data() + b;
-      std::copy(ox, ox + m, bx);
-      std::copy(oy, oy + m, bx + m);
-      std::copy(oz, oz + m, bx + 2 * m);
-      for (size_t o = 0; o < m; ++o) {
-        const std::uint32_t dst = cnt[sub[o]]++;
-        ox[dst] = bx[o];
-        oy[dst] = bx[m + o];
-        oz[dst] = bx[2 * m + o];
-      }
+    const size_t m = e - b;
+    if (buf.size() < 3 * m) buf.resize(3 * m);
+    float* bx = buf.data();
+    float* ox = px + b;
+    float* oy = py + b;
+    float* oz = pz + b;
+    const std::uint8_t* sub = tsub.data() + b;
+    std::copy(ox, ox + m, bx);
+    std::copy(oy, oy + m, bx + m);
+    std::copy(oz, oz + m, bx + 2 * m);
+    for (size_t o = 0; o < m; ++o) {
+      const std::uint32_t dst = cnt[sub[o]]++;
+      ox[dst] = bx[o];
+      oy[dst] = bx[m + o];
+      oz[dst] = bx[2 * m + o];
     }
-  });
-  const std::uint32_t n0 = static_cast<std::uint32_t>(tfirst[0].size());
-  for (size_t cell = split; cell < n_cells; ++cell) chunk_begin[cell] += n0;
-  chunk_begin[n_cells] = n0 + static_cast<std::uint32_t>(tfirst[1].size());
-  chunk_first = std::move(tfirst[0]);
-  chunk_first.insert(chunk_first.end(), tfirst[1].begin(), tfirst[1].end());
+  }
+  chunk_begin[n_cells] = static_cast<std::uint32_t>(chunk_first.size());
   chunk_first.push_back(static_cast<std::uint32_t>(n_scene));  // end of the last chunk
-  chunk_sub = std::move(tsubc[0]);
-  chunk_sub.insert(chunk_sub.end(), tsubc[1].begin(), tsubc[1].end());
 }
 
 

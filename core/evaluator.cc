@@ -450,7 +450,7 @@ class RoundCone {
     const double y = std::sqrt(std::max(0.0, d.squaredNorm() - x * x));
     const double t = x * ca_ - y * sa_;  // position along the tangent line
     if (t < 0) return d.norm() - r1_;
-    if (t > L_ * ca_) return std::hypot(x - L_, y) - r2_;
+    if (t > L_ * ca_) return std::sqrt((x - L_) * (x - L_) + y * y) - r2_;
     return x * sa_ + y * ca_ - r1_;
   }
   // Axis-aligned box holding the round cone.
@@ -1184,6 +1184,12 @@ void OaNbvScorer::Impl::GatherClusterPoints(const std::vector<const EyeGroup*>& 
   // which only moves points that are on those faces).
   const double half_diag = 0.5 * std::sqrt(3.0) * voxel * (1.0 + 1e-6) + 1e-6;
   const double sub_half_diag = s->chunk_radius;
+  // A chunk centre lies within sub_offset of its voxel's centre (1/3 of the
+  // half diagonal), and the distance to the hull is 1-Lipschitz: a voxel
+  // within sub_half_diag - sub_offset of the hull keeps all its chunks,
+  // one farther than sub_half_diag + sub_offset none, without testing them
+  // (the same chunks the test would keep; 1e-9 against rounding).
+  const double sub_offset = std::sqrt(3.0) * voxel / kSub * (1.0 + 1e-9);
   for (int iz = z0; iz <= z1; ++iz) {
     for (int iy = y0; iy <= y1; ++iy) {
       for (int ix = x0; ix <= x1; ++ix) {
@@ -1191,8 +1197,8 @@ void OaNbvScorer::Impl::GatherClusterPoints(const std::vector<const EyeGroup*>& 
         if (chunk_begin[cell] == chunk_begin[cell + 1]) continue;
         const Eigen::Vector3d q = grid_min + voxel * Eigen::Vector3d(ix + 0.5, iy + 0.5, iz + 0.5);
         const double dq = hull.Distance(q);
-        if (dq > half_diag) continue;
-        const bool all_in = dq <= -half_diag;
+        if (dq > half_diag || dq - sub_offset - 1e-9 > sub_half_diag) continue;
+        const bool all_in = dq <= -half_diag || dq + sub_offset + 1e-9 <= sub_half_diag;
         for (std::uint32_t c = chunk_begin[cell]; c < chunk_begin[cell + 1]; ++c) {
           const Eigen::Vector3d qc = ChunkCentre(ix, iy, iz, c);
           if (!all_in && hull.Distance(qc) > sub_half_diag) continue;

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <limits>
+
 #include <cmath>
 #include <random>
 
@@ -564,6 +566,26 @@ TEST(Evaluator, BadInputThrows) {
   TargetState nan_point = s;
   nan_point.background_points_in_world.push_back(Eigen::Vector3f(NAN, 0, 0));
   expect_error(nan_point, {}, "background_points_in_world");
+  // Every coordinate is checked, wherever it sits in the arrays (the check
+  // runs 4 floats at a time with a scalar tail), and the message names the
+  // first bad point.
+  for (const size_t n_bg : {size_t{1}, size_t{2}, size_t{3}, size_t{4}, size_t{7}}) {
+    for (size_t bad_index = 0; bad_index < n_bg; ++bad_index) {
+      for (int axis = 0; axis < 3; ++axis) {
+        TargetState inf_point = s;
+        inf_point.background_points_in_world.assign(n_bg, Eigen::Vector3f(1, 2, 3));
+        inf_point.background_points_in_world[bad_index](axis) =
+            axis == 1 ? -std::numeric_limits<float>::infinity() : std::numeric_limits<float>::infinity();
+        expect_error(inf_point, {}, ("point " + std::to_string(bad_index) + " is not finite").c_str());
+      }
+    }
+  }
+  TargetState nan_vertex = s;
+  nan_vertex.mesh_vertices_in_world.back().z() = NAN;
+  expect_error(nan_vertex, {}, "mesh_vertices_in_world");
+  TargetState nan_target = s;
+  nan_target.target_points_in_world.push_back(Eigen::Vector3f(0, NAN, 0));
+  expect_error(nan_target, {}, "target_points_in_world");
   EvaluatorOptions neg;
   neg.w_v = -0.03;
   neg.w_o = 0.89;

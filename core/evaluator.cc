@@ -1184,7 +1184,7 @@ void OaNbvScorer::Impl::GatherClusterPoints(const std::vector<const EyeGroup*>& 
   // which only moves points that are on those faces).
   const double half_diag = 0.5 * std::sqrt(3.0) * voxel * (1.0 + 1e-6) + 1e-6;
   const double sub_half_diag = s->chunk_radius;
-  // A chunk centre lies within sub_offset of its voxel's centre (1/3 of the
+  // A chunk centre lies within sub_offset of its voxel's centre (2/3 of the
   // half diagonal), and the distance to the hull is 1-Lipschitz: a voxel
   // within sub_half_diag - sub_offset of the hull keeps all its chunks,
   // one farther than sub_half_diag + sub_offset none, without testing them

@@ -73,6 +73,17 @@ TEST(PlanCli, OcclusionFlagsReachThePlan) {
   EXPECT_NE(bad.err.find("--occlusion-eye"), std::string::npos) << bad.err;
 }
 
+TEST(PlanCli, ServeAndBenchCheckTheOcclusionFlagsToo) {
+  const std::string out = test::TempDir("out") + "/bench";
+  const auto bench = test::RunCli("bench --out " + out + " --trials 1 --occlusion-eye x");
+  EXPECT_EQ(bench.exit_code, 2) << bench.err;
+  EXPECT_NE(bench.err.find("--occlusion-eye"), std::string::npos) << bench.err;
+  EXPECT_FALSE(fs::exists(out));
+  const auto serve = test::RunCli("serve --port 0 --occluders none");
+  EXPECT_EQ(serve.exit_code, 2) << serve.err;
+  EXPECT_NE(serve.err.find("--occluders"), std::string::npos) << serve.err;
+}
+
 TEST(PlanCli, BadInputExitsTwoAndWritesNothing) {
   const std::string cap = FixtureDir();
   const std::string out = test::TempDir("out") + "/plan";

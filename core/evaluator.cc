@@ -510,18 +510,6 @@ inline SphereSide ClassifySphere(const FrustumPlanes& planes, const Eigen::Matri
 }
 
 namespace {
-// floor() of 4 floats with |x| < 2^31 (SSE2 has no roundps): truncate, then
-// subtract 1 where truncation rounded up. Same values as FloorToInt.
-inline float HMin(__m128 v) {
-  alignas(16) float t[4];
-  _mm_store_ps(t, v);
-  return std::min(std::min(t[0], t[1]), std::min(t[2], t[3]));
-}
-inline float HMax(__m128 v) {
-  alignas(16) float t[4];
-  _mm_store_ps(t, v);
-  return std::max(std::max(t[0], t[1]), std::max(t[2], t[3]));
-}
 // Writes the indices i < n with flags[i] != 0 (flags are 0 or 1), ascending,
 // to out; returns their number. 8 flags at a time: runs of all-set or
 // all-clear words (whole mesh blocks) cost one test.
@@ -621,6 +609,8 @@ template <class T>
 inline void Grow(std::vector<T>* v, size_t n) {
   if (v->size() < n) v->resize(std::max(n, v->size() + v->size() / 2));
 }
+// floor() of 4 floats with |x| < 2^31 (SSE2 has no roundps): truncate, then
+// subtract 1 where truncation rounded up. Same values as FloorToInt.
 inline __m128i Floor4(__m128 x) {
   const __m128i i = _mm_cvttps_epi32(x);
   const __m128 fi = _mm_cvtepi32_ps(i);
@@ -829,9 +819,9 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
     return;
   }
   // The scene is P_tgt (with "all") then P_bg: two spans, so no loop below
-  // branches per point on which array it reads. One thread: on this
-  // machine a second one made the memory-bound passes no faster (the build
-  // took 6.1-7.6 ms with 2 threads, 6.0-6.5 ms with 1, docs/BENCHMARKS.md).
+  // branches per point on which array it reads. One thread: on the 2-vCPU
+  // machine a second one made these memory-bound passes no faster
+  // (docs/BENCHMARKS.md, session 4).
   const std::pair<const Eigen::Vector3f*, size_t> spans[2] = {{tgt.data(), tgt.size()},
                                                               {bg.data(), bg.size()}};
   auto for_each_point = [&](auto&& f) {  // f(index, point), in scene order
@@ -859,7 +849,7 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
           hi[r] = _mm_max_ps(hi[r], v);
         }
       }
-      for (; k < n; ++k) {  // the rest, into lane 0..2 of register 0 / 1 / 2 by coordinate
+      for (; k < n; ++k) {  // the rest into register 0, whose lanes hold x, y, z, x
         const Eigen::Vector3f& q = p[k];
         lo[0] = _mm_min_ps(lo[0], _mm_setr_ps(q.x(), q.y(), q.z(), q.x()));
         hi[0] = _mm_max_ps(hi[0], _mm_setr_ps(q.x(), q.y(), q.z(), q.x()));

@@ -6,37 +6,43 @@
 namespace oanbv::app {
 
 void AddOcclusionFlags(CLI::App* cmd, std::string* occlusion_eye, std::string* occluders) {
-  cmd->add_option("--occlusion-eye", *occlusion_eye,
-                  "Where occlusion is seen from: camera (each candidate's optical centre) or position "
-                  "(the pitch-0 camera centre, shared by a position's pitches: ~2x faster, approximate; "
-                  "docs/EVALUATOR.md)")
+  cmd->add_option(
+         "--occlusion-eye", *occlusion_eye,
+         "Where occlusion is seen from: camera (each candidate's optical centre) or position "
+         "(the pitch-0 camera centre, shared by a position's pitches: ~2x faster, approximate; "
+         "docs/EVALUATOR.md)")
       ->capture_default_str();
-  cmd->add_option("--occluders", *occluders,
-                  "Scene points that can hide the person: background (P_bg) or all (P_tgt and P_bg, the "
-                  "paper's wording)")
+  cmd->add_option(
+         "--occluders", *occluders,
+         "Scene points that can hide the person: background (P_bg) or all (P_tgt and P_bg, the "
+         "paper's wording)")
       ->capture_default_str();
 }
 
 void ApplyOcclusionFlags(const std::string& occlusion_eye, const std::string& occluders,
                          EvaluatorOptions* o) {
   if (!FromString(occlusion_eye, &o->eye))
-    throw InputError("--occlusion-eye", "", "must be 'camera' or 'position' (got '" + occlusion_eye + "')");
+    throw InputError("--occlusion-eye", "",
+                     "must be 'camera' or 'position' (got '" + occlusion_eye + "')");
   if (!FromString(occluders, &o->occluders))
     throw InputError("--occluders", "", "must be 'background' or 'all' (got '" + occluders + "')");
 }
 
 void AddPlanFlags(CLI::App* cmd, PlanFlags* f, const std::string& seed_help) {
   cmd->add_option("--seed", f->seed, seed_help)->capture_default_str();
-  cmd->add_option("--weights", f->weights, "w_v,w_a,w_o (Eq. 2; >= 0, sum 1; default 0.03,0.14,0.83)");
+  cmd->add_option("--weights", f->weights,
+                  "w_v,w_a,w_o (Eq. 2; >= 0, sum 1; default 0.03,0.14,0.83)");
   cmd->add_option("--generator", f->generator, "elevation (Eq. 1) or shell")->capture_default_str();
-  cmd->add_option("--positions", f->positions, "M base positions (elevation generator)")->capture_default_str();
+  cmd->add_option("--positions", f->positions, "M base positions (elevation generator)")
+      ->capture_default_str();
   cmd->add_option("--pitches", f->pitches, "pitches per position")->capture_default_str();
   AddOcclusionFlags(cmd, &f->occlusion_eye, &f->occluders);
 }
 
 void ApplyPlanFlags(const PlanFlags& f, PlanOptions* o) {
   if (!FromString(f.generator, &o->generator.kind))
-    throw InputError("--generator", "", "must be 'elevation' or 'shell' (got '" + f.generator + "')");
+    throw InputError("--generator", "",
+                     "must be 'elevation' or 'shell' (got '" + f.generator + "')");
   o->generator.seed = f.seed;
   o->generator.elevation.num_positions = f.positions;
   o->generator.elevation.num_pitches = f.pitches;

@@ -599,9 +599,13 @@ struct HugeAlloc {
       std::free(p);
   }
   template <class U>
-  bool operator==(const HugeAlloc<U>&) const { return true; }
+  bool operator==(const HugeAlloc<U>&) const {
+    return true;
+  }
   template <class U>
-  bool operator!=(const HugeAlloc<U>&) const { return false; }
+  bool operator!=(const HugeAlloc<U>&) const {
+    return false;
+  }
 };
 
 // Scratch vectors only grow: resizing down and up again would zero-fill.
@@ -660,7 +664,8 @@ struct OaNbvScorer::Impl {
   // Centre of chunk c's sub-cell; ix, iy, iz: its voxel.
   Eigen::Vector3d ChunkCentre(int ix, int iy, int iz, std::uint32_t c) const {
     const int q = chunk_sub[c];
-    const Eigen::Vector3d corner = grid_min + voxel * Eigen::Vector3d(double(ix), double(iy), double(iz));
+    const Eigen::Vector3d corner =
+        grid_min + voxel * Eigen::Vector3d(double(ix), double(iy), double(iz));
     return corner + (voxel / kSub) * Eigen::Vector3d(q % kSub + 0.5, (q / kSub) % kSub + 0.5,
                                                      q / (kSub * kSub) + 0.5);
   }
@@ -1241,7 +1246,8 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   const __m128 m_tau_a = _mm_set1_ps(fp.tau_abs), m_tau_r = _mm_set1_ps(fp.tau_rel);
   auto vertex_records = [&](size_t j0, size_t j1) {
     const size_t n = j1 - j0, n4 = (n + 3) & ~size_t{3};
-    for (std::vector<float>* v : {&s->gx, &s->gy, &s->gz, &s->vdx, &s->vdy, &s->vdz, &s->vthr, &s->vu, &s->vw})
+    for (std::vector<float>* v :
+         {&s->gx, &s->gy, &s->gz, &s->vdx, &s->vdy, &s->vdz, &s->vthr, &s->vu, &s->vw})
       Grow(v, n4);
     float* gx = s->gx.data();
     float* gy = s->gy.data();
@@ -1259,7 +1265,8 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
       const __m128 bx = _mm_sub_ps(_mm_loadu_ps(&gx[j]), ex);
       const __m128 by = _mm_sub_ps(_mm_loadu_ps(&gy[j]), ey);
       const __m128 bz = _mm_sub_ps(_mm_loadu_ps(&gz[j]), ez);
-      const __m128 r2 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(bx, bx), _mm_mul_ps(by, by)), _mm_mul_ps(bz, bz));
+      const __m128 r2 =
+          _mm_add_ps(_mm_add_ps(_mm_mul_ps(bx, bx), _mm_mul_ps(by, by)), _mm_mul_ps(bz, bz));
       const __m128 ok = _mm_cmpge_ps(r2, _mm_set1_ps(kMinRange2));
       const __m128 r = _mm_sqrt_ps(r2);
       const __m128 dx = _mm_and_ps(ok, _mm_div_ps(bx, r));
@@ -1419,7 +1426,8 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
                 eb.thr);
     }
     for (int cw = eb.c0[0]; cw <= eb.c1[0]; ++cw)
-      MaxInto(bthr0 + static_cast<size_t>(cw + 1) * pu + 1 + eb.a0[0], eb.a1[0] - eb.a0[0] + 1, eb.thr);
+      MaxInto(bthr0 + static_cast<size_t>(cw + 1) * pu + 1 + eb.a0[0], eb.a1[0] - eb.a0[0] + 1,
+              eb.thr);
   }
   Grow(&s->integral, static_cast<size_t>(gu + 1) * (gw + 1));
   std::int32_t* integral = s->integral.data();
@@ -1738,8 +1746,8 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
     for (int l = 0; l < n_levels; ++l) {
       const Scratch::Level& lv = s->lv[l];
       for (int cw = eb.c0[l]; cw <= eb.c1[l] + 2; ++cw)
-        bmin = MinOf(lv.cmin.data() + static_cast<size_t>(cw) * lv.pu + eb.a0[l], eb.a1[l] - eb.a0[l] + 3,
-                     bmin);
+        bmin = MinOf(lv.cmin.data() + static_cast<size_t>(cw) * lv.pu + eb.a0[l],
+                     eb.a1[l] - eb.a0[l] + 3, bmin);
     }
     if (!(bmin < eb.thr)) continue;
     if (vertex_records(eb.j0, eb.j1) == 0) continue;

@@ -87,9 +87,10 @@ TEST(PlanCli, ServeAndBenchCheckTheOcclusionFlagsToo) {
 TEST(PlanCli, BadInputExitsTwoAndWritesNothing) {
   const std::string cap = FixtureDir();
   const std::string out = test::TempDir("out") + "/plan";
-  for (const std::string flags : {"--weights 0.5,0.6,-0.1", "--weights 0.2,0.2,0.2", "--weights a,b,c",
-                                  "--generator sphere", "--positions 0", "--segmentation sam2",
-                                  "--alignment icp", "--occlusion-eye robot", "--occluders none"}) {
+  for (const std::string flags :
+       {"--weights 0.5,0.6,-0.1", "--weights 0.2,0.2,0.2", "--weights a,b,c", "--generator sphere",
+        "--positions 0", "--segmentation sam2", "--alignment icp", "--occlusion-eye robot",
+        "--occluders none"}) {
     const auto r = test::RunCli("plan " + cap + " " + flags + " --out " + out);
     EXPECT_EQ(r.exit_code, 2) << flags << ": " << r.err;
     EXPECT_FALSE(r.err.empty()) << flags;

@@ -575,8 +575,10 @@ TEST(Evaluator, BadInputThrows) {
         TargetState inf_point = s;
         inf_point.background_points_in_world.assign(n_bg, Eigen::Vector3f(1, 2, 3));
         inf_point.background_points_in_world[bad_index](axis) =
-            axis == 1 ? -std::numeric_limits<float>::infinity() : std::numeric_limits<float>::infinity();
-        expect_error(inf_point, {}, ("point " + std::to_string(bad_index) + " is not finite").c_str());
+            axis == 1 ? -std::numeric_limits<float>::infinity()
+                      : std::numeric_limits<float>::infinity();
+        expect_error(inf_point, {},
+                     ("point " + std::to_string(bad_index) + " is not finite").c_str());
       }
     }
   }

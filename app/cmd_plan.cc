@@ -204,6 +204,7 @@ int RunPlan(const PlanArgs& a) {
     std::cout << "candidates      " << run.plan.generator_message << "\n";
     std::cout << "evaluator       " << run.plan.evaluator_message << "\n";
     for (const auto& p : run.plan.providers) std::cout << "provider        " << p << "\n";
+    std::cout << "occlusion       " << DescribeOcclusionTest(run.plan.options.evaluator) << "\n";
     for (const auto& n : run.plan.notes) std::cout << "note            " << n << "\n";
     std::cout << "\n" << PlanTable(run.plan, a.rows);
     if (const RankedCandidate* best = run.plan.Recommended()) {

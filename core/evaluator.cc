@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
+#include <iomanip>
 #include <limits>
 #include <new>
 #include <numeric>
@@ -247,6 +248,20 @@ bool FromString(const std::string& name, OccluderSet* set) {
   else if (name == "background") *set = OccluderSet::kBackground;
   else return false;
   return true;
+}
+
+std::string DescribeOcclusionTest(const EvaluatorOptions& o) {
+  std::ostringstream m;
+  m.setf(std::ios::fixed);
+  m << (o.eye == OcclusionEye::kCamera
+            ? "camera eye (each candidate's optical centre)"
+            : "position eye (the pitch-0 camera centre, shared by a position's pitches: approximate)")
+    << ", "
+    << (o.occluders == OccluderSet::kAll ? "all scene points (P_tgt and P_bg)"
+                                         : "background points (P_bg)")
+    << "; s = " << std::setprecision(3) << o.point_radius << " m, tau = " << o.tau_abs << " m + "
+    << std::setprecision(1) << 100.0 * o.tau_rel << " % of range";
+  return m.str();
 }
 
 bool EvaluatorOptions::IsValid(std::string* error) const {

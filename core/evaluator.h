@@ -89,6 +89,12 @@ struct EvaluatorOptions {
   bool IsValid(std::string* error) const;
 };
 
+// One line for reports: which eye and which points the occlusion test used,
+// with its footprint and tolerance, e.g. "camera eye (each candidate's
+// optical centre), background points (P_bg); s = 0.020 m, tau = 0.050 m +
+// 1.0 % of range".
+std::string DescribeOcclusionTest(const EvaluatorOptions& options);
+
 struct CandidateScore {
   int candidate_id = 0;
   bool reachable = true;  // copied from the candidate

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "core/evaluator.h"
 
 namespace oanbv {
 
@@ -94,6 +95,7 @@ std::string PlanReportHtml(const PlanReportInput& in) {
                                      Fixed(p.options.evaluator.w_o, 2));
   row("generator", std::string(ToString(p.options.generator.kind)) + ", seed " +
                        std::to_string(p.options.generator.seed) + " — " + p.generator_message);
+  row("occlusion test", DescribeOcclusionTest(p.options.evaluator));
   row("evaluator", p.evaluator_message);
   for (const auto& pr : p.providers) row("provider", pr);
   for (const auto& [k, v] : in.facts) row(k, v);

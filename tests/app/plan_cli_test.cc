@@ -68,6 +68,14 @@ TEST(PlanCli, OcclusionFlagsReachThePlan) {
   for (const auto& c : ja["candidates"]) occ_a += c["n_occ"].get<long>();
   for (const auto& c : jb["candidates"]) occ_b += c["n_occ"].get<long>();
   EXPECT_GT(occ_b, occ_a);
+  // The text output and the report say which test was used.
+  const std::string out = test::TempDir("out") + "/plan";
+  const auto c = test::RunCli("plan " + cap + " --positions 10 --pitches 3 --seed 5 --no-previews "
+                              "--occlusion-eye position --out " + out);
+  ASSERT_EQ(c.exit_code, 0) << c.err;
+  EXPECT_NE(c.out.find("occlusion       position eye"), std::string::npos) << c.out;
+  EXPECT_NE(test::ReadText(out + "/report.html").find("position eye (the pitch-0 camera centre"),
+            std::string::npos);
   const auto bad = test::RunCli(common + " --occlusion-eye robot");
   EXPECT_EQ(bad.exit_code, 2);
   EXPECT_NE(bad.err.find("--occlusion-eye"), std::string::npos) << bad.err;

@@ -632,5 +632,22 @@ TEST(Evaluator, NamesRoundTrip) {
   EXPECT_FALSE(FromString("volnbv", &k));
 }
 
+TEST(Evaluator, DescribesTheOcclusionTestItUses) {
+  EvaluatorOptions o;
+  EXPECT_EQ(DescribeOcclusionTest(o),
+            "camera eye (each candidate's optical centre), background points (P_bg); s = 0.020 m, "
+            "tau = 0.050 m + 1.0 % of range");
+  o.eye = OcclusionEye::kPosition;
+  o.occluders = OccluderSet::kAll;
+  o.point_radius = 0.015;
+  o.tau_rel = 0.02;
+  const std::string d = DescribeOcclusionTest(o);
+  EXPECT_NE(d.find("position eye"), std::string::npos) << d;
+  EXPECT_NE(d.find("approximate"), std::string::npos) << d;
+  EXPECT_NE(d.find("P_tgt and P_bg"), std::string::npos) << d;
+  EXPECT_NE(d.find("s = 0.015 m"), std::string::npos) << d;
+  EXPECT_NE(d.find("+ 2.0 %"), std::string::npos) << d;
+}
+
 }  // namespace
 }  // namespace oanbv

@@ -1694,6 +1694,10 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
       lv.er[to] = lv.rr[j];
       lv.ec2[to] = lv.rc2[j];
     }
+    // The trash cell's lanes (points within 1 mm of the eye, lanes past a
+    // chunk's end, which may be the arrays' zero padding) never occlude: a
+    // scan that runs past its cells may read them (step 6).
+    std::fill(lv.ec2.begin() + start[n], lv.ec2.begin() + ne, -1.f);
     for (size_t t = ne; t < ne + 3; ++t) {  // padding lanes never occlude
       lv.ex[t] = lv.ey[t] = lv.ez[t] = 0.f;
       lv.er[t] = std::numeric_limits<float>::infinity();
@@ -1728,11 +1732,15 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   // around its own on its level). Otherwise per vertex: its record
   // (bit-identical to MakeVertex) and cells; reject at once when no record
   // in the 3 x 3 cells around it is near enough on any level, else
-  // Occludes() over those cells' lists (own cell first, then the rest of its
-  // row, then the rows above and below; level 0, then level 1), 4 records at
-  // a time with the same float operations in the same order, stopping at the
-  // first hit.
-  // Scans cells [c0, c1) of level lv for a record that hides (mdx, mdy, mdz, thr).
+  // Occludes() over those cells' lists (own cell and its right neighbour,
+  // the left one, then the rows above and below; level 0, then level 1), 4
+  // records at a time with the same float operations in the same order,
+  // stopping at the first hit.
+  // Scans cells [c0, c1) of level lv for a record that hides (mdx, mdy, mdz,
+  // thr). The last group of 4 may run up to 3 records past the run, unmasked:
+  // those belong to later cells of this level (real occluder records of this
+  // eye, so a hit there is a true hit), to the trash cell (made harmless
+  // above: chord^2 = -1) or to the padding (never occludes).
   auto scan = [](const Scratch::Level& lv, std::uint32_t c0, std::uint32_t c1, __m128 mdx,
                  __m128 mdy, __m128 mdz, __m128 mthr) {
     const std::uint32_t b = lv.start[c0], end = lv.start[c1];
@@ -1744,15 +1752,14 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
           _mm_add_ps(_mm_add_ps(_mm_mul_ps(ex, ex), _mm_mul_ps(ey, ey)), _mm_mul_ps(ez, ez));
       const __m128 mm = _mm_and_ps(_mm_cmplt_ps(_mm_loadu_ps(&lv.er[p]), mthr),
                                    _mm_cmple_ps(d2, _mm_loadu_ps(&lv.ec2[p])));
-      if (_mm_movemask_ps(mm) & (end - p >= 4 ? 15 : (1 << (end - p)) - 1)) return true;
+      if (_mm_movemask_ps(mm)) return true;
     }
     return false;
   };
   auto scan3x3 = [&](const Scratch::Level& lv, std::uint32_t c, __m128 mdx, __m128 mdy, __m128 mdz,
                      __m128 mthr) {
     const std::uint32_t p = static_cast<std::uint32_t>(lv.pu);
-    return scan(lv, c, c + 1, mdx, mdy, mdz, mthr) || scan(lv, c - 1, c, mdx, mdy, mdz, mthr) ||
-           scan(lv, c + 1, c + 2, mdx, mdy, mdz, mthr) ||
+    return scan(lv, c, c + 2, mdx, mdy, mdz, mthr) || scan(lv, c - 1, c, mdx, mdy, mdz, mthr) ||
            scan(lv, c - p - 1, c - p + 2, mdx, mdy, mdz, mthr) ||
            scan(lv, c + p - 1, c + p + 2, mdx, mdy, mdz, mthr);
   };

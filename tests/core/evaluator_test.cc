@@ -473,6 +473,34 @@ TEST(Evaluator, FastEqualsReferenceForNearOccludersAndEyesAtTheBody) {
   }
 }
 
+// A scan reads up to 3 records past the end of its cells' run (docs/
+// EVALUATOR.md, step 6). Those must be real occluders of the eye or
+// harmless: here the only record kept is a point P 3 cm from the eye, and a
+// point Q 0.5 mm from the eye (never an occluder, r_p < 1 mm) sits next to it
+// in the same group of four, so Q's record follows P's in the scan order.
+// Q points straight at the person with a clamp-wide footprint; read as an
+// occluder it would hide the vertices around its direction.
+TEST(Evaluator, PointsAtTheEyeNeverOccludeEvenNextToARealOccluder) {
+  TargetState s = Person();
+  const Eigen::Vector3d eye(0.0, 0.0, 1.0);
+  const Eigen::Vector3d to_person = (kCentre - eye).normalized();
+  // P: 10 px to the side of Q's direction, so it hides its own neighbourhood
+  // (8 px) but not the vertices around Q's.
+  const Eigen::Vector3d side = to_person.cross(Eigen::Vector3d::UnitZ()).normalized();
+  const double px = 1.0 / 615.0;
+  const Eigen::Vector3d to_p = (to_person + 10 * px * side).normalized();
+  s.background_points_in_world = {(eye + 0.03 * to_p).cast<float>(),
+                                  (eye + 0.0005 * to_person).cast<float>()};
+  const std::vector<Candidate> cands = {FromPose(0, LookAt(eye, kCentre))};
+  const std::vector<EvaluationResult> refs = ExpectFastEqualsReferenceInAllModes(s, cands, true);
+  // P hides some vertices, and the reference is what we think it is: with Q
+  // alone nothing is occluded.
+  EXPECT_GT(refs[0].scores[0].n_occ, 0u);
+  TargetState q_only = s;
+  q_only.background_points_in_world.erase(q_only.background_points_in_world.begin());
+  EXPECT_EQ(ScoreCandidates(q_only, cands, Camera(), {}).scores[0].n_occ, 0u);
+}
+
 // Map frames can be far from the origin (UTM-like coordinates): the float
 // chunk cull widens its radius with the coordinates' magnitude, so the fast
 // scorer still matches the reference there.

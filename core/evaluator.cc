@@ -934,43 +934,47 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
     fill[c] = voxel_start[c];
   }
   // Coordinates and sub-cells scattered into voxel order (points keep their
-  // input order inside a voxel). Padded by 4 so that 4-wide loads past a
-  // chunk's end stay in bounds.
+  // input order inside a voxel), as 16-byte records (x, y, z, sub-cell): one
+  // cache line per point instead of one per array.
+  std::vector<float, HugeAlloc<float>> aos(4 * n_scene);
+  {
+    std::uint32_t* pos = fill.data();
+    const std::uint32_t* key = key_of.data();
+    float* out = aos.data();
+    for_each_point([&](size_t i, const Eigen::Vector3f& p) {
+      const std::uint32_t sub = key[i] & 31;
+      float* o = out + 4 * static_cast<size_t>(pos[key[i] >> 5]++);
+      o[0] = p.x();
+      o[1] = p.y();
+      o[2] = p.z();
+      std::memcpy(o + 3, &sub, sizeof sub);
+    });
+  }
+  // Then inside each voxel by sub-cell (stable), into the SoA arrays, so
+  // that each non-empty sub-cell is one contiguous chunk. Padded by 4 so
+  // that 4-wide loads past a chunk's end stay in bounds.
   points.assign(3 * (n_scene + 4), 0.f);
   px = points.data();
   py = px + (n_scene + 4);
   pz = py + (n_scene + 4);
-  std::vector<std::uint8_t, HugeAlloc<std::uint8_t>> tsub(n_scene);
-  {
-    std::uint32_t* pos = fill.data();
-    const std::uint32_t* key = key_of.data();
-    float* ox = px;
-    float* oy = py;
-    float* oz = pz;
-    std::uint8_t* osub = tsub.data();  // raw pointers: byte stores may alias anything
-    for_each_point([&](size_t i, const Eigen::Vector3f& p) {
-      const std::uint32_t to = pos[key[i] >> 5]++;
-      ox[to] = p.x();
-      oy[to] = p.y();
-      oz[to] = p.z();
-      osub[to] = static_cast<std::uint8_t>(key[i] & 31);
-    });
-  }
-  // Inside each voxel by sub-cell (stable, through a small buffer), so that
-  // each non-empty sub-cell is one contiguous chunk.
   chunk_begin.assign(n_cells + 1, 0);
   chunk_first.clear();
   chunk_sub.clear();
   chunk_first.reserve(n_scene + 1);  // at most one chunk per point: no regrowth
   chunk_sub.reserve(n_scene);
   constexpr int kSubCells = kSub * kSub * kSub;
-  std::vector<float> buf;
   for (size_t cell = 0; cell < n_cells; ++cell) {
     const std::uint32_t b = voxel_start[cell], e = voxel_start[cell + 1];
     chunk_begin[cell] = static_cast<std::uint32_t>(chunk_first.size());
     if (b == e) continue;
+    const float* in = aos.data() + 4 * static_cast<size_t>(b);
+    const size_t m = e - b;
     std::uint32_t cnt[kSubCells + 1] = {};
-    for (std::uint32_t k = b; k < e; ++k) ++cnt[tsub[k] + 1];
+    for (size_t o = 0; o < m; ++o) {
+      std::uint32_t sub;
+      std::memcpy(&sub, in + 4 * o + 3, sizeof sub);
+      ++cnt[sub + 1];
+    }
     for (int q = 0; q < kSubCells; ++q) {
       if (cnt[q + 1] > 0) {
         chunk_first.push_back(b + cnt[q]);
@@ -978,21 +982,13 @@ void OaNbvScorer::Impl::Build(const TargetState& state) {
       }
       cnt[q + 1] += cnt[q];
     }
-    const size_t m = e - b;
-    if (buf.size() < 3 * m) buf.resize(3 * m);
-    float* bx = buf.data();
-    float* ox = px + b;
-    float* oy = py + b;
-    float* oz = pz + b;
-    const std::uint8_t* sub = tsub.data() + b;
-    std::copy(ox, ox + m, bx);
-    std::copy(oy, oy + m, bx + m);
-    std::copy(oz, oz + m, bx + 2 * m);
     for (size_t o = 0; o < m; ++o) {
-      const std::uint32_t dst = cnt[sub[o]]++;
-      ox[dst] = bx[o];
-      oy[dst] = bx[m + o];
-      oz[dst] = bx[2 * m + o];
+      std::uint32_t sub;
+      std::memcpy(&sub, in + 4 * o + 3, sizeof sub);
+      const std::uint32_t dst = b + cnt[sub]++;
+      px[dst] = in[4 * o];
+      py[dst] = in[4 * o + 1];
+      pz[dst] = in[4 * o + 2];
     }
   }
   chunk_begin[n_cells] = static_cast<std::uint32_t>(chunk_first.size());

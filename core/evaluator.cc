@@ -584,6 +584,30 @@ inline float MinOf(const float* row, int n, float init) {
   return r;
 }
 
+// Flags (bytes 0 or 1) <-> bits, 16 at a time (bit j of 16-bit word w is
+// flag 16 w + j). The byte side is read and written in whole 16-byte
+// groups: it must have room for n rounded up to 16.
+inline void PackBits(const std::uint8_t* flags, size_t n, std::uint8_t* bits) {
+  for (size_t i = 0; i < n; i += 16) {
+    const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(flags + i));
+    const int m = _mm_movemask_epi8(_mm_cmpgt_epi8(v, _mm_setzero_si128()));
+    const int keep = n - i >= 16 ? 0xffff : (1 << (n - i)) - 1;
+    const std::uint16_t w = static_cast<std::uint16_t>(m & keep);
+    std::memcpy(bits + i / 8, &w, sizeof w);
+  }
+}
+inline void UnpackBits(const std::uint8_t* bits, size_t n, std::uint8_t* flags) {
+  const __m128i sel = _mm_setr_epi8(1, 2, 4, 8, 16, 32, 64, -128, 1, 2, 4, 8, 16, 32, 64, -128);
+  const __m128i one = _mm_set1_epi8(1);
+  for (size_t i = 0; i < n; i += 16) {
+    const __m128i lo = _mm_set1_epi8(static_cast<char>(bits[i / 8]));
+    const __m128i hi = _mm_set1_epi8(static_cast<char>(bits[i / 8 + 1]));
+    const __m128i b = _mm_unpacklo_epi64(lo, hi);
+    const __m128i f = _mm_and_si128(_mm_cmpeq_epi8(_mm_and_si128(b, sel), sel), one);
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(flags + i), f);
+  }
+}
+
 // Allocator for the scene index's large arrays (a 300k-point scene: ~5 MB,
 // written once per index). Blocks of 1 MiB and more are 2 MiB aligned and,
 // on Linux, ask for transparent huge pages, so filling a fresh index takes a
@@ -744,16 +768,38 @@ struct OaNbvScorer::Impl {
     std::vector<int> members;
   };
 
-  void Build(const TargetState& state);
   void BuildMesh(const std::vector<Eigen::Vector3f>& mesh);
+  void BuildIndex(const TargetState& state);  // the scene's voxel and chunk index
+  // Step 2, from the candidates alone: the eyes, their clusters (the work
+  // units) and each cluster's first row in cluster order (its candidates,
+  // eye by eye, are consecutive rows).
+  struct Clusters {
+    std::vector<EyeGroup> groups;
+    std::vector<std::vector<const EyeGroup*>> list;
+    std::vector<size_t> first_row;  // per cluster: its first candidate row
+    size_t n_rows = 0;
+  };
+  Clusters MakeClusters(const std::vector<Candidate>& candidates) const;
+  // Step 3 computed ahead (ScoreCandidates): every candidate's in-image
+  // flags as bits, n_in and n_front, by row.
+  struct Projected {
+    size_t row_bytes = 0;             // (n_m + 15) / 16 * 2
+    std::vector<std::uint8_t> bits;   // n_rows x row_bytes: in-image flags, in cluster order
+    std::vector<size_t> n_in, n_front;
+  };
+  // Projects cluster c's candidates through `row` (n_m + 16 bytes of
+  // scratch) into out's bits and counts.
+  void ProjectCluster(const std::vector<Candidate>& candidates, const Clusters& cl, size_t c,
+                      std::uint8_t* row, Projected* out) const;
   void ProjectCandidate(const Rigid3d& world_from_camera, std::uint8_t* flags, size_t* n_in,
                         size_t* n_front) const;
   // Steps 3-6 for the eyes of one cluster. occluded_flags (optional, for a
   // cluster of one candidate) receives that candidate's per-vertex flags.
+  // With `ahead`, step 3 is read from its rows first_row, ... instead.
   void ScoreCluster(const std::vector<Candidate>& candidates,
                     const std::vector<const EyeGroup*>& eyes, Scratch* s,
-                    std::vector<CandidateScore>* out,
-                    std::vector<std::uint8_t>* occluded_flags) const;
+                    std::vector<CandidateScore>* out, std::vector<std::uint8_t>* occluded_flags,
+                    const Projected* ahead = nullptr, size_t first_row = 0) const;
   void GatherClusterPoints(const std::vector<const EyeGroup*>& eyes, Scratch* s) const;
   static void ChunkCentresToFloat(Scratch* s);  // s->chunks' centres into s->ccx, ccy, ccz
   void OccludeFromEye(const EyeF& eye, Scratch* s) const;
@@ -824,9 +870,7 @@ void OaNbvScorer::Impl::BuildMesh(const std::vector<Eigen::Vector3f>& mesh) {
   }
 }
 
-void OaNbvScorer::Impl::Build(const TargetState& state) {
-  BuildMesh(state.mesh_vertices_in_world);
-
+void OaNbvScorer::Impl::BuildIndex(const TargetState& state) {
   static const std::vector<Eigen::Vector3f> kNone;
   const auto& tgt = options.occluders == OccluderSet::kAll ? state.target_points_in_world : kNone;
   const auto& bg = state.background_points_in_world;
@@ -1057,39 +1101,52 @@ void OaNbvScorer::Impl::ProjectCandidate(const Rigid3d& world_from_camera, std::
 void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
                                      const std::vector<const EyeGroup*>& eyes, Scratch* s,
                                      std::vector<CandidateScore>* out,
-                                     std::vector<std::uint8_t>* occluded_flags) const {
+                                     std::vector<std::uint8_t>* occluded_flags,
+                                     const Projected* ahead, size_t first_row) const {
   const size_t nm = vx.size();
   const size_t n_I = static_cast<size_t>(camera.width) * camera.height;
   size_t nk = 0;
   for (const EyeGroup* g : eyes) nk += g->members.size();
 
-  // 3. In-image flags of every candidate of the cluster (n_in, n_front).
-  s->flags.resize(nk * nm);
-  s->n_in.assign(nk, 0);
-  s->n_front.assign(nk, 0);
-  s->any_needed.assign(nm, 0);
-  size_t k = 0;
-  for (const EyeGroup* g : eyes) {
-    for (const int m : g->members) {
-      std::uint8_t* row = s->flags.data() + k * nm;
-      ProjectCandidate(candidates[m].world_from_camera, row, &s->n_in[k], &s->n_front[k]);
-      OrInto(s->any_needed.data(), row, nm);
-      ++k;
+  // 3. In-image flags of every candidate of the cluster (n_in, n_front),
+  // unless computed ahead (then unpacked from bits).
+  Grow(&s->flags, nk * nm + 16);
+  s->n_in.resize(nk);
+  s->n_front.resize(nk);
+  if (ahead) {
+    for (size_t k = 0; k < nk; ++k) {
+      UnpackBits(ahead->bits.data() + (first_row + k) * ahead->row_bytes, nm,
+                 s->flags.data() + k * nm);
+      s->n_in[k] = ahead->n_in[first_row + k];
+      s->n_front[k] = ahead->n_front[first_row + k];
     }
+  } else {
+    size_t k = 0;
+    for (const EyeGroup* g : eyes)
+      for (const int m : g->members) {
+        ProjectCandidate(candidates[m].world_from_camera, s->flags.data() + k * nm, &s->n_in[k],
+                         &s->n_front[k]);
+        ++k;
+      }
   }
+  const std::uint8_t* flags = s->flags.data();
+  const size_t* n_in = s->n_in.data();
+  const size_t* n_front = s->n_front.data();
+  s->any_needed.assign(nm, 0);
+  for (size_t k = 0; k < nk; ++k) OrInto(s->any_needed.data(), flags + k * nm, nm);
 
   // 4. The cluster's candidate occluders, shared by its eyes.
   GatherClusterPoints(eyes, s);
 
   // 5-6. Occlusion per eye, then n_occ of its candidates.
-  k = 0;
+  size_t k = 0;
   for (const EyeGroup* g : eyes) {
     const size_t kn = g->members.size();
-    const std::uint8_t* needed = s->flags.data() + k * nm;
+    const std::uint8_t* needed = flags + k * nm;
     if (kn > 1) {
       s->needed.assign(needed, needed + nm);
       for (size_t j = 1; j < kn; ++j) {
-        const std::uint8_t* row = s->flags.data() + (k + j) * nm;
+        const std::uint8_t* row = flags + (k + j) * nm;
         OrInto(s->needed.data(), row, nm);
       }
       needed = s->needed.data();
@@ -1103,7 +1160,7 @@ void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
     }
     const std::vector<std::uint32_t>& occ = s->occ;
     for (size_t j = 0; j < kn; ++j, ++k) {
-      const std::uint8_t* row = s->flags.data() + k * nm;
+      const std::uint8_t* row = flags + k * nm;
       // The eye's occluded vertices are needed ones: with one candidate,
       // all of them are in its image.
       size_t n_occ = occ.size();
@@ -1112,7 +1169,7 @@ void OaNbvScorer::Impl::ScoreCluster(const std::vector<Candidate>& candidates,
         for (const std::uint32_t i : occ) n_occ += row[i];
       }
       const Candidate& c = candidates[g->members[j]];
-      CandidateScore sc = ScoreFromCounts(s->n_in[k], n_occ, s->n_front[k], nm, n_I, options);
+      CandidateScore sc = ScoreFromCounts(n_in[k], n_occ, n_front[k], nm, n_I, options);
       sc.candidate_id = c.id;
       sc.reachable = c.reachable;
       (*out)[g->members[j]] = std::move(sc);
@@ -1817,26 +1874,21 @@ OaNbvScorer::OaNbvScorer(const TargetState& state, const PinholeCamera& camera,
   impl_->options = options;
   impl_->fp = MakeFootprint(options, camera);
   impl_->planes = FrustumPlanes(camera);
-  impl_->Build(state);
+  impl_->BuildMesh(state.mesh_vertices_in_world);
+  impl_->BuildIndex(state);
 }
 
 OaNbvScorer::~OaNbvScorer() = default;
 OaNbvScorer::OaNbvScorer(OaNbvScorer&&) noexcept = default;
 OaNbvScorer& OaNbvScorer::operator=(OaNbvScorer&&) noexcept = default;
 
-EvaluationResult OaNbvScorer::Score(const std::vector<Candidate>& candidates) const {
-  ValidateCandidates(candidates);
-  const Impl& m = *impl_;
-  EvaluationResult r;
-  r.n_m = m.vx.size();
-  r.n_I = static_cast<size_t>(m.camera.width) * m.camera.height;
-  r.n_scene = m.n_scene;
-  r.scores.resize(candidates.size());
-
+OaNbvScorer::Impl::Clusters OaNbvScorer::Impl::MakeClusters(
+    const std::vector<Candidate>& candidates) const {
+  Clusters out;
   // Step 2: candidates grouped by their occlusion eye (bitwise equal float
   // triples), in order of first appearance.
   std::vector<EyeF> eyes(candidates.size());
-  for (size_t i = 0; i < candidates.size(); ++i) eyes[i] = EyeOf(candidates[i], m.options.eye);
+  for (size_t i = 0; i < candidates.size(); ++i) eyes[i] = EyeOf(candidates[i], options.eye);
   std::vector<int> order(candidates.size());
   std::iota(order.begin(), order.end(), 0);
   auto key = [&](int i) {
@@ -1845,12 +1897,11 @@ EvaluationResult OaNbvScorer::Score(const std::vector<Candidate>& candidates) co
     return k;
   };
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return key(a) < key(b); });
-  std::vector<Impl::EyeGroup> groups;
+  std::vector<EyeGroup>& groups = out.groups;
   for (size_t i = 0; i < order.size(); ++i) {
     if (i == 0 || key(order[i]) != key(order[i - 1])) groups.push_back({eyes[order[i]], {}});
     groups.back().members.push_back(order[i]);
   }
-  r.n_eyes = groups.size();
 
   // Clusters: the eyes of one base position (generator, position_index of
   // their first candidate), kept together only when they lie within
@@ -1863,7 +1914,7 @@ EvaluationResult OaNbvScorer::Score(const std::vector<Candidate>& candidates) co
   };
   std::stable_sort(gorder.begin(), gorder.end(),
                    [&](int a, int b) { return gkey(a) < gkey(b); });
-  std::vector<std::vector<const Impl::EyeGroup*>> clusters;
+  std::vector<std::vector<const EyeGroup*>>& clusters = out.list;
   for (size_t i = 0; i < gorder.size();) {
     size_t j = i + 1;
     while (j < gorder.size() && gkey(gorder[j]) == gkey(gorder[i])) ++j;
@@ -1882,15 +1933,58 @@ EvaluationResult OaNbvScorer::Score(const std::vector<Candidate>& candidates) co
     }
     i = j;
   }
+  for (const auto& cl : clusters) {
+    out.first_row.push_back(out.n_rows);
+    for (const EyeGroup* g : cl) out.n_rows += g->members.size();
+  }
+  return out;
+}
 
+void OaNbvScorer::Impl::ProjectCluster(const std::vector<Candidate>& candidates,
+                                       const Clusters& cl, size_t c, std::uint8_t* row,
+                                       Projected* out) const {
+  const size_t nm = vx.size();
+  size_t k = cl.first_row[c];
+  for (const EyeGroup* g : cl.list[c])
+    for (const int m : g->members) {
+      ProjectCandidate(candidates[m].world_from_camera, row, &out->n_in[k], &out->n_front[k]);
+      PackBits(row, nm, out->bits.data() + k * out->row_bytes);
+      ++k;
+    }
+}
+
+namespace {
+
+EvaluationResult EmptyResult(size_t n_m, const PinholeCamera& camera, size_t n_scene,
+                             size_t n_candidates, size_t n_eyes) {
+  EvaluationResult r;
+  r.n_m = n_m;
+  r.n_I = static_cast<size_t>(camera.width) * camera.height;
+  r.n_scene = n_scene;
+  r.n_eyes = n_eyes;
+  r.scores.resize(n_candidates);
+  return r;
+}
+
+int ThreadCount(const EvaluatorOptions& o, size_t n_clusters) {
+  return static_cast<int>(std::min<size_t>(o.num_threads, std::max<size_t>(1, n_clusters)));
+}
+
+}  // namespace
+
+EvaluationResult OaNbvScorer::Score(const std::vector<Candidate>& candidates) const {
+  ValidateCandidates(candidates);
+  const Impl& m = *impl_;
+  const Impl::Clusters cl = m.MakeClusters(candidates);
+  EvaluationResult r =
+      EmptyResult(m.vx.size(), m.camera, m.n_scene, candidates.size(), cl.groups.size());
   std::atomic<size_t> next{0};
   auto worker = [&]() {
     Impl::Scratch scratch;
-    for (size_t c; (c = next.fetch_add(1)) < clusters.size();)
-      m.ScoreCluster(candidates, clusters[c], &scratch, &r.scores, nullptr);
+    for (size_t c; (c = next.fetch_add(1)) < cl.list.size();)
+      m.ScoreCluster(candidates, cl.list[c], &scratch, &r.scores, nullptr);
   };
-  const int n_threads = static_cast<int>(
-      std::min<size_t>(m.options.num_threads, std::max<size_t>(1, clusters.size())));
+  const int n_threads = ThreadCount(m.options, cl.list.size());
   std::vector<std::thread> threads;
   for (int t = 1; t < n_threads; ++t) threads.emplace_back(worker);
   worker();
@@ -1917,10 +2011,77 @@ std::vector<std::uint8_t> OccludedVertexFlags(const TargetState& state, const Ca
   return OaNbvScorer(state, camera, options).OccludedFlags(candidate);
 }
 
+// One index, one candidate list: the same result as
+// OaNbvScorer(state, camera, options).Score(candidates), but with 2 or more
+// threads the mesh projection of every candidate (step 3) runs on a second
+// thread while this one builds the scene index, which is single-threaded and
+// memory-bound (docs/BENCHMARKS.md, session 5); that thread then scores
+// clusters as usual. The flags computed ahead are kept as bits
+// (candidates x n_m / 8 bytes); very large candidate lists take the plain
+// path.
 EvaluationResult ScoreCandidates(const TargetState& state,
                                  const std::vector<Candidate>& candidates,
                                  const PinholeCamera& camera, const EvaluatorOptions& options) {
-  return OaNbvScorer(state, camera, options).Score(candidates);
+  constexpr double kMaxAheadBytes = 8.0 * 64 * 1024 * 1024;  // in bits: 64 MiB
+  if (options.num_threads < 2 || candidates.empty() ||
+      double(candidates.size()) * double(state.mesh_vertices_in_world.size()) > kMaxAheadBytes)
+    return OaNbvScorer(state, camera, options).Score(candidates);
+  ValidateState(state, camera, options);
+  ValidateCandidates(candidates);
+  using Impl = OaNbvScorer::Impl;
+  Impl m;
+  m.camera = camera;
+  m.options = options;
+  m.fp = MakeFootprint(options, camera);
+  m.planes = FrustumPlanes(camera);
+  m.BuildMesh(state.mesh_vertices_in_world);
+  const size_t nm = m.vx.size();
+  const Impl::Clusters cl = m.MakeClusters(candidates);
+  Impl::Projected pr;
+  pr.row_bytes = (nm + 15) / 16 * 2;
+  pr.bits.resize(cl.n_rows * pr.row_bytes);
+  pr.n_in.resize(cl.n_rows);
+  pr.n_front.resize(cl.n_rows);
+
+  EvaluationResult r;
+  std::atomic<size_t> projected{0};  // clusters whose flags are ready
+  std::atomic<bool> index_ready{false}, stop{false};
+  std::atomic<size_t> next{0};
+  auto score_clusters = [&]() {
+    Impl::Scratch scratch;
+    for (size_t c; (c = next.fetch_add(1)) < cl.list.size();) {
+      while (projected.load(std::memory_order_acquire) <= c) std::this_thread::yield();
+      m.ScoreCluster(candidates, cl.list[c], &scratch, &r.scores, nullptr, &pr, cl.first_row[c]);
+    }
+  };
+  std::thread ahead([&]() {
+    std::vector<std::uint8_t> row(nm + 16);
+    for (size_t c = 0; c < cl.list.size(); ++c) {
+      m.ProjectCluster(candidates, cl, c, row.data(), &pr);
+      projected.store(c + 1, std::memory_order_release);
+    }
+    while (!index_ready.load(std::memory_order_acquire)) {
+      if (stop.load(std::memory_order_acquire)) return;
+      std::this_thread::yield();
+    }
+    score_clusters();
+  });
+  try {
+    m.BuildIndex(state);
+    r = EmptyResult(nm, camera, m.n_scene, candidates.size(), cl.groups.size());
+  } catch (...) {
+    stop.store(true, std::memory_order_release);
+    ahead.join();
+    throw;
+  }
+  index_ready.store(true, std::memory_order_release);
+  std::vector<std::thread> more;
+  for (int t = 2; t < ThreadCount(options, cl.list.size()); ++t) more.emplace_back(score_clusters);
+  score_clusters();
+  ahead.join();
+  for (auto& t : more) t.join();
+  Finalize(candidates, &r);
+  return r;
 }
 
 }  // namespace oanbv

@@ -139,9 +139,12 @@ class OaNbvScorer {
  private:
   struct Impl;
   std::unique_ptr<Impl> impl_;
+  friend EvaluationResult ScoreCandidates(const TargetState&, const std::vector<Candidate>&,
+                                          const PinholeCamera&, const EvaluatorOptions&);
 };
 
-// OaNbvScorer(state, camera, options).Score(candidates).
+// OaNbvScorer(state, camera, options).Score(candidates), the same result;
+// with 2 or more threads the mesh projection overlaps the index build.
 EvaluationResult ScoreCandidates(const TargetState& state,
                                  const std::vector<Candidate>& candidates,
                                  const PinholeCamera& camera, const EvaluatorOptions& options);

@@ -260,6 +260,13 @@ TEST(Evaluator, FastEqualsReferenceOnSeededRandomScenes) {
       EvaluatorOptions one = o;
       one.num_threads = 1;
       ExpectSameCounts(ScoreCandidates(s, cands, Camera(), one), ref, what + " 1 thread");
+      // ScoreCandidates projects ahead while it builds the index; the
+      // reusable scorer projects inside each cluster. A third thread joins
+      // after the index is built.
+      ExpectSameCounts(OaNbvScorer(s, Camera(), o).Score(cands), ref, what + " OaNbvScorer");
+      EvaluatorOptions three = o;
+      three.num_threads = 3;
+      ExpectSameCounts(ScoreCandidates(s, cands, Camera(), three), ref, what + " 3 threads");
       if (seed == 1) {  // the preview flags agree with the counts
         for (size_t i = 0; i < cands.size(); i += 7) {
           const auto flags = OccludedVertexFlags(s, cands[i], Camera(), o);

@@ -7,12 +7,15 @@
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
+#include <exception>
+#include <functional>
 #include <iomanip>
 #include <limits>
 #include <new>
 #include <numeric>
 #include <sstream>
 #include <thread>
+#include <utility>
 // The fast scorer is written with SSE2 intrinsics, the x86-64 baseline (no
 // -march is needed or used: see docs/EVALUATOR.md on bit-identical records).
 #if !defined(__SSE2__)
@@ -647,6 +650,50 @@ struct HugeAlloc {
   }
 };
 
+// One task handed to a thread that is already running (ScoreCandidates'
+// second thread, while this one builds the index): starting a thread here
+// costs ~0.7 ms before it runs (docs/BENCHMARKS.md, session 4). The poster
+// runs the task itself if nobody has taken it by the time it waits.
+class Offload {
+ public:
+  void Post(std::function<void()> task) {
+    task_ = std::move(task);
+    state_.store(kPosted, std::memory_order_release);
+  }
+  // On the other thread: runs a posted task; false when there is none.
+  bool TryRun() {
+    int s = kPosted;
+    if (!state_.compare_exchange_strong(s, kRunning, std::memory_order_acq_rel)) return false;
+    Run();
+    state_.store(kDone, std::memory_order_release);
+    return true;
+  }
+  // On the poster: returns once the task has run; rethrows what it threw.
+  void Wait() {
+    int s = kPosted;
+    if (state_.compare_exchange_strong(s, kRunning, std::memory_order_acq_rel)) {
+      Run();
+    } else {
+      while (state_.load(std::memory_order_acquire) != kDone) std::this_thread::yield();
+    }
+    state_.store(kIdle, std::memory_order_relaxed);
+    if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
+  }
+
+ private:
+  void Run() {
+    try {
+      task_();
+    } catch (...) {
+      error_ = std::current_exception();
+    }
+  }
+  enum { kIdle, kPosted, kRunning, kDone };
+  std::atomic<int> state_{kIdle};
+  std::function<void()> task_;
+  std::exception_ptr error_;
+};
+
 // Scratch vectors only grow: resizing down and up again would zero-fill.
 template <class T>
 inline void Grow(std::vector<T>* v, size_t n) {
@@ -769,7 +816,9 @@ struct OaNbvScorer::Impl {
   };
 
   void BuildMesh(const std::vector<Eigen::Vector3f>& mesh);
-  void BuildIndex(const TargetState& state);  // the scene's voxel and chunk index
+  // The scene's voxel and chunk index; with `offload`, half of the last
+  // pass runs on the thread behind it.
+  void BuildIndex(const TargetState& state, Offload* offload = nullptr);
   // Step 2, from the candidates alone: the eyes, their clusters (the work
   // units) and each cluster's first row in cluster order (its candidates,
   // eye by eye, are consecutive rows).
@@ -870,7 +919,7 @@ void OaNbvScorer::Impl::BuildMesh(const std::vector<Eigen::Vector3f>& mesh) {
   }
 }
 
-void OaNbvScorer::Impl::BuildIndex(const TargetState& state) {
+void OaNbvScorer::Impl::BuildIndex(const TargetState& state, Offload* offload) {
   static const std::vector<Eigen::Vector3f> kNone;
   const auto& tgt = options.occluders == OccluderSet::kAll ? state.target_points_in_world : kNone;
   const auto& bg = state.background_points_in_world;
@@ -1004,36 +1053,69 @@ void OaNbvScorer::Impl::BuildIndex(const TargetState& state) {
   chunk_begin.assign(n_cells + 1, 0);
   chunk_first.clear();
   chunk_sub.clear();
+  constexpr int kSubCells = kSub * kSub * kSub;
+  // Voxels [c0, c1): their points into px, py, pz by sub-cell, their chunks
+  // appended to first / subs, chunk_begin relative to first's start.
+  auto sub_cells = [&](size_t c0, size_t c1, std::vector<std::uint32_t>* first,
+                       std::vector<std::uint8_t>* subs) {
+    const std::uint32_t n_pts = voxel_start[c1] - voxel_start[c0];
+    first->reserve(first->size() + n_pts);  // at most one chunk per point
+    subs->reserve(subs->size() + n_pts);
+    for (size_t cell = c0; cell < c1; ++cell) {
+      const std::uint32_t b = voxel_start[cell], e = voxel_start[cell + 1];
+      chunk_begin[cell] = static_cast<std::uint32_t>(first->size());
+      if (b == e) continue;
+      const float* in = aos.data() + 4 * static_cast<size_t>(b);
+      const size_t m = e - b;
+      std::uint32_t cnt[kSubCells + 1] = {};
+      for (size_t o = 0; o < m; ++o) {
+        std::uint32_t sub;
+        std::memcpy(&sub, in + 4 * o + 3, sizeof sub);
+        ++cnt[sub + 1];
+      }
+      for (int q = 0; q < kSubCells; ++q) {
+        if (cnt[q + 1] > 0) {
+          first->push_back(b + cnt[q]);
+          subs->push_back(static_cast<std::uint8_t>(q));
+        }
+        cnt[q + 1] += cnt[q];
+      }
+      for (size_t o = 0; o < m; ++o) {
+        std::uint32_t sub;
+        std::memcpy(&sub, in + 4 * o + 3, sizeof sub);
+        const std::uint32_t dst = b + cnt[sub]++;
+        px[dst] = in[4 * o];
+        py[dst] = in[4 * o + 1];
+        pz[dst] = in[4 * o + 2];
+      }
+    }
+  };
   chunk_first.reserve(n_scene + 1);  // at most one chunk per point: no regrowth
   chunk_sub.reserve(n_scene);
-  constexpr int kSubCells = kSub * kSub * kSub;
-  for (size_t cell = 0; cell < n_cells; ++cell) {
-    const std::uint32_t b = voxel_start[cell], e = voxel_start[cell + 1];
-    chunk_begin[cell] = static_cast<std::uint32_t>(chunk_first.size());
-    if (b == e) continue;
-    const float* in = aos.data() + 4 * static_cast<size_t>(b);
-    const size_t m = e - b;
-    std::uint32_t cnt[kSubCells + 1] = {};
-    for (size_t o = 0; o < m; ++o) {
-      std::uint32_t sub;
-      std::memcpy(&sub, in + 4 * o + 3, sizeof sub);
-      ++cnt[sub + 1];
+  // With a second thread: it takes the voxels from the one holding the
+  // median point on (disjoint ranges of px, py, pz), and its chunk lists are
+  // appended to this one's.
+  const size_t split =
+      offload ? std::upper_bound(voxel_start.begin(), voxel_start.end() - 1,
+                                 static_cast<std::uint32_t>(n_scene / 2)) - voxel_start.begin()
+              : n_cells;
+  if (split > 0 && split < n_cells) {
+    std::vector<std::uint32_t> first1;
+    std::vector<std::uint8_t> sub1;
+    offload->Post([&] { sub_cells(split, n_cells, &first1, &sub1); });
+    try {
+      sub_cells(0, split, &chunk_first, &chunk_sub);
+    } catch (...) {
+      offload->Wait();  // the task uses this frame
+      throw;
     }
-    for (int q = 0; q < kSubCells; ++q) {
-      if (cnt[q + 1] > 0) {
-        chunk_first.push_back(b + cnt[q]);
-        chunk_sub.push_back(static_cast<std::uint8_t>(q));
-      }
-      cnt[q + 1] += cnt[q];
-    }
-    for (size_t o = 0; o < m; ++o) {
-      std::uint32_t sub;
-      std::memcpy(&sub, in + 4 * o + 3, sizeof sub);
-      const std::uint32_t dst = b + cnt[sub]++;
-      px[dst] = in[4 * o];
-      py[dst] = in[4 * o + 1];
-      pz[dst] = in[4 * o + 2];
-    }
+    offload->Wait();
+    const std::uint32_t shift = static_cast<std::uint32_t>(chunk_first.size());
+    for (size_t cell = split; cell < n_cells; ++cell) chunk_begin[cell] += shift;
+    chunk_first.insert(chunk_first.end(), first1.begin(), first1.end());
+    chunk_sub.insert(chunk_sub.end(), sub1.begin(), sub1.end());
+  } else {
+    sub_cells(0, n_cells, &chunk_first, &chunk_sub);
   }
   chunk_begin[n_cells] = static_cast<std::uint32_t>(chunk_first.size());
   chunk_first.push_back(static_cast<std::uint32_t>(n_scene));  // end of the last chunk
@@ -2013,10 +2095,10 @@ std::vector<std::uint8_t> OccludedVertexFlags(const TargetState& state, const Ca
 
 // One index, one candidate list: the same result as
 // OaNbvScorer(state, camera, options).Score(candidates), but with 2 or more
-// threads the mesh projection of every candidate (step 3) runs on a second
-// thread while this one builds the scene index, which is single-threaded and
-// memory-bound (docs/BENCHMARKS.md, session 5); that thread then scores
-// clusters as usual. The flags computed ahead are kept as bits
+// threads the mesh blocks and the projection of every candidate (step 3)
+// are made on a second thread while this one builds the scene index, which
+// is memory-bound (docs/BENCHMARKS.md, session 5); that thread also takes
+// half of the index's last pass, then scores clusters as usual. The flags computed ahead are kept as bits
 // (candidates x n_m / 8 bytes); very large candidate lists take the plain
 // path.
 EvaluationResult ScoreCandidates(const TargetState& state,
@@ -2034,8 +2116,7 @@ EvaluationResult ScoreCandidates(const TargetState& state,
   m.options = options;
   m.fp = MakeFootprint(options, camera);
   m.planes = FrustumPlanes(camera);
-  m.BuildMesh(state.mesh_vertices_in_world);
-  const size_t nm = m.vx.size();
+  const size_t nm = state.mesh_vertices_in_world.size();
   const Impl::Clusters cl = m.MakeClusters(candidates);
   Impl::Projected pr;
   pr.row_bytes = (nm + 15) / 16 * 2;
@@ -2054,20 +2135,23 @@ EvaluationResult ScoreCandidates(const TargetState& state,
       m.ScoreCluster(candidates, cl.list[c], &scratch, &r.scores, nullptr, &pr, cl.first_row[c]);
     }
   };
+  Offload offload;
   std::thread ahead([&]() {
+    m.BuildMesh(state.mesh_vertices_in_world);
     std::vector<std::uint8_t> row(nm + 16);
     for (size_t c = 0; c < cl.list.size(); ++c) {
+      offload.TryRun();  // the index's work first: it is the longer path
       m.ProjectCluster(candidates, cl, c, row.data(), &pr);
       projected.store(c + 1, std::memory_order_release);
     }
     while (!index_ready.load(std::memory_order_acquire)) {
       if (stop.load(std::memory_order_acquire)) return;
-      std::this_thread::yield();
+      if (!offload.TryRun()) std::this_thread::yield();
     }
     score_clusters();
   });
   try {
-    m.BuildIndex(state);
+    m.BuildIndex(state, &offload);
     r = EmptyResult(nm, camera, m.n_scene, candidates.size(), cl.groups.size());
   } catch (...) {
     stop.store(true, std::memory_order_release);

@@ -480,6 +480,59 @@ TEST(Evaluator, FastEqualsReferenceForNearOccludersAndEyesAtTheBody) {
   }
 }
 
+// Tiny random scenes: 1-12 vertices, 0-7 background and 0-3 target points,
+// 1-15 candidates over 1-3 positions (so fewer clusters than threads, empty
+// scenes, one-point and one-voxel indexes all occur), on a 64 x 48 camera.
+// The one-shot path (ScoreCandidates, which projects and sorts on a second
+// thread while it builds the index) and the reusable scorer against the
+// reference, for 1, 2, 3 and 5 threads.
+TEST(Evaluator, FastEqualsReferenceOnTinyRandomScenes) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  const PinholeCamera cam = PinholeCamera::FromK(64, 48, {60, 0, 31.5, 0, 60, 23.5, 0, 0, 1});
+  size_t occluded = 0;
+  for (int it = 0; it < 300; ++it) {
+    TargetState s;
+    const int nv = 1 + static_cast<int>(rng() % 12), np = static_cast<int>(rng() % 8),
+              nt = static_cast<int>(rng() % 4);
+    for (int i = 0; i < nv; ++i)
+      s.mesh_vertices_in_world.emplace_back(3 + 0.3f * u(rng), 0.3f * u(rng), 1 + 0.3f * u(rng));
+    for (int i = 0; i < np; ++i)
+      s.background_points_in_world.emplace_back(1.5f + 1.5f * u(rng), 0.4f * u(rng),
+                                                1 + 0.4f * u(rng));
+    for (int i = 0; i < nt; ++i)
+      s.target_points_in_world.emplace_back(3 + 0.3f * u(rng), 0.3f * u(rng), 1 + 0.3f * u(rng));
+    s.target_centroid_in_world = Eigen::Vector3d(3, 0, 1);
+    std::vector<Candidate> cands;
+    const int nc = 1 + static_cast<int>(rng() % 15);
+    for (int k = 0; k < nc; ++k) {
+      const Eigen::Vector3d eye(0.5 * u(rng), 0.5 * u(rng), 1 + 0.3 * u(rng));
+      Candidate c = FromPose(k, LookAt(eye, Eigen::Vector3d(3 + 0.5 * u(rng), 0.3 * u(rng), 1)));
+      c.generator = GeneratorKind::kElevation;
+      c.position_index = static_cast<int>(rng() % 3);
+      c.position_eye_in_world = eye + Eigen::Vector3d(0.05 * u(rng), 0, 0);
+      cands.push_back(c);
+    }
+    for (OccluderSet set : {OccluderSet::kBackground, OccluderSet::kAll}) {
+      for (OcclusionEye eye : {OcclusionEye::kCamera, OcclusionEye::kPosition}) {
+        EvaluatorOptions o;
+        o.occluders = set;
+        o.eye = eye;
+        const EvaluationResult ref = ReferenceScore(s, cands, cam, o);
+        for (const auto& sc : ref.scores) occluded += sc.n_occ;
+        for (int threads : {1, 2, 3, 5}) {
+          o.num_threads = threads;
+          const std::string what = "scene " + std::to_string(it) + " " + ToString(set) + " " +
+                                   ToString(eye) + " " + std::to_string(threads) + " threads";
+          ExpectSameCounts(ScoreCandidates(s, cands, cam, o), ref, what);
+          ExpectSameCounts(OaNbvScorer(s, cam, o).Score(cands), ref, what + " OaNbvScorer");
+        }
+      }
+    }
+  }
+  EXPECT_GT(occluded, 200u);  // the scenes do occlude
+}
+
 // A scan reads up to 3 records past the end of its cells' run (docs/
 // EVALUATOR.md, step 6). Those must be real occluders of the eye or
 // harmless: here the only record kept is a point P 3 cm from the eye, and a

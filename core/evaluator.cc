@@ -18,10 +18,19 @@
 #include <utility>
 // The fast scorer is written with SSE2 intrinsics, the x86-64 baseline (no
 // -march is needed or used: see docs/EVALUATOR.md on bit-identical records).
-#if !defined(__SSE2__)
-#error "core/evaluator.cc needs SSE2 (x86-64); a port needs 4-wide float ops with IEEE rounding"
-#endif
+// Elsewhere (aarch64: robot computers, ARM laptops) the same intrinsics come
+// from SIMDe (Debian: libsimde-dev), which maps them to NEON with SSE2's
+// exact results (no SIMDE_FAST_* options are set). Either way this file is
+// compiled with -ffp-contract=off (core/CMakeLists.txt): a fused
+// multiply-add would round differently from the reference's a * b + c.
+#if defined(__SSE2__)
 #include <emmintrin.h>
+#elif __has_include(<simde/x86/sse2.h>)
+#define SIMDE_ENABLE_NATIVE_ALIASES
+#include <simde/x86/sse2.h>
+#else
+#error "core/evaluator.cc needs SSE2 (x86-64) or SIMDe (libsimde-dev) for 4-wide float ops"
+#endif
 #if defined(__linux__)
 #include <sys/mman.h>
 #endif

@@ -18,6 +18,8 @@ APT_PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev zlib1g-dev
   chromium
 )
+# Off x86-64 (e.g. aarch64), the evaluator's SSE2 intrinsics come from SIMDe.
+if [[ "$(uname -m)" != "x86_64" ]]; then APT_PACKAGES+=(libsimde-dev); fi
 # Node.js and npm (page assets, browser tests): Debian's packages only when no
 # node/npm is on the PATH already (a machine may ship its own Node.js, and
 # Debian's npm package conflicts with it).

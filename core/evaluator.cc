@@ -576,24 +576,34 @@ inline void OrInto(std::uint8_t* to, const std::uint8_t* from, size_t n) {
   for (; i < n; ++i) to[i] |= from[i];
 }
 
-// row[0, n) = max(row, v), 4 at a time (no NaNs here: max is exact).
+// Lanes j < r of 4 (r <= 0: none, r >= 4: all), as a float mask.
+inline __m128 FirstLanes(int r) {
+  return _mm_castsi128_ps(_mm_cmpgt_epi32(_mm_set1_epi32(r), _mm_setr_epi32(0, 1, 2, 3)));
+}
+
+// row[0, n) = max(row, v), 4 at a time (no NaNs here: max is exact). The
+// last group is masked, not looped: it reads and rewrites (unchanged) up to
+// 3 floats past row + n, which must exist (those arrays have 4 of padding).
 inline void MaxInto(float* row, int n, float v) {
   const __m128 m = _mm_set1_ps(v);
   int i = 0;
   for (; i + 4 <= n; i += 4) _mm_storeu_ps(row + i, _mm_max_ps(_mm_loadu_ps(row + i), m));
-  for (; i < n; ++i) row[i] = std::max(row[i], v);
+  const __m128 x = _mm_loadu_ps(row + i), keep = FirstLanes(n - i);
+  _mm_storeu_ps(row + i, _mm_or_ps(_mm_and_ps(keep, _mm_max_ps(x, m)), _mm_andnot_ps(keep, x)));
 }
 
-// min(init, row[0, n)), 4 at a time.
+// min(init, row[0, n)), 4 at a time; reads up to 3 floats past row + n (the
+// same padding), which do not count.
 inline float MinOf(const float* row, int n, float init) {
+  const __m128 inf = _mm_set1_ps(std::numeric_limits<float>::infinity());
   __m128 m = _mm_set1_ps(init);
   int i = 0;
   for (; i + 4 <= n; i += 4) m = _mm_min_ps(m, _mm_loadu_ps(row + i));
+  const __m128 keep = FirstLanes(n - i);
+  m = _mm_min_ps(m, _mm_or_ps(_mm_and_ps(keep, _mm_loadu_ps(row + i)), _mm_andnot_ps(keep, inf)));
   alignas(16) float t[4];
   _mm_store_ps(t, m);
-  float r = std::min(std::min(t[0], t[1]), std::min(t[2], t[3]));
-  for (; i < n; ++i) r = std::min(r, row[i]);
-  return r;
+  return std::min(std::min(t[0], t[1]), std::min(t[2], t[3]));
 }
 
 // Flags (bytes 0 or 1) <-> bits, 16 at a time (bit j of 16-bit word w is
@@ -1560,7 +1570,7 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
     L.pw = L.gw + 2;
     L.n = static_cast<size_t>(L.pu) * L.pw;
     L.nr = 0;
-    Grow(&L.bthr1, L.n + 1);  // + the trash cell: no record is kept there
+    Grow(&L.bthr1, L.n + 1 + 4);  // + the trash cell (no record is kept there), + padding
     std::fill(L.bthr1.begin(), L.bthr1.begin() + L.n + 1, kNever);
   }
   const Scratch::Level& L0 = s->lv[0];
@@ -1570,7 +1580,7 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   // the blocks whose rectangle grown by one cell covers it (bthr1, per
   // level), of those whose rectangle covers it (bthr0, level 0) and the
   // integral image of "some block covers it" for the chunk cull.
-  Grow(&s->cell_thr, L0.n);
+  Grow(&s->cell_thr, L0.n + 4);  // + MaxInto's padding
   float* bthr0 = s->cell_thr.data();
   std::fill(bthr0, bthr0 + L0.n, kNever);
   for (Scratch::EyeBlock& eb : s->eye_blocks) {
@@ -1810,7 +1820,7 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
     Scratch::Level& lv = s->lv[l];
     const size_t n = lv.n, nr = lv.nr;
     Grow(&lv.start, n + 2);
-    Grow(&lv.cmin, n + 1);
+    Grow(&lv.cmin, n + 1 + 4);  // + MinOf's padding
     std::uint32_t* start = lv.start.data();
     float* cmin = lv.cmin.data();
     std::fill(start, start + n + 2, 0u);

@@ -14,19 +14,9 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 OUT="$ROOT/build-aarch64"
 PACKAGES=(g++-aarch64-linux-gnu qemu-user libsimde-dev libeigen3-dev googletest)
 
-if [[ "${OANBV_SKIP_INSTALL:-0}" != "1" ]]; then
-  missing=()
-  for p in "${PACKAGES[@]}"; do
-    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
-  done
-  if ((${#missing[@]})); then
-    echo "check-aarch64: installing Debian packages: ${missing[*]}"
-    SUDO=""
-    if [[ $(id -u) -ne 0 ]]; then SUDO="sudo"; fi
-    $SUDO apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
-  fi
-fi
+# shellcheck source=scripts/debian-packages.sh
+source "$ROOT/scripts/debian-packages.sh"
+if [[ "${OANBV_SKIP_INSTALL:-0}" != "1" ]]; then oanbv_install_missing check-aarch64 "${PACKAGES[@]}"; fi
 CXX=aarch64-linux-gnu-g++
 command -v "$CXX" >/dev/null || { echo "check-aarch64: $CXX not found" >&2; exit 2; }
 command -v qemu-aarch64 >/dev/null || { echo "check-aarch64: qemu-aarch64 not found" >&2; exit 2; }

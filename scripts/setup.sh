@@ -26,22 +26,10 @@ if [[ "$(uname -m)" != "x86_64" ]]; then APT_PACKAGES+=(libsimde-dev); fi
 if ! command -v node >/dev/null 2>&1; then APT_PACKAGES+=(nodejs); fi
 if ! command -v npm >/dev/null 2>&1; then APT_PACKAGES+=(npm); fi
 
-missing=()
+# shellcheck source=scripts/debian-packages.sh
+source "$ROOT/scripts/debian-packages.sh"
 if [[ "${OANBV_SKIP_INSTALL:-0}" != "1" ]]; then
-  for p in "${APT_PACKAGES[@]}"; do
-    if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
-      missing+=("$p")
-    fi
-  done
-  if ((${#missing[@]})); then
-    echo "setup: installing Debian packages: ${missing[*]}"
-    SUDO=""
-    if [[ $(id -u) -ne 0 ]]; then SUDO="sudo"; fi
-    $SUDO apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
-  else
-    echo "setup: all Debian packages present"
-  fi
+  oanbv_install_missing setup "${APT_PACKAGES[@]}"
   # npm packages (page assets, browser tests) are installed when package.json exists.
   if [[ -f "$ROOT/package.json" ]]; then
     if [[ ! -d "$ROOT/node_modules" ]] || [[ "$ROOT/package.json" -nt "$ROOT/node_modules" ]]; then

@@ -834,6 +834,12 @@ struct OaNbvScorer::Impl {
     std::vector<int> members;
   };
 
+  void Configure(const PinholeCamera& c, const EvaluatorOptions& o) {
+    camera = c;
+    options = o;
+    fp = MakeFootprint(o, c);
+    planes = FrustumPlanes(c);
+  }
   void BuildMesh(const std::vector<Eigen::Vector3f>& mesh);
   // The scene's voxel and chunk index; with `offload`, half of the last
   // pass runs on the thread behind it.
@@ -1678,9 +1684,11 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   };
   // Stores the 4 lanes on a level; a lane not kept there goes to the trash
   // cell (index n), whose list is never read. Returns whether any was kept.
+  const __m128 m_trash_c2 = _mm_set1_ps(-1.f);
   auto store4 = [&](Scratch::Level& lv, int lanes, __m128i cell, __m128 dx, __m128 dy, __m128 dz,
                     __m128 r, __m128 c2) {
-    // Lanes not in `lanes` look up the trash cell (its threshold is -inf).
+    // Lanes not in `lanes` look up the trash cell (its threshold is -inf),
+    // so they are not kept.
     const __m128i bits = _mm_set_epi32(8, 4, 2, 1);
     const __m128i in = _mm_cmpeq_epi32(_mm_and_si128(_mm_set1_epi32(lanes), bits), bits);
     const __m128i trash = _mm_set1_epi32(static_cast<std::int32_t>(lv.n));
@@ -1697,7 +1705,12 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
     _mm_storeu_ps(&lv.rdy[lv.nr], dy);
     _mm_storeu_ps(&lv.rdz[lv.nr], dz);
     _mm_storeu_ps(&lv.rr[lv.nr], r);
-    _mm_storeu_ps(&lv.rc2[lv.nr], c2);
+    // A lane not kept (a point within 1 mm of the eye, a lane past a chunk's
+    // end, which may be the arrays' zero padding) lands in the trash cell
+    // with chord^2 = -1: it never occludes, even when a scan that runs past
+    // its cells reads it (step 6).
+    _mm_storeu_ps(&lv.rc2[lv.nr], _mm_or_ps(_mm_and_ps(_mm_castsi128_ps(keep), c2),
+                                            _mm_andnot_ps(_mm_castsi128_ps(keep), m_trash_c2)));
     lv.nr += 4;
   };
   // Chunk cull, exact in effect, 4 chunks at a time in float: a chunk is
@@ -1848,10 +1861,6 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
       lv.er[to] = lv.rr[j];
       lv.ec2[to] = lv.rc2[j];
     }
-    // The trash cell's lanes (points within 1 mm of the eye, lanes past a
-    // chunk's end, which may be the arrays' zero padding) never occlude: a
-    // scan that runs past its cells may read them (step 6).
-    std::fill(lv.ec2.begin() + start[n], lv.ec2.begin() + ne, -1.f);
     for (size_t t = ne; t < ne + 3; ++t) {  // padding lanes never occlude
       lv.ex[t] = lv.ey[t] = lv.ez[t] = 0.f;
       lv.er[t] = std::numeric_limits<float>::infinity();
@@ -1894,7 +1903,7 @@ void OaNbvScorer::Impl::OccludeFromEye(const EyeF& eye, Scratch* s) const {
   // thr). The last group of 4 may run up to 3 records past the run, unmasked:
   // those belong to later cells of this level (real occluder records of this
   // eye, so a hit there is a true hit), to the trash cell (made harmless
-  // above: chord^2 = -1) or to the padding (never occludes).
+  // in store4: chord^2 = -1) or to the padding (never occludes).
   auto scan = [](const Scratch::Level& lv, std::uint32_t c0, std::uint32_t c1, __m128 mdx,
                  __m128 mdy, __m128 mdz, __m128 mthr) {
     const std::uint32_t b = lv.start[c0], end = lv.start[c1];
@@ -1971,10 +1980,7 @@ OaNbvScorer::OaNbvScorer(const TargetState& state, const PinholeCamera& camera,
                          const EvaluatorOptions& options)
     : impl_(std::make_unique<Impl>()) {
   ValidateState(state, camera, options);
-  impl_->camera = camera;
-  impl_->options = options;
-  impl_->fp = MakeFootprint(options, camera);
-  impl_->planes = FrustumPlanes(camera);
+  impl_->Configure(camera, options);
   impl_->BuildMesh(state.mesh_vertices_in_world);
   impl_->BuildIndex(state);
 }
@@ -2131,10 +2137,7 @@ EvaluationResult ScoreCandidates(const TargetState& state,
   ValidateCandidates(candidates);
   using Impl = OaNbvScorer::Impl;
   Impl m;
-  m.camera = camera;
-  m.options = options;
-  m.fp = MakeFootprint(options, camera);
-  m.planes = FrustumPlanes(camera);
+  m.Configure(camera, options);
   const size_t nm = state.mesh_vertices_in_world.size();
   const Impl::Clusters cl = m.MakeClusters(candidates);
   Impl::Projected pr;

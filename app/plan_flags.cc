@@ -9,7 +9,7 @@ void AddOcclusionFlags(CLI::App* cmd, std::string* occlusion_eye, std::string* o
   cmd->add_option(
          "--occlusion-eye", *occlusion_eye,
          "Where occlusion is seen from: camera (each candidate's optical centre) or position "
-         "(the pitch-0 camera centre, shared by a position's pitches: ~2x faster, approximate; "
+         "(the pitch-0 camera centre, shared by a position's pitches: ~2.5x faster, approximate; "
          "docs/EVALUATOR.md)")
       ->capture_default_str();
   cmd->add_option(

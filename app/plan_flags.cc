@@ -37,6 +37,9 @@ void AddPlanFlags(CLI::App* cmd, PlanFlags* f, const std::string& seed_help) {
       ->capture_default_str();
   cmd->add_option("--pitches", f->pitches, "pitches per position")->capture_default_str();
   AddOcclusionFlags(cmd, &f->occlusion_eye, &f->occluders);
+  cmd->add_flag("--map-occluders,!--no-map-occluders", f->map_occluders,
+                "Also let the elevation map's obstacle faces hide the person (what the LiDAR saw and "
+                "the camera did not; default on; off = the paper's camera cloud only; docs/EVALUATOR.md)");
 }
 
 void ApplyPlanFlags(const PlanFlags& f, PlanOptions* o) {
@@ -53,6 +56,7 @@ void ApplyPlanFlags(const PlanFlags& f, PlanOptions* o) {
     o->evaluator.w_o = w[2];
   }
   ApplyOcclusionFlags(f.occlusion_eye, f.occluders, &o->evaluator);
+  o->map_occluders = f.map_occluders;
 }
 
 }  // namespace oanbv::app

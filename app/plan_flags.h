@@ -19,10 +19,11 @@ struct PlanFlags {
   int pitches = 10;
   std::string occlusion_eye = "camera";
   std::string occluders = "background";
+  bool map_occluders = true;  // --map-occluders / --no-map-occluders
 };
 
 // Adds --seed, --weights, --generator, --positions, --pitches,
-// --occlusion-eye and --occluders to cmd.
+// --occlusion-eye, --occluders and --[no-]map-occluders to cmd.
 void AddPlanFlags(CLI::App* cmd, PlanFlags* flags, const std::string& seed_help);
 
 // Writes the flags into o; throws InputError naming the flag that is wrong.

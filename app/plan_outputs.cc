@@ -29,7 +29,6 @@ PlanOutputs RenderPlanOutputs(const Capture& c, const PlanRun& run, const PlanOu
   const ExtractionResult& ex = run.extraction;
   const render::TriangleMesh mesh = ToRenderMesh(ex.aligned_in_world, ex.faces);
   const Cloud tgt = ToCloud(ex.state.target_points_in_world);
-  const Cloud bg = ToCloud(ex.state.background_points_in_world);
   render::OverlayInputs oi;
   oi.mesh = &mesh;
   oi.target_points = &tgt;

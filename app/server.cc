@@ -276,13 +276,16 @@ PipelineOptions OptionsFromJson(const json& j, PipelineOptions o) {
       if (key == "positions") o.plan.generator.elevation.num_positions = v;
       if (key == "pitches") o.plan.generator.elevation.num_pitches = v;
       if (key == "top_k") o.plan.top_k = v;
+    } else if (key == "map_occluders") {
+      if (!value.is_boolean()) throw InputError(where, key, "must be true or false");
+      o.plan.map_occluders = value.get<bool>();
     } else if (key == "generator") {
       if (!value.is_string() || !FromString(value.get<std::string>(), &o.plan.generator.kind))
         throw InputError(where, key, "must be \"elevation\" or \"shell\"");
     } else {
       throw InputError(
           where, key,
-          "unknown option (known: weights, seed, positions, pitches, top_k, generator)");
+          "unknown option (known: weights, seed, positions, pitches, top_k, generator, map_occluders)");
     }
   }
   std::string err;

@@ -26,6 +26,10 @@ bool PlanOptions::IsValid(std::string* error) const {
     if (error) *error = "top_k must be in 1..100";
     return false;
   }
+  if (!map.IsValid(&e)) {
+    if (error) *error = "map occluders: " + e;
+    return false;
+  }
   return true;
 }
 
@@ -85,6 +89,10 @@ json OptionsJson(const PlanOptions& o) {
           {"tau_rel", o.evaluator.tau_rel},
           {"occlusion_eye", ToString(o.evaluator.eye)},
           {"occluders", ToString(o.evaluator.occluders)},
+          {"map_occluders", o.map_occluders},
+          {"map_min_face_height", o.map.min_face_height},
+          {"map_spacing", o.map.spacing},
+          {"map_keep_out_radius", o.map.keep_out_radius},
           {"top_k", o.top_k}};
 }
 
@@ -257,6 +265,13 @@ Plan Plan::FromJson(const json& j) {
     if (o.contains("occluders") &&
         !FromString(o["occluders"].get<std::string>(), &p.options.evaluator.occluders))
       throw InputError("plan", "options.occluders", "must be \"background\" or \"all\"");
+    // Plans written before map occluders existed did not use them.
+    if (o.contains("map_occluders") && !o["map_occluders"].is_boolean())
+      throw InputError("plan", "options.map_occluders", "must be true or false");
+    p.options.map_occluders = o.value("map_occluders", false);
+    p.options.map.min_face_height = o.value("map_min_face_height", p.options.map.min_face_height);
+    p.options.map.spacing = o.value("map_spacing", p.options.map.spacing);
+    p.options.map.keep_out_radius = o.value("map_keep_out_radius", p.options.map.keep_out_radius);
     p.generator_message = j.value("generator_message", "");
     p.evaluator_message = j.value("evaluator_message", "");
     p.providers = j.value("providers", std::vector<std::string>{});

@@ -12,6 +12,7 @@
 #include "core/candidates.h"
 #include "core/evaluator.h"
 #include "core/hash.h"
+#include "core/map_occluders.h"
 #include "core/target_state.h"
 
 namespace oanbv {
@@ -22,6 +23,13 @@ struct PlanOptions {
   GeneratorOptions generator;  // elevation (Eq. 1) or shell; seed
   EvaluatorOptions evaluator;  // weights (Eq. 2), occlusion test
   int top_k = 12;              // previews in the contact sheet; 1..100
+  // Add the elevation map's obstacle faces to P_bg (core/map_occluders.h):
+  // what the LiDAR saw and the camera did not. An extension of the paper,
+  // whose test uses the camera cloud only. MakePlan scores `state` as
+  // given and only records this; PlanCapture (datasets/pipeline.h) adds the
+  // points when the capture has an elevation map.
+  bool map_occluders = true;
+  MapOccluderOptions map;
   bool IsValid(std::string* error) const;
 };
 

@@ -114,6 +114,38 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
     throw InputError(c.directory, "files.elevation",
                      "the elevation generator needs an elevation map; pass --generator shell to "
                      "sample a spherical shell instead");
+  // Occluders the camera did not see, from the LiDAR map (core/map_occluders.h).
+  // They join P_bg of the state every later step scores with (the plan, the
+  // previews' occluded-vertex marks, the operator page's re-scoring).
+  const size_t n_cloud_bg = run.extraction.state.background_points_in_world.size();
+  std::string map_line;
+  if (popt.map_occluders && c.elevation) {
+    TargetState& st = run.extraction.state;
+    std::vector<Eigen::Vector3f> keep_out = st.mesh_vertices_in_world;
+    keep_out.insert(keep_out.end(), st.target_points_in_world.begin(), st.target_points_in_world.end());
+    MapOccluders mo = MapOccluderPoints(*c.elevation, keep_out, popt.map);
+    run.n_map_occluders = mo.points.size();
+    map_line = mo.Describe(popt.map);
+    st.background_points_in_world.insert(st.background_points_in_world.end(), mo.points.begin(),
+                                         mo.points.end());
+    // Previews and the operator's 3D view draw them too (mid grey), so a
+    // view the map blocks shows what blocks it.
+    if (!mo.points.empty() && run.scene_cloud) {
+      auto with_map = std::make_shared<Cloud>(*run.scene_cloud);
+      with_map->reserve(with_map->size() + mo.points.size());
+      for (const auto& q : mo.points) {
+        PointT pt;
+        pt.x = q.x(), pt.y = q.y(), pt.z = q.z();
+        pt.r = pt.g = pt.b = 128;
+        with_map->push_back(pt);
+      }
+      run.scene_cloud = with_map;
+    }
+  } else {
+    // Recorded as not used, so the plan says what it scored.
+    popt.map_occluders = false;
+    map_line = c.elevation ? "elevation map not used (--no-map-occluders)" : "no elevation map in the capture";
+  }
   run.plan = MakePlan(run.extraction.state, c.camera, gi, popt, capture_hash);
   run.plan.capture_dir = c.directory;
   run.plan.capture_stamp = c.stamp;
@@ -137,6 +169,8 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
                                (ran == SegmentationProvider::kCapture ? " (" + stored_mask_by + ")"
                                                                       : " (classical fallback)"));
   run.plan.providers.push_back("cloud: " + run.cloud_source);
+  run.plan.providers.push_back("occluders: camera cloud (" + std::to_string(n_cloud_bg) +
+                               " background points); " + map_line);
   run.plan.providers.push_back(std::string("alignment: ") + ToString(run.extraction.alignment.mode));
   for (const auto& f : run.extraction.fallbacks) run.plan.notes.push_back(f);
   return run;

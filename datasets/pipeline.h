@@ -40,7 +40,12 @@ struct PlanRun {
   ExtractionResult extraction;
   Plan plan;
   std::string cloud_source;
-  Cloud::ConstPtr scene_cloud;  // the cloud the step ran on (previews reuse it)
+  // The cloud the step ran on (previews reuse it), with the map occluder
+  // points appended in grey when there are any.
+  Cloud::ConstPtr scene_cloud;
+  // Elevation-map occluder points appended to extraction.state's P_bg
+  // (PlanOptions::map_occluders); they are its last n_map_occluders points.
+  size_t n_map_occluders = 0;
   double seconds_extract = 0;
 };
 

@@ -3,7 +3,10 @@
 // bad-input cases of issue 7.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cstdio>
 #include <filesystem>
+#include <map>
 
 #include "core/body_template.h"
 #include "core/error.h"
@@ -132,6 +135,87 @@ TEST(Pipeline, OcclusionOptionsAreRecordedHashedAndRestored) {
   nlohmann::json bad = j;
   bad["options"]["occluders"] = "everything";
   EXPECT_THROW(Plan::FromJson(bad), InputError);
+}
+
+// A wall only the LiDAR saw: in the elevation map, not in the camera cloud.
+// With map occluders (the default) every candidate behind it is occluded;
+// the paper's camera-cloud-only test (--no-map-occluders) sees through it.
+TEST(Pipeline, AWallOnlyTheMapKnowsHidesThePersonWithMapOccluders) {
+  Capture c = Fixture();
+  ASSERT_TRUE(c.elevation.has_value());
+  // A 1.5 m ring wall, 0.5 m outside the estimate's bounding box; the robot
+  // (at the origin) and every reachable cell are outside it.
+  const PlanRun probe = PlanCapture(c, "hash", OpenBodyModel(), SmallPlan());
+  Eigen::Vector2f lo(1e9f, 1e9f), hi(-1e9f, -1e9f);
+  for (const auto& v : probe.extraction.state.mesh_vertices_in_world) {
+    lo = lo.cwiseMin(v.head<2>());
+    hi = hi.cwiseMax(v.head<2>());
+  }
+  // The fixture's map leaves the LiDAR's shadows and the far field unknown;
+  // faces towards unknown cells are not sampled, so fill them with ground.
+  ElevationMap& m = *c.elevation;
+  for (double& h : m.data)
+    if (!std::isfinite(h)) h = 0.0;
+  for (int iy = 0; iy < m.height; ++iy)
+    for (int ix = 0; ix < m.width; ++ix) {
+      const Eigen::Vector2d q = m.CellCentre(ix, iy);
+      const double dx = std::max({lo.x() - q.x(), q.x() - hi.x(), 0.0});
+      const double dy = std::max({lo.y() - q.y(), q.y() - hi.y(), 0.0});
+      const double d = std::max(dx, dy);
+      if (d >= 0.5 && d < 0.62) m.At(ix, iy) = 1.5;
+    }
+  PipelineOptions off = SmallPlan();
+  off.plan.map_occluders = false;
+  const PlanRun with = PlanCapture(c, "hash", OpenBodyModel(), SmallPlan());
+  // 8 mm samples: the discs overlap even at the 8 px footprint clamp
+  // (radius 0.013 r at f = 615 px), so nothing shows through.
+  PipelineOptions fine = SmallPlan();
+  fine.plan.map.spacing = 0.008;
+  const PlanRun dense = PlanCapture(c, "hash", OpenBodyModel(), fine);
+  const PlanRun without = PlanCapture(c, "hash", OpenBodyModel(), off);
+  EXPECT_GT(with.n_map_occluders, 1000u);
+  EXPECT_EQ(without.n_map_occluders, 0u);
+  EXPECT_NE(with.plan.plan_id, without.plan.plan_id);
+  ASSERT_EQ(with.plan.ranked.size(), without.plan.ranked.size());
+  std::map<int, CandidateScore> plain;
+  for (const auto& r : without.plan.ranked) plain[r.candidate.id] = r.score;
+  std::map<int, CandidateScore> fine_scores;
+  for (const auto& r : dense.plan.ranked) fine_scores[r.candidate.id] = r.score;
+  int seen_without = 0, compared = 0;
+  size_t n_in = 0, n_occ = 0;
+  for (const auto& r : with.plan.ranked) {
+    const CandidateScore& p = plain.at(r.candidate.id);
+    // Same candidates, same n_in; more occluders never hide less.
+    EXPECT_EQ(r.score.n_in, p.n_in);
+    EXPECT_GE(r.score.n_occ, p.n_occ);
+    if (!r.candidate.reachable || r.score.n_in == 0) continue;
+    ++compared;
+    // 2 cm samples: a wall nearer than ~1.1 m to the eye has gaps between
+    // the footprint discs; almost nothing shows through them.
+    EXPECT_GE(r.score.n_occ, 0.99 * r.score.n_in) << "candidate " << r.candidate.id;
+    n_in += r.score.n_in;
+    n_occ += r.score.n_occ;
+    EXPECT_EQ(fine_scores.at(r.candidate.id).n_occ, r.score.n_in)
+        << "candidate " << r.candidate.id << " sees over a 1.5 m wall";
+    seen_without += p.S_o > 0.5 ? 1 : 0;
+  }
+  std::printf("ring wall: %d candidates, %zu of %zu in-image vertices occluded at 2 cm spacing\n", compared,
+              n_occ, n_in);
+  EXPECT_GT(compared, 10);
+  EXPECT_GT(seen_without, 10);  // without the map the wall is invisible
+  // Recorded, described and restored.
+  const nlohmann::json j = with.plan.ToJson();
+  EXPECT_EQ(j["options"]["map_occluders"], true);
+  EXPECT_EQ(without.plan.ToJson()["options"]["map_occluders"], false);
+  EXPECT_TRUE(Plan::FromJson(j).options.map_occluders);
+  nlohmann::json old = j;
+  old["options"].erase("map_occluders");
+  EXPECT_FALSE(Plan::FromJson(old).options.map_occluders);  // older plans did not use the map
+  bool described = false;
+  for (const auto& p : with.plan.providers) described |= p.find("elevation map: ") != std::string::npos;
+  EXPECT_TRUE(described);
+  // The previews' scene shows the map's wall (grey points after the cloud).
+  EXPECT_EQ(with.scene_cloud->size(), without.scene_cloud->size() + with.n_map_occluders);
 }
 
 TEST(Pipeline, BadInputGetsClearErrors) {

@@ -1,0 +1,135 @@
+#include "core/map_occluders.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <sstream>
+
+#include "core/error.h"
+
+namespace oanbv {
+
+bool MapOccluderOptions::IsValid(std::string* error) const {
+  std::ostringstream s;
+  if (!std::isfinite(min_face_height) || !(min_face_height > 0) || min_face_height > 10)
+    s << "min_face_height must be in (0, 10] m (got " << min_face_height << ")";
+  else if (!std::isfinite(spacing) || !(spacing > 0.001) || spacing > 1)
+    s << "spacing must be in (0.001, 1] m (got " << spacing << ")";
+  else if (!std::isfinite(keep_out_radius) || keep_out_radius < 0 || keep_out_radius > 10)
+    s << "keep_out_radius must be in [0, 10] m (got " << keep_out_radius << ")";
+  else if (max_points == 0)
+    s << "max_points must be positive";
+  if (s.str().empty()) return true;
+  if (error) *error = s.str();
+  return false;
+}
+
+std::string MapOccluders::Describe(const MapOccluderOptions& o) const {
+  std::ostringstream s;
+  s << "elevation map: " << n_faces << " faces and " << n_tops << " tops, " << points.size()
+    << " points (faces over "
+    << o.min_face_height << " m, spacing " << o.spacing << " m; " << n_cells_kept_out
+    << " cells within " << o.keep_out_radius << " m of the person left out)";
+  return s.str();
+}
+
+MapOccluders MapOccluderPoints(const ElevationMap& map, const std::vector<Eigen::Vector3f>& keep_out,
+                               const MapOccluderOptions& o) {
+  std::string err, field;
+  if (!o.IsValid(&err)) throw InputError("map occluders", "", err);
+  if (!map.IsValid(&field, &err)) throw InputError("elevation map", field, err);
+  if (o.spacing > map.resolution)
+    throw InputError("map occluders", "spacing",
+                     "must not exceed the map resolution (" + std::to_string(map.resolution) + " m)");
+  for (const auto& p : keep_out)
+    if (!p.allFinite()) throw InputError("map occluders", "keep_out", "holds a non-finite point");
+
+  const int W = map.width, H = map.height;
+  const double res = map.resolution;
+  // Keep-out mask: every cell whose centre lies within r (xy) of a point.
+  std::vector<std::uint8_t> out(static_cast<size_t>(W) * H, 0);
+  const double r = o.keep_out_radius, r2 = r * r;
+  const int reach = static_cast<int>(std::ceil(r / res)) + 1;
+  for (const auto& p : keep_out) {
+    const double fx = (p.x() - map.origin.x()) / res, fy = (p.y() - map.origin.y()) / res;
+    const int cx = static_cast<int>(std::floor(fx + 0.5)), cy = static_cast<int>(std::floor(fy + 0.5));
+    if (cx < -reach || cy < -reach || cx >= W + reach || cy >= H + reach) continue;
+    for (int iy = std::max(0, cy - reach); iy <= std::min(H - 1, cy + reach); ++iy)
+      for (int ix = std::max(0, cx - reach); ix <= std::min(W - 1, cx + reach); ++ix) {
+        const Eigen::Vector2d c = map.CellCentre(ix, iy);
+        const double dx = c.x() - p.x(), dy = c.y() - p.y();
+        if (dx * dx + dy * dy <= r2) out[static_cast<size_t>(iy) * W + ix] = 1;
+      }
+  }
+
+  MapOccluders m;
+  for (int iy = 0; iy < H; ++iy)
+    for (int ix = 0; ix < W; ++ix)
+      if (out[static_cast<size_t>(iy) * W + ix] && map.Valid(ix, iy)) ++m.n_cells_kept_out;
+
+  // Samples along an edge of length res: na + 1 points, both ends included.
+  const int na = static_cast<int>(std::ceil(res / o.spacing - 1e-9));
+  static constexpr int kDir[4][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}};
+  // Two passes: count (to refuse huge maps before allocating), then fill.
+  for (int pass = 0; pass < 2; ++pass) {
+    size_t count = 0;
+    for (int iy = 0; iy < H; ++iy)
+      for (int ix = 0; ix < W; ++ix) {
+        if (!map.Valid(ix, iy) || out[static_cast<size_t>(iy) * W + ix]) continue;
+        const double hc = map.At(ix, iy);
+        const Eigen::Vector2d c = map.CellCentre(ix, iy);
+        bool raised = false;
+        for (const auto& d : kDir) {
+          const int nx = ix + d[0], ny = iy + d[1];
+          if (!map.Valid(nx, ny)) continue;
+          const double hn = map.At(nx, ny);
+          const double dh = hc - hn;
+          if (!(dh > o.min_face_height)) continue;
+          const int nz = static_cast<int>(std::ceil(dh / o.spacing - 1e-9));
+          const size_t n_face = static_cast<size_t>(na + 1) * (nz + 1);
+          raised = true;
+          if (pass == 0) {
+            count += n_face;
+            ++m.n_faces;
+            if (count > o.max_points)
+              throw InputError("elevation map", "data",
+                               "its obstacle faces would give more than " + std::to_string(o.max_points) +
+                                   " occluder points; raise min_face_height or spacing");
+            continue;
+          }
+          // The shared edge: at c + d * res / 2, running along the other axis.
+          const double ex = c.x() + 0.5 * res * d[0], ey = c.y() + 0.5 * res * d[1];
+          for (int a = 0; a <= na; ++a) {
+            const double t = -0.5 * res + res * a / na;
+            const double x = d[0] != 0 ? ex : ex + t;
+            const double y = d[0] != 0 ? ey + t : ey;
+            for (int k = 0; k <= nz; ++k) {
+              const double z = hn + dh * k / nz;
+              m.points.emplace_back(static_cast<float>(x), static_cast<float>(y), static_cast<float>(z));
+            }
+          }
+        }
+        // The top of a cell with a face: a segment can enter it there and
+        // leave through a step too low to be a face.
+        if (!raised) continue;
+        if (pass == 0) {
+          ++m.n_tops;
+          count += static_cast<size_t>(na + 1) * (na + 1);
+          if (count > o.max_points)
+            throw InputError("elevation map", "data",
+                             "its obstacle faces would give more than " + std::to_string(o.max_points) +
+                                 " occluder points; raise min_face_height or spacing");
+          continue;
+        }
+        for (int a = 0; a <= na; ++a)
+          for (int b = 0; b <= na; ++b)
+            m.points.emplace_back(static_cast<float>(c.x() - 0.5 * res + res * a / na),
+                                  static_cast<float>(c.y() - 0.5 * res + res * b / na),
+                                  static_cast<float>(hc));
+      }
+    if (pass == 0) m.points.reserve(count);
+  }
+  return m;
+}
+
+}  // namespace oanbv

@@ -419,6 +419,8 @@ TEST_F(ServerTest, BadRequestsGetA4xxAndChangeNothing) {
        400},
       {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "options": {"bogus": 1}})",
        400},
+      {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "options": {"map_occluders": "yes"}})",
+       400},
       {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "session": 777})", 404},
       {"/api/plans/" + std::to_string(row) + "/viewpoint", R"({"cell": [1], "pitch": 0})", 400},
   };
@@ -521,6 +523,21 @@ TEST_F(ServerTest, ReplanMakesANewPlanThatSupersedesTheOld) {
   const json old = GetJson(c, "/api/plans/" + std::to_string(row));
   EXPECT_EQ(old["current"], false);
   EXPECT_EQ(GetJson(c, "/api/plans/current")["plan"], next);
+}
+
+TEST_F(ServerTest, MapOccludersCanBeTurnedOffPerRequest) {
+  auto c = server_->Client();
+  const json on = PostJson(c, "/api/captures", {{"capture_dir", capture_a_}, {"options", {{"positions", 20}}}});
+  const json off = PostJson(c, "/api/captures",
+                            {{"capture_dir", capture_a_},
+                             {"options", {{"positions", 20}, {"map_occluders", false}}}});
+  ASSERT_EQ(on["_status"], 201) << on.dump();
+  ASSERT_EQ(off["_status"], 201) << off.dump();
+  const json a = GetJson(c, "/api/plans/" + std::to_string(on["plan"]["plan"].get<int64_t>()));
+  const json b = GetJson(c, "/api/plans/" + std::to_string(off["plan"]["plan"].get<int64_t>()));
+  EXPECT_EQ(a["plan_json"]["options"]["map_occluders"], true) << a["plan_json"]["options"].dump();
+  EXPECT_EQ(b["plan_json"]["options"]["map_occluders"], false);
+  EXPECT_NE(a["plan_json"]["plan_id"], b["plan_json"]["plan_id"]);
 }
 
 TEST_F(ServerTest, PlanningDoesNotBlockOtherRequests) {

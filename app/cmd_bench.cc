@@ -18,6 +18,7 @@
 #include <iostream>
 #include <memory>
 #include <sstream>
+#include <tuple>
 
 #include "app/app_util.h"
 #include "app/command.h"
@@ -45,6 +46,7 @@ struct BenchArgs {
   double voxel = 0.10;
   std::string prediction = "mesh";
   double w_v = 0.03, w_a = 0.14, w_o = 0.83;
+  std::string weights;  // --weights w_v,w_a,w_o (as plan and serve); overrides the defaults
   std::string occlusion_eye = "camera", occluders = "background";
   double min_visible = 0.10, max_visible = 0.60;
   bool quiet = false;
@@ -108,6 +110,12 @@ BenchOptions ToOptions(const BenchArgs& a) {
   o.scorers.oanbv.w_v = a.w_v;
   o.scorers.oanbv.w_a = a.w_a;
   o.scorers.oanbv.w_o = a.w_o;
+  if (!a.weights.empty()) {
+    const auto w = ParseNumberList(a.weights, "--weights", 3);
+    o.scorers.oanbv.w_v = w[0];
+    o.scorers.oanbv.w_a = w[1];
+    o.scorers.oanbv.w_o = w[2];
+  }
   ApplyOcclusionFlags(a.occlusion_eye, a.occluders, &o.scorers.oanbv);
   o.min_visible = a.min_visible;
   o.max_visible = a.max_visible;
@@ -230,7 +238,8 @@ void Setup(CLI::App& parent, Action* action) {
     c->add_flag("--quiet", a->quiet, "No progress bar");
     if (!loop) return;
     c->add_option("--iterations", a->iterations, "NBV steps after the initial view")->capture_default_str();
-    c->add_option("--methods", a->methods, "SCORER[:GENERATOR] list (oanbv|volumetric|prednbv|random : shell|elevation)")
+    c->add_option("--methods", a->methods, "SCORER[:GENERATOR] list (oanbv|oanbv+map|volumetric|prednbv|random : shell|elevation; "
+                  "oanbv+map adds the elevation map's occluders, as `plan` does)")
         ->capture_default_str();
     c->add_option("--shard", a->shard, "Run shard i of n (trials g with g mod n == i)")->capture_default_str();
     c->add_option("--per-shell", a->per_shell, "Shell candidates per radius (paper: 100)")->capture_default_str();
@@ -255,9 +264,13 @@ void Setup(CLI::App& parent, Action* action) {
                   "Threads per process for scorers, llvmpipe (sets LP_NUM_THREADS) and OpenCV; 0 = defaults "
                   "(scorers 2, llvmpipe = cores). --threads 1 gives one core per shard")
         ->capture_default_str();
-    c->add_option("--wv", a->w_v, "OA-NBV w_v")->capture_default_str();
-    c->add_option("--wa", a->w_a, "OA-NBV w_a")->capture_default_str();
-    c->add_option("--wo", a->w_o, "OA-NBV w_o")->capture_default_str();
+    auto* weights = c->add_option("--weights", a->weights,
+                                  "OA-NBV w_v,w_a,w_o (Eq. 2; >= 0, sum 1; default 0.03,0.14,0.83), as in plan and serve");
+    for (auto [flag, value, name] : {std::tuple{"--wv", &a->w_v, "w_v"}, std::tuple{"--wa", &a->w_a, "w_a"},
+                                     std::tuple{"--wo", &a->w_o, "w_o"}})
+      c->add_option(flag, *value, std::string("OA-NBV ") + name + " alone (older spelling of --weights)")
+          ->capture_default_str()
+          ->excludes(weights);
     AddOcclusionFlags(c, &a->occlusion_eye, &a->occluders);
   };
   common(cmd, true);

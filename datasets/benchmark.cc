@@ -16,6 +16,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/error.h"
+#include "core/map_occluders.h"
 #include "datasets/pipeline.h"
 #include "datasets/simulator.h"
 
@@ -212,8 +213,22 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
       ScorerOptions so = o.scorers;
       so.method = method.scorer;
       so.random.seed = SubSeed(ts.seed, 200u + static_cast<uint32_t>(it));
+      // OA-NBV with map occluders scores the state with the map's obstacle
+      // faces added to P_bg, as PlanCapture does.
+      const TargetState* scored = &last.state;
+      TargetState with_map;
+      if (method.map_occluders && c.elevation) {
+        with_map = last.state;
+        std::vector<Eigen::Vector3f> keep_out = with_map.mesh_vertices_in_world;
+        keep_out.insert(keep_out.end(), with_map.target_points_in_world.begin(),
+                        with_map.target_points_in_world.end());
+        const MapOccluders mo = MapOccluderPoints(*c.elevation, keep_out, MapOccluderOptions());
+        with_map.background_points_in_world.insert(with_map.background_points_in_world.end(),
+                                                   mo.points.begin(), mo.points.end());
+        scored = &with_map;
+      }
       const MethodScores ms =
-          ScoreWithMethod(last.state, {c.world_from_camera().translation()}, cs.candidates, c.camera, so);
+          ScoreWithMethod(*scored, {c.world_from_camera().translation()}, cs.candidates, c.camera, so);
       if (ms.best >= 0) {
         chosen = ms.best;
         pose = PoseFromCandidate(cs.candidates[ms.best], gi.robot, last.state.target_centroid_in_world);
@@ -305,12 +320,21 @@ std::string Pct(const MetricStat& s) {
 
 // ------------------------------------------------------------------ options --
 
-std::string BenchMethod::Label() const { return std::string(ToString(scorer)) + ":" + ToString(generator); }
+std::string BenchMethod::Label() const {
+  return std::string(ToString(scorer)) + (map_occluders ? "+map" : "") + ":" + ToString(generator);
+}
 
 bool FromString(const std::string& text, BenchMethod* m) {
   const auto colon = text.find(':');
   BenchMethod out;
-  if (!FromString(text.substr(0, colon), &out.scorer)) return false;
+  std::string scorer = text.substr(0, colon);
+  static const std::string kMap = "+map";
+  if (scorer.size() > kMap.size() && scorer.compare(scorer.size() - kMap.size(), kMap.size(), kMap) == 0) {
+    scorer.resize(scorer.size() - kMap.size());
+    out.map_occluders = true;
+  }
+  if (!FromString(scorer, &out.scorer)) return false;
+  if (out.map_occluders && out.scorer != NbvMethod::kOaNbv) return false;
   out.generator = GeneratorKind::kShell;
   if (colon != std::string::npos && !FromString(text.substr(colon + 1), &out.generator)) return false;
   *m = out;

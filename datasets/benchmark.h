@@ -74,9 +74,13 @@ struct SimObservation;  // datasets/simulator.h
 struct BenchMethod {
   NbvMethod scorer = NbvMethod::kOaNbv;
   GeneratorKind generator = GeneratorKind::kShell;
+  // OA-NBV only: the step's elevation map adds occluders (core/map_occluders.h),
+  // as `oanbv plan` does by default. Label "oanbv+map:elevation".
+  bool map_occluders = false;
   std::string Label() const;  // "oanbv:shell"
 };
-// "oanbv:shell", "volumetric" (= :shell), "oanbv:elevation". False if unknown.
+// "oanbv:shell", "volumetric" (= :shell), "oanbv:elevation", "oanbv+map:elevation".
+// False if unknown ("+map" on another scorer too).
 bool FromString(const std::string& text, BenchMethod* method);
 
 struct DetectorModelOptions {

@@ -92,6 +92,36 @@ TEST(PlanCli, ServeAndBenchCheckTheOcclusionFlagsToo) {
   EXPECT_NE(serve.err.find("--occluders"), std::string::npos) << serve.err;
 }
 
+TEST(PlanCli, MapOccludersAreOnByDefaultAndSaySo) {
+  const std::string cap = FixtureDir();
+  const std::string common = "plan " + cap + " --positions 10 --pitches 3 --seed 5 --no-previews --json";
+  const auto on = test::RunCli(common);
+  const auto off = test::RunCli(common + " --no-map-occluders");
+  ASSERT_EQ(on.exit_code, 0) << on.err;
+  ASSERT_EQ(off.exit_code, 0) << off.err;
+  const nlohmann::json a = nlohmann::json::parse(on.out), b = nlohmann::json::parse(off.out);
+  EXPECT_EQ(a["options"]["map_occluders"], true);
+  EXPECT_EQ(b["options"]["map_occluders"], false);
+  EXPECT_NE(a["plan_id"], b["plan_id"]);
+  auto providers = [](const nlohmann::json& j) {
+    std::string all;
+    for (const auto& p : j["providers"]) all += p.get<std::string>() + "\n";
+    return all;
+  };
+  EXPECT_NE(providers(a).find("elevation map: "), std::string::npos) << providers(a);
+  EXPECT_NE(providers(b).find("elevation map not used (--no-map-occluders)"), std::string::npos)
+      << providers(b);
+}
+
+TEST(PlanCli, BenchTakesWeightsLikePlan) {
+  const std::string out = test::TempDir("out") + "/bench";
+  for (const std::string flags : {"--weights 0.5,0.5", "--weights 0.5,0.6,-0.1", "--weights 0.2,0.3,0.5 --wv 0.2"}) {
+    const auto r = test::RunCli("bench --out " + out + " --trials 1 " + flags);
+    EXPECT_EQ(r.exit_code, 2) << flags << ": " << r.err;
+    EXPECT_FALSE(fs::exists(out)) << flags;
+  }
+}
+
 TEST(PlanCli, BadInputExitsTwoAndWritesNothing) {
   const std::string cap = FixtureDir();
   const std::string out = test::TempDir("out") + "/plan";

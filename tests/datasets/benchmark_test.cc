@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <map>
+
 #include <filesystem>
 #include <fstream>
 #include <set>
@@ -36,6 +38,36 @@ TEST(BenchMethod, LabelsRoundTrip) {
   EXPECT_EQ(m.Label(), "volumetric:shell");
   EXPECT_FALSE(FromString("octomap:shell", &m));
   EXPECT_FALSE(FromString("oanbv:sphere", &m));
+  ASSERT_TRUE(FromString("oanbv+map:elevation", &m));
+  EXPECT_EQ(m.scorer, NbvMethod::kOaNbv);
+  EXPECT_TRUE(m.map_occluders);
+  EXPECT_EQ(m.Label(), "oanbv+map:elevation");
+  ASSERT_TRUE(FromString("oanbv:elevation", &m));
+  EXPECT_FALSE(m.map_occluders);
+  EXPECT_FALSE(FromString("volumetric+map:shell", &m));  // only OA-NBV scores occlusion
+  EXPECT_FALSE(FromString("+map:shell", &m));
+}
+
+// OA-NBV with the map's occluders runs as its own method: own rows, and the
+// same trial's initial view.
+TEST(Benchmark, MapOccludersAreAMethodOfTheirOwn) {
+  BenchOptions o = Tiny();
+  o.families = {SceneFamily::kOutdoor};
+  o.trials = 1;
+  o.elevation.num_positions = 20;
+  o.elevation.num_pitches = 3;
+  o.methods = {{NbvMethod::kOaNbv, GeneratorKind::kElevation, false},
+               {NbvMethod::kOaNbv, GeneratorKind::kElevation, true}};
+  std::string e;
+  ASSERT_TRUE(o.IsValid(&e)) << e;
+  const std::string csv = test::TempDir("bench_map") + "/b.csv";
+  RunBenchmark(o, csv);
+  const auto rows = ReadBenchCsv(csv);
+  std::map<std::string, std::vector<BenchRow>> by;
+  for (const auto& r : rows) by[r.method].push_back(r);
+  ASSERT_EQ(by.size(), 2u);
+  ASSERT_EQ(by["oanbv:elevation"].size(), by["oanbv+map:elevation"].size());
+  EXPECT_EQ(by["oanbv:elevation"][0].n_visible, by["oanbv+map:elevation"][0].n_visible);  // iteration 0
 }
 
 TEST(BenchOptions, RejectsBadShardsAndDuplicates) {

@@ -105,12 +105,16 @@ std::string PlanTable(const Plan& plan, int rows) {
   int n = 0;
   for (const auto& r : plan.ranked) {
     if (n++ >= rows) break;
-    char line[256];
-    std::snprintf(line, sizeof line, "%4d %5d %7.2f %7.2f %6.2f %6.2f   %7.4f %6.3f %6.4f %6.3f   %s%s\n",
+    char unmapped[64] = "";
+    if (r.unmapped_share >= 0.25)
+      std::snprintf(unmapped, sizeof unmapped, "%sunmapped %.0f%%", r.score.reason.empty() ? "" : "; ",
+                    100 * r.unmapped_share);
+    char line[320];
+    std::snprintf(line, sizeof line, "%4d %5d %7.2f %7.2f %6.2f %6.2f   %7.4f %6.3f %6.4f %6.3f   %s%s%s\n",
                   r.rank, r.candidate.id, r.candidate.x, r.candidate.y, r.candidate.yaw,
                   r.candidate.pitch, r.score.S_total, r.score.S_v, r.score.S_a, r.score.S_o,
                   r.candidate.id == plan.recommended_id ? "<- recommended " : "",
-                  r.score.reason.empty() ? r.candidate.reason.c_str() : r.score.reason.c_str());
+                  r.score.reason.empty() ? r.candidate.reason.c_str() : r.score.reason.c_str(), unmapped);
     s << line;
   }
   return s.str();

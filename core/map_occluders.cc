@@ -132,4 +132,31 @@ MapOccluders MapOccluderPoints(const ElevationMap& map, const std::vector<Eigen:
   return m;
 }
 
+double UnmappedLineOfSightShare(const ElevationMap& map, const Eigen::Vector3d& eye,
+                                const std::vector<Eigen::Vector3f>& points, double min_length) {
+  std::string err, field;
+  if (!map.IsValid(&field, &err)) throw InputError("elevation map", field, err);
+  if (!eye.allFinite()) throw InputError("unmapped line of sight", "eye", "is not finite");
+  if (!std::isfinite(min_length) || min_length < 0)
+    throw InputError("unmapped line of sight", "min_length", "must be a non-negative number of metres");
+  if (points.empty()) return 0.0;
+  const double step = 0.5 * map.resolution;
+  size_t hidden = 0;
+  for (const auto& q : points) {
+    if (!q.allFinite()) throw InputError("unmapped line of sight", "points", "holds a non-finite point");
+    const Eigen::Vector2d a = eye.head<2>(), b = q.head<2>().cast<double>();
+    const double len = (b - a).norm();
+    const int n = std::max(1, static_cast<int>(std::ceil(len / step)));
+    const double ds = len / n;
+    double unknown = 0;
+    for (int k = 0; k < n; ++k) {
+      const Eigen::Vector2d p = a + (b - a) * ((k + 0.5) / n);
+      const auto c = map.CellOf(p);
+      if (c && !std::isfinite(map.At(c->x(), c->y()))) unknown += ds;
+    }
+    hidden += unknown > 0 && unknown >= min_length ? 1 : 0;
+  }
+  return static_cast<double>(hidden) / static_cast<double>(points.size());
+}
+
 }  // namespace oanbv

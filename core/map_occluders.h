@@ -73,4 +73,15 @@ struct MapOccluders {
 MapOccluders MapOccluderPoints(const ElevationMap& map, const std::vector<Eigen::Vector3f>& keep_out,
                                const MapOccluderOptions& options);
 
+// How much of a view rests on ground the LiDAR never saw: the share of
+// `points` (e.g. a subsample of the mesh) whose line of sight from `eye`
+// crosses, in its xy projection, at least `min_length` m of cells without
+// data inside the map. Those cells lie behind obstacles (LiDAR shadows);
+// anything may stand there, and the occlusion test cannot know. Outside
+// the map does not count (the map is a window around the robot; the person
+// is often beyond it). Samples every resolution / 2 along the segment. 0 for
+// no points. Throws InputError for a non-finite eye or point or a bad map.
+double UnmappedLineOfSightShare(const ElevationMap& map, const Eigen::Vector3d& eye,
+                                const std::vector<Eigen::Vector3f>& points, double min_length = 0.3);
+
 }  // namespace oanbv

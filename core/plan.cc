@@ -197,6 +197,7 @@ json Plan::ToJson() const {
                      {"S_a", s.S_a},
                      {"S_o", s.S_o},
                      {"S_total", s.S_total},
+                     {"unmapped_share", r.unmapped_share >= 0 ? json(r.unmapped_share) : json(nullptr)},
                      {"reason", s.reason}});
   }
   j["candidates"] = cands;
@@ -299,6 +300,8 @@ Plan Plan::FromJson(const json& j) {
       r.score.n_in = Req(c, "n_in").get<size_t>();
       r.score.n_occ = Req(c, "n_occ").get<size_t>();
       r.score.n_front = c.value("n_front", size_t{0});
+      if (c.contains("unmapped_share") && c["unmapped_share"].is_number())
+        r.unmapped_share = c["unmapped_share"].get<double>();
       r.score.S_v = Num(c, "S_v");
       r.score.S_a = Num(c, "S_a");
       r.score.S_o = Num(c, "S_o");

@@ -37,6 +37,10 @@ struct RankedCandidate {
   int rank = 0;  // 1 = best; unreachable or n_in = 0 candidates rank after all others
   Candidate candidate;
   CandidateScore score;
+  // Share of the body's lines of sight that cross unmapped cells
+  // (UnmappedLineOfSightShare over 64 mesh vertices); -1 = no map. Not part
+  // of the score: it says how much of S_o rests on ground nobody saw.
+  double unmapped_share = -1;
 };
 
 struct Plan {

@@ -1,6 +1,7 @@
 #include "datasets/pipeline.h"
 
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 
@@ -90,6 +91,11 @@ ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& mo
   return in;
 }
 
+namespace {
+constexpr size_t kUnmappedSamples = 64;  // mesh vertices per candidate for unmapped_share
+constexpr double kUnmappedNote = 0.25;   // note on the recommendation from this share on
+}  // namespace
+
 PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const BodyModel& model,
                     const PipelineOptions& options) {
   std::string err;
@@ -147,6 +153,25 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
     map_line = c.elevation ? "elevation map not used (--no-map-occluders)" : "no elevation map in the capture";
   }
   run.plan = MakePlan(run.extraction.state, c.camera, gi, popt, capture_hash);
+  if (c.elevation) {
+    // How much of each view rests on ground the LiDAR never saw (not scored).
+    const auto& mv = run.extraction.state.mesh_vertices_in_world;
+    std::vector<Eigen::Vector3f> sample;
+    const size_t stride = std::max<size_t>(1, mv.size() / kUnmappedSamples);
+    for (size_t i = 0; i < mv.size() && sample.size() < kUnmappedSamples; i += stride) sample.push_back(mv[i]);
+    for (auto& r : run.plan.ranked)
+      r.unmapped_share =
+          UnmappedLineOfSightShare(*c.elevation, r.candidate.world_from_camera.translation(), sample);
+    const RankedCandidate* best = run.plan.Recommended();
+    if (best && best->unmapped_share >= kUnmappedNote) {
+      char line[256];
+      std::snprintf(line, sizeof line,
+                    "the recommended view looks across ground the LiDAR never saw: %.0f %% of its lines of "
+                    "sight to the body cross >= 0.3 m of unmapped cells; S_o cannot account for what stands there",
+                    100 * best->unmapped_share);
+      run.plan.notes.push_back(line);
+    }
+  }
   run.plan.capture_dir = c.directory;
   run.plan.capture_stamp = c.stamp;
   run.plan.providers.push_back("human estimate: " + in.human_provider + " (" + in.estimate.source + ")");

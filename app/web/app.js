@@ -164,7 +164,9 @@ function renderRanked() {
     pose.className = 'small muted';
     pose.textContent = `base (${fmt(c.base.x, 2)}, ${fmt(c.base.y, 2)}) m, yaw ${fmt(c.base.yaw, 2)}, ` +
       `pitch ${fmt(c.pitch, 2)} rad · n_in ${c.n_in}, n_occ ${c.n_occ}` +
-      (c.reason ? ` · ${c.reason}` : '') + (c.reachable ? '' : ` · unreachable: ${c.reachability_note}`);
+      (c.reason ? ` · ${c.reason}` : '') + (c.reachable ? '' : ` · unreachable: ${c.reachability_note}`) +
+      (typeof c.unmapped_share === 'number' && c.unmapped_share >= 0.25
+        ? ` · looks across unmapped ground (${Math.round(100 * c.unmapped_share)} % of the body)` : '');
     const bar = document.createElement('div');
     bar.className = 'bar';
     bar.style.width = `${Math.max(0, Math.min(100, 100 * c.total / best))}%`;

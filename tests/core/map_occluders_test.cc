@@ -182,5 +182,32 @@ TEST(MapOccluders, FacesCloseTheHeightFieldForEverySegmentThatDipsBelowIt) {
   EXPECT_GT(dipping, 50);
 }
 
+TEST(UnmappedLineOfSight, CountsLinesThatCrossEnoughUnknownCellsInsideTheMap) {
+  ElevationMap m = FlatMap(100, 100, 0.06, Eigen::Vector2d(0, 0));  // x, y in [-2.97, 2.97]
+  // A LiDAR shadow: x in [0.5, 1.0], y in [-1, 0.4].
+  for (int iy = 0; iy < m.height; ++iy)
+    for (int ix = 0; ix < m.width; ++ix) {
+      const Eigen::Vector2d c = m.CellCentre(ix, iy);
+      if (c.x() >= 0.5 && c.x() <= 1.0 && c.y() >= -1.0 && c.y() <= 0.4) m.At(ix, iy) = std::nan("");
+    }
+  const Eigen::Vector3d eye(0, 0, 0.5);
+  const std::vector<Eigen::Vector3f> behind{{2, 0, 0.2f}, {2, -0.2f, 0.2f}};  // through 0.5 m of shadow
+  const std::vector<Eigen::Vector3f> beside{{2, 1.5f, 0.2f}};                  // passes above it (y > 0.4)
+  EXPECT_DOUBLE_EQ(UnmappedLineOfSightShare(m, eye, behind), 1.0);
+  EXPECT_DOUBLE_EQ(UnmappedLineOfSightShare(m, eye, beside), 0.0);
+  std::vector<Eigen::Vector3f> both = behind;
+  both.insert(both.end(), beside.begin(), beside.end());
+  EXPECT_NEAR(UnmappedLineOfSightShare(m, eye, both), 2.0 / 3.0, 1e-12);
+  // 0.5 m of shadow is not 0.6 m.
+  EXPECT_DOUBLE_EQ(UnmappedLineOfSightShare(m, eye, behind, 0.6), 0.0);
+  // Outside the map is not unmapped ground: a line from far outside.
+  const std::vector<Eigen::Vector3f> outside{{-10, 0, 0.2f}};
+  EXPECT_DOUBLE_EQ(UnmappedLineOfSightShare(m, Eigen::Vector3d(-20, 0, 0.5), outside), 0.0);
+  EXPECT_DOUBLE_EQ(UnmappedLineOfSightShare(m, eye, {}), 0.0);
+  EXPECT_THROW(UnmappedLineOfSightShare(m, Eigen::Vector3d(0, std::nan(""), 0), behind), InputError);
+  EXPECT_THROW(UnmappedLineOfSightShare(m, eye, {{std::nanf(""), 0, 0}}), InputError);
+  EXPECT_THROW(UnmappedLineOfSightShare(m, eye, behind, -1), InputError);
+}
+
 }  // namespace
 }  // namespace oanbv

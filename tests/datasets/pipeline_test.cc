@@ -214,6 +214,18 @@ TEST(Pipeline, AWallOnlyTheMapKnowsHidesThePersonWithMapOccluders) {
   bool described = false;
   for (const auto& p : with.plan.providers) described |= p.find("elevation map: ") != std::string::npos;
   EXPECT_TRUE(described);
+  // Every candidate says how much of its view crosses unmapped ground; the
+  // filled map has none. Restored from JSON; plans without it read -1.
+  for (const auto& r : with.plan.ranked) EXPECT_DOUBLE_EQ(r.unmapped_share, 0.0);
+  EXPECT_TRUE(j["candidates"][0]["unmapped_share"].is_number());
+  EXPECT_DOUBLE_EQ(Plan::FromJson(j).ranked[0].unmapped_share, 0.0);
+  nlohmann::json no_share = j;
+  for (auto& cj : no_share["candidates"]) cj.erase("unmapped_share");
+  EXPECT_DOUBLE_EQ(Plan::FromJson(no_share).ranked[0].unmapped_share, -1.0);
+  // The fixture's own map has LiDAR shadows behind its boxes.
+  double most = 0;
+  for (const auto& r : probe.plan.ranked) most = std::max(most, r.unmapped_share);
+  EXPECT_GT(most, 0.0);
   // The previews' scene shows the map's wall (grey points after the cloud).
   EXPECT_EQ(with.scene_cloud->size(), without.scene_cloud->size() + with.n_map_occluders);
 }

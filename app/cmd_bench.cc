@@ -238,8 +238,9 @@ void Setup(CLI::App& parent, Action* action) {
     c->add_flag("--quiet", a->quiet, "No progress bar");
     if (!loop) return;
     c->add_option("--iterations", a->iterations, "NBV steps after the initial view")->capture_default_str();
-    c->add_option("--methods", a->methods, "SCORER[:GENERATOR] list (oanbv|oanbv+map|volumetric|prednbv|random : shell|elevation; "
-                  "oanbv+map adds the elevation map's occluders, as `plan` does)")
+    c->add_option("--methods", a->methods, "SCORER[:GENERATOR] list (oanbv|volumetric|prednbv|random : shell|elevation). OA-NBV takes "
+                  "modifiers as `plan` uses them: oanbv+map (the elevation map's occluders), oanbv+frame "
+                  "(recommend only views with 25 % of the body in frame), oanbv+map+frame")
         ->capture_default_str();
     c->add_option("--shard", a->shard, "Run shard i of n (trials g with g mod n == i)")->capture_default_str();
     c->add_option("--per-shell", a->per_shell, "Shell candidates per radius (paper: 100)")->capture_default_str();

@@ -1,5 +1,7 @@
 #include "app/plan_flags.h"
 
+#include <cmath>
+
 #include "app/app_util.h"
 #include "core/error.h"
 
@@ -37,9 +39,18 @@ void AddPlanFlags(CLI::App* cmd, PlanFlags* f, const std::string& seed_help) {
       ->capture_default_str();
   cmd->add_option("--pitches", f->pitches, "pitches per position")->capture_default_str();
   AddOcclusionFlags(cmd, &f->occlusion_eye, &f->occluders);
-  cmd->add_flag("--map-occluders,!--no-map-occluders", f->map_occluders,
-                "Also let the elevation map's obstacle faces hide the person (what the LiDAR saw and "
-                "the camera did not; default on; off = the paper's camera cloud only; docs/EVALUATOR.md)");
+  auto* map = cmd->add_flag("--map-occluders,!--no-map-occluders", f->map_occluders,
+                            "Also let the elevation map's obstacle faces hide the person (what the LiDAR saw and "
+                            "the camera did not; default on; off = the paper's camera cloud only; "
+                            "docs/EVALUATOR.md)");
+  auto* floor = cmd->add_option("--min-in-frame", f->min_in_frame,
+                                "Recommend only views with at least this share of the body in frame (S_v, 0..1; "
+                                "0 = the paper, whose S_o rewards cropping the person away; docs/EVALUATOR.md)")
+                    ->capture_default_str();
+  cmd->add_flag("--paper", f->paper,
+                "The paper's method exactly: --no-map-occluders --min-in-frame 0")
+      ->excludes(map)
+      ->excludes(floor);
 }
 
 void ApplyPlanFlags(const PlanFlags& f, PlanOptions* o) {
@@ -56,7 +67,10 @@ void ApplyPlanFlags(const PlanFlags& f, PlanOptions* o) {
     o->evaluator.w_o = w[2];
   }
   ApplyOcclusionFlags(f.occlusion_eye, f.occluders, &o->evaluator);
-  o->map_occluders = f.map_occluders;
+  o->map_occluders = f.map_occluders && !f.paper;
+  if (!std::isfinite(f.min_in_frame) || f.min_in_frame < 0 || f.min_in_frame > 1)
+    throw InputError("--min-in-frame", "", "must be a share in [0, 1] (got " + std::to_string(f.min_in_frame) + ")");
+  o->evaluator.min_in_frame = f.paper ? 0.0 : f.min_in_frame;
 }
 
 }  // namespace oanbv::app

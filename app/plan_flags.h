@@ -20,10 +20,13 @@ struct PlanFlags {
   std::string occlusion_eye = "camera";
   std::string occluders = "background";
   bool map_occluders = true;  // --map-occluders / --no-map-occluders
+  double min_in_frame = 0.25;  // --min-in-frame
+  bool paper = false;          // --paper: no map occluders, min_in_frame 0
 };
 
 // Adds --seed, --weights, --generator, --positions, --pitches,
-// --occlusion-eye, --occluders and --[no-]map-occluders to cmd.
+// --occlusion-eye, --occluders, --[no-]map-occluders, --min-in-frame and
+// --paper to cmd.
 void AddPlanFlags(CLI::App* cmd, PlanFlags* flags, const std::string& seed_help);
 
 // Writes the flags into o; throws InputError naming the flag that is wrong.

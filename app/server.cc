@@ -276,6 +276,9 @@ PipelineOptions OptionsFromJson(const json& j, PipelineOptions o) {
       if (key == "positions") o.plan.generator.elevation.num_positions = v;
       if (key == "pitches") o.plan.generator.elevation.num_pitches = v;
       if (key == "top_k") o.plan.top_k = v;
+    } else if (key == "min_in_frame") {
+      if (!value.is_number()) throw InputError(where, key, "must be a number in [0, 1]");
+      o.plan.evaluator.min_in_frame = value.get<double>();
     } else if (key == "map_occluders") {
       if (!value.is_boolean()) throw InputError(where, key, "must be true or false");
       o.plan.map_occluders = value.get<bool>();
@@ -285,7 +288,8 @@ PipelineOptions OptionsFromJson(const json& j, PipelineOptions o) {
     } else {
       throw InputError(
           where, key,
-          "unknown option (known: weights, seed, positions, pitches, top_k, generator, map_occluders)");
+          "unknown option (known: weights, seed, positions, pitches, top_k, generator, map_occluders, "
+          "min_in_frame)");
     }
   }
   std::string err;

@@ -1,6 +1,7 @@
 #include "core/evaluator.h"
 
 #include <algorithm>
+#include <cstdio>
 #include <array>
 #include <atomic>
 #include <cmath>
@@ -210,11 +211,17 @@ void ValidateCandidates(const std::vector<Candidate>& candidates) {
   }
 }
 
-void Finalize(const std::vector<Candidate>& candidates, EvaluationResult* r) {
+void Finalize(const std::vector<Candidate>& candidates, double min_in_frame, EvaluationResult* r) {
   r->best = -1;
+  size_t below_floor = 0;
   for (size_t i = 0; i < r->scores.size(); ++i) {
-    const CandidateScore& s = r->scores[i];
+    CandidateScore& s = r->scores[i];
     if (!s.reachable || s.n_in == 0) continue;
+    if (s.S_v < min_in_frame) {
+      ++below_floor;
+      if (s.reason.empty()) s.reason = InFrameReason(s.S_v, min_in_frame);
+      continue;
+    }
     if (r->best < 0 || s.S_total > r->scores[r->best].S_total) r->best = static_cast<int>(i);
   }
   std::ostringstream m;
@@ -222,6 +229,9 @@ void Finalize(const std::vector<Candidate>& candidates, EvaluationResult* r) {
     << r->n_scene << " scene points";
   if (r->n_scene == 0) m << ": empty scene, nothing can occlude";
   m << ")";
+  if (below_floor > 0)
+    m << "; " << below_floor << " with less than " << 100 * min_in_frame
+      << " % of the mesh in frame not recommended";
   if (r->best >= 0) {
     const CandidateScore& b = r->scores[r->best];
     m << "; best candidate " << candidates[r->best].id << ": S_total " << b.S_total << " (S_v "
@@ -276,6 +286,13 @@ std::string DescribeOcclusionTest(const EvaluatorOptions& o) {
   return m.str();
 }
 
+std::string InFrameReason(double S_v, double min_in_frame) {
+  char b[128];
+  std::snprintf(b, sizeof b, "only %.0f %% of the body in frame (< %.0f %%): not recommended", 100 * S_v,
+                100 * min_in_frame);
+  return b;
+}
+
 bool EvaluatorOptions::IsValid(std::string* error) const {
   std::ostringstream s;
   const bool finite = std::isfinite(w_v) && std::isfinite(w_a) && std::isfinite(w_o);
@@ -298,6 +315,8 @@ bool EvaluatorOptions::IsValid(std::string* error) const {
       << ", " << tau_rel << ")";
   } else if (num_threads < 1 || num_threads > 64) {
     s << "num_threads must be in 1..64 (got " << num_threads << ")";
+  } else if (!(min_in_frame >= 0 && min_in_frame <= 1)) {
+    s << "min_in_frame must be in [0, 1] (got " << min_in_frame << ")";
   } else {
     return true;
   }
@@ -374,7 +393,7 @@ EvaluationResult ReferenceScore(const TargetState& state, const std::vector<Cand
     s.reachable = c.reachable;
     r.scores.push_back(std::move(s));
   }
-  Finalize(candidates, &r);
+  Finalize(candidates, options.min_in_frame, &r);
   return r;
 }
 
@@ -2096,7 +2115,7 @@ EvaluationResult OaNbvScorer::Score(const std::vector<Candidate>& candidates) co
   for (int t = 1; t < n_threads; ++t) threads.emplace_back(worker);
   worker();
   for (auto& t : threads) t.join();
-  Finalize(candidates, &r);
+  Finalize(candidates, m.options.min_in_frame, &r);
   return r;
 }
 
@@ -2186,7 +2205,7 @@ EvaluationResult ScoreCandidates(const TargetState& state,
   score_clusters();
   ahead.join();
   for (auto& t : more) t.join();
-  Finalize(candidates, &r);
+  Finalize(candidates, options.min_in_frame, &r);
   return r;
 }
 

@@ -85,6 +85,14 @@ struct EvaluatorOptions {
   OcclusionEye eye = OcclusionEye::kCamera;
   int num_threads = 2;  // fast scorer worker threads, 1..64
   OccluderSet occluders = OccluderSet::kBackground;  // see OccluderSet
+  // Smallest S_v (share of the mesh inside the image) for a candidate to
+  // be i*; 0 = the paper. Eq. 3's S_o = 1 - n_occ / n_in is a share of the
+  // in-image vertices, so a view that crops the occluded part away, or
+  // shows a hand at the image border, scores S_o = 1; with w_o = 0.83 it
+  // then beats a full view with S_o = 0.95 (docs/EVALUATOR.md, "In-frame
+  // floor"). Scores are unchanged; candidates below the floor are ranked
+  // after the eligible ones and carry the reason. In [0, 1].
+  double min_in_frame = 0.0;
 
   bool IsValid(std::string* error) const;
 };
@@ -94,6 +102,10 @@ struct EvaluatorOptions {
 // optical centre), background points (P_bg); s = 0.020 m, tau = 0.050 m +
 // 1.0 % of range".
 std::string DescribeOcclusionTest(const EvaluatorOptions& options);
+
+// The reason a visible candidate below EvaluatorOptions::min_in_frame
+// carries, e.g. "only 2 % of the body in frame (< 25 %): not recommended".
+std::string InFrameReason(double S_v, double min_in_frame);
 
 struct CandidateScore {
   int candidate_id = 0;

@@ -2,9 +2,11 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <sstream>
+#include <unordered_map>
 
 #include "core/error.h"
 
@@ -42,13 +44,15 @@ const RankedCandidate* Plan::FindCandidate(int id) const {
 }
 
 std::vector<RankedCandidate> RankCandidates(const std::vector<Candidate>& candidates,
-                                            const EvaluationResult& ev) {
+                                            const EvaluationResult& ev, double min_in_frame) {
   std::vector<RankedCandidate> out(candidates.size());
   for (size_t i = 0; i < candidates.size(); ++i) {
     out[i].candidate = candidates[i];
     out[i].score = ev.scores[i];
   }
-  auto eligible = [](const RankedCandidate& r) { return r.candidate.reachable && r.score.n_in > 0; };
+  auto eligible = [min_in_frame](const RankedCandidate& r) {
+    return r.candidate.reachable && r.score.n_in > 0 && r.score.S_v >= min_in_frame;
+  };
   std::stable_sort(out.begin(), out.end(), [&](const RankedCandidate& a, const RankedCandidate& b) {
     if (eligible(a) != eligible(b)) return eligible(a);
     if (a.score.S_total != b.score.S_total) return a.score.S_total > b.score.S_total;
@@ -88,6 +92,7 @@ json OptionsJson(const PlanOptions& o) {
           {"tau_abs", o.evaluator.tau_abs},
           {"tau_rel", o.evaluator.tau_rel},
           {"occlusion_eye", ToString(o.evaluator.eye)},
+          {"min_in_frame", o.evaluator.min_in_frame},
           {"occluders", ToString(o.evaluator.occluders)},
           {"map_occluders", o.map_occluders},
           {"map_min_face_height", o.map.min_face_height},
@@ -121,10 +126,16 @@ Plan MakePlan(const TargetState& state, const PinholeCamera& camera, const Gener
   p.seconds_score = Secs(t1, t2);
   p.generator_message = set.message;
   p.evaluator_message = ev.message;
-  p.ranked = RankCandidates(set.candidates, ev);
+  p.ranked = RankCandidates(set.candidates, ev, options.evaluator.min_in_frame);
   p.recommended_id = ev.best >= 0 ? set.candidates[ev.best].id : -1;
   if (p.recommended_id < 0) {
+    bool any_visible = false;
+    for (const auto& r : p.ranked) any_visible |= r.candidate.reachable && r.score.n_in > 0;
     if (set.n_reachable == 0) p.notes.push_back("no reachable candidate: " + set.message);
+    else if (any_visible)
+      p.notes.push_back("no reachable candidate has " + std::to_string(static_cast<int>(std::lround(
+                            100 * options.evaluator.min_in_frame))) +
+                        " % of the body in frame (min_in_frame); the ranking still lists them");
     else p.notes.push_back("no reachable candidate sees the target (n_in = 0 everywhere)");
   }
   std::ostringstream h;
@@ -151,8 +162,14 @@ Plan Reweighted(const Plan& plan, double w_v, double w_a, double w_o) {
     s.S_total = s.n_in > 0 ? w_v * s.S_v + w_a * s.S_a + w_o * s.S_o : 0.0;  // Eq. (2)
     ev.scores.push_back(s);
   }
-  p.ranked = RankCandidates(cands, ev);
-  const bool any = !p.ranked.empty() && p.ranked[0].candidate.reachable && p.ranked[0].score.n_in > 0;
+  const double floor = p.options.evaluator.min_in_frame;
+  p.ranked = RankCandidates(cands, ev, floor);
+  // Keep what only PlanCapture knows.
+  std::unordered_map<int, double> unmapped;
+  for (const auto& r : plan.ranked) unmapped[r.candidate.id] = r.unmapped_share;
+  for (auto& r : p.ranked) r.unmapped_share = unmapped[r.candidate.id];
+  const bool any = !p.ranked.empty() && p.ranked[0].candidate.reachable && p.ranked[0].score.n_in > 0 &&
+                   p.ranked[0].score.S_v >= floor;
   p.recommended_id = any ? p.ranked[0].candidate.id : -1;
   return p;
 }
@@ -266,6 +283,8 @@ Plan Plan::FromJson(const json& j) {
     if (o.contains("occluders") &&
         !FromString(o["occluders"].get<std::string>(), &p.options.evaluator.occluders))
       throw InputError("plan", "options.occluders", "must be \"background\" or \"all\"");
+    // Plans written before the in-frame floor existed had none (the paper).
+    p.options.evaluator.min_in_frame = o.value("min_in_frame", 0.0);
     // Plans written before map occluders existed did not use them.
     if (o.contains("map_occluders") && !o["map_occluders"].is_boolean())
       throw InputError("plan", "options.map_occluders", "must be true or false");

@@ -19,9 +19,19 @@ namespace oanbv {
 
 inline constexpr int kPlanSchemaVersion = 1;
 
+// EvaluatorOptions with the operator tool's min_in_frame (0.25).
+inline EvaluatorOptions OperatorEvaluatorDefaults() {
+  EvaluatorOptions o;
+  o.min_in_frame = 0.25;
+  return o;
+}
+
 struct PlanOptions {
   GeneratorOptions generator;  // elevation (Eq. 1) or shell; seed
-  EvaluatorOptions evaluator;  // weights (Eq. 2), occlusion test
+  // Weights (Eq. 2), occlusion test. The operator tool recommends only views
+  // with at least a quarter of the body in frame (min_in_frame 0.25; the
+  // paper: 0; docs/EVALUATOR.md, "In-frame floor").
+  EvaluatorOptions evaluator = OperatorEvaluatorDefaults();
   int top_k = 12;              // previews in the contact sheet; 1..100
   // Add the elevation map's obstacle faces to P_bg (core/map_occluders.h):
   // what the LiDAR saw and the camera did not. An extension of the paper,
@@ -66,10 +76,11 @@ struct Plan {
   static Plan FromJson(const nlohmann::json& j);
 };
 
-// Ranks evaluated candidates: reachable candidates with n_in > 0 by S_total
-// descending (ties: lower id), then the rest by S_total.
+// Ranks evaluated candidates: the eligible ones (reachable, n_in > 0 and
+// S_v >= min_in_frame) by S_total descending (ties: lower id), then the rest
+// by S_total.
 std::vector<RankedCandidate> RankCandidates(const std::vector<Candidate>& candidates,
-                                            const EvaluationResult& evaluation);
+                                            const EvaluationResult& evaluation, double min_in_frame = 0.0);
 
 // Generates, scores and ranks. Throws InputError for invalid options or an
 // empty target mesh; "no reachable candidate" is data (recommended_id = -1,

@@ -213,6 +213,7 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
       ScorerOptions so = o.scorers;
       so.method = method.scorer;
       so.random.seed = SubSeed(ts.seed, 200u + static_cast<uint32_t>(it));
+      if (method.in_frame_floor) so.oanbv.min_in_frame = OperatorEvaluatorDefaults().min_in_frame;
       // OA-NBV with map occluders scores the state with the map's obstacle
       // faces added to P_bg, as PlanCapture does.
       const TargetState* scored = &last.state;
@@ -321,20 +322,25 @@ std::string Pct(const MetricStat& s) {
 // ------------------------------------------------------------------ options --
 
 std::string BenchMethod::Label() const {
-  return std::string(ToString(scorer)) + (map_occluders ? "+map" : "") + ":" + ToString(generator);
+  return std::string(ToString(scorer)) + (map_occluders ? "+map" : "") + (in_frame_floor ? "+frame" : "") +
+         ":" + ToString(generator);
 }
 
 bool FromString(const std::string& text, BenchMethod* m) {
   const auto colon = text.find(':');
   BenchMethod out;
-  std::string scorer = text.substr(0, colon);
-  static const std::string kMap = "+map";
-  if (scorer.size() > kMap.size() && scorer.compare(scorer.size() - kMap.size(), kMap.size(), kMap) == 0) {
-    scorer.resize(scorer.size() - kMap.size());
-    out.map_occluders = true;
+  const std::string head = text.substr(0, colon);
+  size_t plus = head.find('+');
+  if (!FromString(head.substr(0, plus), &out.scorer)) return false;
+  while (plus != std::string::npos) {
+    const size_t next = head.find('+', plus + 1);
+    const std::string mod = head.substr(plus + 1, next == std::string::npos ? std::string::npos : next - plus - 1);
+    bool* flag = mod == "map" ? &out.map_occluders : mod == "frame" ? &out.in_frame_floor : nullptr;
+    if (!flag || *flag) return false;  // unknown or repeated
+    *flag = true;
+    plus = next;
   }
-  if (!FromString(scorer, &out.scorer)) return false;
-  if (out.map_occluders && out.scorer != NbvMethod::kOaNbv) return false;
+  if ((out.map_occluders || out.in_frame_floor) && out.scorer != NbvMethod::kOaNbv) return false;
   out.generator = GeneratorKind::kShell;
   if (colon != std::string::npos && !FromString(text.substr(colon + 1), &out.generator)) return false;
   *m = out;

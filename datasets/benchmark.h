@@ -77,10 +77,14 @@ struct BenchMethod {
   // OA-NBV only: the step's elevation map adds occluders (core/map_occluders.h),
   // as `oanbv plan` does by default. Label "oanbv+map:elevation".
   bool map_occluders = false;
-  std::string Label() const;  // "oanbv:shell"
+  // OA-NBV only: recommend only views with min_in_frame (0.25) of the body
+  // in frame, as `oanbv plan` does by default. Label "oanbv+frame:...".
+  bool in_frame_floor = false;
+  std::string Label() const;  // "oanbv:shell", "oanbv+map+frame:elevation"
 };
-// "oanbv:shell", "volumetric" (= :shell), "oanbv:elevation", "oanbv+map:elevation".
-// False if unknown ("+map" on another scorer too).
+// "oanbv:shell", "volumetric" (= :shell), "oanbv:elevation", "oanbv+map:elevation",
+// "oanbv+map+frame:elevation" (modifiers in any order). False if unknown,
+// and for a modifier on another scorer.
 bool FromString(const std::string& text, BenchMethod* method);
 
 struct DetectorModelOptions {

@@ -61,7 +61,9 @@ function say(text, kind = '') {
 
 // -------------------------------------------------------------- ranking --
 
-const eligible = (c) => c.reachable && c.n_in > 0;
+// As RankCandidates(): reachable, sees the target, and enough of the body in
+// frame (the plan's min_in_frame; 0 in plans made before it existed).
+const eligible = (c) => c.reachable && c.n_in > 0 && c.S_v >= (S.minInFrame || 0);
 
 function totalOf(c, w) {
   // Eq. (2); a candidate that does not see the target (n_in = 0) stays at 0.
@@ -296,6 +298,7 @@ async function loadPlan(row) {
     S.plan = plan;
     S.planRow = row;
     S.candidates = plan.plan_json.candidates || [];
+    S.minInFrame = (plan.plan_json.options && plan.plan_json.options.min_in_frame) || 0;
     if (fresh) {
       const w = plan.plan_json.options.weights;
       S.planWeights = { w_v: w.w_v, w_a: w.w_a, w_o: w.w_o };

@@ -113,6 +113,26 @@ TEST(PlanCli, MapOccludersAreOnByDefaultAndSaySo) {
       << providers(b);
 }
 
+TEST(PlanCli, PaperFlagDropsBothExtensionsAndTheFloorIsChecked) {
+  const std::string cap = FixtureDir();
+  const std::string common = "plan " + cap + " --positions 10 --pitches 3 --seed 5 --no-previews";
+  const auto paper = test::RunCli(common + " --json --paper");
+  ASSERT_EQ(paper.exit_code, 0) << paper.err;
+  const nlohmann::json j = nlohmann::json::parse(paper.out);
+  EXPECT_EQ(j["options"]["map_occluders"], false);
+  EXPECT_EQ(j["options"]["min_in_frame"], 0.0);
+  const auto def = test::RunCli(common + " --json");
+  ASSERT_EQ(def.exit_code, 0) << def.err;
+  EXPECT_EQ(nlohmann::json::parse(def.out)["options"]["min_in_frame"], 0.25);
+  const std::string out = test::TempDir("out") + "/plan";
+  for (const std::string flags : {"--min-in-frame 1.5", "--min-in-frame -0.1", "--min-in-frame nan",
+                                  "--paper --min-in-frame 0.3", "--paper --no-map-occluders"}) {
+    const auto r = test::RunCli(common + " " + flags + " --out " + out);
+    EXPECT_EQ(r.exit_code, 2) << flags << ": " << r.err;
+    EXPECT_FALSE(fs::exists(out)) << flags;
+  }
+}
+
 TEST(PlanCli, BenchTakesWeightsLikePlan) {
   const std::string out = test::TempDir("out") + "/bench";
   for (const std::string flags : {"--weights 0.5,0.5", "--weights 0.5,0.6,-0.1", "--weights 0.2,0.3,0.5 --wv 0.2"}) {

@@ -94,6 +94,52 @@ TEST(Evaluator, ScoresFollowEquations2And3) {
   EXPECT_TRUE(s.reason.empty());
 }
 
+// Eq. 3's S_o is a share of the in-image vertices, so a view that shows only
+// the edge of the person scores S_o = 1 and, with the paper's weights, beats
+// a full view with a little occlusion. min_in_frame keeps it from being i*.
+TEST(Evaluator, InFrameFloorStopsACroppedViewFromWinning) {
+  TargetState s = Person();
+  // A low wall hides the bottom of the person from the full view.
+  for (int i = 0; i < 40; ++i)
+    for (int k = 0; k < 30; ++k)
+      s.background_points_in_world.emplace_back(2.0f, -0.6f + 0.03f * i, 0.0f + 0.02f * k);
+  const Eigen::Vector3d eye(0, 0, 1.0);
+  const Candidate full = FromPose(0, LookAt(eye, kCentre));
+  // Turned up and away until only the top of the head is left in the image.
+  const Candidate cropped = FromPose(1, LookAt(eye, kCentre + Eigen::Vector3d(0, 1.3, 2.2)));
+  EvaluatorOptions paper;
+  EvaluatorOptions floor = paper;
+  floor.min_in_frame = 0.25;
+  for (const auto& o : {paper, floor}) {
+    const auto fast = ScoreCandidates(s, {full, cropped}, Camera(), o);
+    const auto ref = ReferenceScore(s, {full, cropped}, Camera(), o);
+    ExpectSameCounts(fast, ref, "min_in_frame " + std::to_string(o.min_in_frame));
+    const CandidateScore& f = fast.scores[0];
+    const CandidateScore& c = fast.scores[1];
+    ASSERT_GT(c.n_in, 0u);
+    EXPECT_LT(c.S_v, 0.2);       // a sliver of the body
+    EXPECT_DOUBLE_EQ(c.S_o, 1.0);  // and nothing in front of it
+    EXPECT_GT(f.S_v, 0.99);
+    EXPECT_LT(f.S_o, 0.95);        // the wall hides some of the full view
+    EXPECT_GT(c.S_total, f.S_total);  // so the paper's Eq. 2 prefers the sliver
+    EXPECT_EQ(fast.best, o.min_in_frame > 0 ? 0 : 1);
+    EXPECT_EQ(ref.best, fast.best);
+    if (o.min_in_frame > 0) {
+      EXPECT_NE(c.reason.find("of the body in frame (< 25 %): not recommended"), std::string::npos) << c.reason;
+      EXPECT_NE(fast.message.find("1 with less than 25 % of the mesh in frame"), std::string::npos)
+          << fast.message;
+    } else {
+      EXPECT_TRUE(c.reason.empty()) << c.reason;
+    }
+  }
+  // Only the cropped view left: nothing is recommended under the floor.
+  const auto alone = ScoreCandidates(s, {cropped}, Camera(), floor);
+  EXPECT_EQ(alone.best, -1);
+  EvaluatorOptions bad;
+  bad.min_in_frame = 1.5;
+  EXPECT_THROW(ScoreCandidates(s, {full}, Camera(), bad), InputError);
+}
+
 TEST(Evaluator, UnoccludedFullViewHasSoOne) {
   TargetState s = Person();
   s.background_points_in_world = OpenBackground(1);

@@ -46,6 +46,15 @@ TEST(BenchMethod, LabelsRoundTrip) {
   EXPECT_FALSE(m.map_occluders);
   EXPECT_FALSE(FromString("volumetric+map:shell", &m));  // only OA-NBV scores occlusion
   EXPECT_FALSE(FromString("+map:shell", &m));
+  ASSERT_TRUE(FromString("oanbv+frame+map:elevation", &m));
+  EXPECT_TRUE(m.map_occluders && m.in_frame_floor);
+  EXPECT_EQ(m.Label(), "oanbv+map+frame:elevation");  // one spelling per method
+  ASSERT_TRUE(FromString("oanbv+frame", &m));
+  EXPECT_EQ(m.Label(), "oanbv+frame:shell");
+  EXPECT_FALSE(FromString("oanbv+map+map:shell", &m));
+  EXPECT_FALSE(FromString("oanbv+fast:shell", &m));
+  EXPECT_FALSE(FromString("oanbv+:shell", &m));
+  EXPECT_FALSE(FromString("prednbv+frame:shell", &m));
 }
 
 // OA-NBV with the map's occluders runs as its own method: own rows, and the

@@ -59,13 +59,40 @@ TEST(Pipeline, PlanOnTheFixtureRanksReachableCandidates) {
   EXPECT_EQ(best->rank, 1);
   EXPECT_TRUE(best->candidate.reachable);
   EXPECT_GT(best->score.n_in, 0u);
+  // Eligible first: reachable, sees the target, at least min_in_frame (0.25
+  // by default) of the body in frame; those below carry the reason.
+  const double floor = run.plan.options.evaluator.min_in_frame;
+  EXPECT_DOUBLE_EQ(floor, 0.25);
+  EXPECT_GE(best->score.S_v, floor);
+  int below = 0;
   for (size_t i = 1; i < run.plan.ranked.size(); ++i) {
     const auto& a = run.plan.ranked[i - 1];
     const auto& b = run.plan.ranked[i];
-    const bool ea = a.candidate.reachable && a.score.n_in > 0, eb = b.candidate.reachable && b.score.n_in > 0;
+    auto eligible = [&](const RankedCandidate& r) {
+      return r.candidate.reachable && r.score.n_in > 0 && r.score.S_v >= floor;
+    };
+    const bool ea = eligible(a), eb = eligible(b);
     if (ea == eb) EXPECT_GE(a.score.S_total, b.score.S_total);
     else EXPECT_TRUE(ea);
+    if (b.candidate.reachable && b.score.n_in > 0 && b.score.S_v < floor) {
+      ++below;
+      // The in-frame reason, unless an earlier one ("target fully occluded") stands.
+      EXPECT_FALSE(b.score.reason.empty());
+      if (b.score.n_occ < b.score.n_in) {
+        EXPECT_NE(b.score.reason.find("of the body in frame"), std::string::npos) << b.score.reason;
+      }
+    }
   }
+  EXPECT_GT(below, 0);  // the fixture has cropped views
+  // The paper's rule (floor 0) recommends the best S_total among all visible views.
+  PipelineOptions paper = SmallPlan();
+  paper.plan.evaluator.min_in_frame = 0;
+  const PlanRun p0 = PlanCapture(c, "hash", OpenBodyModel(), paper);
+  double top = -1;
+  for (const auto& r : p0.plan.ranked)
+    if (r.candidate.reachable && r.score.n_in > 0) top = std::max(top, r.score.S_total);
+  EXPECT_DOUBLE_EQ(p0.plan.Recommended()->score.S_total, top);
+  EXPECT_NE(p0.plan.plan_id, run.plan.plan_id);
   // Providers are named.
   bool mask = false, human = false;
   for (const auto& p : run.plan.providers) {

@@ -73,6 +73,13 @@ MapOccluders MapOccluderPoints(const ElevationMap& map, const std::vector<Eigen:
   // Two passes: count (to refuse huge maps before allocating), then fill.
   for (int pass = 0; pass < 2; ++pass) {
     size_t count = 0;
+    auto counted = [&](size_t n) {
+      count += n;
+      if (count > o.max_points)
+        throw InputError("elevation map", "data",
+                         "its obstacle faces would give more than " + std::to_string(o.max_points) +
+                             " occluder points; raise min_face_height or spacing");
+    };
     for (int iy = 0; iy < H; ++iy)
       for (int ix = 0; ix < W; ++ix) {
         if (!map.Valid(ix, iy) || out[static_cast<size_t>(iy) * W + ix]) continue;
@@ -89,12 +96,8 @@ MapOccluders MapOccluderPoints(const ElevationMap& map, const std::vector<Eigen:
           const size_t n_face = static_cast<size_t>(na + 1) * (nz + 1);
           raised = true;
           if (pass == 0) {
-            count += n_face;
             ++m.n_faces;
-            if (count > o.max_points)
-              throw InputError("elevation map", "data",
-                               "its obstacle faces would give more than " + std::to_string(o.max_points) +
-                                   " occluder points; raise min_face_height or spacing");
+            counted(n_face);
             continue;
           }
           // The shared edge: at c + d * res / 2, running along the other axis.
@@ -114,11 +117,7 @@ MapOccluders MapOccluderPoints(const ElevationMap& map, const std::vector<Eigen:
         if (!raised) continue;
         if (pass == 0) {
           ++m.n_tops;
-          count += static_cast<size_t>(na + 1) * (na + 1);
-          if (count > o.max_points)
-            throw InputError("elevation map", "data",
-                             "its obstacle faces would give more than " + std::to_string(o.max_points) +
-                                 " occluder points; raise min_face_height or spacing");
+          counted(static_cast<size_t>(na + 1) * (na + 1));
           continue;
         }
         for (int a = 0; a <= na; ++a)
@@ -129,6 +128,15 @@ MapOccluders MapOccluderPoints(const ElevationMap& map, const std::vector<Eigen:
       }
     if (pass == 0) m.points.reserve(count);
   }
+  return m;
+}
+
+MapOccluders AddMapOccluders(const ElevationMap& map, const MapOccluderOptions& options, TargetState* state) {
+  std::vector<Eigen::Vector3f> keep_out = state->mesh_vertices_in_world;
+  keep_out.insert(keep_out.end(), state->target_points_in_world.begin(), state->target_points_in_world.end());
+  MapOccluders m = MapOccluderPoints(map, keep_out, options);
+  state->background_points_in_world.insert(state->background_points_in_world.end(), m.points.begin(),
+                                           m.points.end());
   return m;
 }
 

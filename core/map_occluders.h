@@ -38,6 +38,7 @@
 #include <vector>
 
 #include "core/elevation_map.h"
+#include "core/target_state.h"
 
 namespace oanbv {
 
@@ -72,6 +73,10 @@ struct MapOccluders {
 // would give more than options.max_points samples.
 MapOccluders MapOccluderPoints(const ElevationMap& map, const std::vector<Eigen::Vector3f>& keep_out,
                                const MapOccluderOptions& options);
+
+// MapOccluderPoints with the state's mesh and P_tgt as the keep-out, the
+// samples appended to state->background_points_in_world. Returns them too.
+MapOccluders AddMapOccluders(const ElevationMap& map, const MapOccluderOptions& options, TargetState* state);
 
 // How much of a view rests on ground the LiDAR never saw: the share of
 // `points` (e.g. a subsample of the mesh) whose line of sight from `eye`

@@ -220,12 +220,7 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
       TargetState with_map;
       if (method.map_occluders && c.elevation) {
         with_map = last.state;
-        std::vector<Eigen::Vector3f> keep_out = with_map.mesh_vertices_in_world;
-        keep_out.insert(keep_out.end(), with_map.target_points_in_world.begin(),
-                        with_map.target_points_in_world.end());
-        const MapOccluders mo = MapOccluderPoints(*c.elevation, keep_out, MapOccluderOptions());
-        with_map.background_points_in_world.insert(with_map.background_points_in_world.end(),
-                                                   mo.points.begin(), mo.points.end());
+        AddMapOccluders(*c.elevation, MapOccluderOptions(), &with_map);
         scored = &with_map;
       }
       const MethodScores ms =

@@ -126,14 +126,9 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
   const size_t n_cloud_bg = run.extraction.state.background_points_in_world.size();
   std::string map_line;
   if (popt.map_occluders && c.elevation) {
-    TargetState& st = run.extraction.state;
-    std::vector<Eigen::Vector3f> keep_out = st.mesh_vertices_in_world;
-    keep_out.insert(keep_out.end(), st.target_points_in_world.begin(), st.target_points_in_world.end());
-    MapOccluders mo = MapOccluderPoints(*c.elevation, keep_out, popt.map);
+    const MapOccluders mo = AddMapOccluders(*c.elevation, popt.map, &run.extraction.state);
     run.n_map_occluders = mo.points.size();
     map_line = mo.Describe(popt.map);
-    st.background_points_in_world.insert(st.background_points_in_world.end(), mo.points.begin(),
-                                         mo.points.end());
     // Previews and the operator's 3D view draw them too (mid grey), so a
     // view the map blocks shows what blocks it.
     if (!mo.points.empty() && run.scene_cloud) {

@@ -47,10 +47,16 @@ void AddPlanFlags(CLI::App* cmd, PlanFlags* f, const std::string& seed_help) {
                                 "Recommend only views with at least this share of the body in frame (S_v, 0..1; "
                                 "0 = the paper, whose S_o rewards cropping the person away; docs/EVALUATOR.md)")
                     ->capture_default_str();
+  auto* unmapped = cmd->add_option("--max-unmapped", f->max_unmapped,
+                                   "Prefer views whose lines of sight to the body are mapped: recommend the best "
+                                   "view with less than this share crossing unmapped ground, when there is one "
+                                   "(0..1; 0 = no preference, the paper; docs/EVALUATOR.md)")
+                       ->capture_default_str();
   cmd->add_flag("--paper", f->paper,
-                "The paper's method exactly: --no-map-occluders --min-in-frame 0")
+                "The paper's method exactly: --no-map-occluders --min-in-frame 0 --max-unmapped 0")
       ->excludes(map)
-      ->excludes(floor);
+      ->excludes(floor)
+      ->excludes(unmapped);
 }
 
 void ApplyPlanFlags(const PlanFlags& f, PlanOptions* o) {
@@ -71,6 +77,9 @@ void ApplyPlanFlags(const PlanFlags& f, PlanOptions* o) {
   if (!std::isfinite(f.min_in_frame) || f.min_in_frame < 0 || f.min_in_frame > 1)
     throw InputError("--min-in-frame", "", "must be a share in [0, 1] (got " + std::to_string(f.min_in_frame) + ")");
   o->evaluator.min_in_frame = f.paper ? 0.0 : f.min_in_frame;
+  if (!std::isfinite(f.max_unmapped) || f.max_unmapped < 0 || f.max_unmapped > 1)
+    throw InputError("--max-unmapped", "", "must be a share in [0, 1] (got " + std::to_string(f.max_unmapped) + ")");
+  o->max_unmapped = f.paper ? 0.0 : f.max_unmapped;
 }
 
 }  // namespace oanbv::app

@@ -21,12 +21,13 @@ struct PlanFlags {
   std::string occluders = "background";
   bool map_occluders = true;  // --map-occluders / --no-map-occluders
   double min_in_frame = 0.25;  // --min-in-frame
-  bool paper = false;          // --paper: no map occluders, min_in_frame 0
+  double max_unmapped = 0.25;  // --max-unmapped
+  bool paper = false;          // --paper: no map occluders, min_in_frame 0, max_unmapped 0
 };
 
 // Adds --seed, --weights, --generator, --positions, --pitches,
-// --occlusion-eye, --occluders, --[no-]map-occluders, --min-in-frame and
-// --paper to cmd.
+// --occlusion-eye, --occluders, --[no-]map-occluders, --min-in-frame,
+// --max-unmapped and --paper to cmd.
 void AddPlanFlags(CLI::App* cmd, PlanFlags* flags, const std::string& seed_help);
 
 // Writes the flags into o; throws InputError naming the flag that is wrong.

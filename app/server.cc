@@ -276,6 +276,9 @@ PipelineOptions OptionsFromJson(const json& j, PipelineOptions o) {
       if (key == "positions") o.plan.generator.elevation.num_positions = v;
       if (key == "pitches") o.plan.generator.elevation.num_pitches = v;
       if (key == "top_k") o.plan.top_k = v;
+    } else if (key == "max_unmapped") {
+      if (!value.is_number()) throw InputError(where, key, "must be a number in [0, 1]");
+      o.plan.max_unmapped = value.get<double>();
     } else if (key == "min_in_frame") {
       if (!value.is_number()) throw InputError(where, key, "must be a number in [0, 1]");
       o.plan.evaluator.min_in_frame = value.get<double>();
@@ -289,7 +292,7 @@ PipelineOptions OptionsFromJson(const json& j, PipelineOptions o) {
       throw InputError(
           where, key,
           "unknown option (known: weights, seed, positions, pitches, top_k, generator, map_occluders, "
-          "min_in_frame)");
+          "min_in_frame, max_unmapped)");
     }
   }
   std::string err;

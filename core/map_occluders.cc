@@ -167,4 +167,15 @@ double UnmappedLineOfSightShare(const ElevationMap& map, const Eigen::Vector3d& 
   return static_cast<double>(hidden) / static_cast<double>(points.size());
 }
 
+std::vector<double> UnmappedShares(const ElevationMap& map, const std::vector<Eigen::Vector3d>& eyes,
+                                   const std::vector<Eigen::Vector3f>& mesh, size_t n_samples) {
+  std::vector<Eigen::Vector3f> sample;
+  const size_t stride = std::max<size_t>(1, mesh.size() / std::max<size_t>(1, n_samples));
+  for (size_t i = 0; i < mesh.size() && sample.size() < n_samples; i += stride) sample.push_back(mesh[i]);
+  std::vector<double> out;
+  out.reserve(eyes.size());
+  for (const auto& e : eyes) out.push_back(UnmappedLineOfSightShare(map, e, sample));
+  return out;
+}
+
 }  // namespace oanbv

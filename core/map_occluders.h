@@ -89,4 +89,9 @@ MapOccluders AddMapOccluders(const ElevationMap& map, const MapOccluderOptions& 
 double UnmappedLineOfSightShare(const ElevationMap& map, const Eigen::Vector3d& eye,
                                 const std::vector<Eigen::Vector3f>& points, double min_length = 0.3);
 
+// UnmappedLineOfSightShare of every candidate's camera centre over
+// `n_samples` mesh vertices spread over the body (every size / n_samples-th).
+std::vector<double> UnmappedShares(const ElevationMap& map, const std::vector<Eigen::Vector3d>& eyes,
+                                   const std::vector<Eigen::Vector3f>& mesh, size_t n_samples = 64);
+
 }  // namespace oanbv

@@ -32,6 +32,10 @@ bool PlanOptions::IsValid(std::string* error) const {
     if (error) *error = "map occluders: " + e;
     return false;
   }
+  if (!(max_unmapped >= 0 && max_unmapped <= 1)) {
+    if (error) *error = "max_unmapped must be in [0, 1] (got " + std::to_string(max_unmapped) + ")";
+    return false;
+  }
   return true;
 }
 
@@ -60,6 +64,42 @@ std::vector<RankedCandidate> RankCandidates(const std::vector<Candidate>& candid
   });
   for (size_t i = 0; i < out.size(); ++i) out[i].rank = static_cast<int>(i) + 1;
   return out;
+}
+
+void RankPlan(Plan* plan) {
+  const double floor = plan->options.evaluator.min_in_frame, max_unmapped = plan->options.max_unmapped;
+  auto eligible = [floor](const RankedCandidate& r) {
+    return r.candidate.reachable && r.score.n_in > 0 && r.score.S_v >= floor;
+  };
+  auto mapped = [max_unmapped](const RankedCandidate& r) {
+    return max_unmapped > 0 && r.unmapped_share < max_unmapped;
+  };
+  std::stable_sort(plan->ranked.begin(), plan->ranked.end(),
+                   [&](const RankedCandidate& a, const RankedCandidate& b) {
+                     if (eligible(a) != eligible(b)) return eligible(a);
+                     if (mapped(a) != mapped(b)) return mapped(a);
+                     if (a.score.S_total != b.score.S_total) return a.score.S_total > b.score.S_total;
+                     return a.candidate.id < b.candidate.id;
+                   });
+  for (size_t i = 0; i < plan->ranked.size(); ++i) plan->ranked[i].rank = static_cast<int>(i) + 1;
+  plan->recommended_id =
+      !plan->ranked.empty() && eligible(plan->ranked[0]) ? plan->ranked[0].candidate.id : -1;
+}
+
+int BestPreferringMappedViews(const std::vector<Candidate>& candidates, const EvaluationResult& ev,
+                              const std::vector<double>& unmapped, double min_in_frame, double max_unmapped) {
+  if (unmapped.size() != candidates.size() || ev.scores.size() != candidates.size())
+    throw InputError("mapped-view preference", "unmapped_share", "needs one share per candidate");
+  int best = -1, best_mapped = -1;
+  for (size_t i = 0; i < candidates.size(); ++i) {
+    const CandidateScore& s = ev.scores[i];
+    if (!candidates[i].reachable || s.n_in == 0 || s.S_v < min_in_frame) continue;
+    const int k = static_cast<int>(i);
+    if (best < 0 || s.S_total > ev.scores[best].S_total) best = k;
+    if (unmapped[i] < max_unmapped && (best_mapped < 0 || s.S_total > ev.scores[best_mapped].S_total))
+      best_mapped = k;
+  }
+  return best_mapped >= 0 ? best_mapped : best;
 }
 
 namespace {
@@ -95,6 +135,7 @@ json OptionsJson(const PlanOptions& o) {
           {"min_in_frame", o.evaluator.min_in_frame},
           {"occluders", ToString(o.evaluator.occluders)},
           {"map_occluders", o.map_occluders},
+          {"max_unmapped", o.max_unmapped},
           {"map_min_face_height", o.map.min_face_height},
           {"map_spacing", o.map.spacing},
           {"map_keep_out_radius", o.map.keep_out_radius},
@@ -127,7 +168,7 @@ Plan MakePlan(const TargetState& state, const PinholeCamera& camera, const Gener
   p.generator_message = set.message;
   p.evaluator_message = ev.message;
   p.ranked = RankCandidates(set.candidates, ev, options.evaluator.min_in_frame);
-  p.recommended_id = ev.best >= 0 ? set.candidates[ev.best].id : -1;
+  RankPlan(&p);  // no unmapped shares yet: the same order, i* = ev.best
   if (p.recommended_id < 0) {
     bool any_visible = false;
     for (const auto& r : p.ranked) any_visible |= r.candidate.reachable && r.score.n_in > 0;
@@ -162,15 +203,12 @@ Plan Reweighted(const Plan& plan, double w_v, double w_a, double w_o) {
     s.S_total = s.n_in > 0 ? w_v * s.S_v + w_a * s.S_a + w_o * s.S_o : 0.0;  // Eq. (2)
     ev.scores.push_back(s);
   }
-  const double floor = p.options.evaluator.min_in_frame;
-  p.ranked = RankCandidates(cands, ev, floor);
+  p.ranked = RankCandidates(cands, ev, p.options.evaluator.min_in_frame);
   // Keep what only PlanCapture knows.
   std::unordered_map<int, double> unmapped;
   for (const auto& r : plan.ranked) unmapped[r.candidate.id] = r.unmapped_share;
   for (auto& r : p.ranked) r.unmapped_share = unmapped[r.candidate.id];
-  const bool any = !p.ranked.empty() && p.ranked[0].candidate.reachable && p.ranked[0].score.n_in > 0 &&
-                   p.ranked[0].score.S_v >= floor;
-  p.recommended_id = any ? p.ranked[0].candidate.id : -1;
+  RankPlan(&p);
   return p;
 }
 
@@ -289,6 +327,7 @@ Plan Plan::FromJson(const json& j) {
     if (o.contains("map_occluders") && !o["map_occluders"].is_boolean())
       throw InputError("plan", "options.map_occluders", "must be true or false");
     p.options.map_occluders = o.value("map_occluders", false);
+    p.options.max_unmapped = o.value("max_unmapped", 0.0);  // older plans: no preference
     p.options.map.min_face_height = o.value("map_min_face_height", p.options.map.min_face_height);
     p.options.map.spacing = o.value("map_spacing", p.options.map.spacing);
     p.options.map.keep_out_radius = o.value("map_keep_out_radius", p.options.map.keep_out_radius);

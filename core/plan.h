@@ -40,6 +40,13 @@ struct PlanOptions {
   // points when the capture has an elevation map.
   bool map_occluders = true;
   MapOccluderOptions map;
+  // Prefer views whose lines of sight are mapped: candidates whose
+  // unmapped share (RankedCandidate::unmapped_share) is below this rank
+  // ahead of eligible ones at or above it, so i* is the best mapped view
+  // when there is one (docs/EVALUATOR.md, "Unmapped lines of sight"). 0 =
+  // no preference (the paper). In [0, 1]. PlanCapture applies it once the
+  // shares are known (RankPlan).
+  double max_unmapped = 0.25;
   bool IsValid(std::string* error) const;
 };
 
@@ -81,6 +88,23 @@ struct Plan {
 // by S_total.
 std::vector<RankedCandidate> RankCandidates(const std::vector<Candidate>& candidates,
                                             const EvaluationResult& evaluation, double min_in_frame = 0.0);
+
+// Orders plan->ranked by the plan's rule and renumbers the ranks: eligible
+// candidates (reachable, n_in > 0, S_v >= options.evaluator.min_in_frame)
+// first; among them those with unmapped_share < options.max_unmapped first
+// (a share of -1, no map, counts as mapped); then by S_total descending,
+// ties to the lower id. recommended_id becomes the first if it is eligible,
+// else -1. MakePlan, PlanCapture and Reweighted use it.
+void RankPlan(Plan* plan);
+
+// Index of i* under a preference for mapped views: the best (S_total, ties
+// to the lower index) eligible candidate (reachable, n_in > 0, S_v >=
+// min_in_frame) whose unmapped share is below max_unmapped, if there is
+// one, else the best eligible candidate; -1 if none. The bench's method
+// modifier "+mapped"; the same choice as RankPlan.
+int BestPreferringMappedViews(const std::vector<Candidate>& candidates, const EvaluationResult& evaluation,
+                              const std::vector<double>& unmapped_share, double min_in_frame,
+                              double max_unmapped);
 
 // Generates, scores and ranks. Throws InputError for invalid options or an
 // empty target mesh; "no reachable candidate" is data (recommended_id = -1,

@@ -225,11 +225,18 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
       }
       const MethodScores ms =
           ScoreWithMethod(*scored, {c.world_from_camera().translation()}, cs.candidates, c.camera, so);
-      if (ms.best >= 0) {
-        chosen = ms.best;
-        pose = PoseFromCandidate(cs.candidates[ms.best], gi.robot, last.state.target_centroid_in_world);
-        if (cs.candidates[ms.best].generator == GeneratorKind::kShell && o.shell_free)
-          free_camera = cs.candidates[ms.best].world_from_camera;
+      int best = ms.best;
+      if (method.prefer_mapped && c.elevation && best >= 0) {
+        std::vector<Eigen::Vector3d> eyes;
+        for (const auto& cand : cs.candidates) eyes.push_back(cand.world_from_camera.translation());
+        const std::vector<double> shares = UnmappedShares(*c.elevation, eyes, scored->mesh_vertices_in_world);
+        best = BestPreferringMappedViews(cs.candidates, ms.oanbv, shares, so.oanbv.min_in_frame, 0.25);
+      }
+      if (best >= 0) {
+        chosen = best;
+        pose = PoseFromCandidate(cs.candidates[best], gi.robot, last.state.target_centroid_in_world);
+        if (cs.candidates[best].generator == GeneratorKind::kShell && o.shell_free)
+          free_camera = cs.candidates[best].world_from_camera;
       }
     }
     const double plan_s = Since(t0);
@@ -318,7 +325,7 @@ std::string Pct(const MetricStat& s) {
 
 std::string BenchMethod::Label() const {
   return std::string(ToString(scorer)) + (map_occluders ? "+map" : "") + (in_frame_floor ? "+frame" : "") +
-         ":" + ToString(generator);
+         (prefer_mapped ? "+mapped" : "") + ":" + ToString(generator);
 }
 
 bool FromString(const std::string& text, BenchMethod* m) {
@@ -330,12 +337,16 @@ bool FromString(const std::string& text, BenchMethod* m) {
   while (plus != std::string::npos) {
     const size_t next = head.find('+', plus + 1);
     const std::string mod = head.substr(plus + 1, next == std::string::npos ? std::string::npos : next - plus - 1);
-    bool* flag = mod == "map" ? &out.map_occluders : mod == "frame" ? &out.in_frame_floor : nullptr;
+    bool* flag = mod == "map"      ? &out.map_occluders
+                 : mod == "frame"  ? &out.in_frame_floor
+                 : mod == "mapped" ? &out.prefer_mapped
+                                   : nullptr;
     if (!flag || *flag) return false;  // unknown or repeated
     *flag = true;
     plus = next;
   }
-  if ((out.map_occluders || out.in_frame_floor) && out.scorer != NbvMethod::kOaNbv) return false;
+  if ((out.map_occluders || out.in_frame_floor || out.prefer_mapped) && out.scorer != NbvMethod::kOaNbv)
+    return false;
   out.generator = GeneratorKind::kShell;
   if (colon != std::string::npos && !FromString(text.substr(colon + 1), &out.generator)) return false;
   *m = out;

@@ -80,6 +80,10 @@ struct BenchMethod {
   // OA-NBV only: recommend only views with min_in_frame (0.25) of the body
   // in frame, as `oanbv plan` does by default. Label "oanbv+frame:...".
   bool in_frame_floor = false;
+  // OA-NBV only, an experiment: recommend the best view whose lines of sight
+  // are mostly mapped (unmapped share < 0.25) when there is one
+  // (BestPreferringMappedViews). Label "oanbv+mapped:...".
+  bool prefer_mapped = false;
   std::string Label() const;  // "oanbv:shell", "oanbv+map+frame:elevation"
 };
 // "oanbv:shell", "volumetric" (= :shell), "oanbv:elevation", "oanbv+map:elevation",

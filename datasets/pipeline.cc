@@ -150,14 +150,18 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
   run.plan = MakePlan(run.extraction.state, c.camera, gi, popt, capture_hash);
   if (c.elevation) {
     // How much of each view rests on ground the LiDAR never saw (not scored).
-    const auto& mv = run.extraction.state.mesh_vertices_in_world;
-    std::vector<Eigen::Vector3f> sample;
-    const size_t stride = std::max<size_t>(1, mv.size() / kUnmappedSamples);
-    for (size_t i = 0; i < mv.size() && sample.size() < kUnmappedSamples; i += stride) sample.push_back(mv[i]);
-    for (auto& r : run.plan.ranked)
-      r.unmapped_share =
-          UnmappedLineOfSightShare(*c.elevation, r.candidate.world_from_camera.translation(), sample);
+    std::vector<Eigen::Vector3d> eyes;
+    for (const auto& r : run.plan.ranked) eyes.push_back(r.candidate.world_from_camera.translation());
+    const std::vector<double> shares =
+        UnmappedShares(*c.elevation, eyes, run.extraction.state.mesh_vertices_in_world, kUnmappedSamples);
+    for (size_t i = 0; i < shares.size(); ++i) run.plan.ranked[i].unmapped_share = shares[i];
+    const int before = run.plan.recommended_id;
+    RankPlan(&run.plan);  // the preference for mapped views (PlanOptions::max_unmapped)
     const RankedCandidate* best = run.plan.Recommended();
+    if (best && best->candidate.id != before)
+      run.plan.notes.push_back("recommending " + std::to_string(best->candidate.id) + " over " +
+                               std::to_string(before) + ", whose lines of sight cross unmapped ground "
+                               "(max_unmapped " + std::to_string(popt.max_unmapped).substr(0, 4) + ")");
     if (best && best->unmapped_share >= kUnmappedNote) {
       char line[256];
       std::snprintf(line, sizeof line,

@@ -64,19 +64,24 @@ function say(text, kind = '') {
 // As RankCandidates(): reachable, sees the target, and enough of the body in
 // frame (the plan's min_in_frame; 0 in plans made before it existed).
 const eligible = (c) => c.reachable && c.n_in > 0 && c.S_v >= (S.minInFrame || 0);
+// As RankPlan(): among eligible views, those whose lines of sight are mapped
+// (unmapped_share below the plan's max_unmapped; no share = mapped) first.
+const mapped = (c) => (S.maxUnmapped || 0) > 0 &&
+  (typeof c.unmapped_share !== 'number' || c.unmapped_share < S.maxUnmapped);
 
 function totalOf(c, w) {
   // Eq. (2); a candidate that does not see the target (n_in = 0) stays at 0.
   return c.n_in > 0 ? w.w_v * c.S_v + w.w_a * c.S_a + w.w_o * c.S_o : 0;
 }
 
-// Same order as RankCandidates() in core/plan.cc: eligible first, then by
-// S_total descending, ties by lower id.
+// Same order as RankPlan() in core/plan.cc: eligible first, mapped views
+// first among them, then by S_total descending, ties by lower id.
 function rerank() {
   const w = S.weights;
   S.ranked = S.candidates.map((c) => Object.assign({}, c, { total: totalOf(c, w) }));
   S.ranked.sort((a, b) => {
     if (eligible(a) !== eligible(b)) return eligible(a) ? -1 : 1;
+    if (mapped(a) !== mapped(b)) return mapped(a) ? -1 : 1;
     if (a.total !== b.total) return b.total - a.total;
     return a.id - b.id;
   });
@@ -299,6 +304,7 @@ async function loadPlan(row) {
     S.planRow = row;
     S.candidates = plan.plan_json.candidates || [];
     S.minInFrame = (plan.plan_json.options && plan.plan_json.options.min_in_frame) || 0;
+    S.maxUnmapped = (plan.plan_json.options && plan.plan_json.options.max_unmapped) || 0;
     if (fresh) {
       const w = plan.plan_json.options.weights;
       S.planWeights = { w_v: w.w_v, w_a: w.w_a, w_o: w.w_o };

@@ -121,12 +121,14 @@ TEST(PlanCli, PaperFlagDropsBothExtensionsAndTheFloorIsChecked) {
   const nlohmann::json j = nlohmann::json::parse(paper.out);
   EXPECT_EQ(j["options"]["map_occluders"], false);
   EXPECT_EQ(j["options"]["min_in_frame"], 0.0);
+  EXPECT_EQ(j["options"]["max_unmapped"], 0.0);
   const auto def = test::RunCli(common + " --json");
   ASSERT_EQ(def.exit_code, 0) << def.err;
   EXPECT_EQ(nlohmann::json::parse(def.out)["options"]["min_in_frame"], 0.25);
   const std::string out = test::TempDir("out") + "/plan";
   for (const std::string flags : {"--min-in-frame 1.5", "--min-in-frame -0.1", "--min-in-frame nan",
-                                  "--paper --min-in-frame 0.3", "--paper --no-map-occluders"}) {
+                                  "--paper --min-in-frame 0.3", "--paper --no-map-occluders",
+                                  "--max-unmapped 2", "--paper --max-unmapped 0.5"}) {
     const auto r = test::RunCli(common + " " + flags + " --out " + out);
     EXPECT_EQ(r.exit_code, 2) << flags << ": " << r.err;
     EXPECT_FALSE(fs::exists(out)) << flags;

@@ -55,6 +55,8 @@ TEST(BenchMethod, LabelsRoundTrip) {
   EXPECT_FALSE(FromString("oanbv+fast:shell", &m));
   EXPECT_FALSE(FromString("oanbv+:shell", &m));
   EXPECT_FALSE(FromString("prednbv+frame:shell", &m));
+  ASSERT_TRUE(FromString("oanbv+mapped+map+frame:elevation", &m));
+  EXPECT_EQ(m.Label(), "oanbv+map+frame+mapped:elevation");
 }
 
 // OA-NBV with the map's occluders runs as its own method: own rows, and the

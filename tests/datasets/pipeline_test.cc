@@ -257,6 +257,128 @@ TEST(Pipeline, AWallOnlyTheMapKnowsHidesThePersonWithMapOccluders) {
   EXPECT_EQ(with.scene_cloud->size(), without.scene_cloud->size() + with.n_map_occluders);
 }
 
+// The fixture's map has LiDAR shadows behind its boxes: the plan prefers
+// the best view whose lines of sight are mapped, ranks those first among the
+// eligible views, and with max_unmapped 0 (the paper) ignores the shares.
+TEST(Pipeline, PlansPreferViewsWhoseLinesOfSightAreMapped) {
+  // A known map with one LiDAR shadow south-west of the person: views from
+  // the south look across it, views from the north do not.
+  Capture c = Fixture();
+  ElevationMap& m = *c.elevation;
+  for (int iy = 0; iy < m.height; ++iy)
+    for (int ix = 0; ix < m.width; ++ix) {
+      const Eigen::Vector2d q = m.CellCentre(ix, iy);
+      double& h = m.At(ix, iy);
+      if (!std::isfinite(h)) h = 0.0;
+      if (q.x() > 1.5 && q.x() < 2.5 && q.y() < -0.3) h = std::nan("");
+    }
+  const PlanRun run = PlanCapture(c, "hash", OpenBodyModel(), SmallPlan());
+  PipelineOptions off = SmallPlan();
+  off.plan.max_unmapped = 0;
+  const PlanRun plain = PlanCapture(c, "hash", OpenBodyModel(), off);
+  const double floor = run.plan.options.evaluator.min_in_frame, cut = run.plan.options.max_unmapped;
+  ASSERT_DOUBLE_EQ(cut, 0.25);
+  auto eligible = [&](const RankedCandidate& r) {
+    return r.candidate.reachable && r.score.n_in > 0 && r.score.S_v >= floor;
+  };
+  int mapped = 0, unmapped = 0;
+  bool seen_unmapped = false;
+  for (const auto& r : run.plan.ranked) {
+    if (!eligible(r)) break;
+    const bool is_mapped = r.unmapped_share < cut;
+    if (is_mapped) {
+      EXPECT_FALSE(seen_unmapped) << "a mapped view ranks after an unmapped one";
+    }
+    seen_unmapped |= !is_mapped;
+    (is_mapped ? mapped : unmapped)++;
+  }
+  ASSERT_GT(mapped, 0);
+  ASSERT_GT(unmapped, 0);  // the test needs both kinds
+  EXPECT_LT(run.plan.Recommended()->unmapped_share, cut);
+  // The same as the bench's choice.
+  std::vector<Candidate> cands;
+  EvaluationResult ev;
+  std::vector<double> shares;
+  for (const auto& r : plain.plan.ranked) {
+    cands.push_back(r.candidate);
+    ev.scores.push_back(r.score);
+    shares.push_back(r.unmapped_share);
+  }
+  EXPECT_EQ(cands[BestPreferringMappedViews(cands, ev, shares, floor, cut)].id, run.plan.recommended_id);
+  // Without the preference: the best eligible S_total, mapped or not.
+  double top = -1;
+  for (const auto& r : plain.plan.ranked)
+    if (eligible(r)) top = std::max(top, r.score.S_total);
+  EXPECT_DOUBLE_EQ(plain.plan.Recommended()->score.S_total, top);
+  // Recorded and restored; re-weighting keeps the preference.
+  const nlohmann::json j = run.plan.ToJson();
+  EXPECT_DOUBLE_EQ(j["options"]["max_unmapped"].get<double>(), 0.25);
+  const Plan back = Plan::FromJson(j);
+  EXPECT_DOUBLE_EQ(back.options.max_unmapped, 0.25);
+  EXPECT_EQ(Reweighted(back, 0.03, 0.14, 0.83).recommended_id, run.plan.recommended_id);
+  nlohmann::json old = j;
+  old["options"].erase("max_unmapped");
+  EXPECT_DOUBLE_EQ(Plan::FromJson(old).options.max_unmapped, 0.0);
+}
+
+TEST(Pipeline, RankPlanPutsMappedEligibleViewsFirst) {
+  Plan p;
+  p.options.evaluator.min_in_frame = 0.25;
+  p.options.max_unmapped = 0.25;
+  // id: S_total, S_v, unmapped share, reachable
+  const struct { int id; double total, sv, share; bool reachable; } rows[] = {
+      {0, 0.90, 1.0, 0.80, true},   // best score, across unmapped ground
+      {1, 0.85, 1.0, 0.10, true},   // best mapped view: i*
+      {2, 0.95, 0.1, 0.00, true},   // below the in-frame floor
+      {3, 0.99, 1.0, 0.00, false},  // unreachable
+      {4, 0.70, 1.0, -1.0, true},   // no map for it: counts as mapped
+  };
+  for (const auto& r : rows) {
+    RankedCandidate rc;
+    rc.candidate.id = r.id;
+    rc.candidate.reachable = r.reachable;
+    rc.score.n_in = 100;
+    rc.score.S_total = r.total;
+    rc.score.S_v = r.sv;
+    rc.unmapped_share = r.share;
+    p.ranked.push_back(rc);
+  }
+  RankPlan(&p);
+  std::vector<int> order;
+  for (const auto& r : p.ranked) order.push_back(r.candidate.id);
+  EXPECT_EQ(order, (std::vector<int>{1, 4, 0, 3, 2}));
+  EXPECT_EQ(p.recommended_id, 1);
+  EXPECT_EQ(p.ranked[0].rank, 1);
+  EXPECT_EQ(p.ranked[4].rank, 5);
+  p.options.max_unmapped = 0;  // the paper: scores alone
+  RankPlan(&p);
+  EXPECT_EQ(p.recommended_id, 0);
+  p.options.evaluator.min_in_frame = 0;
+  RankPlan(&p);
+  EXPECT_EQ(p.recommended_id, 2);  // the sliver wins under the paper's rule
+}
+
+TEST(Pipeline, PreferringMappedViewsPicksTheBestMappedEligibleOne) {
+  std::vector<Candidate> c(4);
+  EvaluationResult ev;
+  ev.scores.resize(4);
+  const double total[4] = {0.9, 0.8, 0.7, 0.95}, sv[4] = {1.0, 1.0, 1.0, 0.1};
+  for (int i = 0; i < 4; ++i) {
+    c[i].id = i;
+    ev.scores[i].n_in = 100;
+    ev.scores[i].S_total = total[i];
+    ev.scores[i].S_v = sv[i];
+  }
+  // 3 is below the floor; 0 looks across unmapped ground; 1 is the best mapped view.
+  EXPECT_EQ(BestPreferringMappedViews(c, ev, {0.9, 0.1, 0.0, 0.0}, 0.25, 0.25), 1);
+  // No mapped view: the best eligible one.
+  EXPECT_EQ(BestPreferringMappedViews(c, ev, {0.9, 0.5, 0.3, 0.0}, 0.25, 0.25), 0);
+  // Unreachable candidates never win.
+  c[1].reachable = false;
+  EXPECT_EQ(BestPreferringMappedViews(c, ev, {0.9, 0.1, 0.0, 0.0}, 0.25, 0.25), 2);
+  EXPECT_THROW(BestPreferringMappedViews(c, ev, {0.1}, 0.25, 0.25), InputError);
+}
+
 TEST(Pipeline, BadInputGetsClearErrors) {
   Capture no_human = Fixture();
   no_human.human.reset();

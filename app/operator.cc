@@ -146,6 +146,7 @@ json CustomViewpoint::ToJson() const {
   j["cell_state"] = oanbv::ToString(cell_state);
   j["terrain_z"] = std::isfinite(candidate.terrain_z) ? json(candidate.terrain_z) : json(nullptr);
   j["score"] = ScoreJson(score);
+  j["unmapped_share"] = unmapped_share >= 0 ? json(unmapped_share) : json(nullptr);
   j["message"] = message;
   return j;
 }
@@ -286,6 +287,9 @@ CustomViewpoint PlanContext::EvaluateCustom(const CustomViewpointRequest& reques
 
   const EvaluationResult ev = Scorer().Score({c});
   const CandidateScore& s = ev.scores.at(0);
+  if (capture_.elevation)
+    out.unmapped_share = UnmappedShares(*capture_.elevation, {c.world_from_camera.translation()},
+                                        run_.extraction.state.mesh_vertices_in_world)[0];
   EvaluatorOptions eo = run_.plan.options.evaluator;
   eo.w_v = weights.w_v, eo.w_a = weights.w_a, eo.w_o = weights.w_o;
   out.score = ScoreFromCounts(s.n_in, s.n_occ, s.n_front, ev.n_m, ev.n_I, eo);  // Eq. (2)-(3)

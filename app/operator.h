@@ -66,6 +66,7 @@ struct CustomViewpoint {
   CandidateScore score;  // Eq. 2-3 with the requested weights
   CellState cell_state = CellState::kNoData;
   std::string message;  // why it is (not) a valid goal
+  double unmapped_share = -1;  // as RankedCandidate::unmapped_share; -1 = no map
   nlohmann::json ToJson() const;
 };
 

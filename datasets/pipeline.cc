@@ -125,8 +125,20 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
   // previews' occluded-vertex marks, the operator page's re-scoring).
   const size_t n_cloud_bg = run.extraction.state.background_points_in_world.size();
   std::string map_line;
+  std::string map_note;
+  MapOccluders mo;
   if (popt.map_occluders && c.elevation) {
-    const MapOccluders mo = AddMapOccluders(*c.elevation, popt.map, &run.extraction.state);
+    try {
+      mo = AddMapOccluders(*c.elevation, popt.map, &run.extraction.state);
+    } catch (const InputError& e) {
+      // Too rough a map for the point budget: plan without it and say so
+      // (the state is untouched: the budget is checked before any sample).
+      popt.map_occluders = false;
+      map_note = std::string("elevation map not used as occluders: ") + e.what() +
+                 "; scored with the camera cloud only";
+    }
+  }
+  if (popt.map_occluders && c.elevation) {
     run.n_map_occluders = mo.points.size();
     map_line = mo.Describe(popt.map);
     // Previews and the operator's 3D view draw them too (mid grey), so a
@@ -145,9 +157,12 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
   } else {
     // Recorded as not used, so the plan says what it scored.
     popt.map_occluders = false;
-    map_line = c.elevation ? "elevation map not used (--no-map-occluders)" : "no elevation map in the capture";
+    map_line = !c.elevation           ? "no elevation map in the capture"
+               : !map_note.empty() ? "elevation map not used (too many obstacle faces)"
+                                   : "elevation map not used (--no-map-occluders)";
   }
   run.plan = MakePlan(run.extraction.state, c.camera, gi, popt, capture_hash);
+  if (!map_note.empty()) run.plan.notes.push_back(map_note);
   if (c.elevation) {
     // How much of each view rests on ground the LiDAR never saw (not scored).
     std::vector<Eigen::Vector3d> eyes;

@@ -439,7 +439,9 @@ async function evaluateCustom() {
     $('custom-info').append(
       `Cell (${v.cell.join(', ')}) · ${v.cell_state} · base (${fmt(v.base_pose_in_world.x, 2)}, ` +
       `${fmt(v.base_pose_in_world.y, 2)}) m, yaw ${fmt(v.base_pose_in_world.yaw, 2)}, pitch ${fmt(v.pitch, 2)}. ` +
-      `S_total ${fmt(sc.S_total, 4)} · S_v ${fmt(sc.S_v, 3)} · S_a ${fmt(sc.S_a, 4)} · S_o ${fmt(sc.S_o, 3)}. ${v.message}`);
+      `S_total ${fmt(sc.S_total, 4)} · S_v ${fmt(sc.S_v, 3)} · S_a ${fmt(sc.S_a, 4)} · S_o ${fmt(sc.S_o, 3)}. ${v.message}` +
+      (typeof v.unmapped_share === 'number' && v.unmapped_share >= 0.25
+        ? ` Looks across unmapped ground (${Math.round(100 * v.unmapped_share)} % of the body).` : ''));
     $('custom-info').dataset.reachable = v.reachable;
     const img = $('custom-preview');
     img.hidden = !v.reachable;

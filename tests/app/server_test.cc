@@ -309,6 +309,10 @@ TEST_F(ServerTest, OverrideWithACustomCellIsCheckedAndScored) {
   EXPECT_EQ(v["reachable"], true);
   EXPECT_EQ(v["cell_state"], "reachable");
   EXPECT_TRUE(v["score"]["S_total"].is_number());
+  // The fixture capture has a map: the custom view says how much of it is unmapped.
+  ASSERT_TRUE(v["unmapped_share"].is_number()) << v.dump();
+  EXPECT_GE(v["unmapped_share"].get<double>(), 0.0);
+  EXPECT_LE(v["unmapped_share"].get<double>(), 1.0);
   EXPECT_EQ(v["world_from_camera"].size(), 16u);
   auto png = c.Get(v["preview_url"].get<std::string>());
   ASSERT_TRUE(png);

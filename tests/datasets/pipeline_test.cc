@@ -321,6 +321,28 @@ TEST(Pipeline, PlansPreferViewsWhoseLinesOfSightAreMapped) {
   EXPECT_DOUBLE_EQ(Plan::FromJson(old).options.max_unmapped, 0.0);
 }
 
+// A map too rough for the point budget does not stop the plan: it is
+// scored with the camera cloud alone, and the plan says so.
+TEST(Pipeline, AMapTooRoughForTheBudgetPlansWithoutItAndSaysSo) {
+  const Capture c = Fixture();
+  PipelineOptions o = SmallPlan();
+  o.plan.map.max_points = 100;  // the fixture's boxes give thousands
+  const PlanRun run = PlanCapture(c, "hash", OpenBodyModel(), o);
+  EXPECT_EQ(run.n_map_occluders, 0u);
+  EXPECT_FALSE(run.plan.options.map_occluders);
+  EXPECT_GE(run.plan.recommended_id, 0);
+  bool noted = false;
+  for (const auto& n : run.plan.notes) noted |= n.find("more than 100 occluder points") != std::string::npos;
+  EXPECT_TRUE(noted);
+  PipelineOptions off = SmallPlan();
+  off.plan.map_occluders = false;
+  // The same scores as without the map.
+  const PlanRun plain = PlanCapture(c, "hash", OpenBodyModel(), off);
+  ASSERT_EQ(plain.plan.ranked.size(), run.plan.ranked.size());
+  for (size_t i = 0; i < run.plan.ranked.size(); ++i)
+    EXPECT_EQ(plain.plan.ranked[i].score.n_occ, run.plan.ranked[i].score.n_occ);
+}
+
 TEST(Pipeline, RankPlanPutsMappedEligibleViewsFirst) {
   Plan p;
   p.options.evaluator.min_in_frame = 0.25;

@@ -7,6 +7,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "app/app_util.h"
+#include "core/map_occluders.h"
 #include "render/overlay.h"
 #include "render/preview.h"
 #include "sessions/html_report.h"
@@ -106,7 +107,7 @@ std::string PlanTable(const Plan& plan, int rows) {
   for (const auto& r : plan.ranked) {
     if (n++ >= rows) break;
     char unmapped[64] = "";
-    if (r.unmapped_share >= 0.25)
+    if (r.unmapped_share >= kUnmappedWarnShare)
       std::snprintf(unmapped, sizeof unmapped, "%sunmapped %.0f%%", r.score.reason.empty() ? "" : "; ",
                     100 * r.unmapped_share);
     char line[320];

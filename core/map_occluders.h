@@ -89,6 +89,10 @@ MapOccluders AddMapOccluders(const ElevationMap& map, const MapOccluderOptions& 
 double UnmappedLineOfSightShare(const ElevationMap& map, const Eigen::Vector3d& eye,
                                 const std::vector<Eigen::Vector3f>& points, double min_length = 0.3);
 
+// From this unmapped share on, plans, the plan table and the operator page
+// warn that a view looks across unmapped ground.
+inline constexpr double kUnmappedWarnShare = 0.25;
+
 // UnmappedLineOfSightShare of every candidate's camera centre over
 // `n_samples` mesh vertices spread over the body (every size / n_samples-th).
 std::vector<double> UnmappedShares(const ElevationMap& map, const std::vector<Eigen::Vector3d>& eyes,

@@ -6,7 +6,6 @@
 #include <cstdio>
 #include <cstring>
 #include <sstream>
-#include <unordered_map>
 
 #include "core/error.h"
 
@@ -47,20 +46,43 @@ const RankedCandidate* Plan::FindCandidate(int id) const {
   return nullptr;
 }
 
-std::vector<RankedCandidate> RankCandidates(const std::vector<Candidate>& candidates,
-                                            const EvaluationResult& ev, double min_in_frame) {
+namespace {
+
+// The one ranking rule (RankCandidates, RankPlan, BestPreferringMappedViews):
+// eligible first (reachable, n_in > 0, S_v >= floor); among equals, mapped
+// views first (unmapped share below max_unmapped; -1 = no map counts as
+// mapped; max_unmapped 0 = no preference); then S_total descending, ties to
+// the lower id.
+bool Eligible(const RankedCandidate& r, double floor) {
+  return r.candidate.reachable && r.score.n_in > 0 && r.score.S_v >= floor;
+}
+
+bool RanksBefore(const RankedCandidate& a, const RankedCandidate& b, double floor, double max_unmapped) {
+  const bool ea = Eligible(a, floor), eb = Eligible(b, floor);
+  if (ea != eb) return ea;
+  const bool ma = max_unmapped > 0 && a.unmapped_share < max_unmapped;
+  const bool mb = max_unmapped > 0 && b.unmapped_share < max_unmapped;
+  if (ma != mb) return ma;
+  if (a.score.S_total != b.score.S_total) return a.score.S_total > b.score.S_total;
+  return a.candidate.id < b.candidate.id;
+}
+
+std::vector<RankedCandidate> Zip(const std::vector<Candidate>& candidates, const EvaluationResult& ev) {
   std::vector<RankedCandidate> out(candidates.size());
   for (size_t i = 0; i < candidates.size(); ++i) {
     out[i].candidate = candidates[i];
     out[i].score = ev.scores[i];
   }
-  auto eligible = [min_in_frame](const RankedCandidate& r) {
-    return r.candidate.reachable && r.score.n_in > 0 && r.score.S_v >= min_in_frame;
-  };
-  std::stable_sort(out.begin(), out.end(), [&](const RankedCandidate& a, const RankedCandidate& b) {
-    if (eligible(a) != eligible(b)) return eligible(a);
-    if (a.score.S_total != b.score.S_total) return a.score.S_total > b.score.S_total;
-    return a.candidate.id < b.candidate.id;
+  return out;
+}
+
+}  // namespace
+
+std::vector<RankedCandidate> RankCandidates(const std::vector<Candidate>& candidates,
+                                            const EvaluationResult& ev, double min_in_frame) {
+  std::vector<RankedCandidate> out = Zip(candidates, ev);
+  std::stable_sort(out.begin(), out.end(), [min_in_frame](const RankedCandidate& a, const RankedCandidate& b) {
+    return RanksBefore(a, b, min_in_frame, 0.0);
   });
   for (size_t i = 0; i < out.size(); ++i) out[i].rank = static_cast<int>(i) + 1;
   return out;
@@ -68,38 +90,25 @@ std::vector<RankedCandidate> RankCandidates(const std::vector<Candidate>& candid
 
 void RankPlan(Plan* plan) {
   const double floor = plan->options.evaluator.min_in_frame, max_unmapped = plan->options.max_unmapped;
-  auto eligible = [floor](const RankedCandidate& r) {
-    return r.candidate.reachable && r.score.n_in > 0 && r.score.S_v >= floor;
-  };
-  auto mapped = [max_unmapped](const RankedCandidate& r) {
-    return max_unmapped > 0 && r.unmapped_share < max_unmapped;
-  };
   std::stable_sort(plan->ranked.begin(), plan->ranked.end(),
                    [&](const RankedCandidate& a, const RankedCandidate& b) {
-                     if (eligible(a) != eligible(b)) return eligible(a);
-                     if (mapped(a) != mapped(b)) return mapped(a);
-                     if (a.score.S_total != b.score.S_total) return a.score.S_total > b.score.S_total;
-                     return a.candidate.id < b.candidate.id;
+                     return RanksBefore(a, b, floor, max_unmapped);
                    });
   for (size_t i = 0; i < plan->ranked.size(); ++i) plan->ranked[i].rank = static_cast<int>(i) + 1;
   plan->recommended_id =
-      !plan->ranked.empty() && eligible(plan->ranked[0]) ? plan->ranked[0].candidate.id : -1;
+      !plan->ranked.empty() && Eligible(plan->ranked[0], floor) ? plan->ranked[0].candidate.id : -1;
 }
 
 int BestPreferringMappedViews(const std::vector<Candidate>& candidates, const EvaluationResult& ev,
                               const std::vector<double>& unmapped, double min_in_frame, double max_unmapped) {
   if (unmapped.size() != candidates.size() || ev.scores.size() != candidates.size())
     throw InputError("mapped-view preference", "unmapped_share", "needs one share per candidate");
-  int best = -1, best_mapped = -1;
-  for (size_t i = 0; i < candidates.size(); ++i) {
-    const CandidateScore& s = ev.scores[i];
-    if (!candidates[i].reachable || s.n_in == 0 || s.S_v < min_in_frame) continue;
-    const int k = static_cast<int>(i);
-    if (best < 0 || s.S_total > ev.scores[best].S_total) best = k;
-    if (unmapped[i] < max_unmapped && (best_mapped < 0 || s.S_total > ev.scores[best_mapped].S_total))
-      best_mapped = k;
-  }
-  return best_mapped >= 0 ? best_mapped : best;
+  std::vector<RankedCandidate> rc = Zip(candidates, ev);
+  for (size_t i = 0; i < rc.size(); ++i) rc[i].unmapped_share = unmapped[i];
+  const auto best = std::min_element(rc.begin(), rc.end(), [&](const RankedCandidate& a, const RankedCandidate& b) {
+    return RanksBefore(a, b, min_in_frame, max_unmapped);
+  });
+  return best != rc.end() && Eligible(*best, min_in_frame) ? static_cast<int>(best - rc.begin()) : -1;
 }
 
 namespace {
@@ -167,8 +176,8 @@ Plan MakePlan(const TargetState& state, const PinholeCamera& camera, const Gener
   p.seconds_score = Secs(t1, t2);
   p.generator_message = set.message;
   p.evaluator_message = ev.message;
-  p.ranked = RankCandidates(set.candidates, ev, options.evaluator.min_in_frame);
-  RankPlan(&p);  // no unmapped shares yet: the same order, i* = ev.best
+  p.ranked = Zip(set.candidates, ev);
+  RankPlan(&p);  // no unmapped shares yet (PlanCapture adds them): i* = ev.best
   if (p.recommended_id < 0) {
     bool any_visible = false;
     for (const auto& r : p.ranked) any_visible |= r.candidate.reachable && r.score.n_in > 0;
@@ -195,19 +204,10 @@ Plan Reweighted(const Plan& plan, double w_v, double w_a, double w_o) {
   p.options.evaluator.w_o = w_o;
   std::string err;
   if (!p.options.evaluator.IsValid(&err)) throw InputError("weights", "", err);
-  std::vector<Candidate> cands;
-  EvaluationResult ev;
-  for (const auto& r : plan.ranked) {
-    cands.push_back(r.candidate);
-    CandidateScore s = r.score;
+  for (auto& r : p.ranked) {
+    CandidateScore& s = r.score;
     s.S_total = s.n_in > 0 ? w_v * s.S_v + w_a * s.S_a + w_o * s.S_o : 0.0;  // Eq. (2)
-    ev.scores.push_back(s);
   }
-  p.ranked = RankCandidates(cands, ev, p.options.evaluator.min_in_frame);
-  // Keep what only PlanCapture knows.
-  std::unordered_map<int, double> unmapped;
-  for (const auto& r : plan.ranked) unmapped[r.candidate.id] = r.unmapped_share;
-  for (auto& r : p.ranked) r.unmapped_share = unmapped[r.candidate.id];
   RankPlan(&p);
   return p;
 }

@@ -213,14 +213,16 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
       ScorerOptions so = o.scorers;
       so.method = method.scorer;
       so.random.seed = SubSeed(ts.seed, 200u + static_cast<uint32_t>(it));
-      if (method.in_frame_floor) so.oanbv.min_in_frame = OperatorEvaluatorDefaults().min_in_frame;
+      // The operator tool's settings (PlanOptions' defaults) for the modifiers.
+      const PlanOptions tool;
+      if (method.in_frame_floor) so.oanbv.min_in_frame = tool.evaluator.min_in_frame;
       // OA-NBV with map occluders scores the state with the map's obstacle
       // faces added to P_bg, as PlanCapture does.
       const TargetState* scored = &last.state;
       TargetState with_map;
       if (method.map_occluders && c.elevation) {
         with_map = last.state;
-        AddMapOccluders(*c.elevation, MapOccluderOptions(), &with_map);
+        AddMapOccluders(*c.elevation, tool.map, &with_map);
         scored = &with_map;
       }
       const MethodScores ms =
@@ -230,7 +232,7 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
         std::vector<Eigen::Vector3d> eyes;
         for (const auto& cand : cs.candidates) eyes.push_back(cand.world_from_camera.translation());
         const std::vector<double> shares = UnmappedShares(*c.elevation, eyes, scored->mesh_vertices_in_world);
-        best = BestPreferringMappedViews(cs.candidates, ms.oanbv, shares, so.oanbv.min_in_frame, 0.25);
+        best = BestPreferringMappedViews(cs.candidates, ms.oanbv, shares, so.oanbv.min_in_frame, tool.max_unmapped);
       }
       if (best >= 0) {
         chosen = best;

@@ -92,8 +92,20 @@ ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& mo
 }
 
 namespace {
-constexpr size_t kUnmappedSamples = 64;  // mesh vertices per candidate for unmapped_share
-constexpr double kUnmappedNote = 0.25;   // note on the recommendation from this share on
+
+// `cloud` with `points` appended in mid grey.
+Cloud::Ptr WithGreyPoints(const Cloud& cloud, const std::vector<Eigen::Vector3f>& points) {
+  auto out = std::make_shared<Cloud>(cloud);
+  out->reserve(out->size() + points.size());
+  for (const auto& q : points) {
+    PointT pt;
+    pt.x = q.x(), pt.y = q.y(), pt.z = q.z();
+    pt.r = pt.g = pt.b = 128;
+    out->push_back(pt);
+  }
+  return out;
+}
+
 }  // namespace
 
 PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const BodyModel& model,
@@ -124,12 +136,15 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
   // They join P_bg of the state every later step scores with (the plan, the
   // previews' occluded-vertex marks, the operator page's re-scoring).
   const size_t n_cloud_bg = run.extraction.state.background_points_in_world.size();
-  std::string map_line;
-  std::string map_note;
-  MapOccluders mo;
+  std::string map_line, map_note;
   if (popt.map_occluders && c.elevation) {
     try {
-      mo = AddMapOccluders(*c.elevation, popt.map, &run.extraction.state);
+      const MapOccluders mo = AddMapOccluders(*c.elevation, popt.map, &run.extraction.state);
+      run.n_map_occluders = mo.points.size();
+      map_line = mo.Describe(popt.map);
+      // Previews and the operator's 3D view draw them too (mid grey), so a
+      // view the map blocks shows what blocks it.
+      if (!mo.points.empty() && run.scene_cloud) run.scene_cloud = WithGreyPoints(*run.scene_cloud, mo.points);
     } catch (const InputError& e) {
       // Too rough a map for the point budget: plan without it and say so
       // (the state is untouched: the budget is checked before any sample).
@@ -137,38 +152,20 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
       map_note = std::string("elevation map not used as occluders: ") + e.what() +
                  "; scored with the camera cloud only";
     }
-  }
-  if (popt.map_occluders && c.elevation) {
-    run.n_map_occluders = mo.points.size();
-    map_line = mo.Describe(popt.map);
-    // Previews and the operator's 3D view draw them too (mid grey), so a
-    // view the map blocks shows what blocks it.
-    if (!mo.points.empty() && run.scene_cloud) {
-      auto with_map = std::make_shared<Cloud>(*run.scene_cloud);
-      with_map->reserve(with_map->size() + mo.points.size());
-      for (const auto& q : mo.points) {
-        PointT pt;
-        pt.x = q.x(), pt.y = q.y(), pt.z = q.z();
-        pt.r = pt.g = pt.b = 128;
-        with_map->push_back(pt);
-      }
-      run.scene_cloud = with_map;
-    }
   } else {
-    // Recorded as not used, so the plan says what it scored.
-    popt.map_occluders = false;
+    popt.map_occluders = false;  // recorded as not used, so the plan says what it scored
+  }
+  if (!popt.map_occluders)
     map_line = !c.elevation           ? "no elevation map in the capture"
                : !map_note.empty() ? "elevation map not used (too many obstacle faces)"
                                    : "elevation map not used (--no-map-occluders)";
-  }
   run.plan = MakePlan(run.extraction.state, c.camera, gi, popt, capture_hash);
   if (!map_note.empty()) run.plan.notes.push_back(map_note);
   if (c.elevation) {
     // How much of each view rests on ground the LiDAR never saw (not scored).
     std::vector<Eigen::Vector3d> eyes;
     for (const auto& r : run.plan.ranked) eyes.push_back(r.candidate.world_from_camera.translation());
-    const std::vector<double> shares =
-        UnmappedShares(*c.elevation, eyes, run.extraction.state.mesh_vertices_in_world, kUnmappedSamples);
+    const std::vector<double> shares = UnmappedShares(*c.elevation, eyes, run.extraction.state.mesh_vertices_in_world);
     for (size_t i = 0; i < shares.size(); ++i) run.plan.ranked[i].unmapped_share = shares[i];
     const int before = run.plan.recommended_id;
     RankPlan(&run.plan);  // the preference for mapped views (PlanOptions::max_unmapped)
@@ -177,7 +174,7 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
       run.plan.notes.push_back("recommending " + std::to_string(best->candidate.id) + " over " +
                                std::to_string(before) + ", whose lines of sight cross unmapped ground "
                                "(max_unmapped " + std::to_string(popt.max_unmapped).substr(0, 4) + ")");
-    if (best && best->unmapped_share >= kUnmappedNote) {
+    if (best && best->unmapped_share >= kUnmappedWarnShare) {
       char line[256];
       std::snprintf(line, sizeof line,
                     "the recommended view looks across ground the LiDAR never saw: %.0f %% of its lines of "

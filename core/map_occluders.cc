@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdint>
 #include <sstream>
+#include <thread>
 
 #include "core/error.h"
 
@@ -140,13 +141,19 @@ MapOccluders AddMapOccluders(const ElevationMap& map, const MapOccluderOptions& 
   return m;
 }
 
-double UnmappedLineOfSightShare(const ElevationMap& map, const Eigen::Vector3d& eye,
-                                const std::vector<Eigen::Vector3f>& points, double min_length) {
+namespace {
+
+void CheckUnmappedInputs(const ElevationMap& map, double min_length) {
   std::string err, field;
   if (!map.IsValid(&field, &err)) throw InputError("elevation map", field, err);
-  if (!eye.allFinite()) throw InputError("unmapped line of sight", "eye", "is not finite");
   if (!std::isfinite(min_length) || min_length < 0)
     throw InputError("unmapped line of sight", "min_length", "must be a non-negative number of metres");
+}
+
+// UnmappedLineOfSightShare once the map and min_length are checked.
+double UnmappedShareChecked(const ElevationMap& map, const Eigen::Vector3d& eye,
+                            const std::vector<Eigen::Vector3f>& points, double min_length) {
+  if (!eye.allFinite()) throw InputError("unmapped line of sight", "eye", "is not finite");
   if (points.empty()) return 0.0;
   const double step = 0.5 * map.resolution;
   size_t hidden = 0;
@@ -160,11 +167,22 @@ double UnmappedLineOfSightShare(const ElevationMap& map, const Eigen::Vector3d& 
     for (int k = 0; k < n; ++k) {
       const Eigen::Vector2d p = a + (b - a) * ((k + 0.5) / n);
       const auto c = map.CellOf(p);
-      if (c && !std::isfinite(map.At(c->x(), c->y()))) unknown += ds;
+      if (c && !std::isfinite(map.At(c->x(), c->y()))) {
+        unknown += ds;
+        if (unknown >= min_length) break;  // decided: the sum only grows
+      }
     }
     hidden += unknown > 0 && unknown >= min_length ? 1 : 0;
   }
   return static_cast<double>(hidden) / static_cast<double>(points.size());
+}
+
+}  // namespace
+
+double UnmappedLineOfSightShare(const ElevationMap& map, const Eigen::Vector3d& eye,
+                                const std::vector<Eigen::Vector3f>& points, double min_length) {
+  CheckUnmappedInputs(map, min_length);
+  return UnmappedShareChecked(map, eye, points, min_length);
 }
 
 std::vector<double> UnmappedShares(const ElevationMap& map, const std::vector<Eigen::Vector3d>& eyes,
@@ -172,9 +190,25 @@ std::vector<double> UnmappedShares(const ElevationMap& map, const std::vector<Ei
   std::vector<Eigen::Vector3f> sample;
   const size_t stride = std::max<size_t>(1, mesh.size() / std::max<size_t>(1, n_samples));
   for (size_t i = 0; i < mesh.size() && sample.size() < n_samples; i += stride) sample.push_back(mesh[i]);
-  std::vector<double> out;
-  out.reserve(eyes.size());
-  for (const auto& e : eyes) out.push_back(UnmappedLineOfSightShare(map, e, sample));
+  CheckUnmappedInputs(map, kMinUnmappedLength);  // once, not per candidate
+  for (const auto& e : eyes)
+    if (!e.allFinite()) throw InputError("unmapped line of sight", "eye", "is not finite");
+  for (const auto& q : sample)
+    if (!q.allFinite()) throw InputError("unmapped line of sight", "points", "holds a non-finite point");
+  // ~60 ms for 1,000 candidates on one core: the second half on a second
+  // thread (each share is computed alone, so the result does not depend on it).
+  std::vector<double> out(eyes.size());
+  auto run = [&](size_t lo, size_t hi) {
+    for (size_t i = lo; i < hi; ++i) out[i] = UnmappedShareChecked(map, eyes[i], sample, kMinUnmappedLength);
+  };
+  const size_t half = eyes.size() / 2;
+  if (eyes.size() < 64) {
+    run(0, eyes.size());
+  } else {
+    std::thread second(run, half, eyes.size());
+    run(0, half);
+    second.join();
+  }
   return out;
 }
 

@@ -86,8 +86,10 @@ MapOccluders AddMapOccluders(const ElevationMap& map, const MapOccluderOptions& 
 // the map does not count (the map is a window around the robot; the person
 // is often beyond it). Samples every resolution / 2 along the segment. 0 for
 // no points. Throws InputError for a non-finite eye or point or a bad map.
+inline constexpr double kMinUnmappedLength = 0.3;  // m
 double UnmappedLineOfSightShare(const ElevationMap& map, const Eigen::Vector3d& eye,
-                                const std::vector<Eigen::Vector3f>& points, double min_length = 0.3);
+                                const std::vector<Eigen::Vector3f>& points,
+                                double min_length = kMinUnmappedLength);
 
 // From this unmapped share on, plans, the plan table and the operator page
 // warn that a view looks across unmapped ground.

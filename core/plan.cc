@@ -177,7 +177,30 @@ Plan MakePlan(const TargetState& state, const PinholeCamera& camera, const Gener
   p.generator_message = set.message;
   p.evaluator_message = ev.message;
   p.ranked = Zip(set.candidates, ev);
-  RankPlan(&p);  // no unmapped shares yet (PlanCapture adds them): i* = ev.best
+  if (input.elevation) {
+    // How much of each view rests on ground the LiDAR never saw: shown, and
+    // ranked by (max_unmapped), not scored.
+    std::vector<Eigen::Vector3d> eyes;
+    for (const auto& r : p.ranked) eyes.push_back(r.candidate.world_from_camera.translation());
+    const std::vector<double> shares = UnmappedShares(*input.elevation, eyes, state.mesh_vertices_in_world);
+    for (size_t i = 0; i < shares.size(); ++i) p.ranked[i].unmapped_share = shares[i];
+  }
+  RankPlan(&p);
+  const int by_score = ev.best >= 0 ? set.candidates[ev.best].id : -1;
+  if (const RankedCandidate* best = p.Recommended()) {
+    if (best->candidate.id != by_score)
+      p.notes.push_back("recommending " + std::to_string(best->candidate.id) + " over " + std::to_string(by_score) +
+                        ", whose lines of sight cross unmapped ground (max_unmapped " +
+                        std::to_string(options.max_unmapped).substr(0, 4) + ")");
+    if (best->unmapped_share >= kUnmappedWarnShare) {
+      char line[256];
+      std::snprintf(line, sizeof line,
+                    "the recommended view looks across ground the LiDAR never saw: %.0f %% of its lines of "
+                    "sight to the body cross >= 0.3 m of unmapped cells; S_o cannot account for what stands there",
+                    100 * best->unmapped_share);
+      p.notes.push_back(line);
+    }
+  }
   if (p.recommended_id < 0) {
     bool any_visible = false;
     for (const auto& r : p.ranked) any_visible |= r.candidate.reachable && r.score.n_in > 0;

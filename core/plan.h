@@ -44,8 +44,8 @@ struct PlanOptions {
   // unmapped share (RankedCandidate::unmapped_share) is below this rank
   // ahead of eligible ones at or above it, so i* is the best mapped view
   // when there is one (docs/EVALUATOR.md, "Unmapped lines of sight"). 0 =
-  // no preference (the paper). In [0, 1]. PlanCapture applies it once the
-  // shares are known (RankPlan).
+  // no preference (the paper). In [0, 1]. MakePlan computes the shares when
+  // the input has an elevation map.
   double max_unmapped = 0.25;
   bool IsValid(std::string* error) const;
 };
@@ -94,7 +94,7 @@ std::vector<RankedCandidate> RankCandidates(const std::vector<Candidate>& candid
 // first; among them those with unmapped_share < options.max_unmapped first
 // (a share of -1, no map, counts as mapped); then by S_total descending,
 // ties to the lower id. recommended_id becomes the first if it is eligible,
-// else -1. MakePlan, PlanCapture and Reweighted use it.
+// else -1. MakePlan and Reweighted use it.
 void RankPlan(Plan* plan);
 
 // Index of i* under a preference for mapped views: the best (S_total, ties

@@ -1,7 +1,6 @@
 #include "datasets/pipeline.h"
 
 #include <chrono>
-#include <cstdio>
 #include <filesystem>
 #include <fstream>
 
@@ -161,28 +160,6 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
                                    : "elevation map not used (--no-map-occluders)";
   run.plan = MakePlan(run.extraction.state, c.camera, gi, popt, capture_hash);
   if (!map_note.empty()) run.plan.notes.push_back(map_note);
-  if (c.elevation) {
-    // How much of each view rests on ground the LiDAR never saw (not scored).
-    std::vector<Eigen::Vector3d> eyes;
-    for (const auto& r : run.plan.ranked) eyes.push_back(r.candidate.world_from_camera.translation());
-    const std::vector<double> shares = UnmappedShares(*c.elevation, eyes, run.extraction.state.mesh_vertices_in_world);
-    for (size_t i = 0; i < shares.size(); ++i) run.plan.ranked[i].unmapped_share = shares[i];
-    const int before = run.plan.recommended_id;
-    RankPlan(&run.plan);  // the preference for mapped views (PlanOptions::max_unmapped)
-    const RankedCandidate* best = run.plan.Recommended();
-    if (best && best->candidate.id != before)
-      run.plan.notes.push_back("recommending " + std::to_string(best->candidate.id) + " over " +
-                               std::to_string(before) + ", whose lines of sight cross unmapped ground "
-                               "(max_unmapped " + std::to_string(popt.max_unmapped).substr(0, 4) + ")");
-    if (best && best->unmapped_share >= kUnmappedWarnShare) {
-      char line[256];
-      std::snprintf(line, sizeof line,
-                    "the recommended view looks across ground the LiDAR never saw: %.0f %% of its lines of "
-                    "sight to the body cross >= 0.3 m of unmapped cells; S_o cannot account for what stands there",
-                    100 * best->unmapped_share);
-      run.plan.notes.push_back(line);
-    }
-  }
   run.plan.capture_dir = c.directory;
   run.plan.capture_stamp = c.stamp;
   run.plan.providers.push_back("human estimate: " + in.human_provider + " (" + in.estimate.source + ")");

@@ -239,8 +239,9 @@ void Setup(CLI::App& parent, Action* action) {
     if (!loop) return;
     c->add_option("--iterations", a->iterations, "NBV steps after the initial view")->capture_default_str();
     c->add_option("--methods", a->methods, "SCORER[:GENERATOR] list (oanbv|volumetric|prednbv|random : shell|elevation). OA-NBV takes "
-                  "modifiers as `plan` uses them: oanbv+map (the elevation map's occluders), oanbv+frame "
-                  "(recommend only views with 25 % of the body in frame), oanbv+map+frame")
+                  "modifiers, in any combination, as `plan` uses them: +map (the elevation map's occluders), +frame "
+                  "(recommend only views with 25 % of the body in frame), +mapped (prefer views across mapped "
+                  "ground); e.g. oanbv+map+frame+mapped:elevation")
         ->capture_default_str();
     c->add_option("--shard", a->shard, "Run shard i of n (trials g with g mod n == i)")->capture_default_str();
     c->add_option("--per-shell", a->per_shell, "Shell candidates per radius (paper: 100)")->capture_default_str();

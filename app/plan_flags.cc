@@ -1,7 +1,5 @@
 #include "app/plan_flags.h"
 
-#include <cmath>
-
 #include "app/app_util.h"
 #include "core/error.h"
 
@@ -73,13 +71,14 @@ void ApplyPlanFlags(const PlanFlags& f, PlanOptions* o) {
     o->evaluator.w_o = w[2];
   }
   ApplyOcclusionFlags(f.occlusion_eye, f.occluders, &o->evaluator);
+  // Named by flag here; PlanOptions::IsValid checks the same ranges for the API.
+  auto share = [](double v, const char* flag) {
+    if (!(v >= 0 && v <= 1)) throw InputError(flag, "", "must be a share in [0, 1] (got " + std::to_string(v) + ")");
+    return v;
+  };
   o->map_occluders = f.map_occluders && !f.paper;
-  if (!std::isfinite(f.min_in_frame) || f.min_in_frame < 0 || f.min_in_frame > 1)
-    throw InputError("--min-in-frame", "", "must be a share in [0, 1] (got " + std::to_string(f.min_in_frame) + ")");
-  o->evaluator.min_in_frame = f.paper ? 0.0 : f.min_in_frame;
-  if (!std::isfinite(f.max_unmapped) || f.max_unmapped < 0 || f.max_unmapped > 1)
-    throw InputError("--max-unmapped", "", "must be a share in [0, 1] (got " + std::to_string(f.max_unmapped) + ")");
-  o->max_unmapped = f.paper ? 0.0 : f.max_unmapped;
+  o->evaluator.min_in_frame = f.paper ? 0.0 : share(f.min_in_frame, "--min-in-frame");
+  o->max_unmapped = f.paper ? 0.0 : share(f.max_unmapped, "--max-unmapped");
 }
 
 }  // namespace oanbv::app

@@ -82,7 +82,7 @@ BenchOptions ToOptions(const BenchArgs& a) {
       throw InputError("--methods", "",
                        "unknown method \"" + m +
                            "\" (SCORER[:GENERATOR], scorer oanbv|volumetric|prednbv|random, generator "
-                           "shell|elevation)");
+                           "shell|elevation; OA-NBV alone takes the modifiers +map, +frame, +mapped, each once)");
     o.methods.push_back(bm);
   }
   {

@@ -17,8 +17,11 @@ set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_SOURCE_DIR}/cmake)
 include(OanbvTargets)      # the one helper that applies standard, warnings, ccache
 include(OanbvDependencies) # every find_package call lives here
+include(OanbvLayers)       # the one-way dependencies, checked at configure time
 
 # Libraries, bottom to top: core <- render <- datasets; core <- sessions; app on top.
+# Inside core: geometry <- body <- perception <- planning <- baselines. Inside
+# app: pipeline <- experiments, pipeline <- server, everything <- cli.
 add_subdirectory(core)
 add_subdirectory(render)
 add_subdirectory(datasets)

@@ -37,6 +37,14 @@ function(oanbv_library name)
   target_link_libraries(${name} PUBLIC ${ARG_DEPS})
 endfunction()
 
+# oanbv_folder_library(NAME FOLDER [EXTRA_SOURCES...] DEPS...) — the .cc files of
+# one folder (relative to the calling CMakeLists.txt) as one library.
+function(oanbv_folder_library name folder)
+  cmake_parse_arguments(ARG "" "" "EXTRA_SOURCES;DEPS" ${ARGN})
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.cc)
+  oanbv_library(${name} SOURCES ${sources} ${ARG_EXTRA_SOURCES} DEPS ${ARG_DEPS})
+endfunction()
+
 # oanbv_test(NAME SOURCES... DEPS...) — one GoogleTest executable, tests registered with CTest.
 function(oanbv_test name)
   cmake_parse_arguments(ARG "" "" "SOURCES;DEPS" ${ARGN})

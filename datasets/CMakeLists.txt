@@ -2,4 +2,4 @@
 file(GLOB OANBV_DATASETS_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 oanbv_library(oanbv_datasets
   SOURCES ${OANBV_DATASETS_SOURCES}
-  DEPS oanbv_core oanbv_render opencv_imgcodecs opencv_objdetect assimp::assimp ZLIB::ZLIB)
+  DEPS oanbv_core oanbv_render opencv_imgcodecs assimp::assimp ZLIB::ZLIB)

@@ -8,15 +8,15 @@
 #include <set>
 #include <sstream>
 
-#include <assimp/Importer.hpp>
 #include <assimp/postprocess.h>
 #include <assimp/scene.h>
+#include <assimp/Importer.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "core/body_parts.h"
-#include "core/error.h"
-#include "core/hash.h"
+#include "core/body/body_parts.h"
+#include "core/geometry/error.h"
+#include "core/geometry/hash.h"
 #include "datasets/cloud_io.h"
 
 namespace oanbv {
@@ -62,7 +62,8 @@ json ParseJsonFile(const fs::path& p) {
     throw InputError(p.string(), "", std::string("malformed JSON: ") + e.what() + hint);
   } catch (const json::exception& e) {
     // e.g. 1e999: a number outside double range, i.e. an infinite value.
-    throw InputError(p.string(), "", std::string("invalid JSON value (numbers must be finite): ") + e.what());
+    throw InputError(p.string(), "",
+                     std::string("invalid JSON value (numbers must be finite): ") + e.what());
   }
 }
 
@@ -116,8 +117,8 @@ struct Fields {
   }
   std::vector<double> Vector(const json& v, const std::string& path, size_t max_len) const {
     if (!v.is_array() || v.size() > max_len)
-      throw InputError(file, path, "must be an array of at most " + std::to_string(max_len) +
-                                       " numbers");
+      throw InputError(file, path,
+                       "must be an array of at most " + std::to_string(max_len) + " numbers");
     std::vector<double> out;
     for (size_t i = 0; i < v.size(); ++i)
       out.push_back(Number(v[i], path + "[" + std::to_string(i) + "]"));
@@ -194,7 +195,8 @@ const std::set<std::string> kSmplKeys = {"global_orient", "body_pose", "betas", 
 const std::set<std::string> kElevationKeys = {"resolution", "width", "height", "origin", "data"};
 
 void CheckMeshFile(const fs::path& p, const std::string& where) {
-  if (!fs::is_regular_file(p)) throw InputError(where, "mesh", "mesh file '" + p.string() + "' does not exist");
+  if (!fs::is_regular_file(p))
+    throw InputError(where, "mesh", "mesh file '" + p.string() + "' does not exist");
   Assimp::Importer importer;
   const aiScene* scene = importer.ReadFile(p.string(), aiProcess_Triangulate);
   if (!scene || !scene->HasMeshes() || scene->mMeshes[0]->mNumVertices == 0)
@@ -218,7 +220,8 @@ bool RobotParams::IsValid(std::string* field, std::string* error) const {
   if (!length_ok(step_height))
     return fail("robot.step_height", "must be in (0, 5] m (got " + Num(step_height) + ")");
   if (!length_ok(footprint_radius))
-    return fail("robot.footprint_radius", "must be in (0, 5] m (got " + Num(footprint_radius) + ")");
+    return fail("robot.footprint_radius",
+                "must be in (0, 5] m (got " + Num(footprint_radius) + ")");
   if (!std::isfinite(pitch_range[0]) || !std::isfinite(pitch_range[1]) ||
       pitch_range[0] >= pitch_range[1] || pitch_range[0] < -M_PI / 2 || pitch_range[1] > M_PI / 2)
     return fail("robot.pitch_range", "must be [min, max] with min < max within [-pi/2, pi/2] rad");
@@ -234,9 +237,12 @@ HumanEstimate ParseHumanJson(const json& j, const std::string& where,
   f.WarnUnknown(j, kHumanKeys, "");
   HumanEstimate h;
   const std::string frame = f.String(j, "frame", "frame");
-  if (frame == "camera") h.frame = HumanEstimate::Frame::kCamera;
-  else if (frame == "world") h.frame = HumanEstimate::Frame::kWorld;
-  else throw InputError(where, "frame", "must be \"camera\" or \"world\" (got \"" + frame + "\")");
+  if (frame == "camera")
+    h.frame = HumanEstimate::Frame::kCamera;
+  else if (frame == "world")
+    h.frame = HumanEstimate::Frame::kWorld;
+  else
+    throw InputError(where, "frame", "must be \"camera\" or \"world\" (got \"" + frame + "\")");
   const json* smpl = f.Find(j, "smpl");
   const json* mesh = f.Find(j, "mesh");
   if ((smpl != nullptr) == (mesh != nullptr))
@@ -245,8 +251,8 @@ HumanEstimate ParseHumanJson(const json& j, const std::string& where,
     if (!smpl->is_object()) throw InputError(where, "smpl", "must be a JSON object");
     f.WarnUnknown(*smpl, kSmplKeys, "smpl.");
     SmplParams p;
-    p.global_orient = f.Array<3>(f.Require(*smpl, "global_orient", "smpl.global_orient"),
-                                 "smpl.global_orient");
+    p.global_orient =
+        f.Array<3>(f.Require(*smpl, "global_orient", "smpl.global_orient"), "smpl.global_orient");
     p.body_pose = f.Array<69>(f.Require(*smpl, "body_pose", "smpl.body_pose"), "smpl.body_pose");
     p.betas = f.Vector(f.Require(*smpl, "betas", "smpl.betas"), "smpl.betas", 10);
     p.transl = f.Array<3>(f.Require(*smpl, "transl", "smpl.transl"), "smpl.transl");
@@ -272,8 +278,9 @@ HumanEstimate ParseHumanJson(const json& j, const std::string& where,
     for (const auto& p : *parts) {
       if (!p.is_string() || BodyPartIndex(p.get<std::string>()) < 0)
         throw InputError(where, "parts",
-                         "unknown part " + p.dump() + " (expected one of the 24 SMPL part names, "
-                         "e.g. \"head\", \"leftForeArm\")");
+                         "unknown part " + p.dump() +
+                             " (expected one of the 24 SMPL part names, "
+                             "e.g. \"head\", \"leftForeArm\")");
       h.parts.push_back(p.get<std::string>());
     }
   }
@@ -330,12 +337,15 @@ ElevationMap ParseElevationJson(const json& j, const std::string& where,
   if (!data.is_array()) throw InputError(where, "data", "must be an array of heights or null");
   const size_t n = static_cast<size_t>(e.width) * e.height;
   if (data.size() != n)
-    throw InputError(where, "data", "length " + std::to_string(data.size()) +
-                                        " != width x height = " + std::to_string(n));
+    throw InputError(
+        where, "data",
+        "length " + std::to_string(data.size()) + " != width x height = " + std::to_string(n));
   e.data.resize(n);
   for (size_t i = 0; i < n; ++i) {
-    if (data[i].is_null()) e.data[i] = std::nan("");
-    else e.data[i] = f.Number(data[i], "data[" + std::to_string(i) + "]");
+    if (data[i].is_null())
+      e.data[i] = std::nan("");
+    else
+      e.data[i] = f.Number(data[i], "data[" + std::to_string(i) + "]");
   }
   return e;
 }
@@ -357,7 +367,8 @@ ojson ElevationToJson(const ElevationMap& e) {
 void CheckCapture(const Capture& c, const std::string& where) {
   std::string err, field;
   if (c.source != "sim" && c.source != "robot" && c.source != "import")
-    throw InputError(where, "source", "must be \"sim\", \"robot\" or \"import\" (got \"" + c.source + "\")");
+    throw InputError(where, "source",
+                     "must be \"sim\", \"robot\" or \"import\" (got \"" + c.source + "\")");
   if (!std::isfinite(c.stamp) || c.stamp < 0)
     throw InputError(where, "stamp", "must be a finite non-negative number of seconds");
   if (!c.camera.IsValid(&err)) throw InputError(where, "camera.K", err);
@@ -371,16 +382,17 @@ void CheckCapture(const Capture& c, const std::string& where) {
   if (c.rgb.type() != CV_8UC3)
     throw InputError(where, "files.rgb", "must be an 8-bit 3-channel colour image");
   if (c.rgb.cols != c.camera.width || c.rgb.rows != c.camera.height)
-    throw InputError(where, "files.rgb", "size " + SizeStr(c.rgb.cols, c.rgb.rows) +
-                                             " != camera size " + cam_size);
+    throw InputError(where, "files.rgb",
+                     "size " + SizeStr(c.rgb.cols, c.rgb.rows) + " != camera size " + cam_size);
   if (c.depth.empty() && !c.cloud)
     throw InputError(where, "files", "at least one of \"depth\" and \"cloud\" is required");
   if (!c.depth.empty()) {
     if (c.depth.type() != CV_16UC1)
       throw InputError(where, "files.depth", "must be a 16-bit single-channel PNG of millimetres");
     if (c.depth.size() != c.rgb.size())
-      throw InputError(where, "files.depth", "depth size " + SizeStr(c.depth.cols, c.depth.rows) +
-                                                 " != rgb size " + SizeStr(c.rgb.cols, c.rgb.rows));
+      throw InputError(where, "files.depth",
+                       "depth size " + SizeStr(c.depth.cols, c.depth.rows) + " != rgb size " +
+                           SizeStr(c.rgb.cols, c.rgb.rows));
   }
   if (c.cloud) {
     if (c.cloud->empty()) throw InputError(where, "files.cloud", "cloud holds no points");
@@ -391,8 +403,9 @@ void CheckCapture(const Capture& c, const std::string& where) {
     if (c.mask.type() != CV_8UC1)
       throw InputError(where, "files.mask", "must be an 8-bit single-channel image (>0 = person)");
     if (c.mask.size() != c.rgb.size())
-      throw InputError(where, "files.mask", "mask size " + SizeStr(c.mask.cols, c.mask.rows) +
-                                                " != rgb size " + SizeStr(c.rgb.cols, c.rgb.rows));
+      throw InputError(where, "files.mask",
+                       "mask size " + SizeStr(c.mask.cols, c.mask.rows) + " != rgb size " +
+                           SizeStr(c.rgb.cols, c.rgb.rows));
   }
   if (c.elevation && !c.elevation->IsValid(&field, &err))
     throw InputError(where, "elevation." + field, err);
@@ -426,8 +439,9 @@ Capture ReadCapture(const std::string& dir_str) {
     throw InputError(mf, "format", "must be \"oanbv-capture\" (got \"" + format + "\")");
   const int version = f.Integer(m, "version", "version");
   if (version != kCaptureFormatVersion)
-    throw InputError(mf, "version", "unsupported version " + std::to_string(version) +
-                                        " (this build reads version 1)");
+    throw InputError(
+        mf, "version",
+        "unsupported version " + std::to_string(version) + " (this build reads version 1)");
   c.stamp = f.Number(m, "stamp", "stamp");
   c.source = f.String(m, "source", "source");
 
@@ -477,7 +491,8 @@ Capture ReadCapture(const std::string& dir_str) {
     CheckRelative(mf, std::string("files.") + key, *out);
     return true;
   };
-  if (!file_name("rgb", &c.files.rgb)) throw InputError(mf, "files.rgb", "is missing (rgb is required)");
+  if (!file_name("rgb", &c.files.rgb))
+    throw InputError(mf, "files.rgb", "is missing (rgb is required)");
   const bool has_depth = file_name("depth", &c.files.depth);
   const bool has_cloud = file_name("cloud", &c.files.cloud);
   if (!has_depth && !has_cloud)
@@ -503,8 +518,9 @@ Capture ReadCapture(const std::string& dir_str) {
     if (depth.type() != CV_16UC1)
       throw InputError(p, "files.depth", "must be a 16-bit single-channel PNG of millimetres");
     if (depth.size() != rgb.size())
-      throw InputError(p, "files.depth", "depth size " + SizeStr(depth.cols, depth.rows) +
-                                             " != rgb size " + SizeStr(rgb.cols, rgb.rows));
+      throw InputError(p, "files.depth",
+                       "depth size " + SizeStr(depth.cols, depth.rows) + " != rgb size " +
+                           SizeStr(rgb.cols, rgb.rows));
     c.depth = depth;
   }
   if (has_cloud) {
@@ -520,8 +536,9 @@ Capture ReadCapture(const std::string& dir_str) {
     if (mask.type() != CV_8UC1)
       throw InputError(p, "files.mask", "must be an 8-bit single-channel PNG (>0 = person)");
     if (mask.size() != rgb.size())
-      throw InputError(p, "files.mask", "mask size " + SizeStr(mask.cols, mask.rows) +
-                                            " != rgb size " + SizeStr(rgb.cols, rgb.rows));
+      throw InputError(p, "files.mask",
+                       "mask size " + SizeStr(mask.cols, mask.rows) + " != rgb size " +
+                           SizeStr(rgb.cols, rgb.rows));
     c.mask = mask;
   }
   if (has_elev) {
@@ -736,8 +753,8 @@ std::string CaptureInfoText(const Capture& c) {
   s.precision(3);
   s << "capture   " << c.directory << " (oanbv-capture v1, source " << c.source << ", stamp "
     << c.stamp << ")\n";
-  s << "camera    " << c.camera.width << "x" << c.camera.height << "  fx " << c.camera.fx
-    << "  fy " << c.camera.fy << "  cx " << c.camera.cx << "  cy " << c.camera.cy << "  hfov "
+  s << "camera    " << c.camera.width << "x" << c.camera.height << "  fx " << c.camera.fx << "  fy "
+    << c.camera.fy << "  cx " << c.camera.cx << "  cy " << c.camera.cy << "  hfov "
     << j["camera"]["hfov_deg"].get<double>() << " deg\n";
   const auto& b = j["base_in_world"];
   s << "base      x " << b["x"].get<double>() << "  y " << b["y"].get<double>() << "  z "
@@ -755,15 +772,19 @@ std::string CaptureInfoText(const Capture& c) {
       << files["depth"]["max_m"].get<double>() << " m\n";
   else
     s << "depth     (none)\n";
-  if (c.has_cloud()) s << "cloud     " << c.files.cloud << ": " << c.cloud->size() << " points\n";
-  else s << "cloud     (none; derived from depth when needed)\n";
+  if (c.has_cloud())
+    s << "cloud     " << c.files.cloud << ": " << c.cloud->size() << " points\n";
+  else
+    s << "cloud     (none; derived from depth when needed)\n";
   if (!c.mask.empty())
     s << "mask      " << c.files.mask << ": " << cv::countNonZero(c.mask) << " person pixels\n";
-  else s << "mask      (none; a classical segmentation provider will be used)\n";
+  else
+    s << "mask      (none; a classical segmentation provider will be used)\n";
   if (c.elevation)
     s << "elevation " << c.elevation->width << "x" << c.elevation->height << " cells at "
       << c.elevation->resolution << " m, " << c.elevation->CountValid() << " valid\n";
-  else s << "elevation (none)\n";
+  else
+    s << "elevation (none)\n";
   if (c.human) {
     s << "human     " << (c.human->smpl ? "SMPL parameters" : "mesh " + *c.human->mesh_file)
       << " in " << ToString(c.human->frame) << " frame, provider " << c.human->provider;

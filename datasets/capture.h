@@ -18,11 +18,11 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
-#include "core/camera.h"
-#include "core/elevation_map.h"
-#include "core/human_estimate.h"
-#include "core/point_cloud.h"
-#include "core/rigid.h"
+#include "core/body/human_estimate.h"
+#include "core/geometry/camera.h"
+#include "core/geometry/point_cloud.h"
+#include "core/geometry/rigid.h"
+#include "core/planning/elevation_map.h"
 
 namespace oanbv {
 
@@ -32,10 +32,10 @@ inline constexpr const char* kManifestName = "capture.json";
 
 // The robot as it stood (Go2 defaults). All lengths in metres, angles in rad.
 struct RobotParams {
-  double standing_height = 0.30;                // base height above terrain
-  double step_height = 0.15;                    // h_step: largest traversable step
+  double standing_height = 0.30;                   // base height above terrain
+  double step_height = 0.15;                       // h_step: largest traversable step
   std::array<double, 2> pitch_range{-0.75, 0.75};  // camera pitch working range
-  double footprint_radius = 0.35;               // radius that must fit on traversable cells
+  double footprint_radius = 0.35;                  // radius that must fit on traversable cells
   // Fills field/error on failure: all finite, heights and radius in (0, 5],
   // pitch_range[0] < pitch_range[1] within [-pi/2, pi/2].
   bool IsValid(std::string* field, std::string* error) const;

@@ -8,8 +8,8 @@
 #include <pcl/io/pcd_io.h>
 #include <pcl/io/ply_io.h>
 
-#include "core/error.h"
-#include "core/pcl_quiet.h"
+#include "core/geometry/error.h"
+#include "core/geometry/pcl_quiet.h"
 
 namespace oanbv {
 namespace fs = std::filesystem;
@@ -26,7 +26,6 @@ bool HasField(const pcl::PCLPointCloud2& blob, const std::string& name) {
     if (f.name == name) return true;
   return false;
 }
-
 
 }  // namespace
 
@@ -48,21 +47,20 @@ Cloud::Ptr LoadCloudFile(const std::string& path, const std::string& field, size
       int pcd_version = 0, data_type = 0;
       unsigned int data_idx = 0;
       pcl::PCLPointCloud2 header;
-      if (reader.readHeader(path, header, origin, orientation, pcd_version, data_type,
-                            data_idx) < 0)
+      if (reader.readHeader(path, header, origin, orientation, pcd_version, data_type, data_idx) <
+          0)
         throw InputError(path, field, "not a valid PCD file (header could not be parsed)");
       if (data_type == 1) {
-        const uint64_t need = static_cast<uint64_t>(data_idx) +
-                              static_cast<uint64_t>(header.width) * header.height *
-                                  header.point_step;
+        const uint64_t need =
+            static_cast<uint64_t>(data_idx) +
+            static_cast<uint64_t>(header.width) * header.height * header.point_step;
         if (need > file_size)
           throw InputError(path, field,
                            "PCD file is truncated (" + std::to_string(file_size) +
                                " bytes, header promises " + std::to_string(need) + ")");
       }
       rc = reader.read(path, blob);
-      if (rc >= 0 && data_type == 0 &&
-          blob.width * blob.height != header.width * header.height)
+      if (rc >= 0 && data_type == 0 && blob.width * blob.height != header.width * header.height)
         throw InputError(path, field, "PCD file is truncated (fewer points than its header says)");
     } else if (ext == ".ply") {
       pcl::PLYReader reader;
@@ -76,7 +74,8 @@ Cloud::Ptr LoadCloudFile(const std::string& path, const std::string& field, size
   } catch (const std::exception& e) {
     throw InputError(path, field, std::string("corrupt cloud file: ") + e.what());
   }
-  if (rc < 0) throw InputError(path, field, "corrupt or truncated cloud file (PCL could not read it)");
+  if (rc < 0)
+    throw InputError(path, field, "corrupt or truncated cloud file (PCL could not read it)");
   if (!HasField(blob, "x") || !HasField(blob, "y") || !HasField(blob, "z"))
     throw InputError(path, field, "cloud has no x, y, z fields");
   const size_t expected = static_cast<size_t>(blob.width) * blob.height;

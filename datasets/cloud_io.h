@@ -4,7 +4,7 @@
 
 #include <string>
 
-#include "core/point_cloud.h"
+#include "core/geometry/point_cloud.h"
 
 namespace oanbv {
 

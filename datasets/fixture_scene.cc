@@ -7,7 +7,7 @@
 
 #include <opencv2/imgproc.hpp>
 
-#include "core/body_model.h"
+#include "core/body/body_model.h"
 
 namespace oanbv {
 namespace {
@@ -35,11 +35,11 @@ void AddCapsule(std::vector<Sphere>* out, const Eigen::Vector3d& a, const Eigen:
 
 Scene MakeScene() {
   Scene s;
-  s.boxes.push_back({{1.9, -0.25, 0.0}, {2.2, 0.9, 0.55}});   // crate hiding the upper body
-  s.boxes.push_back({{3.6, -1.8, 0.0}, {3.9, -1.2, 1.2}});    // a pillar to the right
+  s.boxes.push_back({{1.9, -0.25, 0.0}, {2.2, 0.9, 0.55}});  // crate hiding the upper body
+  s.boxes.push_back({{3.6, -1.8, 0.0}, {3.9, -1.2, 1.2}});   // a pillar to the right
   const double z = 0.14;
-  AddCapsule(&s.person, {3.0, -0.35, z}, {3.0, 0.25, z}, 0.15);   // torso
-  s.person.push_back({{3.0, 0.5, z}, 0.11});                      // head
+  AddCapsule(&s.person, {3.0, -0.35, z}, {3.0, 0.25, z}, 0.15);        // torso
+  s.person.push_back({{3.0, 0.5, z}, 0.11});                           // head
   AddCapsule(&s.person, {2.95, -0.4, 0.1}, {2.95, -1.2, 0.08}, 0.08);  // right leg
   AddCapsule(&s.person, {3.12, -0.4, 0.1}, {3.15, -1.2, 0.08}, 0.08);  // left leg
   AddCapsule(&s.person, {2.8, 0.15, 0.1}, {2.7, -0.3, 0.08}, 0.05);    // arm
@@ -172,7 +172,8 @@ Capture MakeFixtureCapture(const FixtureOptions& opt) {
         double h = 0.0;
         bool on_box = false;
         for (const Box& b : scene.boxes)
-          if (xy.x() >= b.lo.x() && xy.x() <= b.hi.x() && xy.y() >= b.lo.y() && xy.y() <= b.hi.y()) {
+          if (xy.x() >= b.lo.x() && xy.x() <= b.hi.x() && xy.y() >= b.lo.y() &&
+              xy.y() <= b.hi.y()) {
             h = std::max(h, b.hi.z());
             on_box = true;
           }

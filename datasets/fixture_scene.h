@@ -11,12 +11,12 @@
 namespace oanbv {
 
 struct FixtureOptions {
-  uint32_t seed = 1;           // seeds the depth noise
-  int width = 160;             // image width, px
-  int height = 120;            // image height, px
-  double hfov = 0.9617;        // horizontal FOV, rad (2 atan(320/615): fx = 615 px at 640 wide)
-  double depth_noise = 0.0;    // sigma of depth noise at 1 m, m (grows with z^2)
-  double max_range = 6.0;      // depth beyond this is no data, m
+  uint32_t seed = 1;         // seeds the depth noise
+  int width = 160;           // image width, px
+  int height = 120;          // image height, px
+  double hfov = 0.9617;      // horizontal FOV, rad (2 atan(320/615): fx = 615 px at 640 wide)
+  double depth_noise = 0.0;  // sigma of depth noise at 1 m, m (grows with z^2)
+  double max_range = 6.0;    // depth beyond this is no data, m
   bool with_depth = true;
   bool with_cloud = true;
   bool with_mask = true;

@@ -1,23 +1,24 @@
 #include "datasets/mesh_io.h"
 
-#include <assimp/Exporter.hpp>
-#include <assimp/Importer.hpp>
 #include <assimp/postprocess.h>
 #include <assimp/scene.h>
+#include <assimp/Exporter.hpp>
+#include <assimp/Importer.hpp>
 
 #include <algorithm>
 #include <cctype>
 #include <filesystem>
 #include <memory>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 
 namespace oanbv {
 namespace {
 
 std::string Extension(const std::string& path) {
   std::string ext = std::filesystem::path(path).extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char c) { return std::tolower(c); });
   return ext;
 }
 
@@ -32,19 +33,24 @@ const char* ExporterId(const std::string& ext) {
 
 }  // namespace
 
-bool IsSupportedMeshExtension(const std::string& path) { return ExporterId(Extension(path)) != nullptr; }
+bool IsSupportedMeshExtension(const std::string& path) {
+  return ExporterId(Extension(path)) != nullptr;
+}
 
 void SaveMesh(const std::string& path, const MeshData& mesh) {
   const char* format = ExporterId(Extension(path));
   if (!format)
-    throw InputError("mesh", "path", "'" + path + "' has an unsupported extension (expected .obj, .ply, .gltf or .glb)");
+    throw InputError(
+        "mesh", "path",
+        "'" + path + "' has an unsupported extension (expected .obj, .ply, .gltf or .glb)");
   const int n = static_cast<int>(mesh.vertices.rows());
   if (n == 0 || mesh.faces.rows() == 0) throw InputError("mesh", "faces", "the mesh is empty");
   if (mesh.faces.minCoeff() < 0 || mesh.faces.maxCoeff() >= n)
     throw InputError("mesh", "faces", "vertex index outside [0, " + std::to_string(n) + ")");
   if (mesh.colors.rows() != 0 && mesh.colors.rows() != n)
-    throw InputError("mesh", "colors", "has " + std::to_string(mesh.colors.rows()) + " rows for " +
-                                           std::to_string(n) + " vertices");
+    throw InputError("mesh", "colors",
+                     "has " + std::to_string(mesh.colors.rows()) + " rows for " +
+                         std::to_string(n) + " vertices");
 
   // The scene owns everything allocated below (aiScene's destructor frees it).
   auto scene = std::make_unique<aiScene>();
@@ -66,11 +72,13 @@ void SaveMesh(const std::string& path, const MeshData& mesh) {
   out->mNumVertices = n;
   out->mVertices = new aiVector3D[n];
   for (int i = 0; i < n; ++i)
-    out->mVertices[i] = aiVector3D(static_cast<ai_real>(mesh.vertices(i, 0)), static_cast<ai_real>(mesh.vertices(i, 1)),
+    out->mVertices[i] = aiVector3D(static_cast<ai_real>(mesh.vertices(i, 0)),
+                                   static_cast<ai_real>(mesh.vertices(i, 1)),
                                    static_cast<ai_real>(mesh.vertices(i, 2)));
   if (mesh.colors.rows() == n) {
     out->mColors[0] = new aiColor4D[n];
-    for (int i = 0; i < n; ++i) out->mColors[0][i] = aiColor4D(mesh.colors(i, 0), mesh.colors(i, 1), mesh.colors(i, 2), 1.0f);
+    for (int i = 0; i < n; ++i)
+      out->mColors[0][i] = aiColor4D(mesh.colors(i, 0), mesh.colors(i, 1), mesh.colors(i, 2), 1.0f);
   }
   const int nf = static_cast<int>(mesh.faces.rows());
   out->mNumFaces = nf;
@@ -78,7 +86,8 @@ void SaveMesh(const std::string& path, const MeshData& mesh) {
   for (int f = 0; f < nf; ++f) {
     out->mFaces[f].mNumIndices = 3;
     out->mFaces[f].mIndices = new unsigned int[3];
-    for (int c = 0; c < 3; ++c) out->mFaces[f].mIndices[c] = static_cast<unsigned int>(mesh.faces(f, c));
+    for (int c = 0; c < 3; ++c)
+      out->mFaces[f].mIndices[c] = static_cast<unsigned int>(mesh.faces(f, c));
   }
 
   Assimp::Exporter exporter;
@@ -87,7 +96,8 @@ void SaveMesh(const std::string& path, const MeshData& mesh) {
 }
 
 MeshData LoadMesh(const std::string& path, const std::string& field) {
-  if (!std::filesystem::is_regular_file(path)) throw InputError(path, field, "mesh file does not exist");
+  if (!std::filesystem::is_regular_file(path))
+    throw InputError(path, field, "mesh file does not exist");
   Assimp::Importer importer;
   // Join the per-corner vertex copies some formats (OBJ, glTF) produce.
   // assimp 5.2's Triangulate and JoinIdenticalVertices steps crash on a PLY
@@ -119,20 +129,22 @@ MeshData LoadMesh(const std::string& path, const std::string& field) {
     const aiMesh* in = scene->mMeshes[m];
     for (unsigned i = 0; i < in->mNumVertices; ++i) {
       mesh.vertices.row(v0 + i) << in->mVertices[i].x, in->mVertices[i].y, in->mVertices[i].z;
-      if (all_colored) mesh.colors.row(v0 + i) << in->mColors[0][i].r, in->mColors[0][i].g, in->mColors[0][i].b;
+      if (all_colored)
+        mesh.colors.row(v0 + i) << in->mColors[0][i].r, in->mColors[0][i].g, in->mColors[0][i].b;
     }
     for (unsigned f = 0; f < in->mNumFaces; ++f) {
       const aiFace& face = in->mFaces[f];
       // Points and lines are skipped; polygons become triangle fans.
       for (unsigned c = 2; c < face.mNumIndices; ++c) {
-        mesh.faces.row(f0) << v0 + static_cast<int>(face.mIndices[0]), v0 + static_cast<int>(face.mIndices[c - 1]),
-            v0 + static_cast<int>(face.mIndices[c]);
+        mesh.faces.row(f0) << v0 + static_cast<int>(face.mIndices[0]),
+            v0 + static_cast<int>(face.mIndices[c - 1]), v0 + static_cast<int>(face.mIndices[c]);
         ++f0;
       }
     }
     v0 += in->mNumVertices;
   }
-  if (!mesh.vertices.allFinite()) throw InputError(path, field, "mesh has non-finite vertex coordinates");
+  if (!mesh.vertices.allFinite())
+    throw InputError(path, field, "mesh has non-finite vertex coordinates");
   return mesh;
 }
 

@@ -7,7 +7,7 @@
 #include <Eigen/Core>
 #include <string>
 
-#include "core/body_model.h"
+#include "core/body/body_model.h"
 
 namespace oanbv {
 

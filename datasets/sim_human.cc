@@ -7,7 +7,7 @@
 
 #include <Eigen/Dense>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 
 namespace oanbv {
 
@@ -15,9 +15,12 @@ const char* ToString(PoseSource source) {
   return source == PoseSource::kPreset ? "preset" : "random";
 }
 bool PoseSourceFromString(const std::string& name, PoseSource* source) {
-  if (name == "preset") *source = PoseSource::kPreset;
-  else if (name == "random") *source = PoseSource::kRandom;
-  else return false;
+  if (name == "preset")
+    *source = PoseSource::kPreset;
+  else if (name == "random")
+    *source = PoseSource::kRandom;
+  else
+    return false;
   return true;
 }
 
@@ -76,8 +79,8 @@ NearSolids CollectNear(const SimScene& scene, const Eigen::AlignedBox3d& region)
 }
 
 std::array<render::Color, 4> PickClothing(SimRandom& rng) {
-  const render::Color skins[] = {{238, 200, 170}, {224, 172, 140}, {190, 140, 100},
-                                 {150, 100, 70},  {110, 75, 55}};
+  const render::Color skins[] = {
+      {238, 200, 170}, {224, 172, 140}, {190, 140, 100}, {150, 100, 70}, {110, 75, 55}};
   const render::Color shirts[] = {{230, 110, 30}, {200, 40, 40},  {40, 90, 190},
                                   {60, 150, 70},  {230, 200, 40}, {235, 235, 235}};
   const render::Color trousers[] = {{40, 50, 90}, {60, 60, 60}, {150, 130, 90}, {25, 25, 30}};
@@ -148,17 +151,26 @@ render::TriangleMesh PersonMesh(const BodyModel& model, const PosedBody& posed,
   mesh.vertex_colors.reserve(n);
   for (int i = 0; i < n; ++i) {
     mesh.vertices.push_back((world_from_body * posed.vertices.row(i).transpose()).cast<float>());
-    const int part = i < static_cast<int>(model.part_of_vertex.size()) ? model.part_of_vertex[i] : 0;
+    const int part =
+        i < static_cast<int>(model.part_of_vertex.size()) ? model.part_of_vertex[i] : 0;
     render::Color c;
     switch (GroupOfPart(part)) {
       case CoarsePart::kHead:
-      case CoarsePart::kHands: c = clothing[0]; break;
+      case CoarsePart::kHands:
+        c = clothing[0];
+        break;
       case CoarsePart::kTorso:
       case CoarsePart::kUpperArms:
-      case CoarsePart::kLowerArms: c = clothing[1]; break;
+      case CoarsePart::kLowerArms:
+        c = clothing[1];
+        break;
       case CoarsePart::kUpperLegs:
-      case CoarsePart::kLowerLegs: c = clothing[2]; break;
-      case CoarsePart::kFeet: c = clothing[3]; break;
+      case CoarsePart::kLowerLegs:
+        c = clothing[2];
+        break;
+      case CoarsePart::kFeet:
+        c = clothing[3];
+        break;
     }
     mesh.vertex_colors.push_back(c);
   }
@@ -172,7 +184,8 @@ PlacedHuman PlaceHuman(const SimScene& scene, const BodyModel& model,
                        const HumanPlacementOptions& options, uint32_t seed) {
   std::string error;
   if (!options.IsValid(&error)) throw InputError("human placement options", "", error);
-  if (scene.sites.empty()) throw InputError("human placement", "scene", "the scene has no person site");
+  if (scene.sites.empty())
+    throw InputError("human placement", "scene", "the scene has no person site");
   SimRandom rng(SubSeed(seed, 2000));
   PlacedHuman best;
   best.clothing = PickClothing(rng);
@@ -186,7 +199,8 @@ PlacedHuman PlaceHuman(const SimScene& scene, const BodyModel& model,
     // Later tries wander further from the site and may fall back to the floor.
     const double wander = std::min(1.0, t / std::max(1.0, options.max_tries * 0.5));
     PlacementMode mode = site.mode;
-    if (t >= options.max_tries * 2 / 3 && mode != PlacementMode::kFloor) mode = PlacementMode::kFloor;
+    if (t >= options.max_tries * 2 / 3 && mode != PlacementMode::kFloor)
+      mode = PlacementMode::kFloor;
 
     // 1. Pose.
     BodyPreset preset = PresetForMode(mode, rng);
@@ -197,7 +211,8 @@ PlacedHuman PlaceHuman(const SimScene& scene, const BodyModel& model,
       RandomPoseOptions ro;
       const BodyParams random = RandomPose(rng.Next(), ro);
       for (int j = 1; j < kNumBodyJoints; ++j)
-        params.pose[j] = (1 - options.random_mix) * params.pose[j] + options.random_mix * random.pose[j];
+        params.pose[j] =
+            (1 - options.random_mix) * params.pose[j] + options.random_mix * random.pose[j];
       pose_name = "random(" + pose_name + ")";
     }
     for (int j = 1; j < kNumBodyJoints; ++j)
@@ -209,9 +224,10 @@ PlacedHuman PlaceHuman(const SimScene& scene, const BodyModel& model,
 
     // 2. Heading: head direction (lying) or leg direction (sitting) onto the site's yaw.
     const Eigen::Vector3d pelvis = posed.joints[0];
-    const Eigen::Vector3d toward = mode == PlacementMode::kAgainstWall
-                                       ? Eigen::Vector3d(0.5 * (posed.joints[7] + posed.joints[8]) - pelvis)
-                                       : Eigen::Vector3d(posed.joints[15] - pelvis);
+    const Eigen::Vector3d toward =
+        mode == PlacementMode::kAgainstWall
+            ? Eigen::Vector3d(0.5 * (posed.joints[7] + posed.joints[8]) - pelvis)
+            : Eigen::Vector3d(posed.joints[15] - pelvis);
     const Eigen::Vector3d toward_world = world_from_smpl.linear() * toward;
     const double heading0 = std::atan2(toward_world.y(), toward_world.x());
     const double jitter_scale = mode == PlacementMode::kFloor ? 1.0 : 0.25;
@@ -245,9 +261,11 @@ PlacedHuman PlaceHuman(const SimScene& scene, const BodyModel& model,
       const Eigen::Vector3d plane = A.ldlt().solve(b);  // z = a x + b y + c
       Eigen::Vector3d n(-plane.x(), -plane.y(), 1.0);
       n.normalize();
-      const Eigen::Quaterniond tilt = Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), n);
+      const Eigen::Quaterniond tilt =
+          Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), n);
       const Eigen::Vector3d pivot = world_from_body * pelvis;
-      world_from_body = Eigen::Translation3d(pivot) * tilt * Eigen::Translation3d(-pivot) * world_from_body;
+      world_from_body =
+          Eigen::Translation3d(pivot) * tilt * Eigen::Translation3d(-pivot) * world_from_body;
       v = Transform(world_from_body, posed.vertices);
     }
 
@@ -264,7 +282,8 @@ PlacedHuman PlaceHuman(const SimScene& scene, const BodyModel& model,
 
     // 5. Rest on the ground: the lowest vertex (relative to the terrain) sinks contact_depth.
     double min_clear = std::numeric_limits<double>::infinity();
-    for (const auto& x : v) min_clear = std::min(min_clear, x.z() - scene.GroundHeightAt(x.x(), x.y()));
+    for (const auto& x : v)
+      min_clear = std::min(min_clear, x.z() - scene.GroundHeightAt(x.x(), x.y()));
     const double dz = -options.contact_depth - min_clear;
     world_from_body = Eigen::Translation3d(0, 0, dz) * world_from_body;
     for (auto& x : v) x.z() += dz;

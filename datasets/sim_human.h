@@ -1,4 +1,4 @@
-// Placement of the body model in a simulated scene (issue 5 item 2): a
+// Placement of the body model in a simulated scene: a
 // preset or random pose put plausibly against the geometry at one of the
 // scene's person sites (datasets/sim_scene.h):
 //   floor         lying (supine / prone / on the side) on the ground; on
@@ -22,8 +22,8 @@
 #include <cstdint>
 #include <string>
 
-#include "core/body_model.h"
-#include "core/body_presets.h"
+#include "core/body/body_model.h"
+#include "core/body/body_presets.h"
 #include "datasets/sim_scene.h"
 #include "render/renderer.h"
 
@@ -38,12 +38,12 @@ struct HumanPlacementOptions {
   // against_wall) plus jitter. kRandom: the preset's root orientation with
   // every other joint drawn from RandomPose and blended in by random_mix.
   PoseSource pose_source = PoseSource::kPreset;
-  // Forces one preset (name as in core/body_presets.h); empty = by mode.
+  // Forces one preset (name as in core/body/body_presets.h); empty = by mode.
   std::string preset;
-  double pose_jitter = 0.12;  // rad, sigma per joint component (clamped to joint limits)
-  double random_mix = 0.5;    // [0, 1], share of the random pose for kRandom
-  double beta_sigma = 0.8;    // betas ~ N(0, sigma), clipped to +-2
-  double heading_jitter = 0.35;  // rad, sigma of the heading about the site's
+  double pose_jitter = 0.12;            // rad, sigma per joint component (clamped to joint limits)
+  double random_mix = 0.5;              // [0, 1], share of the random pose for kRandom
+  double beta_sigma = 0.8;              // betas ~ N(0, sigma), clipped to +-2
+  double heading_jitter = 0.35;         // rad, sigma of the heading about the site's
   double penetration_tolerance = 0.02;  // m, deepest allowed vertex inside a solid
   double contact_depth = 0.005;         // m, how far the contact vertex sinks in
   int max_tries = 60;
@@ -54,12 +54,12 @@ struct PlacedHuman {
   bool ok = false;
   std::string message;
   PlacementMode mode = PlacementMode::kFloor;
-  int site = 0;             // index in SimScene::sites
-  std::string pose_name;    // preset name, or "random(<preset>)"
-  BodyParams params;        // SMPL body frame; transl from PlaceOnGround
+  int site = 0;                                   // index in SimScene::sites
+  std::string pose_name;                          // preset name, or "random(<preset>)"
+  BodyParams params;                              // SMPL body frame; transl from PlaceOnGround
   Rigid3d world_from_body = Rigid3d::Identity();  // SMPL body frame -> world
-  PosedBody posed;          // body frame
-  render::TriangleMesh mesh;  // world frame, clothing colours per vertex
+  PosedBody posed;                                // body frame
+  render::TriangleMesh mesh;                      // world frame, clothing colours per vertex
   std::array<Eigen::Vector3d, kNumCocoKeypoints> keypoints_in_world{};
   Eigen::Vector3d centroid_in_world = Eigen::Vector3d::Zero();  // vertex mean
   double max_penetration = 0;  // m, deepest vertex inside any scene solid

@@ -9,7 +9,7 @@
 #include <CGAL/AABB_triangle_primitive.h>
 #include <CGAL/Simple_cartesian.h>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 #include "datasets/sim_scene.h"
 
 namespace oanbv {

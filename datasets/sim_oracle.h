@@ -1,5 +1,5 @@
-// Ground-truth visibility oracle of the simulator (issue 5 item 7), for the
-// metrics: independent of the planner's depth test (core/evaluator.h), it
+// Ground-truth visibility oracle of the simulator, for the
+// metrics: independent of the planner's depth test (core/planning/evaluator.h), it
 // ray-casts exact segments against the scene's triangles with a CGAL AABB
 // tree. The same ray caster drives the simulated LiDAR (datasets/sim_sensor.h).
 //
@@ -29,9 +29,9 @@
 
 #include <opencv2/core.hpp>
 
-#include "core/body_model.h"
-#include "core/camera.h"
-#include "core/rigid.h"
+#include "core/body/body_model.h"
+#include "core/geometry/camera.h"
+#include "core/geometry/rigid.h"
 #include "render/renderer.h"
 
 namespace oanbv {

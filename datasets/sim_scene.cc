@@ -5,11 +5,11 @@
 #include <memory>
 #include <sstream>
 
-#include <assimp/Exporter.hpp>
 #include <assimp/material.h>
 #include <assimp/scene.h>
+#include <assimp/Exporter.hpp>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 
 namespace oanbv {
 
@@ -18,8 +18,7 @@ namespace oanbv {
 double SimRandom::Uniform() {
   const uint64_t a = state_() >> 5;  // 27 bits
   const uint64_t b = state_() >> 6;  // 26 bits
-  return (static_cast<double>(a) * 67108864.0 + static_cast<double>(b)) /
-         9007199254740992.0;
+  return (static_cast<double>(a) * 67108864.0 + static_cast<double>(b)) / 9007199254740992.0;
 }
 
 int SimRandom::Int(int n) {
@@ -58,43 +57,65 @@ const char* ToString(SceneFamily family) {
   return family == SceneFamily::kIndoor ? "indoor" : "outdoor";
 }
 bool SceneFamilyFromString(const std::string& name, SceneFamily* family) {
-  if (name == "indoor") *family = SceneFamily::kIndoor;
-  else if (name == "outdoor") *family = SceneFamily::kOutdoor;
-  else return false;
+  if (name == "indoor")
+    *family = SceneFamily::kIndoor;
+  else if (name == "outdoor")
+    *family = SceneFamily::kOutdoor;
+  else
+    return false;
   return true;
 }
 
 const char* ToString(ObjectKind kind) {
   switch (kind) {
-    case ObjectKind::kGround: return "ground";
-    case ObjectKind::kWall: return "wall";
-    case ObjectKind::kTable: return "table";
-    case ObjectKind::kFurniture: return "furniture";
-    case ObjectKind::kShelf: return "shelf";
-    case ObjectKind::kDebris: return "debris";
-    case ObjectKind::kClutter: return "clutter";
-    case ObjectKind::kRubble: return "rubble";
-    case ObjectKind::kVehicle: return "vehicle";
-    case ObjectKind::kPole: return "pole";
-    case ObjectKind::kTree: return "tree";
-    case ObjectKind::kLargeOccluder: return "large_occluder";
+    case ObjectKind::kGround:
+      return "ground";
+    case ObjectKind::kWall:
+      return "wall";
+    case ObjectKind::kTable:
+      return "table";
+    case ObjectKind::kFurniture:
+      return "furniture";
+    case ObjectKind::kShelf:
+      return "shelf";
+    case ObjectKind::kDebris:
+      return "debris";
+    case ObjectKind::kClutter:
+      return "clutter";
+    case ObjectKind::kRubble:
+      return "rubble";
+    case ObjectKind::kVehicle:
+      return "vehicle";
+    case ObjectKind::kPole:
+      return "pole";
+    case ObjectKind::kTree:
+      return "tree";
+    case ObjectKind::kLargeOccluder:
+      return "large_occluder";
   }
   return "unknown";
 }
 
 const char* ToString(PlacementMode mode) {
   switch (mode) {
-    case PlacementMode::kFloor: return "floor";
-    case PlacementMode::kAgainstWall: return "against_wall";
-    case PlacementMode::kUnderTable: return "under_table";
+    case PlacementMode::kFloor:
+      return "floor";
+    case PlacementMode::kAgainstWall:
+      return "against_wall";
+    case PlacementMode::kUnderTable:
+      return "under_table";
   }
   return "unknown";
 }
 bool PlacementModeFromString(const std::string& name, PlacementMode* mode) {
-  if (name == "floor") *mode = PlacementMode::kFloor;
-  else if (name == "against_wall") *mode = PlacementMode::kAgainstWall;
-  else if (name == "under_table") *mode = PlacementMode::kUnderTable;
-  else return false;
+  if (name == "floor")
+    *mode = PlacementMode::kFloor;
+  else if (name == "against_wall")
+    *mode = PlacementMode::kAgainstWall;
+  else if (name == "under_table")
+    *mode = PlacementMode::kUnderTable;
+  else
+    return false;
   return true;
 }
 
@@ -104,12 +125,12 @@ namespace {
 // different fields (see the tables below).
 struct EnvSpec {
   const char* name;
-  double sx_lo, sx_hi, sy_lo, sy_hi;  // extent, m
-  double wall_height;                 // indoor room walls, m
-  int partitions;                     // indoor partition walls (with a doorway)
-  double w_floor, w_wall, w_table;    // person site mode weights
+  double sx_lo, sx_hi, sy_lo, sy_hi;                // extent, m
+  double wall_height;                               // indoor room walls, m
+  int partitions;                                   // indoor partition walls (with a doorway)
+  double w_floor, w_wall, w_table;                  // person site mode weights
   int furniture, shelves, fallen, debris, clutter;  // indoor counts
-  double roughness;                   // outdoor terrain amplitude, m
+  double roughness;                                 // outdoor terrain amplitude, m
   int rubble, wall_fragments, vehicles, poles, trees, large;  // outdoor counts
 };
 
@@ -201,8 +222,8 @@ double ValueNoise(uint32_t seed, double x, double y, double cell) {
   const int ix = static_cast<int>(std::floor(gx)), iy = static_cast<int>(std::floor(gy));
   const double fx = gx - ix, fy = gy - iy;
   auto lattice = [seed](int i, int j) {
-    const uint32_t h = SubSeed(seed, (static_cast<uint32_t>(i) * 73856093u) ^
-                                         (static_cast<uint32_t>(j) * 19349663u));
+    const uint32_t h = SubSeed(
+        seed, (static_cast<uint32_t>(i) * 73856093u) ^ (static_cast<uint32_t>(j) * 19349663u));
     return h / 4294967295.0 * 2.0 - 1.0;
   };
   auto s = [](double t) { return t * t * (3 - 2 * t); };
@@ -231,8 +252,10 @@ class Builder {
   }
 
   SimScene Build() {
-    if (scene_.options.family == SceneFamily::kIndoor) BuildIndoor();
-    else BuildOutdoor();
+    if (scene_.options.family == SceneFamily::kIndoor)
+      BuildIndoor();
+    else
+      BuildOutdoor();
     for (auto& o : scene_.objects) MeshObject(&o);
     return std::move(scene_);
   }
@@ -354,8 +377,10 @@ class Builder {
   }
 
   Eigen::Vector3d RandomGroundPoint(double margin) {
-    const double x = rng_.Uniform(scene_.bounds.min().x() + margin, scene_.bounds.max().x() - margin);
-    const double y = rng_.Uniform(scene_.bounds.min().y() + margin, scene_.bounds.max().y() - margin);
+    const double x =
+        rng_.Uniform(scene_.bounds.min().x() + margin, scene_.bounds.max().x() - margin);
+    const double y =
+        rng_.Uniform(scene_.bounds.min().y() + margin, scene_.bounds.max().y() - margin);
     return {x, y, scene_.terrain.HeightAt(x, y)};
   }
 
@@ -375,7 +400,8 @@ class Builder {
     for (int sx : {-1, 1})
       for (int sy : {-1, 1})
         p.push_back({{sx * (len / 2 - 0.06), sy * (wid / 2 - 0.06), (h - top) / 2},
-                     {leg, leg, (h - top) / 2}, c});
+                     {leg, leg, (h - top) / 2},
+                     c});
     return p;
   }
 
@@ -394,7 +420,8 @@ class Builder {
         const double gw = rng_.Uniform(0.2, width / 2 - 0.05);
         const double gh = rng_.Uniform(0.08, (h - t) / levels * 0.7);
         p.push_back({{rng_.Uniform(-width / 4, width / 4), 0, z + t + gh / 2},
-                     {gw / 2, depth / 2 - 0.04, gh / 2}, goods});
+                     {gw / 2, depth / 2 - 0.04, gh / 2},
+                     goods});
       }
     }
     return p;
@@ -435,14 +462,15 @@ class Builder {
       auto plank = PlankParts(c)[0];
       plank.centre += Eigen::Vector3d(rng_.Uniform(-0.3, 0.3), rng_.Uniform(-0.3, 0.3),
                                       rng_.Uniform(0.0, 0.35));
-      plank.rotation = Eigen::AngleAxisd(rng_.Uniform(-M_PI, M_PI), Eigen::Vector3d::UnitZ()) *
-                       plank.rotation;
+      plank.rotation =
+          Eigen::AngleAxisd(rng_.Uniform(-M_PI, M_PI), Eigen::Vector3d::UnitZ()) * plank.rotation;
       p.push_back(plank);
     }
     return p;
   }
 
-  std::vector<LocalBox> RubbleParts(double radius, double peak, std::initializer_list<Color> palette) {
+  std::vector<LocalBox> RubbleParts(double radius, double peak,
+                                    std::initializer_list<Color> palette) {
     std::vector<LocalBox> p;
     const int n = static_cast<int>(10 + 18 * radius);
     for (int i = 0; i < n; ++i) {
@@ -451,8 +479,8 @@ class Builder {
                                  rng_.Uniform(0.04, 0.15));
       const double z = peak * (1.0 - r / radius) * rng_.Uniform(0.6, 1.0);
       LocalBox b{{r * std::cos(a), r * std::sin(a), z + half.z() * 0.3}, half, Pick(rng_, palette)};
-      b.rotation = Pose(Eigen::Vector3d::Zero(), rng_.Uniform(-M_PI, M_PI),
-                        rng_.Uniform(-0.5, 0.5), rng_.Uniform(-0.5, 0.5));
+      b.rotation = Pose(Eigen::Vector3d::Zero(), rng_.Uniform(-M_PI, M_PI), rng_.Uniform(-0.5, 0.5),
+                        rng_.Uniform(-0.5, 0.5));
       p.push_back(b);
     }
     return p;
@@ -478,7 +506,8 @@ class Builder {
     p.push_back({{-0.2, 0, 1.0 + 0.25}, {len * 0.27, wid / 2 - 0.08, 0.25}, glass});
     for (int sx : {-1, 1})
       for (int sy : {-1, 1})
-        p.push_back({{sx * (len / 2 - 0.7), sy * (wid / 2 - 0.15), 0.32}, {0.32, 0.12, 0.32}, tyre});
+        p.push_back(
+            {{sx * (len / 2 - 0.7), sy * (wid / 2 - 0.15), 0.32}, {0.32, 0.12, 0.32}, tyre});
     return p;
   }
 
@@ -557,8 +586,9 @@ class Builder {
       const double w = rng_.Uniform(0.8, 1.6), d = rng_.Uniform(0.35, 0.55),
                    h = rng_.Uniform(1.4, std::min(2.2, H - 0.2));
       auto parts = ShelfParts(w, d, h, metal, goods);
-      TryAdd(ObjectKind::kShelf, metal, parts, [&] { return AgainstWallPose(d); }, 30, 0.1, 1.8,
-             true, true, 0);
+      TryAdd(
+          ObjectKind::kShelf, metal, parts, [&] { return AgainstWallPose(d); }, 30, 0.1, 1.8, true,
+          true, 0);
     }
     for (int i = 0, n = Scaled(spec_.furniture); i < n; ++i) AddFurniture(wood);
     for (int i = 0, n = Scaled(spec_.fallen); i < n; ++i) {
@@ -566,22 +596,26 @@ class Builder {
                    h = rng_.Uniform(1.4, 2.0);
       auto parts = ShelfParts(w, d, h, metal, goods);
       const double tilt = rng_.Uniform(1.2, 1.57) * (rng_.Bernoulli(0.5) ? 1 : -1);
-      TryAdd(ObjectKind::kShelf, metal, parts,
-             [&] { return Pose(RandomGroundPoint(0.8), rng_.Uniform(-M_PI, M_PI), tilt); }, 30,
-             0.1, 2.0, true, true, 0);
+      TryAdd(
+          ObjectKind::kShelf, metal, parts,
+          [&] { return Pose(RandomGroundPoint(0.8), rng_.Uniform(-M_PI, M_PI), tilt); }, 30, 0.1,
+          2.0, true, true, 0);
     }
     const Color debris_c = Pick(rng_, {{150, 120, 90}, {160, 160, 155}, {120, 95, 70}});
     for (int i = 0, n = Scaled(spec_.debris); i < n; ++i)
-      TryAdd(ObjectKind::kDebris, debris_c, DebrisPileParts(debris_c),
-             [&] { return Pose(RandomGroundPoint(0.5), rng_.Uniform(-M_PI, M_PI)); }, 20, 0.0,
-             1.8, false, true, 0);
+      TryAdd(
+          ObjectKind::kDebris, debris_c, DebrisPileParts(debris_c),
+          [&] { return Pose(RandomGroundPoint(0.5), rng_.Uniform(-M_PI, M_PI)); }, 20, 0.0, 1.8,
+          false, true, 0);
     for (int i = 0, n = Scaled(spec_.clutter); i < n; ++i) {
-      const Color c = Pick(rng_, {{180, 60, 50}, {60, 110, 170}, {200, 180, 120}, {90, 90, 90},
-                                  {200, 200, 200}});
+      const Color c = Pick(
+          rng_, {{180, 60, 50}, {60, 110, 170}, {200, 180, 120}, {90, 90, 90}, {200, 200, 200}});
       const double s = rng_.Uniform(0.08, 0.35);
-      TryAdd(ObjectKind::kClutter, c, BlockParts(s, s * rng_.Uniform(0.6, 1.4), s * rng_.Uniform(0.4, 1.2), c),
-             [&] { return Pose(RandomGroundPoint(0.3), rng_.Uniform(-M_PI, M_PI)); }, 20, 0.0,
-             1.3, false, false, 0);
+      TryAdd(
+          ObjectKind::kClutter, c,
+          BlockParts(s, s * rng_.Uniform(0.6, 1.4), s * rng_.Uniform(0.4, 1.2), c),
+          [&] { return Pose(RandomGroundPoint(0.3), rng_.Uniform(-M_PI, M_PI)); }, 20, 0.0, 1.3,
+          false, false, 0);
     }
   }
 
@@ -594,10 +628,22 @@ class Builder {
     Eigen::Vector2d p;
     double yaw;  // local +y points into the room
     switch (side) {
-      case 0: p = {rng_.Uniform(lo.x() + 1, hi.x() - 1), lo.y() + gap}; yaw = 0; break;
-      case 1: p = {hi.x() - gap, rng_.Uniform(lo.y() + 1, hi.y() - 1)}; yaw = M_PI / 2; break;
-      case 2: p = {rng_.Uniform(lo.x() + 1, hi.x() - 1), hi.y() - gap}; yaw = M_PI; break;
-      default: p = {lo.x() + gap, rng_.Uniform(lo.y() + 1, hi.y() - 1)}; yaw = -M_PI / 2; break;
+      case 0:
+        p = {rng_.Uniform(lo.x() + 1, hi.x() - 1), lo.y() + gap};
+        yaw = 0;
+        break;
+      case 1:
+        p = {hi.x() - gap, rng_.Uniform(lo.y() + 1, hi.y() - 1)};
+        yaw = M_PI / 2;
+        break;
+      case 2:
+        p = {rng_.Uniform(lo.x() + 1, hi.x() - 1), hi.y() - gap};
+        yaw = M_PI;
+        break;
+      default:
+        p = {lo.x() + gap, rng_.Uniform(lo.y() + 1, hi.y() - 1)};
+        yaw = -M_PI / 2;
+        break;
     }
     return Pose({p.x(), p.y(), 0}, yaw);
   }
@@ -607,7 +653,8 @@ class Builder {
     std::vector<LocalBox> parts;
     ObjectKind k = ObjectKind::kFurniture;
     if (kind == 0 || kind == 1) {
-      parts = TableParts(rng_.Uniform(1.0, 1.8), rng_.Uniform(0.6, 0.9), rng_.Uniform(0.72, 0.76), wood);
+      parts = TableParts(rng_.Uniform(1.0, 1.8), rng_.Uniform(0.6, 0.9), rng_.Uniform(0.72, 0.76),
+                         wood);
       k = ObjectKind::kTable;
     } else if (kind == 2) {
       parts = BlockParts(rng_.Uniform(0.5, 1.2), rng_.Uniform(0.4, 0.6), rng_.Uniform(0.7, 1.2),
@@ -617,16 +664,16 @@ class Builder {
     } else {
       parts = BedParts(wood, Pick(rng_, {{220, 220, 230}, {180, 200, 220}}));
     }
-    TryAdd(k, wood, parts,
-           [&] { return Pose(RandomGroundPoint(0.9), rng_.Uniform(-M_PI, M_PI)); }, 30, 0.35,
-           2.0, true, true, 0);
+    TryAdd(
+        k, wood, parts, [&] { return Pose(RandomGroundPoint(0.9), rng_.Uniform(-M_PI, M_PI)); }, 30,
+        0.35, 2.0, true, true, 0);
   }
 
   void MakeIndoorSite() {
     const double wsum = spec_.w_floor + spec_.w_wall + spec_.w_table;
     const double u = rng_.Uniform(0, wsum);
     PersonSite site;
-    site.mode = u < spec_.w_floor ? PlacementMode::kFloor
+    site.mode = u < spec_.w_floor                  ? PlacementMode::kFloor
                 : u < spec_.w_floor + spec_.w_wall ? PlacementMode::kAgainstWall
                                                    : PlacementMode::kUnderTable;
     const Eigen::Vector2d lo = scene_.bounds.min(), hi = scene_.bounds.max();
@@ -637,10 +684,22 @@ class Builder {
       (void)off;
       Eigen::Vector2d p, n;
       switch (side) {
-        case 0: p = {rng_.Uniform(lo.x() + 1.5, hi.x() - 1.5), lo.y()}; n = {0, 1}; break;
-        case 1: p = {hi.x(), rng_.Uniform(lo.y() + 1.5, hi.y() - 1.5)}; n = {-1, 0}; break;
-        case 2: p = {rng_.Uniform(lo.x() + 1.5, hi.x() - 1.5), hi.y()}; n = {0, -1}; break;
-        default: p = {lo.x(), rng_.Uniform(lo.y() + 1.5, hi.y() - 1.5)}; n = {1, 0}; break;
+        case 0:
+          p = {rng_.Uniform(lo.x() + 1.5, hi.x() - 1.5), lo.y()};
+          n = {0, 1};
+          break;
+        case 1:
+          p = {hi.x(), rng_.Uniform(lo.y() + 1.5, hi.y() - 1.5)};
+          n = {-1, 0};
+          break;
+        case 2:
+          p = {rng_.Uniform(lo.x() + 1.5, hi.x() - 1.5), hi.y()};
+          n = {0, -1};
+          break;
+        default:
+          p = {lo.x(), rng_.Uniform(lo.y() + 1.5, hi.y() - 1.5)};
+          n = {1, 0};
+          break;
       }
       site.xy = p + 0.3 * n;
       site.yaw = std::atan2(n.y(), n.x());
@@ -650,8 +709,9 @@ class Builder {
       const double len = rng_.Uniform(1.6, 1.9), wid = rng_.Uniform(0.85, 0.95);
       const Eigen::Vector3d c = RandomGroundPoint(2.2);
       const double yaw = rng_.Uniform(-M_PI, M_PI);
-      const int idx = TryAdd(ObjectKind::kTable, wood, TableParts(len, wid, 0.75, wood),
-                             [&] { return Pose(c, yaw); }, 1, 0.0, 0.0, true, false, 0);
+      const int idx = TryAdd(
+          ObjectKind::kTable, wood, TableParts(len, wid, 0.75, wood), [&] { return Pose(c, yaw); },
+          1, 0.0, 0.0, true, false, 0);
       const Eigen::Vector2d axis(std::cos(yaw), std::sin(yaw));
       // Pelvis near one end; head and torso under the table.
       site.xy = c.head<2>() - axis * 0.45;
@@ -678,15 +738,31 @@ class Builder {
       double dist;
       if (site.mode == PlacementMode::kAgainstWall) {
         // In front of the person, or to either side along the wall.
-        if (side == 0 || side == 3) { dir = fwd; dist = rng_.Uniform(1.5, 2.2); }
-        else if (side == 1) { dir = left; dist = rng_.Uniform(1.2, 1.8); }
-        else { dir = -left; dist = rng_.Uniform(1.2, 1.8); }
+        if (side == 0 || side == 3) {
+          dir = fwd;
+          dist = rng_.Uniform(1.5, 2.2);
+        } else if (side == 1) {
+          dir = left;
+          dist = rng_.Uniform(1.2, 1.8);
+        } else {
+          dir = -left;
+          dist = rng_.Uniform(1.2, 1.8);
+        }
       } else {
         // Beside the body (left/right) or beyond the head/feet.
-        if (side == 0) { dir = left; dist = rng_.Uniform(0.9, 1.3); }
-        else if (side == 1) { dir = -left; dist = rng_.Uniform(0.9, 1.3); }
-        else if (side == 2) { dir = fwd; dist = rng_.Uniform(1.6, 2.1); }
-        else { dir = -fwd; dist = rng_.Uniform(1.7, 2.2); }
+        if (side == 0) {
+          dir = left;
+          dist = rng_.Uniform(0.9, 1.3);
+        } else if (side == 1) {
+          dir = -left;
+          dist = rng_.Uniform(0.9, 1.3);
+        } else if (side == 2) {
+          dir = fwd;
+          dist = rng_.Uniform(1.6, 2.1);
+        } else {
+          dir = -fwd;
+          dist = rng_.Uniform(1.7, 2.2);
+        }
       }
       const double lateral = rng_.Uniform(-0.4, 0.4);
       const Eigen::Vector2d along(-dir.y(), dir.x());
@@ -709,7 +785,8 @@ class Builder {
           kind = ObjectKind::kShelf;
         } else if (choice == 1) {
           color = Pick(rng_, {{140, 100, 60}, {110, 80, 55}, {150, 150, 150}});
-          parts = BlockParts(rng_.Uniform(0.8, 1.3), rng_.Uniform(0.4, 0.6), rng_.Uniform(0.55, 1.1), color);
+          parts = BlockParts(rng_.Uniform(0.8, 1.3), rng_.Uniform(0.4, 0.6),
+                             rng_.Uniform(0.55, 1.1), color);
           kind = ObjectKind::kFurniture;
         } else if (choice == 2) {
           color = Pick(rng_, {{150, 120, 90}, {160, 160, 155}});
@@ -737,12 +814,13 @@ class Builder {
           kind = ObjectKind::kVehicle;
         } else {
           color = Pick(rng_, {{160, 160, 155}, {140, 140, 135}});
-          parts = BlockParts(rng_.Uniform(0.9, 1.5), rng_.Uniform(0.6, 1.0), rng_.Uniform(0.6, 1.2), color);
+          parts = BlockParts(rng_.Uniform(0.9, 1.5), rng_.Uniform(0.6, 1.0), rng_.Uniform(0.6, 1.2),
+                             color);
           kind = ObjectKind::kLargeOccluder;
         }
       }
-      const int idx = TryAdd(kind, color, parts, [&] { return pose; }, 1, 0.0, 0.0, true,
-                             false, indoor ? 0.0 : 0.03);
+      const int idx = TryAdd(
+          kind, color, parts, [&] { return pose; }, 1, 0.0, 0.0, true, false, indoor ? 0.0 : 0.03);
       if (idx < 0) continue;
       // Reject an occluder that reaches into the person's own space.
       bool clash = false;
@@ -781,7 +859,10 @@ class Builder {
     hf.ny = static_cast<int>(std::ceil((sy + 6) / hf.spacing)) + 1;
     hf.z.assign(static_cast<size_t>(hf.nx) * hf.ny, 0.0);
     const uint32_t noise_seed = rng_.Next();
-    struct Mound { Eigen::Vector2d c; double r, h; };
+    struct Mound {
+      Eigen::Vector2d c;
+      double r, h;
+    };
     std::vector<Mound> mounds;
     for (int i = 0, n = 1 + spec_.rubble / 3; i < n; ++i)
       mounds.push_back({RandomGroundPoint(0).head<2>(), rng_.Uniform(1.5, 3.0),
@@ -809,22 +890,25 @@ class Builder {
     const int n_rubble = Scaled(spec_.rubble);
     for (int i = 0; i < n_rubble; ++i) {
       const double r = rng_.Uniform(0.8, 2.0);
-      TryAdd(ObjectKind::kRubble, {150, 150, 145},
-             RubbleParts(r, rng_.Uniform(0.4, 1.2), {{150, 150, 145}, {140, 90, 70}, {110, 105, 100}}),
-             [&] { return Pose(RandomGroundPoint(1.0), 0); }, 20, 0.3, 2.2, true, true, 0.05);
+      TryAdd(
+          ObjectKind::kRubble, {150, 150, 145},
+          RubbleParts(r, rng_.Uniform(0.4, 1.2), {{150, 150, 145}, {140, 90, 70}, {110, 105, 100}}),
+          [&] { return Pose(RandomGroundPoint(1.0), 0); }, 20, 0.3, 2.2, true, true, 0.05);
     }
     for (int i = 0, n = Scaled(spec_.wall_fragments); i < n; ++i) {
       const Color c = Pick(rng_, {{170, 165, 155}, {150, 95, 75}, {190, 185, 175}});
-      TryAdd(ObjectKind::kWall, c, WallFragmentParts(rng_.Uniform(1.5, 4.0), 0.25, 0.5, 2.2, c),
-             [&] { return Pose(RandomGroundPoint(1.0), rng_.Uniform(-M_PI, M_PI)); }, 20, 0.4,
-             2.2, true, true, 0.05);
+      TryAdd(
+          ObjectKind::kWall, c, WallFragmentParts(rng_.Uniform(1.5, 4.0), 0.25, 0.5, 2.2, c),
+          [&] { return Pose(RandomGroundPoint(1.0), rng_.Uniform(-M_PI, M_PI)); }, 20, 0.4, 2.2,
+          true, true, 0.05);
     }
     for (int i = 0, n = Scaled(spec_.vehicles); i < n; ++i) {
-      const Color c = Pick(rng_, {{170, 30, 30}, {30, 60, 140}, {200, 200, 205}, {40, 40, 45},
-                                  {220, 190, 40}});
-      TryAdd(ObjectKind::kVehicle, c, VehicleParts(c),
-             [&] { return Pose(RandomGroundPoint(2.0), rng_.Uniform(-M_PI, M_PI)); }, 20, 0.6,
-             2.5, true, true, 0.0);
+      const Color c =
+          Pick(rng_, {{170, 30, 30}, {30, 60, 140}, {200, 200, 205}, {40, 40, 45}, {220, 190, 40}});
+      TryAdd(
+          ObjectKind::kVehicle, c, VehicleParts(c),
+          [&] { return Pose(RandomGroundPoint(2.0), rng_.Uniform(-M_PI, M_PI)); }, 20, 0.6, 2.5,
+          true, true, 0.0);
     }
     for (int i = 0, n = Scaled(spec_.large); i < n; ++i) {
       const Color c = Pick(rng_, {{60, 110, 150}, {170, 80, 40}, {150, 150, 145}, {90, 120, 70}});
@@ -832,13 +916,15 @@ class Builder {
       auto parts = container ? BlockParts(rng_.Uniform(4.0, 6.0), 2.4, 2.6, c)
                              : BlockParts(rng_.Uniform(1.2, 2.5), rng_.Uniform(1.0, 2.0),
                                           rng_.Uniform(1.0, 2.0), c);
-      TryAdd(ObjectKind::kLargeOccluder, c, parts,
-             [&] { return Pose(RandomGroundPoint(2.0), rng_.Uniform(-M_PI, M_PI)); }, 20, 0.6,
-             2.5, true, true, 0.05);
+      TryAdd(
+          ObjectKind::kLargeOccluder, c, parts,
+          [&] { return Pose(RandomGroundPoint(2.0), rng_.Uniform(-M_PI, M_PI)); }, 20, 0.6, 2.5,
+          true, true, 0.05);
     }
     for (int i = 0, n = Scaled(spec_.poles); i < n; ++i) {
       const Eigen::Vector3d p = RandomGroundPoint(0.5);
-      SolidCylinder cyl{p - Eigen::Vector3d(0, 0, 0.1), rng_.Uniform(0.06, 0.14), rng_.Uniform(3, 7)};
+      SolidCylinder cyl{p - Eigen::Vector3d(0, 0, 0.1), rng_.Uniform(0.06, 0.14),
+                        rng_.Uniform(3, 7)};
       const Eigen::AlignedBox2d fp = Footprint({}, {cyl});
       if (!Free(fp, 0.3) || !ClearOfSites(fp, 1.8)) continue;
       SceneObject& o = NewObject(ObjectKind::kPole, Pick(rng_, {{130, 130, 130}, {90, 80, 70}}));
@@ -848,9 +934,10 @@ class Builder {
     for (int i = 0, n = Scaled(spec_.trees); i < n; ++i) AddTree();
     const Color debris_c = Pick(rng_, {{150, 120, 90}, {160, 160, 155}, {120, 95, 70}});
     for (int i = 0, n = Scaled(spec_.debris); i < n; ++i)
-      TryAdd(ObjectKind::kDebris, debris_c, DebrisPileParts(debris_c),
-             [&] { return Pose(RandomGroundPoint(0.5), rng_.Uniform(-M_PI, M_PI)); }, 20, 0.0,
-             1.8, false, true, 0.02);
+      TryAdd(
+          ObjectKind::kDebris, debris_c, DebrisPileParts(debris_c),
+          [&] { return Pose(RandomGroundPoint(0.5), rng_.Uniform(-M_PI, M_PI)); }, 20, 0.0, 1.8,
+          false, true, 0.02);
   }
 
   void AddTree() {
@@ -867,9 +954,10 @@ class Builder {
         SolidBox b;
         const double s = rng_.Uniform(0.6, 1.2);
         b.half = Eigen::Vector3d(s, s * rng_.Uniform(0.7, 1.2), s * 0.6);
-        b.world_from_box = Pose(p + Eigen::Vector3d(rng_.Uniform(-0.8, 0.8), rng_.Uniform(-0.8, 0.8),
-                                                    h + rng_.Uniform(-0.3, 0.8)),
-                                rng_.Uniform(-M_PI, M_PI));
+        b.world_from_box =
+            Pose(p + Eigen::Vector3d(rng_.Uniform(-0.8, 0.8), rng_.Uniform(-0.8, 0.8),
+                                     h + rng_.Uniform(-0.3, 0.8)),
+                 rng_.Uniform(-M_PI, M_PI));
         o.boxes.push_back(b);
         box_colors_.back().push_back(leaves);
       }
@@ -887,8 +975,9 @@ class Builder {
       const Eigen::Vector3d at = RandomGroundPoint(3.0);
       const double yaw = rng_.Uniform(-M_PI, M_PI);
       const double len = rng_.Uniform(2.6, 3.6), thick = 0.3;
-      const int idx = TryAdd(ObjectKind::kWall, c, WallFragmentParts(len, thick, 1.0, 2.2, c),
-                             [&] { return Pose(at, yaw); }, 1, 0.0, 0.0, true, false, 0.05);
+      const int idx = TryAdd(
+          ObjectKind::kWall, c, WallFragmentParts(len, thick, 1.0, 2.2, c),
+          [&] { return Pose(at, yaw); }, 1, 0.0, 0.0, true, false, 0.05);
       const Eigen::Vector2d n(-std::sin(yaw), std::cos(yaw));  // the wall's local +y
       site.xy = at.head<2>() + n * (thick / 2 + 0.3) +
                 Eigen::Vector2d(std::cos(yaw), std::sin(yaw)) * rng_.Uniform(-0.5, 0.5);
@@ -917,7 +1006,8 @@ class Builder {
             const double x1 = std::min(x + 1.0, hi.x()), y1 = std::min(y + 1.0, hi.y());
             const size_t from = m.vertices.size();
             AppendQuad({x, y, 0}, {x1, y, 0}, {x1, y1, 0}, {x, y1, 0}, &m);
-            const bool odd = (static_cast<int>(std::floor(x)) + static_cast<int>(std::floor(y))) & 1;
+            const bool odd =
+                (static_cast<int>(std::floor(x)) + static_cast<int>(std::floor(y))) & 1;
             PushColors(&m, from, odd ? indoor_floor_[1] : indoor_floor_[0]);
           }
       } else {
@@ -931,8 +1021,8 @@ class Builder {
             auto mix = [t](uint8_t a, uint8_t b) {
               return static_cast<uint8_t>(std::lround(a * (1 - t) + b * t));
             };
-            m.vertex_colors.push_back({mix(dirt.r, gravel.r), mix(dirt.g, gravel.g),
-                                       mix(dirt.b, gravel.b)});
+            m.vertex_colors.push_back(
+                {mix(dirt.r, gravel.r), mix(dirt.g, gravel.g), mix(dirt.b, gravel.b)});
           }
         for (int iy = 0; iy + 1 < hf.ny; ++iy)
           for (int ix = 0; ix + 1 < hf.nx; ++ix) {
@@ -1074,12 +1164,15 @@ void AppendBox(const SolidBox& box, render::TriangleMesh* mesh) {
            Eigen::Vector3d(sx * box.half.x(), sy * box.half.y(), sz * box.half.z());
   };
   // Six faces, counter-clockwise seen from outside, four own vertices each.
-  AppendQuad(corner(-1, -1, 1), corner(1, -1, 1), corner(1, 1, 1), corner(-1, 1, 1), mesh);     // +z
-  AppendQuad(corner(-1, 1, -1), corner(1, 1, -1), corner(1, -1, -1), corner(-1, -1, -1), mesh); // -z
-  AppendQuad(corner(1, -1, -1), corner(1, 1, -1), corner(1, 1, 1), corner(1, -1, 1), mesh);     // +x
-  AppendQuad(corner(-1, 1, -1), corner(-1, -1, -1), corner(-1, -1, 1), corner(-1, 1, 1), mesh); // -x
-  AppendQuad(corner(1, 1, -1), corner(-1, 1, -1), corner(-1, 1, 1), corner(1, 1, 1), mesh);     // +y
-  AppendQuad(corner(-1, -1, -1), corner(1, -1, -1), corner(1, -1, 1), corner(-1, -1, 1), mesh); // -y
+  AppendQuad(corner(-1, -1, 1), corner(1, -1, 1), corner(1, 1, 1), corner(-1, 1, 1), mesh);  // +z
+  AppendQuad(corner(-1, 1, -1), corner(1, 1, -1), corner(1, -1, -1), corner(-1, -1, -1),
+             mesh);                                                                          // -z
+  AppendQuad(corner(1, -1, -1), corner(1, 1, -1), corner(1, 1, 1), corner(1, -1, 1), mesh);  // +x
+  AppendQuad(corner(-1, 1, -1), corner(-1, -1, -1), corner(-1, -1, 1), corner(-1, 1, 1),
+             mesh);                                                                          // -x
+  AppendQuad(corner(1, 1, -1), corner(-1, 1, -1), corner(-1, 1, 1), corner(1, 1, 1), mesh);  // +y
+  AppendQuad(corner(-1, -1, -1), corner(1, -1, -1), corner(1, -1, 1), corner(-1, -1, 1),
+             mesh);  // -y
 }
 
 void AppendCylinder(const SolidCylinder& c, int segments, render::TriangleMesh* mesh) {
@@ -1090,14 +1183,17 @@ void AppendCylinder(const SolidCylinder& c, int segments, render::TriangleMesh* 
                            z);
   };
   const double z0 = c.base.z(), z1 = c.base.z() + c.height;
-  for (int i = 0; i < segments; ++i) AppendQuad(at(i, z0), at(i + 1, z0), at(i + 1, z1), at(i, z1), mesh);
+  for (int i = 0; i < segments; ++i)
+    AppendQuad(at(i, z0), at(i + 1, z0), at(i + 1, z1), at(i, z1), mesh);
   for (double z : {z0, z1}) {
     const int centre = static_cast<int>(mesh->vertices.size());
     mesh->vertices.emplace_back(c.base.x(), c.base.y(), z);
     for (int i = 0; i <= segments; ++i) mesh->vertices.push_back(at(i, z).cast<float>());
     for (int i = 0; i < segments; ++i)
-      if (z == z1) mesh->triangles.emplace_back(centre, centre + 1 + i, centre + 2 + i);
-      else mesh->triangles.emplace_back(centre, centre + 2 + i, centre + 1 + i);
+      if (z == z1)
+        mesh->triangles.emplace_back(centre, centre + 1 + i, centre + 2 + i);
+      else
+        mesh->triangles.emplace_back(centre, centre + 2 + i, centre + 1 + i);
   }
 }
 
@@ -1116,10 +1212,13 @@ std::string BinaryPly(const std::vector<NamedMesh>& meshes) {
     nf += m.mesh->triangles.size();
     colours = colours && m.mesh->vertex_colors.size() == m.mesh->vertices.size();
   }
-  std::string out = "ply\nformat binary_little_endian 1.0\ncomment written by oanbv\nelement vertex " +
-                    std::to_string(nv) + "\nproperty float x\nproperty float y\nproperty float z\n";
-  if (colours) out += "property uchar red\nproperty uchar green\nproperty uchar blue\nproperty uchar alpha\n";
-  out += "element face " + std::to_string(nf) + "\nproperty list uchar int vertex_index\nend_header\n";
+  std::string out =
+      "ply\nformat binary_little_endian 1.0\ncomment written by oanbv\nelement vertex " +
+      std::to_string(nv) + "\nproperty float x\nproperty float y\nproperty float z\n";
+  if (colours)
+    out += "property uchar red\nproperty uchar green\nproperty uchar blue\nproperty uchar alpha\n";
+  out +=
+      "element face " + std::to_string(nf) + "\nproperty list uchar int vertex_index\nend_header\n";
   auto put = [&out](const auto& value) {  // x86-64 and ARM64 are little-endian
     out.append(reinterpret_cast<const char*>(&value), sizeof(value));
   };
@@ -1176,7 +1275,8 @@ std::map<std::string, std::string> ExportMeshes(const std::vector<NamedMesh>& me
     mesh->mNumVertices = static_cast<unsigned>(src.vertices.size());
     mesh->mVertices = new aiVector3D[mesh->mNumVertices];
     for (unsigned v = 0; v < mesh->mNumVertices; ++v)
-      mesh->mVertices[v] = aiVector3D(src.vertices[v].x(), src.vertices[v].y(), src.vertices[v].z());
+      mesh->mVertices[v] =
+          aiVector3D(src.vertices[v].x(), src.vertices[v].y(), src.vertices[v].z());
     if (src.vertex_colors.size() == src.vertices.size()) {
       mesh->mColors[0] = new aiColor4D[mesh->mNumVertices];
       for (unsigned v = 0; v < mesh->mNumVertices; ++v) {
@@ -1204,8 +1304,7 @@ std::map<std::string, std::string> ExportMeshes(const std::vector<NamedMesh>& me
 
   Assimp::Exporter exporter;
   const aiExportDataBlob* blob = exporter.ExportToBlob(scene.get(), format_id);
-  if (!blob)
-    throw RuntimeError("mesh export (" + format_id + "): " + exporter.GetErrorString());
+  if (!blob) throw RuntimeError("mesh export (" + format_id + "): " + exporter.GetErrorString());
   std::string extension = format_id;
   for (size_t i = 0; i < exporter.GetExportFormatCount(); ++i) {
     const aiExportFormatDesc* d = exporter.GetExportFormatDescription(i);

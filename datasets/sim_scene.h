@@ -1,5 +1,5 @@
-// Procedural scene generator of the simulator (issue 5 item 1; paper Sec.
-// IV-A: "indoor and outdoor settings, each with 15 sub-environments").
+// Procedural scene generator of the simulator (paper Sec. IV-A: "indoor
+// and outdoor settings, each with 15 sub-environments").
 //
 // A scene is a set of objects, each a union of simple solids (oriented boxes,
 // vertical cylinders, one terrain height field) with a material colour and an
@@ -47,10 +47,10 @@ class SimRandom {
  public:
   explicit SimRandom(uint32_t seed) : state_(seed) {}
   uint32_t Next() { return state_(); }
-  double Uniform();                                   // [0, 1), 53 bits
+  double Uniform();  // [0, 1), 53 bits
   double Uniform(double lo, double hi) { return lo + (hi - lo) * Uniform(); }
-  int Int(int n);                                     // [0, n), n >= 1
-  double Normal();                                    // N(0, 1), Box-Muller
+  int Int(int n);   // [0, n), n >= 1
+  double Normal();  // N(0, 1), Box-Muller
   double Normal(double mean, double sigma) { return mean + sigma * Normal(); }
   bool Bernoulli(double p) { return Uniform() < p; }
 
@@ -74,8 +74,18 @@ bool SubEnvironmentFromString(SceneFamily family, const std::string& text, int* 
 
 // What an object is; enum <-> string ("ground", "wall", ...).
 enum class ObjectKind {
-  kGround, kWall, kTable, kFurniture, kShelf, kDebris, kClutter, kRubble,
-  kVehicle, kPole, kTree, kLargeOccluder
+  kGround,
+  kWall,
+  kTable,
+  kFurniture,
+  kShelf,
+  kDebris,
+  kClutter,
+  kRubble,
+  kVehicle,
+  kPole,
+  kTree,
+  kLargeOccluder
 };
 const char* ToString(ObjectKind kind);
 
@@ -93,27 +103,27 @@ struct SolidBox {
 // A vertical cylinder (axis +z) from base centre `base` up `height` m.
 struct SolidCylinder {
   Eigen::Vector3d base = Eigen::Vector3d::Zero();
-  double radius = 0.1;   // m
-  double height = 1.0;   // m
+  double radius = 0.1;  // m
+  double height = 1.0;  // m
 };
 // A height field z = h(x, y) on a regular grid, solid below.
 struct HeightField {
   Eigen::Vector2d origin = Eigen::Vector2d::Zero();  // world xy of sample (0, 0), m
-  double spacing = 0.25;  // m
-  int nx = 0, ny = 0;     // samples along x, y
-  std::vector<double> z;  // ny * nx heights, z[iy * nx + ix], m
+  double spacing = 0.25;                             // m
+  int nx = 0, ny = 0;                                // samples along x, y
+  std::vector<double> z;                             // ny * nx heights, z[iy * nx + ix], m
   // Bilinear height at world (x, y), clamped to the grid's border.
   double HeightAt(double x, double y) const;
 };
 
 struct SceneObject {
-  std::string name;         // "wall_03", "table_01", ...
+  std::string name;  // "wall_03", "table_01", ...
   ObjectKind kind = ObjectKind::kDebris;
   uint16_t instance_id = 0;
-  render::Color color;      // material colour (RGB)
+  render::Color color;  // material colour (RGB)
   std::vector<SolidBox> boxes;
   std::vector<SolidCylinder> cylinders;
-  bool has_terrain = false;  // the ground of an outdoor scene (`terrain` is its solid)
+  bool has_terrain = false;   // the ground of an outdoor scene (`terrain` is its solid)
   render::TriangleMesh mesh;  // world frame; flat-shaded (vertices not shared across faces)
 };
 

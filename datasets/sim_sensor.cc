@@ -7,7 +7,7 @@
 
 #include <opencv2/imgproc.hpp>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 #include "datasets/sim_human.h"
 #include "datasets/sim_oracle.h"
 #include "datasets/sim_scene.h"
@@ -22,8 +22,8 @@ bool Go2Options::IsValid(std::string* error) const {
     if (error) *error = e;
     return false;
   }
-  if (!camera_in_base.allFinite() || !lidar_in_base.allFinite() ||
-      camera_in_base.norm() > 2 || lidar_in_base.norm() > 2) {
+  if (!camera_in_base.allFinite() || !lidar_in_base.allFinite() || camera_in_base.norm() > 2 ||
+      lidar_in_base.norm() > 2) {
     if (error) *error = "camera_in_base / lidar_in_base must be finite and within 2 m of the base";
     return false;
   }
@@ -74,8 +74,8 @@ bool DepthCameraOptions::IsValid(std::string* error) const {
     s << "subpixel, depth_noise_scale >= 0 and baseline_m, depth_focal_px > 0 required";
   else if (!(edge_jump_rel >= 0 && edge_jump_abs >= 0 && edge_hole_px >= 0 && edge_hole_px <= 20))
     s << "edge_jump_rel, edge_jump_abs >= 0 and edge_hole_px in [0, 20] required";
-  else if (!(edge_hole_probability >= 0 && edge_hole_probability <= 1 &&
-             dropout_probability >= 0 && dropout_probability <= 1))
+  else if (!(edge_hole_probability >= 0 && edge_hole_probability <= 1 && dropout_probability >= 0 &&
+             dropout_probability <= 1))
     s << "edge_hole_probability and dropout_probability must be in [0, 1]";
   else if (!(rgb_noise_sigma >= 0 && rgb_noise_sigma <= 50))
     s << "rgb_noise_sigma must be in [0, 50] (got " << rgb_noise_sigma << ")";
@@ -99,15 +99,21 @@ PinholeCamera DepthCameraOptions::Camera() const {
 
 bool LidarOptions::IsValid(std::string* error) const {
   std::ostringstream s;
-  if (cells < 4 || cells > 2048) s << "cells must be in [4, 2048] (got " << cells << ")";
-  else if (!(resolution > 0.005 && resolution < 2)) s << "resolution must be in (0.005, 2) m";
-  else if (rays_per_cell < 0 || rays_per_cell > 16) s << "rays_per_cell must be in [0, 16]";
+  if (cells < 4 || cells > 2048)
+    s << "cells must be in [4, 2048] (got " << cells << ")";
+  else if (!(resolution > 0.005 && resolution < 2))
+    s << "resolution must be in (0.005, 2) m";
+  else if (rays_per_cell < 0 || rays_per_cell > 16)
+    s << "rays_per_cell must be in [0, 16]";
   else if (!(up_fan_max_elevation >= 0 && up_fan_max_elevation <= 1.5 && up_fan_step > 0.001 &&
              azimuth_step > 0.001))
     s << "up_fan_max_elevation in [0, 1.5] rad, up_fan_step and azimuth_step > 0.001 rad";
-  else if (!(range_sigma >= 0 && range_sigma < 1)) s << "range_sigma must be in [0, 1) m";
-  else if (!(max_range > 0 && max_height_above_lidar > 0)) s << "max_range and max_height_above_lidar must be > 0";
-  else return true;
+  else if (!(range_sigma >= 0 && range_sigma < 1))
+    s << "range_sigma must be in [0, 1) m";
+  else if (!(max_range > 0 && max_height_above_lidar > 0))
+    s << "max_range and max_height_above_lidar must be > 0";
+  else
+    return true;
   if (error) *error = s.str();
   return false;
 }
@@ -132,7 +138,8 @@ bool SensorOptions::IsValid(std::string* error) const {
 // ----------------------------------------------------------------- sensors --
 
 cv::Mat SimulateDepth(const cv::Mat& depth_true_m, const DepthCameraOptions& o, uint32_t seed) {
-  if (depth_true_m.type() != CV_32FC1) throw InputError("depth simulation", "depth", "CV_32FC1 expected");
+  if (depth_true_m.type() != CV_32FC1)
+    throw InputError("depth simulation", "depth", "CV_32FC1 expected");
   SimRandom rng(SubSeed(seed, 3001));
   const int W = depth_true_m.cols, H = depth_true_m.rows;
   // 1. Depth edges: a jump to a 4-neighbour above the threshold (no data counts as far).
@@ -171,7 +178,8 @@ cv::Mat SimulateDepth(const cv::Mat& depth_true_m, const DepthCameraOptions& o, 
       if (u > 1.0 - o.dropout_probability) continue;
       const double zn = z + o.DepthSigma(z) * n;
       if (!(zn >= o.min_range && zn <= o.max_range)) continue;
-      out.at<uint16_t>(r, c) = static_cast<uint16_t>(std::clamp(std::lround(zn * 1000.0), 1L, 65535L));
+      out.at<uint16_t>(r, c) =
+          static_cast<uint16_t>(std::clamp(std::lround(zn * 1000.0), 1L, 65535L));
     }
   return out;
 }
@@ -225,9 +233,9 @@ ElevationMap SimulateLidarElevation(const VisibilityOracle& oracle, const Rigid3
   for (int iy = 0; iy < o.cells; ++iy)
     for (int ix = 0; ix < o.cells; ++ix)
       for (int k = 0; k < o.rays_per_cell; ++k) {
-        const Eigen::Vector2d c = map.CellCentre(ix, iy) +
-                                  o.resolution * Eigen::Vector2d(rng.Uniform(-0.5, 0.5),
-                                                                 rng.Uniform(-0.5, 0.5));
+        const Eigen::Vector2d c =
+            map.CellCentre(ix, iy) +
+            o.resolution * Eigen::Vector2d(rng.Uniform(-0.5, 0.5), rng.Uniform(-0.5, 0.5));
         const double aim_z = scene ? scene->GroundHeightAt(c.x(), c.y()) : feet_z;
         cast(Eigen::Vector3d(c.x(), c.y(), aim_z) - lidar);
       }
@@ -242,8 +250,8 @@ ElevationMap SimulateLidarElevation(const VisibilityOracle& oracle, const Rigid3
 
 // --------------------------------------------------------------------- rig --
 
-SensorRig::SensorRig(const SimScene& scene, const PlacedHuman& human, const VisibilityOracle& oracle,
-                     const SensorOptions& options)
+SensorRig::SensorRig(const SimScene& scene, const PlacedHuman& human,
+                     const VisibilityOracle& oracle, const SensorOptions& options)
     : scene_(scene), oracle_(oracle), options_(options) {
   std::string error;
   if (!options.IsValid(&error)) throw InputError("sensor options", "", error);
@@ -274,9 +282,9 @@ SensorFrame SensorRig::Observe(const RobotPose& pose, uint32_t seed,
                                const Rigid3d* world_from_base) const {
   SensorFrame f;
   f.camera = options_.camera.Camera();
-  f.world_from_base = world_from_base
-                          ? *world_from_base
-                          : WorldFromBase(pose, scene_.GroundHeightAt(pose.x, pose.y), options_.robot);
+  f.world_from_base =
+      world_from_base ? *world_from_base
+                      : WorldFromBase(pose, scene_.GroundHeightAt(pose.x, pose.y), options_.robot);
   f.world_from_camera = f.world_from_base * options_.robot.BaseFromCamera();
   render::RenderResult r = Render(f.camera, f.world_from_camera);
   f.rgb = r.rgb;
@@ -284,8 +292,8 @@ SensorFrame SensorRig::Observe(const RobotPose& pose, uint32_t seed,
   f.depth_true_m = r.depth_m;
   f.ids = r.ids;
   f.depth_mm = SimulateDepth(r.depth_m, options_.camera, seed);
-  f.elevation = SimulateLidarElevation(oracle_, f.world_from_base, options_.robot,
-                                       options_.lidar, seed, &f.lidar, &scene_);
+  f.elevation = SimulateLidarElevation(oracle_, f.world_from_base, options_.robot, options_.lidar,
+                                       seed, &f.lidar, &scene_);
   return f;
 }
 

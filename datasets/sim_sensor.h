@@ -1,9 +1,9 @@
-// Simulated robot and sensors (issue 5 item 3): a Go2-like quadruped with a
+// Simulated robot and sensors: a Go2-like quadruped with a
 // D435i-like RGB-D camera and a LiDAR-built elevation map.
 //
 // Robot: base frame REP-103 (x forward, y left, z up) at standing_height
 // above the terrain under (x, y); the base pitches about its y axis to aim
-// the camera (positive pitch = nose down, as in core/candidates.h), so
+// the camera (positive pitch = nose down, as in core/planning/candidates.h), so
 //   world_from_base   = BasePose(x, y, terrain + standing_height, yaw) * T_y(pitch)
 //   world_from_camera = world_from_base * base_from_camera
 // and the capture's world_from_base includes the pitch (DESIGN.md).
@@ -52,10 +52,10 @@
 
 #include <opencv2/core.hpp>
 
-#include "core/camera.h"
-#include "core/elevation_map.h"
-#include "core/rigid.h"
-#include "core/robot.h"
+#include "core/geometry/camera.h"
+#include "core/geometry/rigid.h"
+#include "core/planning/elevation_map.h"
+#include "core/planning/robot.h"
 #include "datasets/capture.h"
 #include "render/renderer.h"
 
@@ -66,10 +66,10 @@ struct PlacedHuman;
 class VisibilityOracle;
 
 struct Go2Options {
-  double standing_height = 0.30;  // m, base above terrain
-  double step_height = 0.15;      // m, h_step
-  std::array<double, 2> pitch_range{-0.75, 0.75};  // rad
-  double footprint_radius = 0.35;  // m
+  double standing_height = 0.30;                    // m, base above terrain
+  double step_height = 0.15;                        // m, h_step
+  std::array<double, 2> pitch_range{-0.75, 0.75};   // rad
+  double footprint_radius = 0.35;                   // m
   Eigen::Vector3d camera_in_base{0.28, 0.0, 0.07};  // m, optical centre in the base frame
   Eigen::Vector3d lidar_in_base{0.20, 0.0, 0.10};   // m, LiDAR origin in the base frame
   bool IsValid(std::string* error) const;
@@ -87,20 +87,20 @@ struct RobotPose {
 Rigid3d WorldFromBase(const RobotPose& pose, double terrain_z, const Go2Options& robot);
 
 struct DepthCameraOptions {
-  int width = 640, height = 480;  // px
-  double fx = 615.0, fy = 615.0;  // px at 640 x 480 (scaled with the size)
+  int width = 640, height = 480;            // px
+  double fx = 615.0, fy = 615.0;            // px at 640 x 480 (scaled with the size)
   double min_range = 0.3, max_range = 6.0;  // m
   // Intel RMS model: sigma(z) = subpixel * z^2 / (depth_focal_px * baseline_m).
-  double subpixel = 0.08;        // px, RMS disparity error
-  double baseline_m = 0.050;     // m, D435i stereo baseline
-  double depth_focal_px = 383.0; // px, the depth imager's focal at 640 x 480
+  double subpixel = 0.08;          // px, RMS disparity error
+  double baseline_m = 0.050;       // m, D435i stereo baseline
+  double depth_focal_px = 383.0;   // px, the depth imager's focal at 640 x 480
   double depth_noise_scale = 1.0;  // multiplies sigma (0 = noiseless)
-  double edge_jump_rel = 0.05;   // a depth edge: |dz| > edge_jump_rel * z + edge_jump_abs
-  double edge_jump_abs = 0.03;   // m
-  double edge_hole_px = 2.0;     // px at 640 wide (scaled), holes reach this far from an edge
+  double edge_jump_rel = 0.05;     // a depth edge: |dz| > edge_jump_rel * z + edge_jump_abs
+  double edge_jump_abs = 0.03;     // m
+  double edge_hole_px = 2.0;       // px at 640 wide (scaled), holes reach this far from an edge
   double edge_hole_probability = 0.7;
   double dropout_probability = 0.002;  // random missing pixels
-  double rgb_noise_sigma = 2.0;  // grey levels
+  double rgb_noise_sigma = 2.0;        // grey levels
   bool IsValid(std::string* error) const;
 
   PinholeCamera Camera() const;  // principal point at the image centre (w/2, h/2)
@@ -110,15 +110,15 @@ struct DepthCameraOptions {
 };
 
 struct LidarOptions {
-  int cells = 128;           // grid is cells x cells
-  double resolution = 0.06;  // m
-  int rays_per_cell = 1;     // jittered rays aimed at each cell (a)
-  double up_fan_max_elevation = 1.05;  // rad (60 deg)
-  double up_fan_step = 0.035;          // rad (2 deg)
-  double azimuth_step = 0.0175;        // rad (1 deg)
-  double range_sigma = 0.02;           // m, L1-like range noise
-  double max_range = 30.0;             // m
-  double max_height_above_lidar = 1.5; // m, higher points are ignored
+  int cells = 128;                      // grid is cells x cells
+  double resolution = 0.06;             // m
+  int rays_per_cell = 1;                // jittered rays aimed at each cell (a)
+  double up_fan_max_elevation = 1.05;   // rad (60 deg)
+  double up_fan_step = 0.035;           // rad (2 deg)
+  double azimuth_step = 0.0175;         // rad (1 deg)
+  double range_sigma = 0.02;            // m, L1-like range noise
+  double max_range = 30.0;              // m
+  double max_height_above_lidar = 1.5;  // m, higher points are ignored
   bool IsValid(std::string* error) const;
 };
 
@@ -139,10 +139,10 @@ struct SensorFrame {
   Rigid3d world_from_base = Rigid3d::Identity();
   Rigid3d world_from_camera = Rigid3d::Identity();
   PinholeCamera camera;
-  cv::Mat rgb;        // CV_8UC3 BGR
-  cv::Mat depth_mm;   // CV_16UC1, noisy, holes = 0
+  cv::Mat rgb;           // CV_8UC3 BGR
+  cv::Mat depth_mm;      // CV_16UC1, noisy, holes = 0
   cv::Mat depth_true_m;  // CV_32FC1 rendered depth (ground truth), 0 = nothing
-  cv::Mat ids;        // CV_16UC1 instance ids (ground truth)
+  cv::Mat ids;           // CV_16UC1 instance ids (ground truth)
   ElevationMap elevation;
   LidarStats lidar;
 };
@@ -178,10 +178,9 @@ class SensorRig {
 cv::Mat SimulateDepth(const cv::Mat& depth_true_m, const DepthCameraOptions& options,
                       uint32_t seed);
 void AddRgbNoise(cv::Mat* rgb, double sigma, uint32_t seed);
-ElevationMap SimulateLidarElevation(const VisibilityOracle& oracle,
-                                    const Rigid3d& world_from_base, const Go2Options& robot,
-                                    const LidarOptions& options, uint32_t seed,
-                                    LidarStats* stats = nullptr,
+ElevationMap SimulateLidarElevation(const VisibilityOracle& oracle, const Rigid3d& world_from_base,
+                                    const Go2Options& robot, const LidarOptions& options,
+                                    uint32_t seed, LidarStats* stats = nullptr,
                                     const SimScene* scene = nullptr);
 
 }  // namespace oanbv

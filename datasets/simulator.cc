@@ -12,9 +12,9 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "core/error.h"
-#include "core/point_cloud.h"
-#include "core/traversability.h"
+#include "core/geometry/error.h"
+#include "core/geometry/point_cloud.h"
+#include "core/planning/traversability.h"
 
 namespace oanbv {
 namespace fs = std::filesystem;
@@ -28,18 +28,24 @@ bool EstimatorNoiseOptions::IsValid(std::string* error) const {
   auto nonneg = [](double v, double hi) { return v >= 0 && v <= hi; };
   if (!nonneg(global_orient_sigma, 3.2) || !nonneg(body_pose_sigma, 3.2))
     s << "global_orient_sigma and body_pose_sigma must be in [0, pi] rad";
-  else if (!nonneg(betas_sigma, 5)) s << "betas_sigma must be in [0, 5]";
+  else if (!nonneg(betas_sigma, 5))
+    s << "betas_sigma must be in [0, 5]";
   else if (!nonneg(depth_error_rel, 1) || !(std::abs(depth_bias_rel) < 0.9))
     s << "depth_error_rel must be in [0, 1] and |depth_bias_rel| < 0.9";
-  else if (!nonneg(lateral_sigma, 2)) s << "lateral_sigma must be in [0, 2] m";
+  else if (!nonneg(lateral_sigma, 2))
+    s << "lateral_sigma must be in [0, 2] m";
   else if (!nonneg(bbox_jitter, 0.5) || !nonneg(score_sigma, 1))
     s << "bbox_jitter must be in [0, 0.5] and score_sigma in [0, 1]";
-  else if (!(parts_precision > 0 && parts_precision <= 1) || !(parts_recall > 0 && parts_recall <= 1))
+  else if (!(parts_precision > 0 && parts_precision <= 1) ||
+           !(parts_recall > 0 && parts_recall <= 1))
     s << "parts_precision and parts_recall must be in (0, 1]";
-  else if (part_min_visible_vertices < 1) s << "part_min_visible_vertices must be >= 1";
-  else if (!nonneg(mask_boundary_px, 50) || !(mask_noise_scale_px >= 1 && mask_noise_scale_px <= 500))
+  else if (part_min_visible_vertices < 1)
+    s << "part_min_visible_vertices must be >= 1";
+  else if (!nonneg(mask_boundary_px, 50) ||
+           !(mask_noise_scale_px >= 1 && mask_noise_scale_px <= 500))
     s << "mask_boundary_px must be in [0, 50] and mask_noise_scale_px in [1, 500]";
-  else return true;
+  else
+    return true;
   if (error) *error = s.str();
   return false;
 }
@@ -47,13 +53,17 @@ bool EstimatorNoiseOptions::IsValid(std::string* error) const {
 bool InitialViewOptions::IsValid(std::string* error) const {
   std::ostringstream s;
   if (!(min_visible >= 0 && max_visible <= 1 && min_visible <= max_visible))
-    s << "need 0 <= min_visible <= max_visible <= 1 (got " << min_visible << ", " << max_visible << ")";
+    s << "need 0 <= min_visible <= max_visible <= 1 (got " << min_visible << ", " << max_visible
+      << ")";
   else if (!(min_distance >= 0 && max_distance > min_distance && max_distance < 50))
-    s << "need 0 <= min_distance < max_distance < 50 m (got " << min_distance << ", " << max_distance << ")";
+    s << "need 0 <= min_distance < max_distance < 50 m (got " << min_distance << ", "
+      << max_distance << ")";
   else if (!(yaw_jitter >= 0 && yaw_jitter < 1.6 && pitch_jitter >= 0 && pitch_jitter < 1.6))
     s << "yaw_jitter and pitch_jitter must be in [0, 1.6) rad";
-  else if (max_tries < 1 || max_tries > 1000000) s << "max_tries must be in [1, 1000000]";
-  else return true;
+  else if (max_tries < 1 || max_tries > 1000000)
+    s << "max_tries must be in [1, 1000000]";
+  else
+    return true;
   if (error) *error = s.str();
   return false;
 }
@@ -61,11 +71,16 @@ bool InitialViewOptions::IsValid(std::string* error) const {
 bool SimulatorOptions::IsValid(std::string* error) const {
   std::string e;
   const char* part = nullptr;
-  if (!scene.IsValid(&e)) part = "scene";
-  else if (!human.IsValid(&e)) part = "human";
-  else if (!sensor.IsValid(&e)) part = "sensor";
-  else if (!estimator.IsValid(&e)) part = "estimator";
-  else if (!initial_view.IsValid(&e)) part = "initial_view";
+  if (!scene.IsValid(&e))
+    part = "scene";
+  else if (!human.IsValid(&e))
+    part = "human";
+  else if (!sensor.IsValid(&e))
+    part = "sensor";
+  else if (!estimator.IsValid(&e))
+    part = "estimator";
+  else if (!initial_view.IsValid(&e))
+    part = "initial_view";
   if (!part) return true;
   if (error) *error = std::string(part) + ": " + e;
   return false;
@@ -83,34 +98,56 @@ ojson SensorJson(const SensorOptions& s) {
   const auto& c = s.camera;
   const auto& l = s.lidar;
   return {{"robot",
-           {{"standing_height", r.standing_height}, {"step_height", r.step_height},
-            {"pitch_range", r.pitch_range}, {"footprint_radius", r.footprint_radius},
-            {"camera_in_base", Vec(r.camera_in_base)}, {"lidar_in_base", Vec(r.lidar_in_base)}}},
+           {{"standing_height", r.standing_height},
+            {"step_height", r.step_height},
+            {"pitch_range", r.pitch_range},
+            {"footprint_radius", r.footprint_radius},
+            {"camera_in_base", Vec(r.camera_in_base)},
+            {"lidar_in_base", Vec(r.lidar_in_base)}}},
           {"camera",
-           {{"width", c.width}, {"height", c.height}, {"fx", c.fx}, {"fy", c.fy},
-            {"min_range", c.min_range}, {"max_range", c.max_range}, {"subpixel", c.subpixel},
-            {"baseline_m", c.baseline_m}, {"depth_focal_px", c.depth_focal_px},
-            {"depth_noise_scale", c.depth_noise_scale}, {"edge_jump_rel", c.edge_jump_rel},
-            {"edge_jump_abs", c.edge_jump_abs}, {"edge_hole_px", c.edge_hole_px},
+           {{"width", c.width},
+            {"height", c.height},
+            {"fx", c.fx},
+            {"fy", c.fy},
+            {"min_range", c.min_range},
+            {"max_range", c.max_range},
+            {"subpixel", c.subpixel},
+            {"baseline_m", c.baseline_m},
+            {"depth_focal_px", c.depth_focal_px},
+            {"depth_noise_scale", c.depth_noise_scale},
+            {"edge_jump_rel", c.edge_jump_rel},
+            {"edge_jump_abs", c.edge_jump_abs},
+            {"edge_hole_px", c.edge_hole_px},
             {"edge_hole_probability", c.edge_hole_probability},
             {"dropout_probability", c.dropout_probability},
             {"rgb_noise_sigma", c.rgb_noise_sigma}}},
           {"lidar",
-           {{"cells", l.cells}, {"resolution", l.resolution}, {"rays_per_cell", l.rays_per_cell},
-            {"up_fan_max_elevation", l.up_fan_max_elevation}, {"up_fan_step", l.up_fan_step},
-            {"azimuth_step", l.azimuth_step}, {"range_sigma", l.range_sigma},
-            {"max_range", l.max_range}, {"max_height_above_lidar", l.max_height_above_lidar}}},
+           {{"cells", l.cells},
+            {"resolution", l.resolution},
+            {"rays_per_cell", l.rays_per_cell},
+            {"up_fan_max_elevation", l.up_fan_max_elevation},
+            {"up_fan_step", l.up_fan_step},
+            {"azimuth_step", l.azimuth_step},
+            {"range_sigma", l.range_sigma},
+            {"max_range", l.max_range},
+            {"max_height_above_lidar", l.max_height_above_lidar}}},
           {"background", ColorJson(s.background)}};
 }
 
 ojson EstimatorJson(const EstimatorNoiseOptions& e) {
-  return {{"global_orient_sigma", e.global_orient_sigma}, {"body_pose_sigma", e.body_pose_sigma},
-          {"betas_sigma", e.betas_sigma}, {"depth_error_rel", e.depth_error_rel},
-          {"depth_bias_rel", e.depth_bias_rel}, {"lateral_sigma", e.lateral_sigma},
-          {"bbox_jitter", e.bbox_jitter}, {"score_sigma", e.score_sigma},
-          {"parts_precision", e.parts_precision}, {"parts_recall", e.parts_recall},
+  return {{"global_orient_sigma", e.global_orient_sigma},
+          {"body_pose_sigma", e.body_pose_sigma},
+          {"betas_sigma", e.betas_sigma},
+          {"depth_error_rel", e.depth_error_rel},
+          {"depth_bias_rel", e.depth_bias_rel},
+          {"lateral_sigma", e.lateral_sigma},
+          {"bbox_jitter", e.bbox_jitter},
+          {"score_sigma", e.score_sigma},
+          {"parts_precision", e.parts_precision},
+          {"parts_recall", e.parts_recall},
           {"part_min_visible_vertices", e.part_min_visible_vertices},
-          {"mask_boundary_px", e.mask_boundary_px}, {"mask_noise_scale_px", e.mask_noise_scale_px}};
+          {"mask_boundary_px", e.mask_boundary_px},
+          {"mask_noise_scale_px", e.mask_noise_scale_px}};
 }
 
 // Reads fields of a description with errors that name file and field.
@@ -226,7 +263,8 @@ bool VerticalSpan(const SolidBox& b, double x, double y, double* bottom, double*
   const Eigen::Matrix3d Rt = b.world_from_box.linear().transpose();
   const Eigen::Vector3d q0 = Rt * (Eigen::Vector3d(x, y, 0) - b.world_from_box.translation());
   const Eigen::Vector3d d = Rt.col(2);
-  double lo = -std::numeric_limits<double>::infinity(), hi = std::numeric_limits<double>::infinity();
+  double lo = -std::numeric_limits<double>::infinity(),
+         hi = std::numeric_limits<double>::infinity();
   for (int i = 0; i < 3; ++i) {
     if (std::abs(d[i]) < 1e-12) {
       if (std::abs(q0[i]) > b.half[i]) return false;
@@ -244,7 +282,6 @@ bool VerticalSpan(const SolidBox& b, double x, double y, double* bottom, double*
 }
 
 // ------------------------------------------------------------- estimator ----
-
 
 cv::Mat NoisyMask(const cv::Mat& gt, const EstimatorNoiseOptions& o, uint32_t seed) {
   if (o.mask_boundary_px <= 0) return gt.clone();
@@ -267,8 +304,8 @@ cv::Mat NoisyMask(const cv::Mat& gt, const EstimatorNoiseOptions& o, uint32_t se
   cv::Mat out(gt.size(), CV_8UC1, cv::Scalar(0));
   for (int r = 0; r < gt.rows; ++r)
     for (int c = 0; c < gt.cols; ++c) {
-      const double sd = gt.at<uint8_t>(r, c) ? inside.at<float>(r, c) - 0.5
-                                             : -(outside.at<float>(r, c) - 0.5);
+      const double sd =
+          gt.at<uint8_t>(r, c) ? inside.at<float>(r, c) - 0.5 : -(outside.at<float>(r, c) - 0.5);
       if (sd + amplitude * field.at<float>(r, c) > 0) out.at<uint8_t>(r, c) = 255;
     }
   return out;
@@ -296,7 +333,10 @@ Simulator::Simulator(const SimulatorOptions& options) : options_(options) {
 
 Simulator::Simulator(const SimulatorOptions& options, BodyModel model, SimScene scene,
                      PlacedHuman human)
-    : options_(options), model_(std::move(model)), scene_(std::move(scene)), human_(std::move(human)) {
+    : options_(options),
+      model_(std::move(model)),
+      scene_(std::move(scene)),
+      human_(std::move(human)) {
   Init();
 }
 
@@ -332,7 +372,11 @@ const ElevationMap& Simulator::GroundTruthMap() const {
   m.origin = c - Eigen::Vector2d::Constant(half);
   m.data.assign(static_cast<size_t>(m.width) * m.height, 0.0);
   // Bucket the solids by their 2-D bounds so each cell tests only nearby ones.
-  struct Solid { const SolidBox* box; const SolidCylinder* cyl; Eigen::AlignedBox2d fp; };
+  struct Solid {
+    const SolidBox* box;
+    const SolidCylinder* cyl;
+    Eigen::AlignedBox2d fp;
+  };
   std::vector<Solid> solids;
   for (const auto& o : scene_.objects) {
     for (const auto& b : o.boxes) {
@@ -340,7 +384,8 @@ const ElevationMap& Simulator::GroundTruthMap() const {
       for (int i = 0; i < 8; ++i)
         fp.extend((b.world_from_box * Eigen::Vector3d((i & 1 ? 1 : -1) * b.half.x(),
                                                       (i & 2 ? 1 : -1) * b.half.y(),
-                                                      (i & 4 ? 1 : -1) * b.half.z())).head<2>());
+                                                      (i & 4 ? 1 : -1) * b.half.z()))
+                      .head<2>());
       solids.push_back({&b, nullptr, fp});
     }
     for (const auto& cy : o.cylinders)
@@ -351,14 +396,19 @@ const ElevationMap& Simulator::GroundTruthMap() const {
   for (int iy = 0; iy < m.height; ++iy)
     for (int ix = 0; ix < m.width; ++ix) m.At(ix, iy) = -std::numeric_limits<double>::infinity();
   for (const auto& s : solids) {
-    const int x0 = std::max(0, static_cast<int>(std::floor((s.fp.min().x() - m.origin.x()) / m.resolution)));
-    const int x1 = std::min(m.width - 1, static_cast<int>(std::ceil((s.fp.max().x() - m.origin.x()) / m.resolution)));
-    const int y0 = std::max(0, static_cast<int>(std::floor((s.fp.min().y() - m.origin.y()) / m.resolution)));
-    const int y1 = std::min(m.height - 1, static_cast<int>(std::ceil((s.fp.max().y() - m.origin.y()) / m.resolution)));
+    const int x0 =
+        std::max(0, static_cast<int>(std::floor((s.fp.min().x() - m.origin.x()) / m.resolution)));
+    const int x1 = std::min(
+        m.width - 1, static_cast<int>(std::ceil((s.fp.max().x() - m.origin.x()) / m.resolution)));
+    const int y0 =
+        std::max(0, static_cast<int>(std::floor((s.fp.min().y() - m.origin.y()) / m.resolution)));
+    const int y1 = std::min(
+        m.height - 1, static_cast<int>(std::ceil((s.fp.max().y() - m.origin.y()) / m.resolution)));
     for (int iy = y0; iy <= y1; ++iy)
       for (int ix = x0; ix <= x1; ++ix) {
         const Eigen::Vector2d p = m.CellCentre(ix, iy);
-        const double clearance = scene_.GroundHeightAt(p.x(), p.y()) + options_.sensor.robot.standing_height;
+        const double clearance =
+            scene_.GroundHeightAt(p.x(), p.y()) + options_.sensor.robot.standing_height;
         double lo = 0, hi = 0;
         bool hit = false;
         if (s.box) {
@@ -423,8 +473,9 @@ InitialView Simulator::SampleInitialView(uint32_t seed) const {
   double best_gap = std::numeric_limits<double>::infinity();
   for (int t = 0; t < o.max_tries; ++t) {
     const Eigen::Vector2i cell = cells[rng.Int(static_cast<int>(cells.size()))];
-    const Eigen::Vector2d xy = map.CellCentre(cell.x(), cell.y()) +
-                               map.resolution * Eigen::Vector2d(rng.Uniform(-0.5, 0.5), rng.Uniform(-0.5, 0.5));
+    const Eigen::Vector2d xy =
+        map.CellCentre(cell.x(), cell.y()) +
+        map.resolution * Eigen::Vector2d(rng.Uniform(-0.5, 0.5), rng.Uniform(-0.5, 0.5));
     RobotPose pose;
     pose.x = xy.x();
     pose.y = xy.y();
@@ -434,7 +485,8 @@ InitialView Simulator::SampleInitialView(uint32_t seed) const {
     const double cam_z = ground + robot.standing_height + robot.camera_in_base.z();
     const double look = std::atan2(cam_z - human_.centroid_in_world.z(),
                                    std::max(0.1, to_target.norm() - robot.camera_in_base.x()));
-    pose.pitch = std::clamp(look + rng.Normal(0, o.pitch_jitter), robot.pitch_range[0], robot.pitch_range[1]);
+    pose.pitch = std::clamp(look + rng.Normal(0, o.pitch_jitter), robot.pitch_range[0],
+                            robot.pitch_range[1]);
     const Rigid3d world_from_camera = WorldFromCamera(pose);
     const Eigen::Vector3d eye = world_from_camera.translation();
     if (SupportHeight(eye.x(), eye.y()) > eye.z() - 0.05) continue;  // camera inside an object
@@ -456,13 +508,13 @@ InitialView Simulator::SampleInitialView(uint32_t seed) const {
   }
   std::ostringstream msg;
   if (out.found) {
-    msg << "initial view after " << out.tries << " tries: " << out.keypoints.n_visible << "/17 keypoints visible ("
-        << std::lround(100 * out.keypoints.fraction()) << "%), " << std::fixed << std::setprecision(2)
-        << out.distance << " m from the person";
+    msg << "initial view after " << out.tries << " tries: " << out.keypoints.n_visible
+        << "/17 keypoints visible (" << std::lround(100 * out.keypoints.fraction()) << "%), "
+        << std::fixed << std::setprecision(2) << out.distance << " m from the person";
   } else {
-    msg << "no initial view with " << std::lround(100 * o.min_visible) << "-" << std::lround(100 * o.max_visible)
-        << "% keypoints visible found after " << o.max_tries << " tries (" << cells.size()
-        << " traversable cells in range)";
+    msg << "no initial view with " << std::lround(100 * o.min_visible) << "-"
+        << std::lround(100 * o.max_visible) << "% keypoints visible found after " << o.max_tries
+        << " tries (" << cells.size() << " traversable cells in range)";
   }
   out.message = msg.str();
   return out;
@@ -470,7 +522,8 @@ InitialView Simulator::SampleInitialView(uint32_t seed) const {
 
 SimObservation Simulator::ObserveCamera(const Rigid3d& world_from_camera, int view_index,
                                         uint32_t view_seed) const {
-  const Rigid3d world_from_base = world_from_camera * options_.sensor.robot.BaseFromCamera().inverse();
+  const Rigid3d world_from_base =
+      world_from_camera * options_.sensor.robot.BaseFromCamera().inverse();
   RobotPose pose;
   pose.x = world_from_base.translation().x();
   pose.y = world_from_base.translation().y();
@@ -523,8 +576,8 @@ SimObservation Simulator::ObserveImpl(const RobotPose& pose, int view_index, uin
   std::vector<Eigen::Vector3d> person_vertices;
   person_vertices.reserve(human_.mesh.vertices.size());
   for (const auto& v : human_.mesh.vertices) person_vertices.push_back(v.cast<double>());
-  ob.agreement = CompareWithInstanceMask(*oracle_, vis, person_vertices, camera, f.world_from_camera,
-                                         f.ids, kSimPersonInstanceId, vo);
+  ob.agreement = CompareWithInstanceMask(*oracle_, vis, person_vertices, camera,
+                                         f.world_from_camera, f.ids, kSimPersonInstanceId, vo);
   size_t n_vis = 0;
   std::array<int, kNumBodyParts> part_visible{};
   for (size_t i = 0; i < vis.size(); ++i)
@@ -567,12 +620,14 @@ SimObservation Simulator::ObserveImpl(const RobotPose& pose, int view_index, uin
     const Rigid3d cam_from_body = cam_from_world * human_.world_from_body;
     const Eigen::Matrix3d R = cam_from_body.linear();
     const Eigen::Vector3d J0 = human_.posed.rest_joints[0];
-    const Eigen::Vector3d transl_cam = R * (J0 + human_.params.transl) + cam_from_body.translation() - J0;
+    const Eigen::Vector3d transl_cam =
+        R * (J0 + human_.params.transl) + cam_from_body.translation() - J0;
     BodyParams est = human_.params;
     est.pose[0] = RotationToAxisAngle(R * AxisAngleToRotation(human_.params.pose[0]));
     est.transl = transl_cam;
     // Noise: root orientation, joints, shape, then the poor depth.
-    const Eigen::Vector3d root_noise(rng.Normal(0, en.global_orient_sigma), rng.Normal(0, en.global_orient_sigma),
+    const Eigen::Vector3d root_noise(rng.Normal(0, en.global_orient_sigma),
+                                     rng.Normal(0, en.global_orient_sigma),
                                      rng.Normal(0, en.global_orient_sigma));
     est.pose[0] = ComposeAxisAngle(root_noise, est.pose[0]);
     for (int j = 1; j < kNumBodyJoints; ++j)
@@ -599,7 +654,8 @@ SimObservation Simulator::ObserveImpl(const RobotPose& pose, int view_index, uin
     bbox[1] = std::clamp(bbox[1], -0.5, camera.height - 0.5);
     bbox[3] = std::clamp(bbox[3], bbox[1] + 1.0, camera.height - 0.5);
     h.bbox = bbox;
-    h.score = std::clamp(0.3 + 0.65 * ob.keypoints.fraction() + rng.Normal(0, en.score_sigma), 0.05, 0.99);
+    h.score = std::clamp(0.3 + 0.65 * ob.keypoints.fraction() + rng.Normal(0, en.score_sigma), 0.05,
+                         0.99);
     // Parts at the classifier's precision: true positives kept with
     // parts_recall, then false positives (neighbours of visible parts
     // first) so that TP / (TP + FP) = parts_precision in expectation.
@@ -615,7 +671,8 @@ SimObservation Simulator::ObserveImpl(const RobotPose& pose, int view_index, uin
       tp = 1;
     }
     const double want_fp = tp * (1.0 - en.parts_precision) / en.parts_precision;
-    int fp = static_cast<int>(std::floor(want_fp)) + (rng.Uniform() < want_fp - std::floor(want_fp) ? 1 : 0);
+    int fp = static_cast<int>(std::floor(want_fp)) +
+             (rng.Uniform() < want_fp - std::floor(want_fp) ? 1 : 0);
     std::vector<bool> is_visible(kNumBodyParts, false);
     for (int p : visible_parts) is_visible[p] = true;
     std::vector<int> near, far;
@@ -623,7 +680,8 @@ SimObservation Simulator::ObserveImpl(const RobotPose& pose, int view_index, uin
     for (int p = 0; p < kNumBodyParts; ++p) {
       if (is_visible[p]) continue;
       bool neighbour = parents[p] >= 0 && is_visible[parents[p]];
-      for (int q = 0; q < kNumBodyParts; ++q) neighbour = neighbour || (parents[q] == p && is_visible[q]);
+      for (int q = 0; q < kNumBodyParts; ++q)
+        neighbour = neighbour || (parents[q] == p && is_visible[q]);
       (neighbour ? near : far).push_back(p);
     }
     for (auto* pool : {&near, &far})
@@ -644,13 +702,14 @@ SimObservation Simulator::ObserveImpl(const RobotPose& pose, int view_index, uin
 
   // truth/ and provenance.
   c.truth = "truth/";
-  ojson prov = {{"mask", ob.person_detected ? ojson{{"provider", kSimMaskProvider},
-                                                    {"boundary_px", en.mask_boundary_px},
-                                                    {"noise_scale_px", en.mask_noise_scale_px}}
-                                            : ojson(nullptr)},
-                {"human", ob.person_detected ? ojson{{"provider", kSimHumanProvider}} : ojson(nullptr)},
-                {"depth", "sim-d435i-rms"},
-                {"elevation", "sim-lidar-raycast"}};
+  ojson prov = {
+      {"mask", ob.person_detected ? ojson{{"provider", kSimMaskProvider},
+                                          {"boundary_px", en.mask_boundary_px},
+                                          {"noise_scale_px", en.mask_noise_scale_px}}
+                                  : ojson(nullptr)},
+      {"human", ob.person_detected ? ojson{{"provider", kSimHumanProvider}} : ojson(nullptr)},
+      {"depth", "sim-d435i-rms"},
+      {"elevation", "sim-lidar-raycast"}};
   c.extra_files["provenance.json"] = prov.dump(2) + "\n";
   for (auto& [name, bytes] :
        ExportMeshes({{"person", &human_.mesh, human_.clothing[1]}}, "plyb", "truth/person"))
@@ -683,8 +742,12 @@ SimObservation Simulator::ObserveImpl(const RobotPose& pose, int view_index, uin
       c.extra_files[name] = std::move(bytes);
   }
   ojson desc = SceneDescription();
-  desc["view"] = {{"index", view_index}, {"seed", view_seed}, {"x", pose.x}, {"y", pose.y},
-                  {"yaw", pose.yaw}, {"pitch", pose.pitch},
+  desc["view"] = {{"index", view_index},
+                  {"seed", view_seed},
+                  {"x", pose.x},
+                  {"y", pose.y},
+                  {"yaw", pose.yaw},
+                  {"pitch", pose.pitch},
                   {"world_from_camera", ToRowMajor(f.world_from_camera)},
                   {"in_collision", ob.pose_in_collision}};
   desc["ground_truth"] = {{"keypoints_visible", ob.keypoints.n_visible},
@@ -705,8 +768,10 @@ ojson Simulator::SceneDescription() const {
   ojson d;
   d["format"] = "oanbv-sim-scene";
   d["version"] = kSimSceneDescriptionVersion;
-  d["scene"] = {{"family", ToString(options_.scene.family)}, {"env", options_.scene.env},
-                {"env_name", scene_.env_name}, {"seed", options_.scene.seed},
+  d["scene"] = {{"family", ToString(options_.scene.family)},
+                {"env", options_.scene.env},
+                {"env_name", scene_.env_name},
+                {"seed", options_.scene.seed},
                 {"clutter_scale", options_.scene.clutter_scale}};
   ojson pose = ojson::array();
   for (const auto& p : human_.params.pose) pose.push_back(Vec(p));
@@ -730,25 +795,29 @@ ojson Simulator::SceneDescription() const {
   d["initial_view"] = initial_view_json_;
   ojson objects = ojson::array();
   for (const auto& o : scene_.objects)
-    objects.push_back({{"name", o.name}, {"kind", ToString(o.kind)}, {"instance_id", o.instance_id}});
+    objects.push_back(
+        {{"name", o.name}, {"kind", ToString(o.kind)}, {"instance_id", o.instance_id}});
   d["objects"] = objects;
   return d;
 }
 
-std::unique_ptr<Simulator> Simulator::FromSceneDescription(const json& d, const std::string& where) {
+std::unique_ptr<Simulator> Simulator::FromSceneDescription(const json& d,
+                                                           const std::string& where) {
   const Reader r{where};
   if (!d.is_object() || d.value("format", "") != "oanbv-sim-scene")
     throw InputError(where, "format", "expected \"oanbv-sim-scene\"");
   if (r.Int(d, "version", "") != kSimSceneDescriptionVersion)
-    throw InputError(where, "version", "unsupported version (this build reads " +
-                                           std::to_string(kSimSceneDescriptionVersion) + ")");
+    throw InputError(where, "version",
+                     "unsupported version (this build reads " +
+                         std::to_string(kSimSceneDescriptionVersion) + ")");
   SimulatorOptions o;
   const json& s = r.At(d, "scene", "");
   if (!SceneFamilyFromString(r.Str(s, "family", "scene."), &o.scene.family))
     throw InputError(where, "scene.family", "must be \"indoor\" or \"outdoor\"");
   o.scene.env = r.Int(s, "env", "scene.");
   const double seed = r.Num(s, "seed", "scene.");
-  if (!(seed >= 0 && seed <= 4294967295.0)) throw InputError(where, "scene.seed", "must be a 32-bit unsigned integer");
+  if (!(seed >= 0 && seed <= 4294967295.0))
+    throw InputError(where, "scene.seed", "must be a 32-bit unsigned integer");
   o.scene.seed = static_cast<uint32_t>(seed);
   o.scene.clutter_scale = r.Num(s, "clutter_scale", "scene.");
   o.sensor = SensorFromJson(r.At(d, "sensor", ""), r);
@@ -761,8 +830,8 @@ std::unique_ptr<Simulator> Simulator::FromSceneDescription(const json& d, const 
   const std::string model_name = r.Str(h, "body_model", "human.");
   if (model.name != model_name)
     throw InputError(where, "human.body_model",
-                     "the capture used body model '" + model_name + "' but this run has '" + model.name +
-                         "' (set OANBV_BODY_MODEL to the same model)");
+                     "the capture used body model '" + model_name + "' but this run has '" +
+                         model.name + "' (set OANBV_BODY_MODEL to the same model)");
   SimScene scene = GenerateScene(o.scene);
   const json& objs = r.At(d, "objects", "");
   bool same = objs.is_array() && objs.size() == scene.objects.size();
@@ -777,7 +846,8 @@ std::unique_ptr<Simulator> Simulator::FromSceneDescription(const json& d, const 
   if (!pose.is_array() || pose.size() != kNumBodyJoints)
     throw InputError(where, "human.pose", "must be 24 axis-angle triples");
   for (int j = 0; j < kNumBodyJoints; ++j) {
-    if (!pose[j].is_array() || pose[j].size() != 3) throw InputError(where, "human.pose", "must be 24 triples");
+    if (!pose[j].is_array() || pose[j].size() != 3)
+      throw InputError(where, "human.pose", "must be 24 triples");
     for (int k = 0; k < 3; ++k) {
       if (!pose[j][k].is_number()) throw InputError(where, "human.pose", "must hold numbers");
       params.pose[j][k] = pose[j][k].get<double>();
@@ -789,9 +859,11 @@ std::unique_ptr<Simulator> Simulator::FromSceneDescription(const json& d, const 
   std::array<double, 16> m{};
   std::copy(wfb.begin(), wfb.end(), m.begin());
   Rigid3d world_from_body;
-  if (!FromRowMajor(m, &world_from_body, &error)) throw InputError(where, "human.world_from_body", error);
+  if (!FromRowMajor(m, &world_from_body, &error))
+    throw InputError(where, "human.world_from_body", error);
   const json& clothing = r.At(h, "clothing", "human.");
-  if (!clothing.is_array() || clothing.size() != 4) throw InputError(where, "human.clothing", "must be 4 colours");
+  if (!clothing.is_array() || clothing.size() != 4)
+    throw InputError(where, "human.clothing", "must be 4 colours");
   std::array<render::Color, 4> colors;
   for (int i = 0; i < 4; ++i) {
     json wrap = {{"c", clothing[i]}};
@@ -803,7 +875,8 @@ std::unique_ptr<Simulator> Simulator::FromSceneDescription(const json& d, const 
   human.pose_name = r.Str(h, "pose_name", "human.");
   human.ok = h.value("placement_ok", true);
   o.human.penetration_tolerance = r.Num(h, "penetration_tolerance", "human.");
-  std::unique_ptr<Simulator> sim(new Simulator(o, std::move(model), std::move(scene), std::move(human)));
+  std::unique_ptr<Simulator> sim(
+      new Simulator(o, std::move(model), std::move(scene), std::move(human)));
   if (d.contains("initial_view")) sim->initial_view_json_ = d.at("initial_view");
   return sim;
 }
@@ -836,10 +909,12 @@ SimulateResult SimulateCapture(const SimulatorOptions& options) {
 SimObservation Reobserve(const std::string& capture_dir, const ReobserveOptions& options) {
   const Capture stored = ReadCapture(capture_dir);
   if (!stored.truth)
-    throw InputError(capture_dir, "truth", "not a simulated capture (no truth/ directory to re-observe)");
+    throw InputError(capture_dir, "truth",
+                     "not a simulated capture (no truth/ directory to re-observe)");
   const fs::path path = fs::path(capture_dir) / *stored.truth / "scene.json";
   std::ifstream in(path);
-  if (!in) throw InputError(path.string(), "", "missing: re-observation needs the scene description");
+  if (!in)
+    throw InputError(path.string(), "", "missing: re-observation needs the scene description");
   json d;
   try {
     d = json::parse(in);
@@ -851,26 +926,29 @@ SimObservation Reobserve(const std::string& capture_dir, const ReobserveOptions&
   if (d.contains("view") && d["view"].contains("index") && d["view"]["index"].is_number_integer())
     index = d["view"]["index"].get<int>() + 1;
   if (options.view_index) index = *options.view_index;
-  if (!std::isfinite(options.pose.x) || !std::isfinite(options.pose.y) || !std::isfinite(options.pose.yaw) ||
-      !std::isfinite(options.pose.pitch))
+  if (!std::isfinite(options.pose.x) || !std::isfinite(options.pose.y) ||
+      !std::isfinite(options.pose.yaw) || !std::isfinite(options.pose.pitch))
     throw InputError("re-observation", "pose", "x, y, yaw and pitch must be finite");
   const auto& pr = sim->options().sensor.robot.pitch_range;
   if (options.pose.pitch < pr[0] - 1e-9 || options.pose.pitch > pr[1] + 1e-9)
-    throw InputError("re-observation", "pitch", "must lie in the robot's pitch range [" +
-                                                    std::to_string(pr[0]) + ", " + std::to_string(pr[1]) + "] rad");
-  SimObservation ob = sim->Observe(options.pose, index,
-                                   SubSeed(sim->options().scene.seed, 7000u + static_cast<uint32_t>(index)));
+    throw InputError("re-observation", "pitch",
+                     "must lie in the robot's pitch range [" + std::to_string(pr[0]) + ", " +
+                         std::to_string(pr[1]) + "] rad");
+  SimObservation ob =
+      sim->Observe(options.pose, index,
+                   SubSeed(sim->options().scene.seed, 7000u + static_cast<uint32_t>(index)));
   return ob;
 }
 
 std::string ObservationSummary(const SimObservation& ob) {
   std::ostringstream s;
-  s << std::fixed << std::setprecision(2) << "view " << ob.view_index << " at (" << ob.pose.x << ", "
-    << ob.pose.y << ") yaw " << ob.pose.yaw << " pitch " << ob.pose.pitch << ": " << ob.keypoints.n_visible
-    << "/17 keypoints visible, A = " << std::setprecision(4) << ob.normalized_area << std::setprecision(2)
-    << ", " << std::lround(100 * ob.visible_vertex_fraction) << "% vertices visible, oracle/mask agreement "
-    << std::setprecision(1) << 100 * ob.agreement.visible_rate() << "% (3x3: "
-    << 100 * ob.agreement.visible_rate_3x3() << "%)"
+  s << std::fixed << std::setprecision(2) << "view " << ob.view_index << " at (" << ob.pose.x
+    << ", " << ob.pose.y << ") yaw " << ob.pose.yaw << " pitch " << ob.pose.pitch << ": "
+    << ob.keypoints.n_visible << "/17 keypoints visible, A = " << std::setprecision(4)
+    << ob.normalized_area << std::setprecision(2) << ", "
+    << std::lround(100 * ob.visible_vertex_fraction) << "% vertices visible, oracle/mask agreement "
+    << std::setprecision(1) << 100 * ob.agreement.visible_rate()
+    << "% (3x3: " << 100 * ob.agreement.visible_rate_3x3() << "%)"
     << (ob.person_detected ? "" : ", person not detected (no mask, no human block)")
     << (ob.pose_in_collision ? ", WARNING: pose in collision" : "") << std::setprecision(3) << ", "
     << ob.seconds << " s";

@@ -1,4 +1,4 @@
-// The procedural simulator (issue 5; paper Sec. IV-A): scene + person +
+// The procedural simulator (paper Sec. IV-A): scene + person +
 // Go2-like robot -> occluded initial views -> captures in format v1 with
 // simulated estimator outputs and ground truth, and re-observation of the
 // same scene from a new robot pose (how the robot "moves" in the benchmark).
@@ -55,8 +55,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "core/body_model.h"
-#include "core/elevation_map.h"
+#include "core/body/body_model.h"
+#include "core/planning/elevation_map.h"
 #include "datasets/capture.h"
 #include "datasets/sim_human.h"
 #include "datasets/sim_oracle.h"
@@ -79,19 +79,19 @@ struct EstimatorNoiseOptions {
   double lateral_sigma = 0.03;        // m, across the viewing ray
   double bbox_jitter = 0.03;          // share of the box size, per edge
   double score_sigma = 0.05;
-  double parts_precision = 0.71;      // expected share of reported parts that are visible
-  double parts_recall = 0.85;         // share of visible parts reported
-  int part_min_visible_vertices = 15; // a part is visible with at least this many
-  double mask_boundary_px = 2.5;      // boundary noise amplitude, px at 640 wide
-  double mask_noise_scale_px = 16.0;  // its correlation length, px at 640 wide
+  double parts_precision = 0.71;       // expected share of reported parts that are visible
+  double parts_recall = 0.85;          // share of visible parts reported
+  int part_min_visible_vertices = 15;  // a part is visible with at least this many
+  double mask_boundary_px = 2.5;       // boundary noise amplitude, px at 640 wide
+  double mask_noise_scale_px = 16.0;   // its correlation length, px at 640 wide
   bool IsValid(std::string* error) const;
 };
 
 struct InitialViewOptions {
-  double min_visible = 0.10;   // share of the 17 COCO keypoints visible, lower bound
-  double max_visible = 0.60;   // upper bound
-  double min_distance = 1.2;   // m, horizontal camera -> person centroid
-  double max_distance = 5.0;   // m (the person stays inside the 6 m depth range)
+  double min_visible = 0.10;  // share of the 17 COCO keypoints visible, lower bound
+  double max_visible = 0.60;  // upper bound
+  double min_distance = 1.2;  // m, horizontal camera -> person centroid
+  double max_distance = 5.0;  // m (the person stays inside the 6 m depth range)
   // All 17 keypoints inside the image and depth range, so invisibility is
   // occlusion, not framing.
   bool require_in_view = true;
@@ -128,16 +128,16 @@ struct SimObservation {
   RobotPose pose;
   int view_index = 0;
   uint32_t view_seed = 0;
-  KeypointVisibility keypoints;        // oracle, this view
-  double normalized_area = 0;          // A: person pixels / image pixels
-  double visible_vertex_fraction = 0;  // oracle-visible person vertices / all
-  std::vector<std::string> visible_parts;  // ground truth
-  std::vector<std::string> reported_parts; // simulated classifier output
-  OracleAgreement agreement;           // oracle vs rendered instance mask
-  bool person_detected = false;        // the human block and mask were written
-  bool pose_in_collision = false;      // the base or camera is inside a solid
+  KeypointVisibility keypoints;             // oracle, this view
+  double normalized_area = 0;               // A: person pixels / image pixels
+  double visible_vertex_fraction = 0;       // oracle-visible person vertices / all
+  std::vector<std::string> visible_parts;   // ground truth
+  std::vector<std::string> reported_parts;  // simulated classifier output
+  OracleAgreement agreement;                // oracle vs rendered instance mask
+  bool person_detected = false;             // the human block and mask were written
+  bool pose_in_collision = false;           // the base or camera is inside a solid
   LidarStats lidar;
-  double seconds = 0;                  // wall time of the observation
+  double seconds = 0;  // wall time of the observation
 };
 
 class Simulator {
@@ -199,7 +199,7 @@ class Simulator {
 };
 
 struct SimulateResult {
-  bool ok = false;         // an initial view within the band was found
+  bool ok = false;  // an initial view within the band was found
   InitialView initial_view;
   SimObservation observation;  // valid when ok
   std::string message;

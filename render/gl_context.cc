@@ -13,7 +13,7 @@
 #include <thread>
 #include <vector>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 
 #if __has_include(<EGL/egl.h>)
 #include <EGL/egl.h>
@@ -25,9 +25,7 @@
 
 namespace oanbv::render {
 
-const char* ToString(GlBackend backend) {
-  return backend == GlBackend::kEgl ? "egl" : "osmesa";
-}
+const char* ToString(GlBackend backend) { return backend == GlBackend::kEgl ? "egl" : "osmesa"; }
 
 bool GlBackendFromString(const std::string& text, GlBackend* backend) {
   if (text == "osmesa") {
@@ -134,7 +132,8 @@ class EglBackend : public GlContext::Backend {
     Load(&get_platform_display, "eglGetPlatformDisplayEXT");
 
     const char* client_ext = query_string_(EGL_NO_DISPLAY, EGL_EXTENSIONS);
-    if (!client_ext || std::string(client_ext).find("EGL_MESA_platform_surfaceless") == std::string::npos)
+    if (!client_ext ||
+        std::string(client_ext).find("EGL_MESA_platform_surfaceless") == std::string::npos)
       Fail("the EGL client does not offer EGL_MESA_platform_surfaceless");
     display_ = get_platform_display(EGL_PLATFORM_SURFACELESS_MESA, EGL_DEFAULT_DISPLAY, nullptr);
     if (display_ == EGL_NO_DISPLAY) Fail("eglGetPlatformDisplayEXT(surfaceless) failed");
@@ -257,8 +256,8 @@ GlContext::GlContext(const GlContextOptions& options) : gl_(new internal::GlFunc
   backend_ = MakeBackend(options.backend);
   backend_->MakeCurrent();
   std::string missing;
-#define OANBV_GL_LOAD(name)                                                              \
-  gl_->name = reinterpret_cast<decltype(gl_->name)>(backend_->GetProc("gl" #name));      \
+#define OANBV_GL_LOAD(name)                                                         \
+  gl_->name = reinterpret_cast<decltype(gl_->name)>(backend_->GetProc("gl" #name)); \
   if (!gl_->name) missing += std::string(missing.empty() ? "" : ", ") + "gl" #name;
   OANBV_GL_FUNCTIONS(OANBV_GL_LOAD)
 #undef OANBV_GL_LOAD
@@ -297,8 +296,9 @@ GlContext& GlContext::Instance(const GlContextOptions& options) {
   if (slot) {
     if (slot->info_.backend != options.backend)
       throw InputError("GL context", "backend",
-                       std::string("this process already runs the ") + ToString(slot->info_.backend) +
-                           " backend; cannot switch to " + ToString(options.backend));
+                       std::string("this process already runs the ") +
+                           ToString(slot->info_.backend) + " backend; cannot switch to " +
+                           ToString(options.backend));
     return *slot;
   }
   slot.reset(new GlContext(options));

@@ -23,6 +23,7 @@
 namespace oanbv::render::internal {
 
 // X(name) expands for every function glName we call.
+// clang-format off
 #define OANBV_GL_FUNCTIONS(X)                                                                 \
   X(GetError) X(GetString) X(GetIntegerv) X(Enable) X(Disable) X(Viewport) X(Finish)          \
   X(Flush) X(DepthFunc) X(DepthMask) X(BlendFunc) X(LineWidth) X(PixelStorei) X(ReadPixels)   \
@@ -37,6 +38,7 @@ namespace oanbv::render::internal {
   X(BindFramebuffer) X(FramebufferRenderbuffer) X(CheckFramebufferStatus)                     \
   X(GenRenderbuffers) X(DeleteRenderbuffers) X(BindRenderbuffer) X(RenderbufferStorage)       \
   X(DrawBuffers) X(ReadBuffer) X(ClearBufferfv) X(ClearBufferuiv)
+// clang-format on
 
 struct GlFunctions {
 #define OANBV_GL_DECLARE(name) decltype(&::gl##name) name = nullptr;

@@ -5,7 +5,7 @@
 
 #include <opencv2/imgproc.hpp>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 
 namespace oanbv::render {
 namespace {

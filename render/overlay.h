@@ -9,9 +9,9 @@
 
 #include <opencv2/core.hpp>
 
-#include "core/camera.h"
-#include "core/point_cloud.h"
-#include "core/rigid.h"
+#include "core/geometry/camera.h"
+#include "core/geometry/point_cloud.h"
+#include "core/geometry/rigid.h"
 #include "render/renderer.h"
 
 namespace oanbv::render {
@@ -22,16 +22,16 @@ struct NamedPoint {
 };
 
 struct OverlayOptions {
-  double fill_alpha = 0.45;           // opacity of the mesh fill, [0, 1]
-  Color mesh_color{90, 200, 255};     // fill colour (shaded by the headlight)
+  double fill_alpha = 0.45;        // opacity of the mesh fill, [0, 1]
+  Color mesh_color{90, 200, 255};  // fill colour (shaded by the headlight)
   Color outline_color{255, 255, 255};
-  int outline_px = 2;                 // silhouette outline width, px (0 = none)
-  Color target_color{255, 60, 60};    // P_tgt points
+  int outline_px = 2;                    // silhouette outline width, px (0 = none)
+  Color target_color{255, 60, 60};       // P_tgt points
   Color background_color{60, 160, 255};  // P_bg points
-  int point_radius_px = 1;            // 0 = single pixel
+  int point_radius_px = 1;               // 0 = single pixel
   Color keypoint_color{255, 230, 0};
   int keypoint_radius_px = 3;
-  double font_scale = 0.35;           // OpenCV Hershey simplex scale
+  double font_scale = 0.35;  // OpenCV Hershey simplex scale
   bool draw_names = true;
   // Checks ranges; fills `error`.
   bool IsValid(std::string* error) const;

@@ -13,9 +13,9 @@
 
 #include <opencv2/core.hpp>
 
-#include "core/camera.h"
-#include "core/point_cloud.h"
-#include "core/rigid.h"
+#include "core/geometry/camera.h"
+#include "core/geometry/point_cloud.h"
+#include "core/geometry/rigid.h"
 #include "render/renderer.h"
 
 namespace oanbv::render {
@@ -46,7 +46,7 @@ class PreviewRenderer {
                          const std::vector<uint8_t>& occluded = {});
 
   bool has_mesh() const { return mesh_object_ >= 0; }
-  uint16_t mesh_instance_id() const;   // 0 when there is no mesh
+  uint16_t mesh_instance_id() const;  // 0 when there is no mesh
   uint16_t cloud_instance_id() const;
 
  private:
@@ -70,11 +70,11 @@ struct PreviewCaption {
 std::string CaptionText(const PreviewCaption& caption);
 
 struct ContactSheetOptions {
-  int columns = 4;            // tiles per row
-  int tile_width = 320;       // px; tiles are resized to this when different
-  int tile_height = 240;      // px
-  int caption_height = 20;    // px strip under each tile
-  int margin = 4;             // px around tiles
+  int columns = 4;          // tiles per row
+  int tile_width = 320;     // px; tiles are resized to this when different
+  int tile_height = 240;    // px
+  int caption_height = 20;  // px strip under each tile
+  int margin = 4;           // px around tiles
   Color background{24, 24, 24};
   Color text_color{240, 240, 240};
   double font_scale = 0.42;

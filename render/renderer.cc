@@ -5,7 +5,7 @@
 #include <limits>
 #include <sstream>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 #include "render/gl_functions.h"
 
 namespace oanbv::render {
@@ -92,9 +92,7 @@ GLuint Compile(const GlFunctions& gl, GLenum type, const char* source) {
   return shader;
 }
 
-std::array<float, 4> ToFloat(Color c) {
-  return {c.r / 255.f, c.g / 255.f, c.b / 255.f, 1.f};
-}
+std::array<float, 4> ToFloat(Color c) { return {c.r / 255.f, c.g / 255.f, c.b / 255.f, 1.f}; }
 
 bool Finite(const Eigen::Vector3f& v) { return v.allFinite(); }
 
@@ -209,8 +207,8 @@ int RenderScene::AddMesh(const TriangleMesh& mesh, const MeshStyle& style) {
   std::vector<Eigen::Vector3f> pos_normal(2 * n, Eigen::Vector3f::Zero());
   for (size_t i = 0; i < n; ++i) pos_normal[2 * i] = mesh.vertices[i];
   for (const auto& t : mesh.triangles) {
-    const Eigen::Vector3f fn =
-        (mesh.vertices[t[1]] - mesh.vertices[t[0]]).cross(mesh.vertices[t[2]] - mesh.vertices[t[0]]);
+    const Eigen::Vector3f fn = (mesh.vertices[t[1]] - mesh.vertices[t[0]])
+                                   .cross(mesh.vertices[t[2]] - mesh.vertices[t[0]]);
     for (int k = 0; k < 3; ++k) pos_normal[2 * t[k] + 1] += fn;
   }
   for (size_t i = 0; i < n; ++i) {
@@ -335,8 +333,7 @@ int RenderScene::AddCloud(const Cloud& cloud, const CloudStyle& style) {
   gl.GenBuffers(1, o->buffers);
   gl.BindVertexArray(o->vao);
   gl.BindBuffer(GL_ARRAY_BUFFER, o->buffers[0]);
-  gl.BufferData(GL_ARRAY_BUFFER, vertices.size() * sizeof(Vertex), vertices.data(),
-                GL_STATIC_DRAW);
+  gl.BufferData(GL_ARRAY_BUFFER, vertices.size() * sizeof(Vertex), vertices.data(), GL_STATIC_DRAW);
   gl.EnableVertexAttribArray(kPos);
   gl.VertexAttribPointer(kPos, 3, GL_FLOAT, GL_FALSE, sizeof(Vertex), nullptr);
   if (o->has_vertex_colors) {
@@ -381,8 +378,7 @@ int RenderScene::AddLines(const LineSet& lines, const LineStyle& style) {
   gl.GenBuffers(1, o->buffers);
   gl.BindVertexArray(o->vao);
   gl.BindBuffer(GL_ARRAY_BUFFER, o->buffers[0]);
-  gl.BufferData(GL_ARRAY_BUFFER, vertices.size() * sizeof(Vertex), vertices.data(),
-                GL_STATIC_DRAW);
+  gl.BufferData(GL_ARRAY_BUFFER, vertices.size() * sizeof(Vertex), vertices.data(), GL_STATIC_DRAW);
   gl.EnableVertexAttribArray(kPos);
   gl.VertexAttribPointer(kPos, 3, GL_FLOAT, GL_FALSE, sizeof(Vertex), nullptr);
   gl.EnableVertexAttribArray(kColor);
@@ -481,8 +477,7 @@ bool OutsideFrustum(const Eigen::Vector3f& lo, const Eigen::Vector3f& hi,
 }
 
 void DrawVisibleChunks(const GlFunctions& gl, const RenderScene::Object& o,
-                       const PinholeCamera& camera, const Rigid3d& cam_from_world,
-                       double near_m) {
+                       const PinholeCamera& camera, const Rigid3d& cam_from_world, double near_m) {
   const Eigen::Matrix4f cam_from_world_f = cam_from_world.matrix().cast<float>();
   const float margin_px = static_cast<float>(0.5 * o.max_point_px + 1.0);
   // Visible chunks front to back (nearest box centre first): llvmpipe tests
@@ -499,7 +494,8 @@ void DrawVisibleChunks(const GlFunctions& gl, const RenderScene::Object& o,
                        margin_px))
       continue;
     const Eigen::Vector3f c = 0.5f * (ch.lo + ch.hi);
-    const float z = (cam_from_world_f.topLeftCorner<3, 3>() * c + cam_from_world_f.topRightCorner<3, 1>()).z();
+    const float z =
+        (cam_from_world_f.topLeftCorner<3, 3>() * c + cam_from_world_f.topRightCorner<3, 1>()).z();
     visible.emplace_back(z, static_cast<int>(i));
   }
   std::sort(visible.begin(), visible.end());
@@ -513,7 +509,8 @@ void DrawVisibleChunks(const GlFunctions& gl, const RenderScene::Object& o,
     }
   }
   if (!firsts.empty())
-    gl.MultiDrawArrays(GL_POINTS, firsts.data(), counts.data(), static_cast<GLsizei>(firsts.size()));
+    gl.MultiDrawArrays(GL_POINTS, firsts.data(), counts.data(),
+                       static_cast<GLsizei>(firsts.size()));
 }
 
 }  // namespace
@@ -586,8 +583,7 @@ void Renderer::Render(const RenderScene& scene, const PinholeCamera& camera,
     throw InputError("camera", "size",
                      "image " + std::to_string(camera.width) + "x" + std::to_string(camera.height) +
                          " exceeds the GL limit of " + std::to_string(impl_->max_size) + " px");
-  if (!IsValidRigid(cam_from_world.matrix(), &error))
-    throw InputError("cam_from_world", "", error);
+  if (!IsValidRigid(cam_from_world.matrix(), &error)) throw InputError("cam_from_world", "", error);
   if (!options.IsValid(&error)) throw InputError("render options", "", error);
   if (&scene.context_ != &context_)
     throw InputError("render scene", "", "scene belongs to another GL context");
@@ -605,8 +601,8 @@ void Renderer::Render(const RenderScene& scene, const PinholeCamera& camera,
     }
     gl.BindFramebuffer(GL_FRAMEBUFFER, im.fbo);
     const GLenum formats[4] = {GL_RGBA8, GL_R32F, GL_R16UI, GL_DEPTH_COMPONENT32F};
-    const GLenum attachments[4] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1,
-                                   GL_COLOR_ATTACHMENT2, GL_DEPTH_ATTACHMENT};
+    const GLenum attachments[4] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1, GL_COLOR_ATTACHMENT2,
+                                   GL_DEPTH_ATTACHMENT};
     for (int i = 0; i < 4; ++i) {
       gl.BindRenderbuffer(GL_RENDERBUFFER, im.rbo[i]);
       gl.RenderbufferStorage(GL_RENDERBUFFER, formats[i], w, h);

@@ -1,5 +1,5 @@
 // Offscreen rendering of meshes, point clouds and line sets into RGB, metric
-// depth and instance ids, from a pinhole camera (core/camera.h) and
+// depth and instance ids, from a pinhole camera (core/geometry/camera.h) and
 // cam_from_world.
 //
 // Two layers (STYLE.md: simple layer over a composable one):
@@ -35,9 +35,9 @@
 
 #include <opencv2/core.hpp>
 
-#include "core/camera.h"
-#include "core/point_cloud.h"
-#include "core/rigid.h"
+#include "core/geometry/camera.h"
+#include "core/geometry/point_cloud.h"
+#include "core/geometry/rigid.h"
 #include "render/gl_context.h"
 
 namespace oanbv::render {
@@ -71,10 +71,10 @@ LineSet FrustumLines(const PinholeCamera& camera, const Rigid3d& world_from_came
 LineSet AxesLines(const Rigid3d& world_from_frame, double length);
 
 struct MeshStyle {
-  Color color{200, 200, 200};        // used when the mesh has no vertex colours
-  bool lighting = true;              // Lambert headlight (two-sided) + ambient
-  Color flag_color{255, 0, 255};     // vertices flagged by SetVertexFlags
-  uint16_t instance_id = 0;          // id written to the id buffer; 0 = auto (see Add*)
+  Color color{200, 200, 200};     // used when the mesh has no vertex colours
+  bool lighting = true;           // Lambert headlight (two-sided) + ambient
+  Color flag_color{255, 0, 255};  // vertices flagged by SetVertexFlags
+  uint16_t instance_id = 0;       // id written to the id buffer; 0 = auto (see Add*)
 };
 
 struct CloudStyle {
@@ -91,7 +91,7 @@ struct CloudStyle {
 };
 
 struct LineStyle {
-  float width_px = 1.0f;    // drivers may clamp; llvmpipe honours widths up to 255
+  float width_px = 1.0f;     // drivers may clamp; llvmpipe honours widths up to 255
   uint16_t instance_id = 0;  // 0 = auto
 };
 
@@ -183,8 +183,8 @@ class Renderer {
                       const RenderOptions& options = RenderOptions());
   // Same, reusing `out`'s buffers when their size matches (no allocation in
   // a loop of same-size renders).
-  void Render(const RenderScene& scene, const PinholeCamera& camera,
-              const Rigid3d& cam_from_world, const RenderOptions& options, RenderResult* out);
+  void Render(const RenderScene& scene, const PinholeCamera& camera, const Rigid3d& cam_from_world,
+              const RenderOptions& options, RenderResult* out);
 
   const GlInfo& gl_info() const { return context_.info(); }
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Cross-checks the evaluator on aarch64 (robot computers such as a Jetson,
-# ARM laptops): builds core/evaluator.cc — whose SSE2 intrinsics come from
+# ARM laptops): builds core/planning/evaluator.cc — whose SSE2 intrinsics come from
 # SIMDe there — with the sources its tests need and tests/core/evaluator_test.cc
 # for aarch64, statically, and runs the tests under qemu-aarch64. They include
 # the fast scorer against the reference scorer, which must agree bit for bit.

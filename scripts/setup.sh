@@ -11,7 +11,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 
 APT_PACKAGES=(
-  build-essential cmake pkg-config ccache git
+  build-essential cmake pkg-config ccache git clang-format
   libeigen3-dev libpcl-dev libopencv-dev libassimp-dev
   libosmesa6-dev libgl-dev libcgal-dev liboctomap-dev libsqlite3-dev
   libcpp-httplib-dev nlohmann-json3-dev libcli11-dev

@@ -5,8 +5,8 @@
 #include <fstream>
 #include <sstream>
 
-#include "core/error.h"
-#include "core/evaluator.h"
+#include "core/geometry/error.h"
+#include "core/planning/evaluator.h"
 
 namespace oanbv {
 
@@ -42,12 +42,23 @@ std::string HtmlEscape(const std::string& t) {
   o.reserve(t.size());
   for (char c : t) {
     switch (c) {
-      case '&': o += "&amp;"; break;
-      case '<': o += "&lt;"; break;
-      case '>': o += "&gt;"; break;
-      case '"': o += "&quot;"; break;
-      case '\'': o += "&#39;"; break;
-      default: o += c;
+      case '&':
+        o += "&amp;";
+        break;
+      case '<':
+        o += "&lt;";
+        break;
+      case '>':
+        o += "&gt;";
+        break;
+      case '"':
+        o += "&quot;";
+        break;
+      case '\'':
+        o += "&#39;";
+        break;
+      default:
+        o += c;
     }
   }
   return o;
@@ -70,7 +81,8 @@ std::string PlanReportHtml(const PlanReportInput& in) {
     << "table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:3px 8px;"
        "text-align:right;font-variant-numeric:tabular-nums}th{background:#eee}"
     << "td.l,th.l{text-align:left}tr.best{background:#d8f0d8}tr.unreach{color:#999}"
-    << "img{max-width:100%;border:1px solid #ccc}pre{background:#fff;border:1px solid #ddd;padding:8px;"
+    << "img{max-width:100%;border:1px solid #ccc}pre{background:#fff;border:1px solid "
+       "#ddd;padding:8px;"
        "overflow-x:auto}.note{color:#a40}\n</style></head><body>\n";
   h << "<h1>" << HtmlEscape(in.title) << "</h1>\n";
   const RankedCandidate* best = p.Recommended();
@@ -81,7 +93,8 @@ std::string PlanReportHtml(const PlanReportInput& in) {
       << " rad; S_total " << Fixed(best->score.S_total, 4) << " (S_v " << Fixed(best->score.S_v)
       << ", S_a " << Fixed(best->score.S_a, 4) << ", S_o " << Fixed(best->score.S_o) << ")</p>\n";
   } else {
-    h << "<p class=\"note\"><b>No recommendation:</b> no reachable candidate sees the target.</p>\n";
+    h << "<p class=\"note\"><b>No recommendation:</b> no reachable candidate sees the "
+         "target.</p>\n";
   }
   h << "<table>\n";
   auto row = [&](const std::string& k, const std::string& v) {
@@ -114,14 +127,14 @@ std::string PlanReportHtml(const PlanReportInput& in) {
   for (const auto& r : p.ranked) {
     if (shown++ >= in.table_rows) break;
     const bool is_best = best && r.candidate.id == best->candidate.id;
-    h << "<tr class=\"" << (is_best ? "best" : (r.candidate.reachable ? "" : "unreach")) << "\"><td>"
-      << r.rank << "</td><td>" << r.candidate.id << "</td><td>" << Fixed(r.candidate.x) << "</td><td>"
-      << Fixed(r.candidate.y) << "</td><td>" << Fixed(r.candidate.yaw) << "</td><td>"
+    h << "<tr class=\"" << (is_best ? "best" : (r.candidate.reachable ? "" : "unreach"))
+      << "\"><td>" << r.rank << "</td><td>" << r.candidate.id << "</td><td>" << Fixed(r.candidate.x)
+      << "</td><td>" << Fixed(r.candidate.y) << "</td><td>" << Fixed(r.candidate.yaw) << "</td><td>"
       << Fixed(r.candidate.pitch) << "</td><td>" << Fixed(r.score.S_total, 4) << "</td><td>"
       << Fixed(r.score.S_v) << "</td><td>" << Fixed(r.score.S_a, 4) << "</td><td>"
       << Fixed(r.score.S_o) << "</td><td>" << r.score.n_in << "</td><td>" << r.score.n_occ
-      << "</td><td class=\"l\">" << HtmlEscape(r.score.reason.empty() ? r.candidate.reason : r.score.reason)
-      << "</td></tr>\n";
+      << "</td><td class=\"l\">"
+      << HtmlEscape(r.score.reason.empty() ? r.candidate.reason : r.score.reason) << "</td></tr>\n";
   }
   h << "</table>\n<p>" << p.ranked.size() << " candidates in all; plan.json holds every one.</p>\n";
   h << "</body></html>\n";

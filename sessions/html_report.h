@@ -7,7 +7,7 @@
 #include <utility>
 #include <vector>
 
-#include "core/plan.h"
+#include "core/planning/plan.h"
 
 namespace oanbv {
 
@@ -23,8 +23,8 @@ struct PlanReportInput {
   const Plan* plan = nullptr;
   std::string title = "OA-NBV plan";
   std::vector<std::pair<std::string, std::string>> facts;  // label, value rows
-  std::string extraction_summary;                         // preformatted text
-  std::vector<ReportImage> images;                        // overlay, contact sheet, ...
+  std::string extraction_summary;                          // preformatted text
+  std::vector<ReportImage> images;                         // overlay, contact sheet, ...
   int table_rows = 20;                                     // ranked candidates shown
 };
 

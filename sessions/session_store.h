@@ -35,9 +35,9 @@ struct SessionRecord {
 };
 
 struct PlanRecord {
-  int64_t id = 0;          // store row id ("plan" in the API)
+  int64_t id = 0;  // store row id ("plan" in the API)
   int64_t session_id = 0;
-  std::string plan_id;     // the plan's own inputs hash
+  std::string plan_id;  // the plan's own inputs hash
   std::string capture_hash;
   std::string capture_dir;
   std::string robot_pose;  // JSON: world_from_base row-major
@@ -54,14 +54,14 @@ bool DecisionActionFromString(const std::string& s, DecisionAction* a);
 
 struct DecisionRecord {
   int64_t id = 0;
-  int64_t plan = 0;         // PlanRecord::id the decision was made on
+  int64_t plan = 0;  // PlanRecord::id the decision was made on
   std::string operator_name;
   double time = 0;
   DecisionAction action = DecisionAction::kApprove;
   std::optional<int> candidate_id;  // approve / override of a listed candidate
   std::string custom_pose;          // JSON, override with a custom viewpoint
   std::string reason;
-  std::string goal;                 // JSON goal for the robot (approve / override)
+  std::string goal;  // JSON goal for the robot (approve / override)
 };
 
 // Outcome of a decision request: stored, or refused with a reason (stale

@@ -3,17 +3,21 @@
 #include <chrono>
 #include <mutex>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 #include "sessions/session_store.h"
 
 namespace oanbv {
 
 const char* ToString(DecisionAction a) {
   switch (a) {
-    case DecisionAction::kApprove: return "approve";
-    case DecisionAction::kOverride: return "override";
-    case DecisionAction::kReject: return "reject";
-    case DecisionAction::kReplan: return "replan";
+    case DecisionAction::kApprove:
+      return "approve";
+    case DecisionAction::kOverride:
+      return "override";
+    case DecisionAction::kReject:
+      return "reject";
+    case DecisionAction::kReplan:
+      return "replan";
   }
   return "?";
 }
@@ -66,13 +70,22 @@ class Stmt {
       throw RuntimeError(std::string("sqlite prepare: ") + sqlite3_errmsg(db));
   }
   ~Stmt() { sqlite3_finalize(s_); }
-  Stmt& Bind(int i, int64_t v) { sqlite3_bind_int64(s_, i, v); return *this; }
-  Stmt& Bind(int i, double v) { sqlite3_bind_double(s_, i, v); return *this; }
+  Stmt& Bind(int i, int64_t v) {
+    sqlite3_bind_int64(s_, i, v);
+    return *this;
+  }
+  Stmt& Bind(int i, double v) {
+    sqlite3_bind_double(s_, i, v);
+    return *this;
+  }
   Stmt& Bind(int i, const std::string& v) {
     sqlite3_bind_text(s_, i, v.c_str(), static_cast<int>(v.size()), SQLITE_TRANSIENT);
     return *this;
   }
-  Stmt& BindNull(int i) { sqlite3_bind_null(s_, i); return *this; }
+  Stmt& BindNull(int i) {
+    sqlite3_bind_null(s_, i);
+    return *this;
+  }
   bool Step() {
     const int rc = sqlite3_step(s_);
     if (rc == SQLITE_ROW) return true;
@@ -95,7 +108,8 @@ class Stmt {
 class SqliteStore final : public SessionStore {
  public:
   explicit SqliteStore(const std::string& path) {
-    if (sqlite3_open_v2(path.c_str(), &db_, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
+    if (sqlite3_open_v2(path.c_str(), &db_,
+                        SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
                         nullptr) != SQLITE_OK) {
       const std::string msg = db_ ? sqlite3_errmsg(db_) : "out of memory";
       sqlite3_close(db_);
@@ -121,7 +135,10 @@ class SqliteStore final : public SessionStore {
     std::lock_guard<std::mutex> lock(mu_);
     Tx tx(this);
     MissionRecord m{0, name, Now()};
-    Stmt(db_, "INSERT INTO missions(name, created) VALUES (?, ?)").Bind(1, name).Bind(2, m.created).Step();
+    Stmt(db_, "INSERT INTO missions(name, created) VALUES (?, ?)")
+        .Bind(1, name)
+        .Bind(2, m.created)
+        .Step();
     m.id = sqlite3_last_insert_rowid(db_);
     AuditLocked("mission.create", nlohmann::json{{"mission", m.id}, {"name", name}});
     tx.Commit();
@@ -133,10 +150,14 @@ class SqliteStore final : public SessionStore {
     Tx tx(this);
     Stmt check(db_, "SELECT id FROM missions WHERE id=?");
     check.Bind(1, mission_id);
-    if (!check.Step()) throw InputError("session", "mission", "unknown mission " + std::to_string(mission_id));
+    if (!check.Step())
+      throw InputError("session", "mission", "unknown mission " + std::to_string(mission_id));
     SessionRecord s{0, mission_id, name, Now()};
     Stmt(db_, "INSERT INTO sessions(mission_id, name, created) VALUES (?, ?, ?)")
-        .Bind(1, mission_id).Bind(2, name).Bind(3, s.created).Step();
+        .Bind(1, mission_id)
+        .Bind(2, name)
+        .Bind(3, s.created)
+        .Step();
     s.id = sqlite3_last_insert_rowid(db_);
     AuditLocked("session.create", nlohmann::json{{"session", s.id}, {"mission", mission_id}});
     tx.Commit();
@@ -154,7 +175,8 @@ class SqliteStore final : public SessionStore {
   std::vector<SessionRecord> Sessions(int64_t mission_id) override {
     std::lock_guard<std::mutex> lock(mu_);
     std::vector<SessionRecord> out;
-    Stmt s(db_, "SELECT id, mission_id, name, created FROM sessions WHERE mission_id=? ORDER BY id");
+    Stmt s(db_,
+           "SELECT id, mission_id, name, created FROM sessions WHERE mission_id=? ORDER BY id");
     s.Bind(1, mission_id);
     while (s.Step()) out.push_back({s.Int(0), s.Int(1), s.Text(2), s.Real(3)});
     return out;
@@ -173,21 +195,28 @@ class SqliteStore final : public SessionStore {
     Tx tx(this);
     Stmt check(db_, "SELECT id FROM sessions WHERE id=?");
     check.Bind(1, session_id);
-    if (!check.Step()) throw InputError("plan", "session", "unknown session " + std::to_string(session_id));
+    if (!check.Step())
+      throw InputError("plan", "session", "unknown session " + std::to_string(session_id));
     // Supersede older plans, saying what changed.
     {
-      Stmt prev(db_, "SELECT id, capture_hash, robot_pose FROM plans WHERE session_id=? AND superseded=0");
+      Stmt prev(
+          db_,
+          "SELECT id, capture_hash, robot_pose FROM plans WHERE session_id=? AND superseded=0");
       prev.Bind(1, session_id);
       std::vector<std::pair<int64_t, std::string>> updates;
       while (prev.Step()) {
         std::string why;
         if (prev.Text(1) != in.capture_hash) why = "a newer capture arrived";
-        if (prev.Text(2) != in.robot_pose) why += std::string(why.empty() ? "" : " and ") + "the robot pose changed";
+        if (prev.Text(2) != in.robot_pose)
+          why += std::string(why.empty() ? "" : " and ") + "the robot pose changed";
         if (why.empty()) why = "the plan was recomputed";
         updates.push_back({prev.Int(0), why});
       }
       for (const auto& [id, why] : updates)
-        Stmt(db_, "UPDATE plans SET superseded=1, superseded_reason=? WHERE id=?").Bind(1, why).Bind(2, id).Step();
+        Stmt(db_, "UPDATE plans SET superseded=1, superseded_reason=? WHERE id=?")
+            .Bind(1, why)
+            .Bind(2, id)
+            .Step();
     }
     PlanRecord p = in;
     p.session_id = session_id;
@@ -195,12 +224,21 @@ class SqliteStore final : public SessionStore {
     p.superseded = false;
     p.superseded_reason.clear();
     Stmt(db_,
-         "INSERT INTO plans(session_id, plan_id, capture_hash, capture_dir, robot_pose, weights, plan_json, created)"
+         "INSERT INTO plans(session_id, plan_id, capture_hash, capture_dir, robot_pose, weights, "
+         "plan_json, created)"
          " VALUES (?, ?, ?, ?, ?, ?, ?, ?)")
-        .Bind(1, session_id).Bind(2, p.plan_id).Bind(3, p.capture_hash).Bind(4, p.capture_dir)
-        .Bind(5, p.robot_pose).Bind(6, p.weights).Bind(7, p.plan_json).Bind(8, p.created).Step();
+        .Bind(1, session_id)
+        .Bind(2, p.plan_id)
+        .Bind(3, p.capture_hash)
+        .Bind(4, p.capture_dir)
+        .Bind(5, p.robot_pose)
+        .Bind(6, p.weights)
+        .Bind(7, p.plan_json)
+        .Bind(8, p.created)
+        .Step();
     p.id = sqlite3_last_insert_rowid(db_);
-    AuditLocked("plan.add", nlohmann::json{{"plan", p.id}, {"session", session_id}, {"plan_id", p.plan_id}});
+    AuditLocked("plan.add",
+                nlohmann::json{{"plan", p.id}, {"session", session_id}, {"plan_id", p.plan_id}});
     tx.Commit();
     return p;
   }
@@ -240,9 +278,11 @@ class SqliteStore final : public SessionStore {
       out.refusal = "unknown plan " + std::to_string(d.plan);
       return out;
     }
-    const bool moves = d.action == DecisionAction::kApprove || d.action == DecisionAction::kOverride;
+    const bool moves =
+        d.action == DecisionAction::kApprove || d.action == DecisionAction::kOverride;
     if (moves && plan->superseded) {
-      out.refusal = "plan " + std::to_string(d.plan) + " is no longer current: " + plan->superseded_reason +
+      out.refusal = "plan " + std::to_string(d.plan) +
+                    " is no longer current: " + plan->superseded_reason +
                     "; review the current plan before approving";
       return out;
     }
@@ -254,22 +294,30 @@ class SqliteStore final : public SessionStore {
       out.refusal = "override needs a candidate id or a custom pose";
       return out;
     }
-    if ((d.action == DecisionAction::kReject || d.action == DecisionAction::kReplan) && d.reason.empty()) {
+    if ((d.action == DecisionAction::kReject || d.action == DecisionAction::kReplan) &&
+        d.reason.empty()) {
       out.refusal = std::string(ToString(d.action)) + " needs a reason";
       return out;
     }
     DecisionRecord r = d;
     r.time = Now();
     Stmt ins(db_,
-             "INSERT INTO decisions(plan, operator, time, action, candidate_id, custom_pose, reason, goal)"
+             "INSERT INTO decisions(plan, operator, time, action, candidate_id, custom_pose, "
+             "reason, goal)"
              " VALUES (?, ?, ?, ?, ?, ?, ?, ?)");
-    ins.Bind(1, r.plan).Bind(2, r.operator_name).Bind(3, r.time).Bind(4, std::string(ToString(r.action)));
-    if (r.candidate_id) ins.Bind(5, static_cast<int64_t>(*r.candidate_id));
-    else ins.BindNull(5);
+    ins.Bind(1, r.plan)
+        .Bind(2, r.operator_name)
+        .Bind(3, r.time)
+        .Bind(4, std::string(ToString(r.action)));
+    if (r.candidate_id)
+      ins.Bind(5, static_cast<int64_t>(*r.candidate_id));
+    else
+      ins.BindNull(5);
     ins.Bind(6, r.custom_pose).Bind(7, r.reason).Bind(8, r.goal).Step();
     r.id = sqlite3_last_insert_rowid(db_);
-    AuditLocked("decision." + std::string(ToString(r.action)),
-                nlohmann::json{{"decision", r.id}, {"plan", r.plan}, {"operator", r.operator_name}});
+    AuditLocked(
+        "decision." + std::string(ToString(r.action)),
+        nlohmann::json{{"decision", r.id}, {"plan", r.plan}, {"operator", r.operator_name}});
     tx.Commit();
     out.stored = true;
     out.record = r;
@@ -301,17 +349,21 @@ class SqliteStore final : public SessionStore {
     Stmt s(db_, "SELECT id, time, event, detail FROM audit ORDER BY id DESC LIMIT ?");
     s.Bind(1, limit);
     while (s.Step())
-      out.push_back({{"id", s.Int(0)}, {"time", s.Real(1)}, {"event", s.Text(2)},
+      out.push_back({{"id", s.Int(0)},
+                     {"time", s.Real(1)},
+                     {"event", s.Text(2)},
                      {"detail", nlohmann::json::parse(s.Text(3), nullptr, false)}});
     return out;
   }
 
  private:
   static constexpr const char* kPlanCols =
-      "SELECT id, session_id, plan_id, capture_hash, capture_dir, robot_pose, weights, plan_json, created,"
+      "SELECT id, session_id, plan_id, capture_hash, capture_dir, robot_pose, weights, plan_json, "
+      "created,"
       " superseded, superseded_reason FROM plans";
   static constexpr const char* kDecisionCols =
-      "SELECT id, plan, operator, time, action, candidate_id, custom_pose, reason, goal FROM decisions";
+      "SELECT id, plan, operator, time, action, candidate_id, custom_pose, reason, goal FROM "
+      "decisions";
 
   struct Tx {
     explicit Tx(SqliteStore* s) : store(s) { store->Exec("BEGIN IMMEDIATE"); }
@@ -338,7 +390,10 @@ class SqliteStore final : public SessionStore {
 
   void AuditLocked(const std::string& event, const nlohmann::json& detail) {
     Stmt(db_, "INSERT INTO audit(time, event, detail) VALUES (?, ?, ?)")
-        .Bind(1, Now()).Bind(2, event).Bind(3, detail.dump()).Step();
+        .Bind(1, Now())
+        .Bind(2, event)
+        .Bind(3, detail.dump())
+        .Step();
   }
 
   static PlanRecord ReadPlan(Stmt& s) {

@@ -6,7 +6,7 @@ foreach(layer core render datasets sessions app)
   if(sources)
     # Every layer's tests may use the layers below it; app tests drive the CLI binary.
     oanbv_test(oanbv_${layer}_tests SOURCES ${sources} ${CMAKE_CURRENT_SOURCE_DIR}/test_util.cc
-               DEPS oanbv_datasets oanbv_render oanbv_sessions oanbv_core)
+               DEPS oanbv_experiments oanbv_pipeline oanbv_datasets oanbv_render oanbv_sessions oanbv_core)
     target_compile_definitions(oanbv_${layer}_tests PRIVATE
       OANBV_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
       OANBV_BINARY_DIR="${CMAKE_BINARY_DIR}"
@@ -21,8 +21,9 @@ if(TARGET oanbv_app_tests)
 endif()
 
 # Browser end-to-end test of the operator page: Playwright (playwright-core
-# from npm) driving Debian's Chromium. Prints SKIPPED and passes when
-# /usr/bin/chromium or node_modules/playwright-core is missing.
+# from npm) driving Debian's Chromium. When /usr/bin/chromium or
+# node_modules/playwright-core is missing it fails under CI (CI=true) and
+# prints SKIPPED (a skip, not a pass) elsewhere.
 find_program(OANBV_NODE node)
 if(OANBV_NODE)
   add_test(NAME browser_e2e
@@ -31,11 +32,15 @@ if(OANBV_NODE)
   set_tests_properties(browser_e2e PROPERTIES TIMEOUT 300 SKIP_REGULAR_EXPRESSION "SKIPPED")
 endif()
 
+# The tree is formatted by .clang-format (scripts/check-format.sh --fix formats it).
+add_test(NAME clang_format COMMAND ${PROJECT_SOURCE_DIR}/scripts/check-format.sh)
+
 if(OANBV_BUILD_BENCHMARKS)
   file(GLOB bench_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/*_bench.cc)
   foreach(src ${bench_sources})
     get_filename_component(name ${src} NAME_WE)
     oanbv_benchmark(oanbv_${name} SOURCES ${src}
-                    DEPS oanbv_datasets oanbv_render oanbv_sessions oanbv_core)
+                    DEPS oanbv_experiments oanbv_pipeline oanbv_datasets oanbv_render oanbv_sessions
+                         oanbv_core)
   endforeach()
 endif()

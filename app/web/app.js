@@ -6,6 +6,7 @@ const TOKEN = params.get('token') || '';
 const RANKED_SHOWN = 24;      // list rows (previews) shown
 const FRUSTUM_DEPTH = 0.35;   // m, drawn frustum length
 const POLL_MS = 1500;
+const RANK_DEBOUNCE_MS = 60;  // slider moves within this are one ranking request
 
 const $ = (id) => document.getElementById(id);
 
@@ -13,10 +14,15 @@ const S = {
   planRow: null,        // store id of the plan on screen
   plan: null,           // GET /api/plans/:id response
   candidates: [],       // plan_json.candidates
-  weights: { w_v: 0.03, w_a: 0.14, w_o: 0.83 },
+  byId: new Map(),      // candidate id -> plan_json candidate
+  weights: null,        // the sliders: the plan's weights (plan_json.options.weights), then the operator's
   planWeights: null,
-  ranked: [],           // candidates re-ranked with S.weights
-  topId: null,          // recommendation under the current weights
+  ranked: [],           // the server's ranking: candidates in rank order with liveRank, total, eligible
+  rankWeights: null,    // the weights S.ranked was ranked with (as the server normalised them)
+  rankSeq: 0,           // the last ranking request sent
+  rankShown: 0,         // the request whose answer S.ranked is
+  rankDue: false,       // a debounced ranking request is waiting to be sent
+  topId: null,          // recommendation under S.rankWeights
   selected: null,       // selected candidate id (null = follow the recommendation)
   custom: null,         // POST viewpoint result
   customCell: null,     // [ix, iy]
@@ -61,32 +67,40 @@ function say(text, kind = '') {
 
 // -------------------------------------------------------------- ranking --
 
-// As RankCandidates(): reachable, sees the target, and enough of the body in
-// frame (the plan's min_in_frame; 0 in plans made before it existed).
-const eligible = (c) => c.reachable && c.n_in > 0 && c.S_v >= (S.minInFrame || 0);
-// As RankPlan(): among eligible views, those whose lines of sight are mapped
-// (unmapped_share below the plan's max_unmapped; no share = mapped) first.
-const mapped = (c) => (S.maxUnmapped || 0) > 0 &&
-  (typeof c.unmapped_share !== 'number' || c.unmapped_share < S.maxUnmapped);
+// The server ranks (GET /api/plans/P/ranking: Eq. 2 and the plan's ranking
+// rule, in C++); the page shows its answer. Slider moves are debounced, and
+// the answer to any request but the last one sent is dropped, so the list
+// always shows the ranking of the last weights sent.
+let rankTimer = null;
 
-function totalOf(c, w) {
-  // Eq. (2); a candidate that does not see the target (n_in = 0) stays at 0.
-  return c.n_in > 0 ? w.w_v * c.S_v + w.w_a * c.S_a + w.w_o * c.S_o : 0;
+function scheduleRanking() {
+  clearTimeout(rankTimer);
+  S.rankDue = true;
+  rankTimer = setTimeout(requestRanking, RANK_DEBOUNCE_MS);
 }
 
-// Same order as RankPlan() in core/plan.cc: eligible first, mapped views
-// first among them, then by S_total descending, ties by lower id.
-function rerank() {
-  const w = S.weights;
-  S.ranked = S.candidates.map((c) => Object.assign({}, c, { total: totalOf(c, w) }));
-  S.ranked.sort((a, b) => {
-    if (eligible(a) !== eligible(b)) return eligible(a) ? -1 : 1;
-    if (mapped(a) !== mapped(b)) return mapped(a) ? -1 : 1;
-    if (a.total !== b.total) return b.total - a.total;
-    return a.id - b.id;
-  });
-  S.ranked.forEach((c, i) => { c.liveRank = i + 1; });
-  S.topId = S.ranked.length && eligible(S.ranked[0]) ? S.ranked[0].id : null;
+async function requestRanking() {
+  clearTimeout(rankTimer);
+  rankTimer = null;
+  S.rankDue = false;
+  if (S.planRow === null || !S.weights) return;
+  const row = S.planRow, seq = ++S.rankSeq;
+  const query = KEYS.map((k) => `${k}=${encodeURIComponent(S.weights[k])}`).join('&');
+  try {
+    const r = await api(`/api/plans/${row}/ranking?${query}`);
+    if (seq !== S.rankSeq || row !== S.planRow) return;  // a newer request was sent
+    S.ranked = r.candidates.map(([id, rank, total], i) =>
+      Object.assign({}, S.byId.get(id), { liveRank: rank, total, eligible: i < r.n_eligible }));
+    S.rankWeights = r.weights;
+    S.topId = r.recommended_id >= 0 ? r.recommended_id : null;
+    S.rankShown = seq;
+    renderRanked();
+    renderSelection();
+    updateFrusta();
+    drawMap();
+  } catch (e) {
+    if (seq === S.rankSeq) say(`cannot re-rank the candidates: ${e.message}`, 'error');
+  }
 }
 
 function selectedId() { return S.selected !== null ? S.selected : S.topId; }
@@ -97,6 +111,7 @@ function findRanked(id) { return S.ranked.find((c) => c.id === id); }
 const KEYS = ['w_v', 'w_a', 'w_o'];
 
 function showWeights() {
+  if (!S.weights) return;
   for (const k of KEYS) {
     $(k).value = Math.round(S.weights[k] * 1000);
     $(k + '-value').textContent = S.weights[k].toFixed(3);
@@ -106,6 +121,7 @@ function showWeights() {
 // Moving one slider rescales the other two in proportion so the three keep
 // summing to 1 (Eq. 2 needs w_v + w_a + w_o = 1).
 function setWeight(key, value) {
+  if (!S.weights) return;
   value = Math.min(1, Math.max(0, value));
   const others = KEYS.filter((k) => k !== key);
   const rest = others.reduce((s, k) => s + S.weights[k], 0);
@@ -115,15 +131,7 @@ function setWeight(key, value) {
   for (const k of others) w[k] = rest > 1e-12 ? remaining * S.weights[k] / rest : remaining / others.length;
   S.weights = w;
   showWeights();
-  refreshRanking();
-}
-
-function refreshRanking() {
-  rerank();
-  renderRanked();
-  renderSelection();
-  updateFrusta();
-  drawMap();
+  scheduleRanking();
 }
 
 // ------------------------------------------------------------- rendering --
@@ -147,7 +155,7 @@ function renderRanked() {
     li.dataset.rank = c.liveRank;
     if (c.id === sel) li.classList.add('selected');
     if (c.id === S.topId) li.classList.add('recommended');
-    if (!eligible(c)) li.classList.add('ineligible');
+    if (!c.eligible) li.classList.add('ineligible');
     const img = document.createElement('img');
     img.loading = 'lazy';
     img.alt = `preview of candidate ${c.id}`;
@@ -182,7 +190,8 @@ function renderRanked() {
     li.addEventListener('click', () => select(c.id));
     ol.appendChild(li);
   }
-  const changed = S.planWeights && KEYS.some((k) => Math.abs(S.weights[k] - S.planWeights[k]) > 5e-4);
+  const changed = S.planWeights && S.rankWeights &&
+    KEYS.some((k) => Math.abs(S.rankWeights[k] - S.planWeights[k]) > 5e-4);
   $('rank-note').textContent = `${S.candidates.length} candidates` +
     (changed ? ' · re-ranked with your weights' : ' · plan weights');
 }
@@ -303,8 +312,7 @@ async function loadPlan(row) {
     S.plan = plan;
     S.planRow = row;
     S.candidates = plan.plan_json.candidates || [];
-    S.minInFrame = (plan.plan_json.options && plan.plan_json.options.min_in_frame) || 0;
-    S.maxUnmapped = (plan.plan_json.options && plan.plan_json.options.max_unmapped) || 0;
+    S.byId = new Map(S.candidates.map((c) => [c.id, c]));
     if (fresh) {
       const w = plan.plan_json.options.weights;
       S.planWeights = { w_v: w.w_v, w_a: w.w_a, w_o: w.w_o };
@@ -314,13 +322,14 @@ async function loadPlan(row) {
       S.customCell = null;
       $('custom-info').textContent = 'No custom viewpoint yet.';
       $('custom-preview').hidden = true;
+      S.ranked = [];
+      S.rankWeights = null;
+      S.topId = null;
       showWeights();
       renderPlanFacts();
     }
-    rerank();
-    renderRanked();
-    renderSelection();
     renderState();
+    await requestRanking();
     if (fresh) loadScene(row);
   } catch (e) {
     say(`cannot load plan ${row}: ${e.message}`, 'error');
@@ -513,7 +522,7 @@ function drawMap() {
   const top = S.ranked.length ? Math.max(1e-9, S.ranked[0].total) : 1;
   for (const c of best.values()) {
     const p = worldToCanvas(c.base.x, c.base.y);
-    ctx.fillStyle = eligible(c) ? scoreCss(c.total / top) : '#555';
+    ctx.fillStyle = c.eligible ? scoreCss(c.total / top) : '#555';
     ctx.fillRect(p.x - 2, p.y - 2, 4, 4);
   }
   const mark = (c, color, r) => {
@@ -784,7 +793,7 @@ function updateFrusta() {
   const top = S.ranked.length ? Math.max(1e-9, S.ranked[0].total) : 1;
   S.candidates.forEach((c0, i) => {
     const c = byId.get(c0.id);
-    const rgb = eligible(c) ? scoreRgb(c.total / top) : [0.25, 0.25, 0.25];
+    const rgb = c && c.eligible ? scoreRgb(c.total / top) : [0.25, 0.25, 0.25];
     for (let k = 0; k < 16; ++k) colors.setXYZ(i * 16 + k, rgb[0], rgb[1], rgb[2]);
   });
   colors.needsUpdate = true;
@@ -968,7 +977,7 @@ function init() {
     if (!S.planWeights) return;
     S.weights = Object.assign({}, S.planWeights);
     showWeights();
-    refreshRanking();
+    scheduleRanking();
   });
   $('approve').addEventListener('click', approve);
   $('override').addEventListener('click', override);

@@ -5,7 +5,7 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
-#include "core/body_template.h"
+#include "core/body/body_template.h"
 #include "datasets/mesh_io.h"
 #include "tests/test_util.h"
 
@@ -25,7 +25,8 @@ TEST(BodyCli, HelpListsSubcommands) {
 
 TEST(BodyCli, ExportsLyingSideGlbWithBetas) {
   const std::string out = test::TempDir() + "/person.glb";
-  const auto r = test::RunCli("body export --pose lying_side --betas 0.5,-0.3 --out " + out + " --json");
+  const auto r =
+      test::RunCli("body export --pose lying_side --betas 0.5,-0.3 --out " + out + " --json");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto j = nlohmann::json::parse(r.out);
   EXPECT_EQ(j["pose"], "lying_side");
@@ -41,7 +42,8 @@ TEST(BodyCli, ExportsLyingSideGlbWithBetas) {
 TEST(BodyCli, ExportFormatsFramesAndColours) {
   const std::string dir = test::TempDir();
   for (const std::string ext : {".obj", ".ply", ".gltf"}) {
-    const auto r = test::RunCli("body export --pose standing --frame world --color parts --out " + dir + "/p" + ext);
+    const auto r = test::RunCli("body export --pose standing --frame world --color parts --out " +
+                                dir + "/p" + ext);
     ASSERT_EQ(r.exit_code, 0) << ext << ": " << r.err;
     EXPECT_NE(r.out.find("wrote"), std::string::npos);
     const MeshData mesh = LoadMesh(dir + "/p" + ext);
@@ -63,11 +65,12 @@ TEST(BodyCli, BadInputExitsTwoWithAMessage) {
   struct Case {
     std::string args, message;
   };
-  for (const Case& c : {Case{"--pose flying --out " + dir + "/x.glb", "unknown pose 'flying'"},
-                        Case{"--pose standing --out " + dir + "/x.stl", "must end in .obj, .ply, .gltf or .glb"},
-                        Case{"--betas 1,nan --out " + dir + "/x.glb", "--betas"},
-                        Case{"--frame up --out " + dir + "/x.glb", "--frame"},
-                        Case{"--body-model /nonexistent.npz --out " + dir + "/x.glb", "cannot open file"}}) {
+  for (const Case& c :
+       {Case{"--pose flying --out " + dir + "/x.glb", "unknown pose 'flying'"},
+        Case{"--pose standing --out " + dir + "/x.stl", "must end in .obj, .ply, .gltf or .glb"},
+        Case{"--betas 1,nan --out " + dir + "/x.glb", "--betas"},
+        Case{"--frame up --out " + dir + "/x.glb", "--frame"},
+        Case{"--body-model /nonexistent.npz --out " + dir + "/x.glb", "cannot open file"}}) {
     const auto r = test::RunCli("body export " + c.args);
     EXPECT_EQ(r.exit_code, 2) << c.args;
     EXPECT_NE(r.err.find(c.message), std::string::npos) << c.args << ": " << r.err;

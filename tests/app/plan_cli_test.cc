@@ -27,7 +27,8 @@ TEST(PlanCli, WritesPlanPreviewsAndReport) {
   const std::string out = test::TempDir("out") + "/plan";
   const auto r = test::RunCli("plan " + cap + " --positions 20 --pitches 4 --top-k 4 --out " + out);
   ASSERT_EQ(r.exit_code, 0) << r.err << r.out;
-  for (const char* f : {"plan.json", "overlay.png", "contact_sheet.png", "report.html", "extraction.txt"})
+  for (const char* f :
+       {"plan.json", "overlay.png", "contact_sheet.png", "report.html", "extraction.txt"})
     EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
   const auto plan = nlohmann::json::parse(test::ReadText(out + "/plan.json"));
   EXPECT_EQ(plan["schema"], "oanbv-plan");
@@ -70,8 +71,10 @@ TEST(PlanCli, OcclusionFlagsReachThePlan) {
   EXPECT_GT(occ_b, occ_a);
   // The text output and the report say which test was used.
   const std::string out = test::TempDir("out") + "/plan";
-  const auto c = test::RunCli("plan " + cap + " --positions 10 --pitches 3 --seed 5 --no-previews "
-                              "--occlusion-eye position --out " + out);
+  const auto c = test::RunCli("plan " + cap +
+                              " --positions 10 --pitches 3 --seed 5 --no-previews "
+                              "--occlusion-eye position --out " +
+                              out);
   ASSERT_EQ(c.exit_code, 0) << c.err;
   EXPECT_NE(c.out.find("occlusion       position eye"), std::string::npos) << c.out;
   EXPECT_NE(test::ReadText(out + "/report.html").find("position eye (the pitch-0 camera centre"),
@@ -94,7 +97,8 @@ TEST(PlanCli, ServeAndBenchCheckTheOcclusionFlagsToo) {
 
 TEST(PlanCli, MapOccludersAreOnByDefaultAndSaySo) {
   const std::string cap = FixtureDir();
-  const std::string common = "plan " + cap + " --positions 10 --pitches 3 --seed 5 --no-previews --json";
+  const std::string common =
+      "plan " + cap + " --positions 10 --pitches 3 --seed 5 --no-previews --json";
   const auto on = test::RunCli(common);
   const auto off = test::RunCli(common + " --no-map-occluders");
   ASSERT_EQ(on.exit_code, 0) << on.err;
@@ -137,7 +141,8 @@ TEST(PlanCli, PaperFlagDropsBothExtensionsAndTheFloorIsChecked) {
 
 TEST(PlanCli, BenchTakesWeightsLikePlan) {
   const std::string out = test::TempDir("out") + "/bench";
-  for (const std::string flags : {"--weights 0.5,0.5", "--weights 0.5,0.6,-0.1", "--weights 0.2,0.3,0.5 --wv 0.2"}) {
+  for (const std::string flags :
+       {"--weights 0.5,0.5", "--weights 0.5,0.6,-0.1", "--weights 0.2,0.3,0.5 --wv 0.2"}) {
     const auto r = test::RunCli("bench --out " + out + " --trials 1 " + flags);
     EXPECT_EQ(r.exit_code, 2) << flags << ": " << r.err;
     EXPECT_FALSE(fs::exists(out)) << flags;

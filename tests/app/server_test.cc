@@ -1,4 +1,4 @@
-// API tests of `oanbv serve` against a real server on loopback (issue 8):
+// API tests of `oanbv serve` against a real server on loopback:
 // the server runs as a child process of the built binary, on a free port,
 // with its own session database; requests go through cpp-httplib's client.
 #include <gtest/gtest.h>
@@ -16,9 +16,13 @@
 #include <mutex>
 #include <set>
 #include <thread>
+#include <tuple>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
+#include "app/pipeline/operator.h"
+#include "core/planning/plan.h"
 #include "datasets/capture.h"
 #include "datasets/fixture_scene.h"
 #include "sessions/session_store.h"
@@ -423,8 +427,8 @@ TEST_F(ServerTest, BadRequestsGetA4xxAndChangeNothing) {
        400},
       {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "options": {"bogus": 1}})",
        400},
-      {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "options": {"map_occluders": "yes"}})",
-       400},
+      {"/api/captures",
+       R"({"capture_dir": ")" + capture_a_ + R"(", "options": {"map_occluders": "yes"}})", 400},
       {"/api/captures", R"({"capture_dir": ")" + capture_a_ + R"(", "session": 777})", 404},
       {"/api/plans/" + std::to_string(row) + "/viewpoint", R"({"cell": [1], "pitch": 0})", 400},
   };
@@ -531,10 +535,11 @@ TEST_F(ServerTest, ReplanMakesANewPlanThatSupersedesTheOld) {
 
 TEST_F(ServerTest, MapOccludersCanBeTurnedOffPerRequest) {
   auto c = server_->Client();
-  const json on = PostJson(c, "/api/captures", {{"capture_dir", capture_a_}, {"options", {{"positions", 20}}}});
-  const json off = PostJson(c, "/api/captures",
-                            {{"capture_dir", capture_a_},
-                             {"options", {{"positions", 20}, {"map_occluders", false}}}});
+  const json on =
+      PostJson(c, "/api/captures", {{"capture_dir", capture_a_}, {"options", {{"positions", 20}}}});
+  const json off = PostJson(
+      c, "/api/captures",
+      {{"capture_dir", capture_a_}, {"options", {{"positions", 20}, {"map_occluders", false}}}});
   ASSERT_EQ(on["_status"], 201) << on.dump();
   ASSERT_EQ(off["_status"], 201) << off.dump();
   const json a = GetJson(c, "/api/plans/" + std::to_string(on["plan"]["plan"].get<int64_t>()));
@@ -542,6 +547,101 @@ TEST_F(ServerTest, MapOccludersCanBeTurnedOffPerRequest) {
   EXPECT_EQ(a["plan_json"]["options"]["map_occluders"], true) << a["plan_json"]["options"].dump();
   EXPECT_EQ(b["plan_json"]["options"]["map_occluders"], false);
   EXPECT_NE(a["plan_json"]["plan_id"], b["plan_json"]["plan_id"]);
+}
+
+std::string RankingPath(int64_t row, double w_v, double w_a, double w_o) {
+  return "/api/plans/" + std::to_string(row) + "/ranking?w_v=" + json(w_v).dump() +
+         "&w_a=" + json(w_a).dump() + "&w_o=" + json(w_o).dump();
+}
+
+// The page's re-ranking is the C++ rule: for each weight triple the
+// endpoint's order, ranks and S_total are what Reweighted gives on the
+// stored plan, candidate by candidate.
+TEST_F(ServerTest, RankingEqualsReweightedOnTheStoredPlan) {
+  const int64_t row = Submit(capture_a_);
+  ASSERT_GT(row, 0);
+  auto c = server_->Client();
+  const Plan stored = Plan::FromJson(GetJson(c, "/api/plans/" + std::to_string(row))["plan_json"]);
+  ASSERT_FALSE(stored.ranked.empty());
+  std::vector<std::vector<int>> orders;
+  for (const auto& [w_v, w_a, w_o] : {std::tuple{0.7, 0.2, 0.1}, std::tuple{0.0, 0.05, 0.95}}) {
+    const Plan want = Reweighted(stored, w_v, w_a, w_o);
+    const json got = GetJson(c, RankingPath(row, w_v, w_a, w_o));
+    ASSERT_EQ(got["_status"], 200) << got.dump();
+    EXPECT_EQ(got["plan"], row);
+    EXPECT_EQ(got["plan_id"], stored.plan_id);
+    EXPECT_DOUBLE_EQ(got["weights"]["w_v"].get<double>(), w_v);
+    EXPECT_DOUBLE_EQ(got["weights"]["w_a"].get<double>(), w_a);
+    EXPECT_DOUBLE_EQ(got["weights"]["w_o"].get<double>(), w_o);
+    EXPECT_EQ(got["recommended_id"], want.recommended_id);
+    const json& list = got["candidates"];
+    ASSERT_EQ(list.size(), want.ranked.size());
+    std::vector<int> order;
+    for (size_t i = 0; i < list.size(); ++i) {
+      const RankedCandidate& r = want.ranked[i];
+      ASSERT_EQ(list[i].size(), 3u) << list[i].dump();
+      EXPECT_EQ(list[i][0], r.candidate.id) << "position " << i;
+      EXPECT_EQ(list[i][1], r.rank) << "position " << i;
+      EXPECT_DOUBLE_EQ(list[i][2].get<double>(), r.score.S_total) << "position " << i;
+      order.push_back(r.candidate.id);
+    }
+    // The eligible block (reachable, sees the target, enough in frame) comes first.
+    const size_t n_eligible = got["n_eligible"];
+    ASSERT_LE(n_eligible, want.ranked.size());
+    EXPECT_GT(n_eligible, 0u);
+    for (size_t i = 0; i < want.ranked.size(); ++i) {
+      const RankedCandidate& r = want.ranked[i];
+      const bool eligible = r.candidate.reachable && r.score.n_in > 0 &&
+                            r.score.S_v >= stored.options.evaluator.min_in_frame;
+      EXPECT_EQ(eligible, i < n_eligible) << "position " << i;
+    }
+    orders.push_back(order);
+  }
+  EXPECT_NE(orders[0], orders[1]) << "the two weight triples should rank differently";
+
+  // Weights off 1 by less than 1e-3 are normalised as WeightsFromJson does.
+  const app::Weights w =
+      app::WeightsFromJson(json{{"w_v", 0.3}, {"w_a", 0.3}, {"w_o", 0.4005}}, "test");
+  const json near = GetJson(c, RankingPath(row, 0.3, 0.3, 0.4005));
+  ASSERT_EQ(near["_status"], 200) << near.dump();
+  EXPECT_DOUBLE_EQ(near["weights"]["w_o"].get<double>(), w.w_o);
+  EXPECT_EQ(near["recommended_id"], Reweighted(stored, w.w_v, w.w_a, w.w_o).recommended_id);
+}
+
+TEST_F(ServerTest, RankingRefusesBadWeightsAndUnknownPlans) {
+  const int64_t row = Submit(capture_a_);
+  ASSERT_GT(row, 0);
+  auto c = server_->Client();
+  const std::string base = "/api/plans/" + std::to_string(row) + "/ranking";
+  struct Case {
+    std::string query, names;
+  };
+  const std::vector<Case> cases = {
+      {"?w_v=-0.1&w_a=0.6&w_o=0.5", "'w_v'"},     // negative
+      {"?w_v=0.2&w_a=-0.2&w_o=1", "'w_a'"},       // negative, summing to 1
+      {"?w_v=0.5&w_a=0.5&w_o=0.5", "'weights'"},  // not summing to 1
+      {"?w_v=0.1&w_a=0.1&w_o=0.7", "'weights'"},  // off by more than 1e-3
+      {"?w_v=NaN&w_a=0.5&w_o=0.5", "'w_v'"},      // NaN
+      {"?w_v=0.1&w_a=0.1&w_o=inf", "'w_o'"},      // infinite
+      {"?w_v=0.1&w_a=abc&w_o=0.8", "'w_a'"},      // text
+      {"?w_v=0.1&w_a=0.1&w_o=0.8x", "'w_o'"},     // trailing text
+      {"?w_v=0.1&w_a=&w_o=0.8", "'w_a'"},         // empty
+      {"?w_a=0.5&w_o=0.5", "'w_v'"},              // missing
+      {"?w_v=0.5&w_a=0.5", "'w_o'"},              // missing
+      {"", "'w_v'"},                              // none
+  };
+  for (const auto& k : cases) {
+    const json r = GetJson(c, base + k.query);
+    EXPECT_EQ(r["_status"], 400) << k.query << " -> " << r.dump();
+    ASSERT_TRUE(r["error"].is_string()) << k.query << " -> " << r.dump();
+    EXPECT_NE(r["error"].get<std::string>().find(k.names), std::string::npos)
+        << k.query << ": the message should name " << k.names << ": " << r["error"];
+  }
+  const json unknown = GetJson(c, "/api/plans/9999/ranking?w_v=0.1&w_a=0.1&w_o=0.8");
+  EXPECT_EQ(unknown["_status"], 404) << unknown.dump();
+  EXPECT_NE(unknown["error"].get<std::string>().find("unknown plan 9999"), std::string::npos)
+      << unknown.dump();
+  EXPECT_EQ(GetJson(c, "/api/health")["ok"], true);
 }
 
 TEST_F(ServerTest, PlanningDoesNotBlockOtherRequests) {
@@ -578,6 +678,66 @@ TEST_F(ServerTest, ReviewTimelineShowsDecisionsAndTheAfterMoveCapture) {
   const json m = GetJson(c, "/api/missions");
   ASSERT_FALSE(m["missions"].empty());
   EXPECT_EQ(m["missions"][0]["sessions"][0]["plans"], 2);
+}
+
+// A plan made with non-default options is re-made from its own options
+// after a restart, whatever the new server's defaults: a custom viewpoint
+// placed exactly on a stored candidate (its cell, yaw and pitch) gets that
+// candidate's stored n_in and n_occ, before and after the restart.
+TEST(ServerReload, APlanIsReMadeFromItsOwnOptionsAfterARestart) {
+  const std::string dir = test::TempDir();
+  const std::string capture = WriteFixture(dir + "/capture", 3);
+  const json options = {{"seed", 4},           {"positions", 12},
+                        {"pitches", 3},        {"weights", {0.2, 0.3, 0.5}},
+                        {"min_in_frame", 0.1}, {"max_unmapped", 0.5}};
+  int64_t row = 0;
+  json stored;
+  std::vector<json> before;
+  auto probe = [&](httplib::Client& c, const json& cand, const json& map) {
+    const double res = map["resolution"], ox = map["origin"][0], oy = map["origin"][1];
+    const int ix = static_cast<int>(std::lround((cand["base"]["x"].get<double>() - ox) / res));
+    const int iy = static_cast<int>(std::lround((cand["base"]["y"].get<double>() - oy) / res));
+    return PostJson(c, "/api/plans/" + std::to_string(row) + "/viewpoint",
+                    {{"cell", {ix, iy}}, {"pitch", cand["pitch"]}, {"yaw", cand["base"]["yaw"]}});
+  };
+  std::vector<json> probed;  // the candidates probed: reachable ones that see the person
+  {
+    ServerProcess server(dir + "");
+    ASSERT_TRUE(server.running()) << server.Log();
+    auto c = server.Client();
+    const json r = PostJson(c, "/api/captures", {{"capture_dir", capture}, {"options", options}});
+    ASSERT_EQ(r["_status"], 201) << r.dump();
+    row = r["plan"]["plan"].get<int64_t>();
+    stored = GetJson(c, "/api/plans/" + std::to_string(row))["plan_json"];
+    ASSERT_TRUE(stored.is_object());
+    EXPECT_EQ(stored["options"]["seed"], 4);
+    EXPECT_EQ(stored["options"]["map_occluders"], true);
+    const json map = GetJson(c, "/api/plans/" + std::to_string(row) + "/scene")["elevation"];
+    for (const json& cand : stored["candidates"]) {
+      if (!cand["reachable"].get<bool>() || cand["n_in"].get<int>() == 0) continue;
+      const json v = probe(c, cand, map);
+      ASSERT_EQ(v["_status"], 200) << v.dump();
+      EXPECT_EQ(v["score"]["n_in"], cand["n_in"]) << "candidate " << cand["id"];
+      EXPECT_EQ(v["score"]["n_occ"], cand["n_occ"]) << "candidate " << cand["id"];
+      probed.push_back(cand);
+      if (probed.size() >= 8) break;
+    }
+    ASSERT_GE(probed.size(), 3u);
+  }
+  // Restarted with other defaults: the reload must not use them.
+  ServerProcess server(dir + "", {"--no-map-occluders", "--seed", "9", "--min-in-frame", "0.4"});
+  ASSERT_TRUE(server.running()) << server.Log();
+  auto c = server.Client();
+  const json again = GetJson(c, "/api/plans/" + std::to_string(row));
+  ASSERT_EQ(again["_status"], 200) << again.dump();
+  EXPECT_EQ(again["plan_json"]["plan_id"], stored["plan_id"]);
+  const json map = GetJson(c, "/api/plans/" + std::to_string(row) + "/scene")["elevation"];
+  for (const json& cand : probed) {
+    const json v = probe(c, cand, map);
+    ASSERT_EQ(v["_status"], 200) << v.dump();
+    EXPECT_EQ(v["score"]["n_in"], cand["n_in"]) << "candidate " << cand["id"] << " after restart";
+    EXPECT_EQ(v["score"]["n_occ"], cand["n_occ"]) << "candidate " << cand["id"] << " after restart";
+  }
 }
 
 TEST(ServerAuth, NonLoopbackBindNeedsAToken) {

@@ -1,4 +1,4 @@
-// OA-NBV evaluator benchmark (issue 7 Performance; results in docs/BENCHMARKS.md).
+// OA-NBV evaluator benchmark (results in docs/BENCHMARKS.md).
 //
 // Workload: 1,000 candidates (elevation generator, M = 100 positions x 10
 // pitches, seed 1, Go2-like mount 0.28 m ahead / 0.07 m up, tilted 0.2 rad),
@@ -12,16 +12,16 @@
 // its own 1,000 elevation candidates, as `oanbv plan` does.
 #include <benchmark/benchmark.h>
 
+#include <unistd.h>
 #include <chrono>
 #include <filesystem>
 #include <random>
-#include <unistd.h>
 
-#include "core/candidates.h"
-#include "core/evaluator.h"
-#include "core/extraction.h"
+#include "app/pipeline/plan_path.h"
+#include "core/perception/extraction.h"
+#include "core/planning/candidates.h"
+#include "core/planning/evaluator.h"
 #include "datasets/capture.h"
-#include "datasets/pipeline.h"
 #include "datasets/sim_scene.h"
 #include "datasets/simulator.h"
 #include "tests/core/planning_fixtures.h"
@@ -96,8 +96,9 @@ void AddCounters(benchmark::State& state, const EvaluationResult& r) {
 // threads, occluders (0 background = default, 1 all = P_tgt too).
 void BM_ScoreCandidates(benchmark::State& state) {
   const Workload& w = GetWorkload();
-  const EvaluatorOptions o = Options(static_cast<int>(state.range(0)), static_cast<int>(state.range(1)),
-                                     static_cast<int>(state.range(2)));
+  const EvaluatorOptions o =
+      Options(static_cast<int>(state.range(0)), static_cast<int>(state.range(1)),
+              static_cast<int>(state.range(2)));
   EvaluationResult r;
   for (auto _ : state) {
     r = ScoreCandidates(w.state, w.candidates, w.camera, o);
@@ -127,7 +128,12 @@ void BM_ScoreOnly(benchmark::State& state) {
   }
   AddCounters(state, r);
 }
-BENCHMARK(BM_ScoreOnly)->ArgName("eye")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ScoreOnly)
+    ->ArgName("eye")
+    ->Arg(0)
+    ->Arg(1)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 void BM_BuildIndex(benchmark::State& state) {
   const Workload& w = GetWorkload();
@@ -156,13 +162,20 @@ void BM_ReferenceScore(benchmark::State& state) {
   const EvaluationResult fast = ScoreCandidates(w.state, subset, w.camera, o);
   double mismatches = 0;
   for (size_t i = 0; i < subset.size(); ++i)
-    mismatches += fast.scores[i].n_in != ref.scores[i].n_in || fast.scores[i].n_occ != ref.scores[i].n_occ;
+    mismatches +=
+        fast.scores[i].n_in != ref.scores[i].n_in || fast.scores[i].n_occ != ref.scores[i].n_occ;
   AddCounters(state, ref);
   state.counters["mismatches"] = mismatches;
   // Extrapolated to the 1,000-candidate workload (linear in candidates).
   state.counters["s_per_1000"] = seconds / state.iterations() * 1000.0 / subset.size();
 }
-BENCHMARK(BM_ReferenceScore)->ArgName("eye")->Arg(0)->Arg(1)->Unit(benchmark::kSecond)->UseRealTime()->Iterations(1);
+BENCHMARK(BM_ReferenceScore)
+    ->ArgName("eye")
+    ->Arg(0)
+    ->Arg(1)
+    ->Unit(benchmark::kSecond)
+    ->UseRealTime()
+    ->Iterations(1);
 
 }  // namespace
 }  // namespace oanbv

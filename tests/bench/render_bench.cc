@@ -3,7 +3,7 @@
 //   build/bin/oanbv_render_bench                       # all
 //   build/bin/oanbv_render_bench --benchmark_filter=Preview
 //
-// Scene of issue 4: a 640x480 preview of a ~14k-triangle body-sized mesh
+// Scene: a 640x480 preview of a ~14k-triangle body-sized mesh
 // and a ~300k-point scene cloud, uploaded once, rendered from moving poses.
 #include <benchmark/benchmark.h>
 
@@ -81,8 +81,13 @@ void BM_Preview640x480(benchmark::State& state) {
 // CPU column = whole-process CPU (main thread + llvmpipe rasteriser
 // threads), so it shows the work per frame even when other jobs share the
 // cores; wall time / fps is what an operator sees.
-BENCHMARK(BM_Preview640x480)->Arg(0)->Arg(1)->ArgName("rgb_depth_ids")->Unit(benchmark::kMillisecond)
-    ->MeasureProcessCPUTime()->UseRealTime();
+BENCHMARK(BM_Preview640x480)
+    ->Arg(0)
+    ->Arg(1)
+    ->ArgName("rgb_depth_ids")
+    ->Unit(benchmark::kMillisecond)
+    ->MeasureProcessCPUTime()
+    ->UseRealTime();
 
 // Uploading the scene (the one-off cost the scene handle pays).
 void BM_SceneUpload(benchmark::State& state) {
@@ -112,7 +117,7 @@ void BM_ContactSheet12(benchmark::State& state) {
 }
 BENCHMARK(BM_ContactSheet12)->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->UseRealTime();
 
-// Robustness (issue 4 item 7): 10,000 renders in one process (160x120 with
+// Robustness: 10,000 renders in one process (160x120 with
 // all outputs, scene uploaded once, plus a fresh scene every 100 renders).
 // Reports RSS before/after and the number of blank frames.
 void BM_RenderLoopRss(benchmark::State& state) {

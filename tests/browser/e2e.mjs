@@ -1,14 +1,17 @@
-// End-to-end test of the operator page (issue 8): Playwright (playwright-core)
-// drives Debian's Chromium against a real `oanbv serve` on loopback.
+// End-to-end test of the operator page: Playwright (playwright-core) drives
+// Debian's Chromium against a real `oanbv serve` on loopback.
 //
 //   node tests/browser/e2e.mjs --oanbv build/bin/oanbv [--out DIR]
 //
-// Steps: simulate a capture, submit it, see the recommendation, move a
-// weight slider and see the ranking change, approve, override with a custom
-// map cell, re-observe from the approved goal (after-move capture), see the
-// old plan superseded, and find both decisions in the review view.
-// Screenshots go to --out (default build/test-output/browser). Prints
-// SKIPPED and exits 0 when /usr/bin/chromium or playwright-core is missing.
+// Steps: simulate a capture, submit it, see the recommendation and the
+// plan's weights, move a weight slider and see the list become the server's
+// ranking for the new weights (a late answer to an older request is
+// dropped), approve, override with a custom map cell, re-observe from the
+// approved goal (after-move capture), see the old plan superseded, and find
+// both decisions in the review view.
+// Screenshots go to --out (default build/test-output/browser). When
+// /usr/bin/chromium or playwright-core is missing it prints SKIPPED and
+// exits 0, except under CI (CI=true), where it fails saying what is missing.
 import { spawn, execFileSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
@@ -25,10 +28,16 @@ const out = path.resolve(arg('--out', path.join(root, 'build/test-output/browser
 const CHROMIUM = '/usr/bin/chromium';
 const PLAYWRIGHT = path.join(root, 'node_modules/playwright-core/index.mjs');
 
-if (!fs.existsSync(CHROMIUM) || !fs.existsSync(PLAYWRIGHT)) {
-  console.log(`SKIPPED: browser e2e needs ${CHROMIUM} (Debian package chromium) and ` +
-              `node_modules/playwright-core (npm install at the repo root); missing: ` +
-              [CHROMIUM, PLAYWRIGHT].filter((p) => !fs.existsSync(p)).join(', '));
+const missing = [CHROMIUM, PLAYWRIGHT].filter((p) => !fs.existsSync(p));
+if (missing.length) {
+  const needs = `browser e2e needs ${CHROMIUM} (Debian package chromium) and ` +
+                `node_modules/playwright-core (npm install at the repo root); missing: ${missing.join(', ')}`;
+  if (/^(true|1)$/i.test(process.env.CI || '')) {
+    // Not the skip word: CTest's SKIP_REGULAR_EXPRESSION must not match a CI failure.
+    console.error(`FAILED: under CI the browser test must run; ${needs}`);
+    process.exit(1);
+  }
+  console.log(`SKIPPED: ${needs}`);
   process.exit(0);
 }
 if (!fs.existsSync(oanbv)) {
@@ -43,6 +52,7 @@ const work = path.join(out, 'work');
 fs.mkdirSync(work, { recursive: true });
 
 const log = (...a) => console.log('e2e:', ...a);
+const KEYS = ['w_v', 'w_a', 'w_o'];
 let server = null, browser = null, step = 'start';
 
 function fail(message) {
@@ -130,23 +140,78 @@ async function main() {
   const recId = Number(await page.getAttribute('#ranked li.recommended', 'data-id'));
   check(recId === recommended, `page recommends ${recId}, the plan ${recommended}`);
   check((await page.textContent('#state')).trim().toLowerCase() === 'pending', 'state is not pending');
+  // The sliders start at the plan's own weights.
+  const planWeights = (await api(`/api/plans/${planA}`)).plan_json.options.weights;
+  for (const k of KEYS) {
+    const shown = (await page.textContent(`#${k}-value`)).trim();
+    check(shown === planWeights[k].toFixed(3), `slider ${k} shows ${shown}, the plan has ${planWeights[k]}`);
+  }
   await page.waitForFunction(() => window.oanbv.state.scene !== null, null, { timeout: 30000 });
   await page.waitForTimeout(1500);  // previews and the 3D view settle
   await shot('01-recommendation.png');
 
   step = 'weights';
-  const order = () => page.$$eval('#ranked li', (lis) => lis.slice(0, 8).map((li) => Number(li.dataset.id)));
+  // The page has the server's answer to its last ranking request on screen.
+  const settled = () => page.waitForFunction(() => {
+    const st = window.oanbv.state;
+    return !st.rankDue && st.rankSeq > 0 && st.rankShown === st.rankSeq;
+  }, null, { timeout: 15000 });
+  const rows = () => page.$$eval('#ranked li', (lis) => lis.map((li) => ({
+    id: Number(li.dataset.id), rank: Number(li.dataset.rank), total: li.querySelector('.total').textContent,
+    recommended: li.classList.contains('recommended') })));
+  // The list shown is the server's ranking for the weights on the sliders, row by row.
+  const checkListIsServerRanking = async () => {
+    const w = await page.evaluate(() => window.oanbv.state.weights);
+    const ranking = await api(`/api/plans/${planA}/ranking?` + KEYS.map((k) => `${k}=${w[k]}`).join('&'));
+    const shown = await rows();
+    check(shown.length > 0, 'the ranked list is empty');
+    shown.forEach((row, i) => {
+      const [id, rank, total] = ranking.candidates[i];
+      check(row.id === id && row.rank === rank && row.total === total.toFixed(4),
+            `row ${i} shows ${JSON.stringify(row)}, the server ranks [${id}, ${rank}, ${total}]`);
+      check(row.recommended === (id === ranking.recommended_id), `row ${i}: wrong RECOMMENDED mark`);
+    });
+    return ranking;
+  };
+  await settled();
+  await checkListIsServerRanking();
+  const order = async () => (await rows()).slice(0, 8).map((r) => r.id);
   const before = await order();
-  let after = before;
+  let after = before, movedKey = null;
   for (const key of ['w_v', 'w_a']) {
     await page.fill(`#${key}`, '1000');  // all weight on one term
+    await settled();
     after = await order();
+    movedKey = key;
     if (after.join() !== before.join()) break;
   }
   check(after.join() !== before.join(), `moving a weight slider did not change the ranking (${before})`);
+  await checkListIsServerRanking();
   const sum = await page.evaluate(() => ['w_v', 'w_a', 'w_o'].reduce(
     (s, k) => s + Number(document.getElementById(k + '-value').textContent), 0));
   check(Math.abs(sum - 1) < 0.002, `the weights sum to ${sum}, not 1`);
+
+  step = 'stale ranking answers';
+  // The answer to an older request arrives after the newer one's: it must be dropped.
+  let held = null, routed = 0;
+  await page.route('**/ranking?*', (route) => {
+    ++routed;
+    if (!held) held = route;  // request 1 waits until request 2 is answered and shown
+    else route.continue().catch(() => {});
+  });
+  await page.fill('#w_o', '1000');  // request 1 (all weight on w_o)
+  await waitFor(() => held, 'the first ranking request', 5000);
+  await page.fill(`#${movedKey}`, '1000');  // request 2 (back to the previous weights)
+  await settled();
+  const late = page.waitForResponse((r) => r.url().includes('/ranking?') && r.url().includes('w_o=1'));
+  await held.continue();
+  await late;
+  await page.waitForTimeout(300);  // the page has handled the late answer
+  check(routed === 2, `expected two ranking requests, saw ${routed}`);
+  check(await page.evaluate(() => window.oanbv.state.rankShown === window.oanbv.state.rankSeq),
+        'the page shows the answer to an older ranking request');
+  await checkListIsServerRanking();
+  await page.unroute('**/ranking?*');
   const top = Number(await page.getAttribute('#ranked li.recommended', 'data-id'));
   log(`ranking ${before.slice(0, 5)} -> ${after.slice(0, 5)}; top now ${top}`);
   await shot('02-reweighted.png');

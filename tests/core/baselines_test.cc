@@ -1,11 +1,11 @@
-#include "core/baselines.h"
+#include "core/baselines/baselines.h"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <random>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 #include "tests/core/planning_fixtures.h"
 
 namespace oanbv {
@@ -15,7 +15,9 @@ const Eigen::Vector3d kCentre(3.0, 0.0, 0.95);
 const Eigen::Vector3d kRadii(0.18, 0.25, 0.85);
 const Eigen::Vector3d kObservedFrom(0.0, 0.0, 1.0);
 
-PinholeCamera Camera() { return PinholeCamera::FromK(160, 120, {154, 0, 79.5, 0, 154, 59.5, 0, 0, 1}); }
+PinholeCamera Camera() {
+  return PinholeCamera::FromK(160, 120, {154, 0, 79.5, 0, 154, 59.5, 0, 0, 1});
+}
 
 Candidate FromEye(int id, const Eigen::Vector3d& eye, const Eigen::Vector3d& at = kCentre) {
   Candidate c;
@@ -35,7 +37,8 @@ Candidate FromEye(int id, const Eigen::Vector3d& eye, const Eigen::Vector3d& at 
 TargetState Scene(bool wall_on_left, std::uint32_t seed = 1) {
   TargetState s;
   s.mesh_vertices_in_world = test::EllipsoidMesh(kCentre, kRadii, 2000);
-  s.target_points_in_world = test::VisibleEllipsoidPoints(kCentre, kRadii, kObservedFrom, 3000, seed);
+  s.target_points_in_world =
+      test::VisibleEllipsoidPoints(kCentre, kRadii, kObservedFrom, 3000, seed);
   std::mt19937 rng(seed);
   test::AddGroundPoints(-1.0, 6.0, -3.0, 3.0, 0.0, 6000, &rng, &s.background_points_in_world);
   if (wall_on_left)
@@ -53,7 +56,8 @@ std::vector<Candidate> Ring() {
 }
 
 TEST(Baselines, EnumStringPairsRoundTrip) {
-  for (NbvMethod m : {NbvMethod::kOaNbv, NbvMethod::kVolumetric, NbvMethod::kPredNbv, NbvMethod::kRandom}) {
+  for (NbvMethod m :
+       {NbvMethod::kOaNbv, NbvMethod::kVolumetric, NbvMethod::kPredNbv, NbvMethod::kRandom}) {
     NbvMethod back = NbvMethod::kRandom;
     ASSERT_TRUE(FromString(ToString(m), &back));
     EXPECT_EQ(back, m);
@@ -74,7 +78,8 @@ TEST(Baselines, InvalidOptionsAreInputErrors) {
   o.prednbv.hpr_radius_factor = 0.5;
   EXPECT_THROW(ScoreWithMethod(Scene(false), {kObservedFrom}, Ring(), Camera(), o), InputError);
   TargetState empty;
-  EXPECT_THROW(ScoreWithMethod(empty, {kObservedFrom}, Ring(), Camera(), ScorerOptions()), InputError);
+  EXPECT_THROW(ScoreWithMethod(empty, {kObservedFrom}, Ring(), Camera(), ScorerOptions()),
+               InputError);
 }
 
 // ---- the invariant suite every method passes ----
@@ -223,7 +228,8 @@ TEST(RandomScorer, SeededDeterministicAndSeedDependent) {
   ScorerOptions o;
   o.method = NbvMethod::kRandom;
   std::vector<Candidate> many;
-  for (int i = 0; i < 50; ++i) many.push_back(FromEye(i, Eigen::Vector3d(3 + 3 * std::cos(i), 3 * std::sin(i), 1.2)));
+  for (int i = 0; i < 50; ++i)
+    many.push_back(FromEye(i, Eigen::Vector3d(3 + 3 * std::cos(i), 3 * std::sin(i), 1.2)));
   o.random.seed = 1;
   const auto a = ScoreWithMethod(Scene(false), {kObservedFrom}, many, Camera(), o);
   const auto b = ScoreWithMethod(Scene(false), {kObservedFrom}, many, Camera(), o);

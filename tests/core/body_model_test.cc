@@ -1,6 +1,6 @@
-// Tests of the body model (issue 3): forward function, open template
+// Tests of the body model: forward function, open template
 // topology, labelling, keypoints, presets and pose quality.
-#include "core/body_model.h"
+#include "core/body/body_model.h"
 
 #include <gtest/gtest.h>
 
@@ -10,9 +10,9 @@
 #include <numeric>
 #include <set>
 
-#include "core/body_presets.h"
-#include "core/body_template.h"
-#include "core/error.h"
+#include "core/body/body_presets.h"
+#include "core/body/body_template.h"
+#include "core/geometry/error.h"
 
 namespace oanbv {
 namespace {
@@ -31,7 +31,8 @@ Vector3d Row(const VertexMatrix& V, int i) { return V.row(i).transpose(); }
 
 double SignedVolume(const VertexMatrix& V, const FaceMatrix& F) {
   double vol = 0;
-  for (int f = 0; f < F.rows(); ++f) vol += Row(V, F(f, 0)).dot(Row(V, F(f, 1)).cross(Row(V, F(f, 2)))) / 6.0;
+  for (int f = 0; f < F.rows(); ++f)
+    vol += Row(V, F(f, 0)).dot(Row(V, F(f, 1)).cross(Row(V, F(f, 2)))) / 6.0;
   return vol;
 }
 
@@ -112,12 +113,15 @@ TEST(BodyModel, ZeroPoseIsTemplate) {
   EXPECT_LE((posed.vertices - Model().v_template).cwiseAbs().maxCoeff(), kExact);
   for (int k = 0; k < kNumBodyJoints; ++k) {
     EXPECT_LE((posed.joints[k] - OpenRestJoints()[k]).norm(), 1e-9) << BodyJointNames()[k];
-    EXPECT_LE((posed.body_from_joint[k].linear() - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff(), kExact);
+    EXPECT_LE(
+        (posed.body_from_joint[k].linear() - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff(),
+        kExact);
   }
   // Zero betas given explicitly (and extra betas beyond the model's two) change nothing.
   BodyParams params;
   params.betas.assign(10, 0.0);
-  EXPECT_LE((PoseBody(Model(), params).vertices - Model().v_template).cwiseAbs().maxCoeff(), kExact);
+  EXPECT_LE((PoseBody(Model(), params).vertices - Model().v_template).cwiseAbs().maxCoeff(),
+            kExact);
 }
 
 TEST(BodyModel, TranslationIsAddedLast) {
@@ -125,7 +129,8 @@ TEST(BodyModel, TranslationIsAddedLast) {
   const PosedBody a = PoseBody(Model(), params);
   params.transl = Vector3d(1.0, -2.0, 0.5);
   const PosedBody b = PoseBody(Model(), params);
-  EXPECT_LE((b.vertices.rowwise() - params.transl.transpose() - a.vertices).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_LE((b.vertices.rowwise() - params.transl.transpose() - a.vertices).cwiseAbs().maxCoeff(),
+            1e-12);
 }
 
 // Rotating joint j moves only vertices skinned to j's subtree. Skinning
@@ -138,7 +143,8 @@ TEST(BodyModel, TranslationIsAddedLast) {
 TEST(BodyModel, RotatingOneJointMovesOnlyDescendants) {
   const BodyModel& m = Model();
   const PosedBody rest = PoseBody(m, BodyParams());
-  for (const char* name : {"left_elbow", "right_knee", "left_hip", "neck", "spine2", "left_collar", "right_wrist"}) {
+  for (const char* name :
+       {"left_elbow", "right_knee", "left_hip", "neck", "spine2", "left_collar", "right_wrist"}) {
     const int j = BodyJointIndex(name);
     ASSERT_GE(j, 0);
     BodyParams params;
@@ -163,10 +169,12 @@ TEST(BodyModel, RotatingOneJointMovesOnlyDescendants) {
         if (moved > 1e-6) ++overlap_moved;
       }
     }
-    EXPECT_LT(overlap_moved, 0.12 * non_descendants) << name << ": " << overlap_moved << " of " << non_descendants;
+    EXPECT_LT(overlap_moved, 0.12 * non_descendants)
+        << name << ": " << overlap_moved << " of " << non_descendants;
     // Joints outside the subtree stay put; joints inside rotate rigidly.
     for (int k = 0; k < kNumBodyJoints; ++k) {
-      const Vector3d expected = IsJointInSubtree(k, j) ? Vector3d(R * (rest.joints[k] - Jr) + Jr) : rest.joints[k];
+      const Vector3d expected =
+          IsJointInSubtree(k, j) ? Vector3d(R * (rest.joints[k] - Jr) + Jr) : rest.joints[k];
       EXPECT_LE((posed.joints[k] - expected).norm(), 1e-12) << name << " joint " << k;
     }
   }
@@ -174,8 +182,8 @@ TEST(BodyModel, RotatingOneJointMovesOnlyDescendants) {
 
 TEST(BodyModel, RodriguesNearZeroAndPi) {
   const Vector3d axis = Vector3d(0.3, -0.5, 0.8).normalized();
-  for (const double angle : {0.0, 1e-12, 1e-8, 5e-5, 9.99e-5, 1.0001e-4, 1e-3, 0.5, 2.0, M_PI - 1e-3, M_PI - 1e-6,
-                             M_PI - 1e-9, M_PI}) {
+  for (const double angle : {0.0, 1e-12, 1e-8, 5e-5, 9.99e-5, 1.0001e-4, 1e-3, 0.5, 2.0,
+                             M_PI - 1e-3, M_PI - 1e-6, M_PI - 1e-9, M_PI}) {
     const Eigen::Matrix3d R = AxisAngleToRotation(angle * axis);
     const Eigen::Matrix3d expected = Eigen::AngleAxisd(angle, axis).toRotationMatrix();
     EXPECT_LE((R - expected).cwiseAbs().maxCoeff(), kRotationTol) << "angle " << angle;
@@ -190,7 +198,8 @@ TEST(BodyModel, RodriguesNearZeroAndPi) {
   }
   // Composition matches matrix products.
   const Vector3d a(0.4, 0.1, -0.2), b(-1.0, 0.7, 0.3);
-  EXPECT_LE((AxisAngleToRotation(ComposeAxisAngle(a, b)) - AxisAngleToRotation(a) * AxisAngleToRotation(b))
+  EXPECT_LE((AxisAngleToRotation(ComposeAxisAngle(a, b)) -
+             AxisAngleToRotation(a) * AxisAngleToRotation(b))
                 .cwiseAbs()
                 .maxCoeff(),
             1e-12);
@@ -220,7 +229,8 @@ TEST(BodyModel, JointTreeIsSmpl) {
   EXPECT_EQ(BodyJointNames()[23], "right_hand");
   EXPECT_EQ(BodyJointParents()[15], 12);
   EXPECT_EQ(BodyJointParents()[20], 18);
-  for (int k = 1; k < kNumBodyJoints; ++k) EXPECT_LT(BodyJointParents()[k], k);  // topological order
+  for (int k = 1; k < kNumBodyJoints; ++k)
+    EXPECT_LT(BodyJointParents()[k], k);  // topological order
   EXPECT_TRUE(IsJointInSubtree(22, 16));
   EXPECT_FALSE(IsJointInSubtree(16, 22));
 }
@@ -254,7 +264,9 @@ TEST(BodyTemplate, WatertightOrientedOneComponent) {
   // One connected component.
   std::vector<int> parent(n);
   std::iota(parent.begin(), parent.end(), 0);
-  std::function<int(int)> root = [&](int x) { return parent[x] == x ? x : parent[x] = root(parent[x]); };
+  std::function<int(int)> root = [&](int x) {
+    return parent[x] == x ? x : parent[x] = root(parent[x]);
+  };
   for (int f = 0; f < nf; ++f)
     for (int e = 0; e < 2; ++e) parent[root(m.faces(f, e))] = root(m.faces(f, e + 1));
   std::set<int> roots;
@@ -279,7 +291,8 @@ TEST(BodyTemplate, HumanProportions) {
   int wrong = 0;
   for (int f = 0; f < m.num_faces(); ++f) {
     const Vector3d c = (Row(m.v_template, m.faces(f, 0)) + Row(m.v_template, m.faces(f, 1)) +
-                        Row(m.v_template, m.faces(f, 2))) / 3.0;
+                        Row(m.v_template, m.faces(f, 2))) /
+                       3.0;
     const Vector3d nrm = FaceNormal(m.v_template, m.faces, f).normalized();
     if (OpenBodyField(c + 0.003 * nrm) < OpenBodyField(c - 0.003 * nrm)) ++wrong;
   }
@@ -332,8 +345,8 @@ TEST(BodyTemplate, CoarseGroupsPartitionTheParts) {
   }
   for (int p = 0; p < kNumBodyParts; ++p) EXPECT_EQ(seen[p], 1) << BodyPartNames()[p];
   EXPECT_EQ(PartsOfGroup(CoarsePart::kHands),
-            (std::vector<int>{BodyPartIndex("leftHand"), BodyPartIndex("rightHand"), BodyPartIndex("leftHandIndex1"),
-                              BodyPartIndex("rightHandIndex1")}));
+            (std::vector<int>{BodyPartIndex("leftHand"), BodyPartIndex("rightHand"),
+                              BodyPartIndex("leftHandIndex1"), BodyPartIndex("rightHandIndex1")}));
   CoarsePart dummy;
   EXPECT_FALSE(CoarsePartFromString("tail", &dummy));
 }
@@ -357,15 +370,16 @@ TEST(BodyTemplate, PartSubmeshesMapBackToTheFullMesh) {
     }
     for (int f = 0; f < sub.faces.rows(); ++f) {
       ++face_seen[sub.full_face[f]];
-      for (int c = 0; c < 3; ++c) EXPECT_EQ(sub.full_vertex[sub.faces(f, c)], m.faces(sub.full_face[f], c));
+      for (int c = 0; c < 3; ++c)
+        EXPECT_EQ(sub.full_vertex[sub.faces(f, c)], m.faces(sub.full_face[f], c));
     }
   }
   for (const int c : vertex_seen) EXPECT_EQ(c, 1);
   for (const int c : face_seen) EXPECT_LE(c, 1);
   // A face whose vertices all lie in one part is in that part's submesh.
-  const PartSubmesh all = ExtractPartSubmesh(m, m.v_template, std::vector<int>{0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11,
-                                                                                12, 13, 14, 15, 16, 17, 18, 19, 20,
-                                                                                21, 22, 23});
+  const PartSubmesh all = ExtractPartSubmesh(
+      m, m.v_template, std::vector<int>{0,  1,  2,  3,  4,  5,  6,  7,  8,  9,  10, 11,
+                                        12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23});
   EXPECT_EQ(all.faces.rows(), m.num_faces());
   EXPECT_THROW(ExtractPartSubmesh(m, m.v_template, {24}), InputError);
   EXPECT_THROW(ExtractPartSubmesh(m, VertexMatrix::Zero(3, 3), {0}), InputError);
@@ -374,13 +388,16 @@ TEST(BodyTemplate, PartSubmeshesMapBackToTheFullMesh) {
 TEST(BodyTemplate, ShapeDirections) {
   const BodyModel& m = Model();
   const PosedBody rest = PoseBody(m, BodyParams());
-  auto height = [](const PosedBody& p) { return p.vertices.col(1).maxCoeff() - p.vertices.col(1).minCoeff(); };
+  auto height = [](const PosedBody& p) {
+    return p.vertices.col(1).maxCoeff() - p.vertices.col(1).minCoeff();
+  };
   BodyParams tall;
   tall.betas = {1.0};
   const PosedBody t = PoseBody(m, tall);
   EXPECT_NEAR(height(t) / height(rest), 1.05, 1e-9);
   // Joints follow the shape through the regressor.
-  for (int k = 0; k < kNumBodyJoints; ++k) EXPECT_LE((t.joints[k] - 1.05 * rest.joints[k]).norm(), 1e-9);
+  for (int k = 0; k < kNumBodyJoints; ++k)
+    EXPECT_LE((t.joints[k] - 1.05 * rest.joints[k]).norm(), 1e-9);
   // Girth: the waist widens, the height does not change.
   BodyParams wide;
   wide.betas = {0.0, 1.0};
@@ -397,7 +414,8 @@ TEST(BodyTemplate, ShapeDirections) {
   };
   EXPECT_NEAR(waist_width(w) / waist_width(rest), 1.08, 0.02);
   // Girth moves joints little (they stay on the bone axes).
-  for (int k = 0; k < kNumBodyJoints; ++k) EXPECT_LE((w.joints[k] - rest.joints[k]).norm(), 0.02) << k;
+  for (int k = 0; k < kNumBodyJoints; ++k)
+    EXPECT_LE((w.joints[k] - rest.joints[k]).norm(), 0.02) << k;
 }
 
 // ---- keypoints ----------------------------------------------------------------------
@@ -414,7 +432,8 @@ TEST(BodyKeypoints, CocoOrderAndSources) {
   }
   for (int k = 5; k < kNumCocoKeypoints; ++k) {
     EXPECT_EQ(m.keypoints[k].kind, KeypointSource::Kind::kJoint) << names[k];
-    EXPECT_EQ(BodyJointNames()[m.keypoints[k].index].substr(0, 4), names[k].substr(0, 4)) << names[k];
+    EXPECT_EQ(BodyJointNames()[m.keypoints[k].index].substr(0, 4), names[k].substr(0, 4))
+        << names[k];
   }
   // Rest-pose geometry: nose in front, left eye/ear on the left.
   const auto kp = CocoKeypoints(m, PoseBody(m, BodyParams()));
@@ -428,7 +447,8 @@ TEST(BodyKeypoints, CocoOrderAndSources) {
 
 TEST(BodyKeypoints, OnOrInsideTheBody) {
   const BodyModel& m = Model();
-  for (const BodyPreset preset : {BodyPreset::kStanding, BodyPreset::kCrouching, BodyPreset::kLyingSide}) {
+  for (const BodyPreset preset :
+       {BodyPreset::kStanding, BodyPreset::kCrouching, BodyPreset::kLyingSide}) {
     const PosedBody posed = PoseBody(m, PresetPose(preset));
     const auto kp = CocoKeypoints(m, posed);
     for (int k = 0; k < kNumCocoKeypoints; ++k) {
@@ -442,7 +462,8 @@ TEST(BodyKeypoints, OnOrInsideTheBody) {
   }
   // Every rest joint lies inside the rest surface.
   for (int k = 0; k < kNumBodyJoints; ++k)
-    EXPECT_NEAR(WindingNumber(m.v_template, m.faces, OpenRestJoints()[k]), 1.0, 0.02) << BodyJointNames()[k];
+    EXPECT_NEAR(WindingNumber(m.v_template, m.faces, OpenRestJoints()[k]), 1.0, 0.02)
+        << BodyJointNames()[k];
 }
 
 // ---- presets and random poses ----------------------------------------------------------
@@ -480,7 +501,8 @@ TEST(BodyPresets, DoNotInterpenetrateBadly) {
 
 TEST(BodyPresets, LyingPresetsAreLow) {
   const BodyModel& m = Model();
-  for (const BodyPreset preset : {BodyPreset::kLyingSupine, BodyPreset::kLyingProne, BodyPreset::kLyingSide}) {
+  for (const BodyPreset preset :
+       {BodyPreset::kLyingSupine, BodyPreset::kLyingProne, BodyPreset::kLyingSide}) {
     BodyParams params = PresetPose(preset);
     const PosedBody posed = PlaceOnGround(m, &params);
     EXPECT_LT(posed.vertices.col(1).maxCoeff(), 0.6) << ToString(preset);
@@ -488,11 +510,13 @@ TEST(BodyPresets, LyingPresetsAreLow) {
   BodyParams standing = PresetPose(BodyPreset::kStanding);
   EXPECT_GT(PlaceOnGround(m, &standing).vertices.col(1).maxCoeff(), 1.6);
   // Supine faces up, prone faces down.
-  for (const auto& [preset, sign] : {std::pair{BodyPreset::kLyingSupine, 1.0}, {BodyPreset::kLyingProne, -1.0}}) {
+  for (const auto& [preset, sign] :
+       {std::pair{BodyPreset::kLyingSupine, 1.0}, {BodyPreset::kLyingProne, -1.0}}) {
     BodyParams params = PresetPose(preset);
     const PosedBody posed = PoseBody(m, params);
     const Vector3d nose = CocoKeypoints(m, posed)[0];
-    EXPECT_GT(sign * (nose.y() - posed.joints[BodyJointIndex("head")].y()), 0.03) << ToString(preset);
+    EXPECT_GT(sign * (nose.y() - posed.joints[BodyJointIndex("head")].y()), 0.03)
+        << ToString(preset);
   }
 }
 
@@ -531,7 +555,8 @@ TEST(BodyPresets, RandomPosesMostlyFreeOfInterpenetration) {
   RandomPoseOptions options;
   options.range_scale = 0.6;
   double total = 0;
-  for (uint32_t seed = 0; seed < 30; ++seed) total += InterpenetrationFraction(m, PoseBody(m, RandomPose(seed, options)));
+  for (uint32_t seed = 0; seed < 30; ++seed)
+    total += InterpenetrationFraction(m, PoseBody(m, RandomPose(seed, options)));
   EXPECT_LT(total / 30, 0.01);
 }
 
@@ -551,10 +576,11 @@ TEST(BodyPresets, NinetyDegreeBendsDoNotCollapse) {
     double min_area_ratio, min_edge_ratio;
   };
   const double q = M_PI / 2;
-  for (const Bend& bend : {Bend{"left_elbow", {0, -q, 0}, 0.1, 0.15}, Bend{"right_elbow", {0, q, 0}, 0.1, 0.15},
-                           Bend{"left_knee", {q, 0, 0}, 0.1, 0.15}, Bend{"right_knee", {q, 0, 0}, 0.1, 0.15},
-                           Bend{"left_hip", {-q, 0, 0}, 0.002, 0.05}, Bend{"right_hip", {-q, 0, 0}, 0.002, 0.05},
-                           Bend{"left_shoulder", {0, 0, -q}, 0.002, 0.05}}) {
+  for (const Bend& bend :
+       {Bend{"left_elbow", {0, -q, 0}, 0.1, 0.15}, Bend{"right_elbow", {0, q, 0}, 0.1, 0.15},
+        Bend{"left_knee", {q, 0, 0}, 0.1, 0.15}, Bend{"right_knee", {q, 0, 0}, 0.1, 0.15},
+        Bend{"left_hip", {-q, 0, 0}, 0.002, 0.05}, Bend{"right_hip", {-q, 0, 0}, 0.002, 0.05},
+        Bend{"left_shoulder", {0, 0, -q}, 0.002, 0.05}}) {
     BodyParams params;
     params.pose[BodyJointIndex(bend.joint)] = bend.axis_angle;
     const PosedBody posed = PoseBody(m, params);
@@ -562,12 +588,14 @@ TEST(BodyPresets, NinetyDegreeBendsDoNotCollapse) {
     double min_edge_ratio = 1e9;
     int flipped = 0;
     for (int f = 0; f < m.num_faces(); ++f) {
-      const Vector3d n0 = FaceNormal(m.v_template, m.faces, f), n1 = FaceNormal(posed.vertices, m.faces, f);
+      const Vector3d n0 = FaceNormal(m.v_template, m.faces, f),
+                     n1 = FaceNormal(posed.vertices, m.faces, f);
       area_ratio.push_back(n1.norm() / n0.norm());
       for (int e = 0; e < 3; ++e) {
         const int a = m.faces(f, e), b = m.faces(f, (e + 1) % 3);
-        min_edge_ratio = std::min(min_edge_ratio, (Row(posed.vertices, a) - Row(posed.vertices, b)).norm() /
-                                                      (Row(m.v_template, a) - Row(m.v_template, b)).norm());
+        min_edge_ratio =
+            std::min(min_edge_ratio, (Row(posed.vertices, a) - Row(posed.vertices, b)).norm() /
+                                         (Row(m.v_template, a) - Row(m.v_template, b)).norm());
       }
       const Eigen::Matrix3d& R = posed.body_from_joint[m.part_of_vertex[m.faces(f, 0)]].linear();
       if (n1.dot(R * n0) <= 0) ++flipped;

@@ -1,11 +1,11 @@
-#include "core/candidates.h"
+#include "core/planning/candidates.h"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <set>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 #include "tests/core/planning_fixtures.h"
 
 namespace oanbv {
@@ -170,7 +170,8 @@ TEST(ElevationGenerator, NoCandidateBehindTheWall) {
   const Scene s = MakeScene();
   const CandidateSet set = GenerateCandidates(s.input, Options(GeneratorKind::kElevation));
   for (const Candidate& c : set.candidates) {
-    const bool on_wall = c.x > 1.4 - 0.35 && c.x < 1.8 + 0.35 && c.y > -0.2 - 0.35 && c.y < 1.5 + 0.35;
+    const bool on_wall =
+        c.x > 1.4 - 0.35 && c.x < 1.8 + 0.35 && c.y > -0.2 - 0.35 && c.y < 1.5 + 0.35;
     EXPECT_FALSE(on_wall) << c.x << ", " << c.y;
   }
 }

@@ -1,4 +1,4 @@
-#include "core/evaluator.h"
+#include "core/planning/evaluator.h"
 
 #include <gtest/gtest.h>
 
@@ -7,7 +7,7 @@
 #include <cmath>
 #include <random>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 #include "tests/core/planning_fixtures.h"
 
 namespace oanbv {
@@ -16,7 +16,9 @@ namespace {
 const Eigen::Vector3d kCentre(3.0, 0.0, 0.95);
 const Eigen::Vector3d kRadii(0.18, 0.25, 0.85);
 
-PinholeCamera Camera() { return PinholeCamera::FromK(640, 480, {615, 0, 319.5, 0, 615, 239.5, 0, 0, 1}); }
+PinholeCamera Camera() {
+  return PinholeCamera::FromK(640, 480, {615, 0, 319.5, 0, 615, 239.5, 0, 0, 1});
+}
 
 Candidate FromPose(int id, const Rigid3d& world_from_camera) {
   Candidate c;
@@ -45,11 +47,13 @@ std::vector<Eigen::Vector3f> OpenBackground(std::uint32_t seed) {
   std::mt19937 rng(seed);
   std::vector<Eigen::Vector3f> bg;
   test::AddGroundPoints(-1.0, 6.0, -3.0, 3.0, 0.0, 20000, &rng, &bg);
-  test::AddBoxPoints(Eigen::Vector3d(5.0, -3.0, 0.0), Eigen::Vector3d(5.2, 3.0, 2.5), 8000, &rng, &bg);
+  test::AddBoxPoints(Eigen::Vector3d(5.0, -3.0, 0.0), Eigen::Vector3d(5.2, 3.0, 2.5), 8000, &rng,
+                     &bg);
   return bg;
 }
 
-void ExpectSameCounts(const EvaluationResult& a, const EvaluationResult& b, const std::string& what) {
+void ExpectSameCounts(const EvaluationResult& a, const EvaluationResult& b,
+                      const std::string& what) {
   ASSERT_EQ(a.scores.size(), b.scores.size()) << what;
   for (size_t i = 0; i < a.scores.size(); ++i) {
     EXPECT_EQ(a.scores[i].n_in, b.scores[i].n_in) << what << " candidate " << i;
@@ -64,9 +68,8 @@ void ExpectSameCounts(const EvaluationResult& a, const EvaluationResult& b, cons
 // The fast scorer against the reference for both occluder sets x both eyes
 // (default threads, and 1 thread when `also_one_thread`). Returns the
 // reference results, in that order.
-std::vector<EvaluationResult> ExpectFastEqualsReferenceInAllModes(const TargetState& s,
-                                                                   const std::vector<Candidate>& cands,
-                                                                   bool also_one_thread) {
+std::vector<EvaluationResult> ExpectFastEqualsReferenceInAllModes(
+    const TargetState& s, const std::vector<Candidate>& cands, bool also_one_thread) {
   std::vector<EvaluationResult> refs;
   for (OccluderSet set : {OccluderSet::kBackground, OccluderSet::kAll}) {
     for (OcclusionEye eye : {OcclusionEye::kCamera, OcclusionEye::kPosition}) {
@@ -117,15 +120,16 @@ TEST(Evaluator, InFrameFloorStopsACroppedViewFromWinning) {
     const CandidateScore& f = fast.scores[0];
     const CandidateScore& c = fast.scores[1];
     ASSERT_GT(c.n_in, 0u);
-    EXPECT_LT(c.S_v, 0.2);       // a sliver of the body
+    EXPECT_LT(c.S_v, 0.2);         // a sliver of the body
     EXPECT_DOUBLE_EQ(c.S_o, 1.0);  // and nothing in front of it
     EXPECT_GT(f.S_v, 0.99);
-    EXPECT_LT(f.S_o, 0.95);        // the wall hides some of the full view
+    EXPECT_LT(f.S_o, 0.95);           // the wall hides some of the full view
     EXPECT_GT(c.S_total, f.S_total);  // so the paper's Eq. 2 prefers the sliver
     EXPECT_EQ(fast.best, o.min_in_frame > 0 ? 0 : 1);
     EXPECT_EQ(ref.best, fast.best);
     if (o.min_in_frame > 0) {
-      EXPECT_NE(c.reason.find("of the body in frame (< 25 %): not recommended"), std::string::npos) << c.reason;
+      EXPECT_NE(c.reason.find("of the body in frame (< 25 %): not recommended"), std::string::npos)
+          << c.reason;
       EXPECT_NE(fast.message.find("1 with less than 25 % of the mesh in frame"), std::string::npos)
           << fast.message;
     } else {
@@ -160,7 +164,8 @@ TEST(Evaluator, TargetPointsOnTheSurfaceDoNotOccludeTheirVertices) {
   TargetState s;
   for (const auto& v : test::EllipsoidMesh(kCentre, kRadii, 6890)) {
     const Eigen::Vector3d p = v.cast<double>();
-    const Eigen::Vector3d normal = (p - kCentre).cwiseQuotient(kRadii.cwiseProduct(kRadii)).normalized();
+    const Eigen::Vector3d normal =
+        (p - kCentre).cwiseQuotient(kRadii.cwiseProduct(kRadii)).normalized();
     if (normal.dot((eye - p).normalized()) > 0.5) s.mesh_vertices_in_world.push_back(v);
   }
   std::mt19937 rng(5);
@@ -188,7 +193,8 @@ TEST(Evaluator, BackgroundOccludersIgnoreTargetPoints) {
   TargetState s;
   s.mesh_vertices_in_world = test::EllipsoidMesh(kCentre, kRadii, 2000);
   const Eigen::Vector3d eye(0, 0, 1.0);
-  for (auto p : test::VisibleEllipsoidPoints(kCentre, kRadii, eye, 20000, 6)) s.target_points_in_world.push_back(p);
+  for (auto p : test::VisibleEllipsoidPoints(kCentre, kRadii, eye, 20000, 6))
+    s.target_points_in_world.push_back(p);
   const std::vector<Candidate> c = {FromPose(0, LookAt(eye, kCentre))};
   EvaluatorOptions all;
   all.occluders = OccluderSet::kAll;
@@ -214,11 +220,13 @@ TEST(Evaluator, TargetBehindTheCameraScoresZeroWithReason) {
     EXPECT_EQ(r.scores[0].n_in, 0u);
     EXPECT_EQ(r.scores[0].S_total, 0.0);
     EXPECT_EQ(r.scores[0].S_o, 0.0);
-    EXPECT_NE(r.scores[0].reason.find("behind the camera"), std::string::npos) << r.scores[0].reason;
+    EXPECT_NE(r.scores[0].reason.find("behind the camera"), std::string::npos)
+        << r.scores[0].reason;
     // Looking sideways: vertices in front of the camera but outside the image.
     EXPECT_EQ(r.scores[1].n_in, 0u);
     EXPECT_EQ(r.scores[1].S_total, 0.0);
-    EXPECT_NE(r.scores[1].reason.find("outside the image"), std::string::npos) << r.scores[1].reason;
+    EXPECT_NE(r.scores[1].reason.find("outside the image"), std::string::npos)
+        << r.scores[1].reason;
     EXPECT_EQ(r.best, -1);
   }
 }
@@ -282,7 +290,8 @@ TEST(Evaluator, FastEqualsReferenceOnSeededRandomScenes) {
     std::normal_distribution<float> noise(0.f, 0.01f);
     for (auto v : test::EllipsoidMesh(centre, radii, 1000))
       s.mesh_vertices_in_world.push_back(v + Eigen::Vector3f(noise(rng), noise(rng), noise(rng)));
-    s.target_points_in_world = test::VisibleEllipsoidPoints(centre, radii, Eigen::Vector3d(0, 0, 0.5), 1000, seed);
+    s.target_points_in_world =
+        test::VisibleEllipsoidPoints(centre, radii, Eigen::Vector3d(0, 0, 0.5), 1000, seed);
     test::AddGroundPoints(-1.0, 5.0, -3.0, 3.0, 0.0, 1500, &rng, &s.background_points_in_world);
     for (int b = 0; b < 4; ++b) {
       const Eigen::Vector3d lo(0.8 + 1.2 * std::abs(u(rng)), 1.5 * u(rng), 0.0);
@@ -351,7 +360,8 @@ TEST(Evaluator, FastEqualsReferenceWhenEyesShareAPosition) {
     const double spread = k < 12 ? 0.5 : 2.0;
     const Eigen::Vector3d eye =
         Eigen::Vector3d(0.8, 0.0, 1.0) + spread * Eigen::Vector3d(u(rng), u(rng), 0.4 * u(rng));
-    const Eigen::Vector3d look = kCentre + Eigen::Vector3d(0.3 * u(rng), 0.3 * u(rng), 0.6 * u(rng));
+    const Eigen::Vector3d look =
+        kCentre + Eigen::Vector3d(0.3 * u(rng), 0.3 * u(rng), 0.6 * u(rng));
     Candidate c = FromPose(k, LookAt(eye, look));
     c.generator = GeneratorKind::kElevation;
     c.position_index = k < 12 ? 7 : 8;
@@ -408,8 +418,9 @@ std::vector<Candidate> FrustumCuttingCandidates() {
         Eigen::Vector3d(3.0, 0.0, 3.0), Eigen::Vector3d(2.0, -0.5, 0.2)})
     c.push_back(FromPose(0, LookAt(inside, look)));  // eye inside the mesh
   // Just beside the body, looking along it: half of it behind the camera.
-  for (const Eigen::Vector3d& eye : {Eigen::Vector3d(3.0, 0.3, 0.95), Eigen::Vector3d(2.9, -0.3, 1.5),
-                                     Eigen::Vector3d(3.2, 0.0, 0.2)})
+  for (const Eigen::Vector3d& eye :
+       {Eigen::Vector3d(3.0, 0.3, 0.95), Eigen::Vector3d(2.9, -0.3, 1.5),
+        Eigen::Vector3d(3.2, 0.0, 0.2)})
     c.push_back(FromPose(0, LookAt(eye, eye + Eigen::Vector3d(0.3, -1.0, 0.1))));
   // 1.2 m away: the image cuts the body at the top, bottom, left, right.
   const Eigen::Vector3d near(1.8, 0.0, 1.0);
@@ -461,8 +472,8 @@ TEST(Evaluator, FastEqualsReferenceWhenTheFrustumCutsTheMesh) {
                      &open.background_points_in_world);
   const std::vector<Candidate> far = {FromPose(0, LookAt(Eigen::Vector3d(0, 0, 1.0), kCentre)),
                                       FromPose(1, LookAt(Eigen::Vector3d(2.2, 0.6, 1.4), kCentre))};
-  ExpectSameCounts(ScoreCandidates(open, far, Camera(), {}), ReferenceScore(open, far, Camera(), {}),
-                   "empty cull");
+  ExpectSameCounts(ScoreCandidates(open, far, Camera(), {}),
+                   ReferenceScore(open, far, Camera(), {}), "empty cull");
 }
 
 // The per-eye grid (docs/EVALUATOR.md, step 5) has cells of about two
@@ -493,8 +504,9 @@ TEST(Evaluator, FastEqualsReferenceForNearOccludersAndEyesAtTheBody) {
   std::vector<Candidate> cands;
   int id = 0;
   for (const Eigen::Vector3d& eye :
-       {Eigen::Vector3d(0, 0, 1.0), Eigen::Vector3d(0.1, 0.1, 0.95), Eigen::Vector3d(-2.5, 0.0, 1.0),
-        Eigen::Vector3d(-3.0, 0.4, 1.2), Eigen::Vector3d(0.3, -0.1, 0.98)})
+       {Eigen::Vector3d(0, 0, 1.0), Eigen::Vector3d(0.1, 0.1, 0.95),
+        Eigen::Vector3d(-2.5, 0.0, 1.0), Eigen::Vector3d(-3.0, 0.4, 1.2),
+        Eigen::Vector3d(0.3, -0.1, 0.98)})
     cands.push_back(FromPose(id++, LookAt(eye, kCentre)));
   // Eyes at the body: on a mesh vertex (r_v = 0 for that vertex), 1 cm
   // outside the surface, inside the body, and inside the near bar's points.
@@ -624,8 +636,10 @@ TEST(Evaluator, FastEqualsReferenceFarFromTheOrigin) {
   std::vector<Candidate> cands;
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   for (int k = 0; k < 12; ++k) {
-    const Eigen::Vector3d eye = offset + Eigen::Vector3d(0.2 * k - 1.0, 0.8 * u(rng), 0.6 + 0.3 * u(rng));
-    cands.push_back(FromPose(k, LookAt(eye, offset + kCentre + Eigen::Vector3d(0, 0.2 * u(rng), 0))));
+    const Eigen::Vector3d eye =
+        offset + Eigen::Vector3d(0.2 * k - 1.0, 0.8 * u(rng), 0.6 + 0.3 * u(rng));
+    cands.push_back(
+        FromPose(k, LookAt(eye, offset + kCentre + Eigen::Vector3d(0, 0.2 * u(rng), 0))));
   }
   const EvaluationResult ref = ReferenceScore(s, cands, Camera(), {});
   ExpectSameCounts(ScoreCandidates(s, cands, Camera(), {}), ref, "far from the origin");
@@ -687,7 +701,8 @@ TEST(Evaluator, BadInputThrows) {
   auto expect_error = [&](const TargetState& st, const EvaluatorOptions& o, const char* needle) {
     for (int which = 0; which < 2; ++which) {
       try {
-        which ? (void)ReferenceScore(st, c, Camera(), o) : (void)ScoreCandidates(st, c, Camera(), o);
+        which ? (void)ReferenceScore(st, c, Camera(), o)
+              : (void)ScoreCandidates(st, c, Camera(), o);
         ADD_FAILURE() << "expected InputError mentioning " << needle;
       } catch (const InputError& e) {
         EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();

@@ -6,10 +6,10 @@
 
 #include <opencv2/imgproc.hpp>
 
-#include "core/alignment.h"
-#include "core/error.h"
-#include "core/mask_lifting.h"
-#include "core/segmentation.h"
+#include "core/geometry/error.h"
+#include "core/perception/alignment.h"
+#include "core/perception/mask_lifting.h"
+#include "core/perception/segmentation.h"
 #include "datasets/fixture_scene.h"
 
 namespace oanbv {
@@ -120,7 +120,8 @@ TEST(MaskLifting, SplitsEveryPointAndMatchesTruthMask) {
   const auto r = LiftMask(*c.cloud, c.camera, camera_from_world, c.mask, o);
   EXPECT_EQ(r.target_in_world.size() + r.background_in_world.size(), c.cloud->size());
   // The cloud comes from this depth image, so every masked pixel gives one target point.
-  EXPECT_EQ(r.target_in_world.size(), static_cast<size_t>(cv::countNonZero(c.mask & (c.depth > 0))));
+  EXPECT_EQ(r.target_in_world.size(),
+            static_cast<size_t>(cv::countNonZero(c.mask & (c.depth > 0))));
   EXPECT_EQ(r.rejected_depth, 0u);
 }
 
@@ -166,21 +167,23 @@ TEST(MaskLifting, EmptyMaskLiftsNothingAndSaysSo) {
   const auto r = LiftMask(*c.cloud, c.camera, c.world_from_camera().inverse(), empty);
   EXPECT_TRUE(r.empty());
   EXPECT_NE(r.message.find("nothing lifted"), std::string::npos);
-  EXPECT_THROW(LiftMask(*c.cloud, c.camera, Rigid3d::Identity(), cv::Mat(3, 3, CV_8UC1)), InputError);
+  EXPECT_THROW(LiftMask(*c.cloud, c.camera, Rigid3d::Identity(), cv::Mat(3, 3, CV_8UC1)),
+               InputError);
 }
 
 // ---- alignment -------------------------------------------------------------
 
 // A closed ellipsoid "torso" mesh (UV sphere scaled), radii in metres.
-void Ellipsoid(const Eigen::Vector3d& radii, int rings, int segments, MeshVertices* v, MeshFaces* f) {
+void Ellipsoid(const Eigen::Vector3d& radii, int rings, int segments, MeshVertices* v,
+               MeshFaces* f) {
   std::vector<Eigen::Vector3d> verts;
   verts.push_back({0, 0, radii.z()});
   for (int i = 1; i < rings; ++i) {
     const double th = M_PI * i / rings;
     for (int j = 0; j < segments; ++j) {
       const double ph = 2 * M_PI * j / segments;
-      verts.push_back({radii.x() * std::sin(th) * std::cos(ph), radii.y() * std::sin(th) * std::sin(ph),
-                       radii.z() * std::cos(th)});
+      verts.push_back({radii.x() * std::sin(th) * std::cos(ph),
+                       radii.y() * std::sin(th) * std::sin(ph), radii.z() * std::cos(th)});
     }
   }
   verts.push_back({0, 0, -radii.z()});
@@ -193,7 +196,8 @@ void Ellipsoid(const Eigen::Vector3d& radii, int rings, int segments, MeshVertic
       faces.push_back({idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)});
     }
   const int last = static_cast<int>(verts.size()) - 1;
-  for (int j = 0; j < segments; ++j) faces.push_back({last, idx(rings - 1, j + 1), idx(rings - 1, j)});
+  for (int j = 0; j < segments; ++j)
+    faces.push_back({last, idx(rings - 1, j + 1), idx(rings - 1, j)});
   v->resize(verts.size(), 3);
   for (size_t i = 0; i < verts.size(); ++i) v->row(i) = verts[i].transpose();
   f->resize(faces.size(), 3);
@@ -323,8 +327,8 @@ TEST(Alignment, IcpThatEndsWorseKeepsTheInitialGuess) {
   const double ymax = a.truth.col(1).maxCoeff();
   for (int i = 0; i < 40; ++i)
     for (int k = 0; k < 40; ++k)
-      in.target_in_world.push_back(Eigen::Vector3f(float(c.x() - 0.6 + 0.03 * i), float(ymax + 0.12),
-                                                   float(c.z() - 0.6 + 0.03 * k)));
+      in.target_in_world.push_back(Eigen::Vector3f(
+          float(c.x() - 0.6 + 0.03 * i), float(ymax + 0.12), float(c.z() - 0.6 + 0.03 * k)));
   AlignmentOptions o;
   o.mode = AlignmentMode::kFull;
   o.initial_guess = InitialGuess::kNone;

@@ -3,9 +3,9 @@
 #include <cmath>
 #include <random>
 
-#include "core/camera.h"
-#include "core/point_cloud.h"
-#include "core/rigid.h"
+#include "core/geometry/camera.h"
+#include "core/geometry/point_cloud.h"
+#include "core/geometry/rigid.h"
 #include "tests/geometry_matchers.h"
 
 namespace oanbv {
@@ -24,7 +24,9 @@ Rigid3d RandomRigid(std::mt19937& rng) {
   return t;
 }
 
-PinholeCamera D435Like() { return PinholeCamera::FromK(640, 480, {615, 0, 320, 0, 615, 240, 0, 0, 1}); }
+PinholeCamera D435Like() {
+  return PinholeCamera::FromK(640, 480, {615, 0, 320, 0, 615, 240, 0, 0, 1});
+}
 
 TEST(Rigid, ComposeFollowsFrameNames) {
   std::mt19937 rng(3);
@@ -158,8 +160,8 @@ TEST(Camera, FovAndScalingKeepPixelCentres) {
   const PinholeCamera h = D435Like().Scaled(320, 240);
   const Eigen::Vector3d x(0.4, -0.2, 2.0);
   const Eigen::Vector2d full = *D435Like().Project(x), half = *h.Project(x);
-  EXPECT_TRUE(NearVec(Eigen::Vector2d((full.x() + 0.5) / 2 - 0.5, (full.y() + 0.5) / 2 - 0.5),
-                      half, test::kRoundTripTol));
+  EXPECT_TRUE(NearVec(Eigen::Vector2d((full.x() + 0.5) / 2 - 0.5, (full.y() + 0.5) / 2 - 0.5), half,
+                      test::kRoundTripTol));
 }
 
 TEST(PointCloud, DepthToCloudToDepthRoundTripsExactly) {

@@ -1,14 +1,14 @@
-// Occluders from the elevation map (core/map_occluders.h): which faces are
+// Occluders from the elevation map (core/planning/map_occluders.h): which faces are
 // sampled, where the samples lie, the keep-out around the person, bad input,
 // and that the faces close the height field for line-of-sight tests.
-#include "core/map_occluders.h"
+#include "core/planning/map_occluders.h"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <random>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 #include "tests/core/planning_fixtures.h"
 
 namespace oanbv {
@@ -75,8 +75,8 @@ TEST(MapOccluders, NoFaceTowardsUnknownCellsOrOutsideTheMap) {
 
 TEST(MapOccluders, CellsNearThePersonGiveNoFaces) {
   ElevationMap m = FlatMap(41, 41, 0.06, Eigen::Vector2d(0, 0));
-  RaiseBox(&m, -0.2, 0.2, -0.2, 0.2, 0.4);   // the person's own LiDAR returns
-  RaiseBox(&m, 0.6, 0.7, -0.5, 0.5, 1.0);    // a wall 0.6 m away
+  RaiseBox(&m, -0.2, 0.2, -0.2, 0.2, 0.4);  // the person's own LiDAR returns
+  RaiseBox(&m, 0.6, 0.7, -0.5, 0.5, 1.0);   // a wall 0.6 m away
   const MapOccluders all = MapOccluderPoints(m, {}, MapOccluderOptions());
   std::vector<Eigen::Vector3f> person;  // points over the person's block, 5 cm apart
   for (float x = -0.2f; x <= 0.2001f; x += 0.05f)
@@ -158,7 +158,8 @@ TEST(MapOccluders, FacesCloseTheHeightFieldForEverySegmentThatDipsBelowIt) {
   int dipping = 0;
   for (int trial = 0; trial < 400; ++trial) {
     // Ends above their own cell, inside the map.
-    Eigen::Vector3d a(-1.4 + 2.8 * u(rng), -1.4 + 2.8 * u(rng), 0), b(-1.4 + 2.8 * u(rng), -1.4 + 2.8 * u(rng), 0);
+    Eigen::Vector3d a(-1.4 + 2.8 * u(rng), -1.4 + 2.8 * u(rng), 0),
+        b(-1.4 + 2.8 * u(rng), -1.4 + 2.8 * u(rng), 0);
     a.z() = height(a.x(), a.y()) + 0.02 + 0.6 * u(rng);
     b.z() = height(b.x(), b.y()) + 0.02 + 0.6 * u(rng);
     // Deepest dip below the map along the segment (fine steps).
@@ -177,7 +178,8 @@ TEST(MapOccluders, FacesCloseTheHeightFieldForEverySegmentThatDipsBelowIt) {
       const double t = std::clamp(w.dot(d) / d.squaredNorm(), 0.0, 1.0);
       best = std::min(best, (w - t * d).norm());
     }
-    EXPECT_LE(best, reach) << "segment " << a.transpose() << " -> " << b.transpose() << " dips " << dip;
+    EXPECT_LE(best, reach) << "segment " << a.transpose() << " -> " << b.transpose() << " dips "
+                           << dip;
   }
   EXPECT_GT(dipping, 50);
 }
@@ -188,11 +190,13 @@ TEST(UnmappedLineOfSight, CountsLinesThatCrossEnoughUnknownCellsInsideTheMap) {
   for (int iy = 0; iy < m.height; ++iy)
     for (int ix = 0; ix < m.width; ++ix) {
       const Eigen::Vector2d c = m.CellCentre(ix, iy);
-      if (c.x() >= 0.5 && c.x() <= 1.0 && c.y() >= -1.0 && c.y() <= 0.4) m.At(ix, iy) = std::nan("");
+      if (c.x() >= 0.5 && c.x() <= 1.0 && c.y() >= -1.0 && c.y() <= 0.4)
+        m.At(ix, iy) = std::nan("");
     }
   const Eigen::Vector3d eye(0, 0, 0.5);
-  const std::vector<Eigen::Vector3f> behind{{2, 0, 0.2f}, {2, -0.2f, 0.2f}};  // through 0.5 m of shadow
-  const std::vector<Eigen::Vector3f> beside{{2, 1.5f, 0.2f}};                  // passes above it (y > 0.4)
+  const std::vector<Eigen::Vector3f> behind{{2, 0, 0.2f},
+                                            {2, -0.2f, 0.2f}};  // through 0.5 m of shadow
+  const std::vector<Eigen::Vector3f> beside{{2, 1.5f, 0.2f}};   // passes above it (y > 0.4)
   EXPECT_DOUBLE_EQ(UnmappedLineOfSightShare(m, eye, behind), 1.0);
   EXPECT_DOUBLE_EQ(UnmappedLineOfSightShare(m, eye, beside), 0.0);
   std::vector<Eigen::Vector3f> both = behind;
@@ -204,7 +208,8 @@ TEST(UnmappedLineOfSight, CountsLinesThatCrossEnoughUnknownCellsInsideTheMap) {
   const std::vector<Eigen::Vector3f> outside{{-10, 0, 0.2f}};
   EXPECT_DOUBLE_EQ(UnmappedLineOfSightShare(m, Eigen::Vector3d(-20, 0, 0.5), outside), 0.0);
   EXPECT_DOUBLE_EQ(UnmappedLineOfSightShare(m, eye, {}), 0.0);
-  EXPECT_THROW(UnmappedLineOfSightShare(m, Eigen::Vector3d(0, std::nan(""), 0), behind), InputError);
+  EXPECT_THROW(UnmappedLineOfSightShare(m, Eigen::Vector3d(0, std::nan(""), 0), behind),
+               InputError);
   EXPECT_THROW(UnmappedLineOfSightShare(m, eye, {{std::nanf(""), 0, 0}}), InputError);
   EXPECT_THROW(UnmappedLineOfSightShare(m, eye, behind, -1), InputError);
 }

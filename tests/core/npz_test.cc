@@ -1,6 +1,6 @@
 // Tests of the .npz reader and the real-SMPL loader, with archives written
 // by the test itself (zip container by hand, deflate through zlib).
-#include "core/npz.h"
+#include "core/body/npz.h"
 
 #include <gtest/gtest.h>
 #include <zlib.h>
@@ -12,8 +12,8 @@
 #include <functional>
 #include <map>
 
-#include "core/body_model.h"
-#include "core/error.h"
+#include "core/body/body_model.h"
+#include "core/geometry/error.h"
 #include "tests/test_util.h"
 
 namespace oanbv {
@@ -28,10 +28,12 @@ void PutLE(std::string* out, uint64_t v, int n) {
 }
 
 // A .npy v1 (or v2) byte string of the values in `data` stored as `descr`.
-std::string Npy(const std::string& descr, const std::vector<int64_t>& shape, const std::vector<double>& data,
-                int version = 1, bool fortran = false) {
-  std::string dict = "{'descr': '" + descr + "', 'fortran_order': " + (fortran ? "True" : "False") + ", 'shape': (";
-  for (size_t i = 0; i < shape.size(); ++i) dict += std::to_string(shape[i]) + (shape.size() == 1 || i + 1 < shape.size() ? ", " : "");
+std::string Npy(const std::string& descr, const std::vector<int64_t>& shape,
+                const std::vector<double>& data, int version = 1, bool fortran = false) {
+  std::string dict = "{'descr': '" + descr + "', 'fortran_order': " + (fortran ? "True" : "False") +
+                     ", 'shape': (";
+  for (size_t i = 0; i < shape.size(); ++i)
+    dict += std::to_string(shape[i]) + (shape.size() == 1 || i + 1 < shape.size() ? ", " : "");
   dict += "), }";
   const size_t prefix = version == 1 ? 10 : 12;
   while ((prefix + dict.size() + 1) % 64 != 0) dict += ' ';
@@ -83,10 +85,11 @@ std::string RawDeflate(const std::string& in) {
 // extra field.
 class ZipWriter {
  public:
-  void Add(const std::string& name, const std::string& data, bool deflate, bool zip64_local = false) {
+  void Add(const std::string& name, const std::string& data, bool deflate,
+           bool zip64_local = false) {
     const std::string payload = deflate ? RawDeflate(data) : data;
-    const uint32_t crc = static_cast<uint32_t>(crc32(0L, reinterpret_cast<const Bytef*>(data.data()),
-                                                     static_cast<uInt>(data.size())));
+    const uint32_t crc = static_cast<uint32_t>(
+        crc32(0L, reinterpret_cast<const Bytef*>(data.data()), static_cast<uInt>(data.size())));
     const uint16_t method = deflate ? 8 : 0;
     const uint64_t offset = bytes_.size();
     std::string extra;
@@ -175,8 +178,8 @@ struct SyntheticArrays {
 SyntheticArrays MakeSynthetic() {
   SyntheticArrays s;
   const auto J = SyntheticJoints();
-  std::vector<double> v, shapedirs(kN * 3, 0.0), posedirs(kN * 3 * kNumPoseBlend, 0.0), jreg(kNumBodyJoints * kN, 0.0),
-      weights(kN * kNumBodyJoints, 0.0), kintree, faces;
+  std::vector<double> v, shapedirs(kN * 3, 0.0), posedirs(kN * 3 * kNumPoseBlend, 0.0),
+      jreg(kNumBodyJoints * kN, 0.0), weights(kN * kNumBodyJoints, 0.0), kintree, faces;
   for (int k = 0; k < kNumBodyJoints; ++k) v.insert(v.end(), {J[k].x(), J[k].y(), J[k].z()});
   v.insert(v.end(), {kV24.x(), kV24.y(), kV24.z()});
   v.insert(v.end(), {kV25.x(), kV25.y(), kV25.z()});
@@ -189,7 +192,8 @@ SyntheticArrays MakeSynthetic() {
   weights[24 * kNumBodyJoints + 0] = 0.5;
   weights[24 * kNumBodyJoints + 1] = 0.5;
   weights[25 * kNumBodyJoints + 4] = 1.0;
-  for (int k = 0; k < kNumBodyJoints; ++k) kintree.push_back(k == 0 ? 4294967295.0 : BodyJointParents()[k]);
+  for (int k = 0; k < kNumBodyJoints; ++k)
+    kintree.push_back(k == 0 ? 4294967295.0 : BodyJointParents()[k]);
   for (int k = 0; k < kNumBodyJoints; ++k) kintree.push_back(k);
   faces = {0, 1, 24, 1, 4, 25};
   s.npy["v_template"] = Npy("<f8", {kN, 3}, v);
@@ -262,18 +266,23 @@ TEST(Npz, CorruptArchivesGiveClearErrors) {
   zip.Add("x.npy", Npy("<f8", {4}, {1, 2, 3, 4}), true);
   const std::string good = zip.Finish();
 
-  EXPECT_NE(ErrorOf([] { NpzArchive::Open("/nonexistent/model.npz"); }).find("cannot open"), std::string::npos);
-  EXPECT_NE(ErrorOf([] { NpzArchive::FromBytes("hello, this is not a zip file at all", "t.npz"); })
-                .find("not a zip/.npz archive"),
+  EXPECT_NE(ErrorOf([] { NpzArchive::Open("/nonexistent/model.npz"); }).find("cannot open"),
+            std::string::npos);
+  EXPECT_NE(ErrorOf([] {
+              NpzArchive::FromBytes("hello, this is not a zip file at all", "t.npz");
+            }).find("not a zip/.npz archive"),
             std::string::npos);
   // Truncated: the end record is gone.
-  EXPECT_NE(ErrorOf([&] { NpzArchive::FromBytes(good.substr(0, good.size() - 30), "t.npz"); }).find("t.npz"),
+  EXPECT_NE(ErrorOf([&] {
+              NpzArchive::FromBytes(good.substr(0, good.size() - 30), "t.npz");
+            }).find("t.npz"),
             std::string::npos);
   // A flipped byte inside the deflate stream: inflate error or CRC mismatch.
   std::string flipped = good;
   flipped[30 + 5 + 20] ^= 0x5A;
   const std::string e1 = ErrorOf([&] { NpzArchive::FromBytes(flipped, "t.npz").Read("x"); });
-  EXPECT_TRUE(e1.find("CRC-32") != std::string::npos || e1.find("deflate") != std::string::npos) << e1;
+  EXPECT_TRUE(e1.find("CRC-32") != std::string::npos || e1.find("deflate") != std::string::npos)
+      << e1;
   EXPECT_NE(e1.find("field 'x'"), std::string::npos) << e1;
   // Missing key lists what is there.
   const std::string e2 = ErrorOf([&] { NpzArchive::FromBytes(good, "t.npz").Read("y"); });
@@ -286,17 +295,21 @@ TEST(Npz, CorruptArchivesGiveClearErrors) {
     return ErrorOf([&] { NpzArchive::FromBytes(z.Finish(), "t.npz").Read("m"); });
   };
   EXPECT_NE(read_member("NOTNUMPYDATA").find("bad magic"), std::string::npos);
-  EXPECT_NE(read_member(Npy("<f2", {2}, {1, 2})).find("unsupported dtype '<f2'"), std::string::npos);
+  EXPECT_NE(read_member(Npy("<f2", {2}, {1, 2})).find("unsupported dtype '<f2'"),
+            std::string::npos);
   EXPECT_NE(read_member(Npy(">f8", {1}, {1})).find("unsupported dtype '>f8'"), std::string::npos);
-  EXPECT_NE(read_member(Npy("<f8", {2, 2}, {1, 2, 3, 4}, 1, true)).find("Fortran order"), std::string::npos);
+  EXPECT_NE(read_member(Npy("<f8", {2, 2}, {1, 2, 3, 4}, 1, true)).find("Fortran order"),
+            std::string::npos);
   const std::string truncated = Npy("<f8", {3}, {1, 2, 3});
-  EXPECT_NE(read_member(truncated.substr(0, truncated.size() - 4)).find("truncated array data"), std::string::npos);
+  EXPECT_NE(read_member(truncated.substr(0, truncated.size() - 4)).find("truncated array data"),
+            std::string::npos);
 }
 
 TEST(NpzSmpl, SyntheticModelMatchesHandComputedSkinning) {
   const SyntheticArrays arrays = MakeSynthetic();
   for (const bool deflate : {false, true}) {
-    const std::string path = WriteSynthetic(deflate ? "deflate.npz" : "stored.npz", arrays, deflate);
+    const std::string path =
+        WriteSynthetic(deflate ? "deflate.npz" : "stored.npz", arrays, deflate);
     const BodyModel model = LoadSmplNpz(path);
     ASSERT_EQ(model.num_vertices(), kN);
     ASSERT_EQ(model.num_faces(), 2);
@@ -321,16 +334,21 @@ TEST(NpzSmpl, SyntheticModelMatchesHandComputedSkinning) {
     // Vertex 25: fully on the knee (a child of the hip), with its pose
     // corrective kPoseCorr * (R(0,0) - 1) = -0.2 in x.
     const Vector3d v25_posed = kV25 + shape + Vector3d(kPoseCorr * (R(0, 0) - 1.0), 0, 0);
-    EXPECT_LE((posed.vertices.row(25).transpose() - (about_hip(v25_posed) + params.transl)).norm(), 1e-6);
+    EXPECT_LE((posed.vertices.row(25).transpose() - (about_hip(v25_posed) + params.transl)).norm(),
+              1e-6);
     // Vertex 24: half pelvis (not rotated), half hip.
     const Vector3d v24 = kV24 + shape;
-    EXPECT_LE((posed.vertices.row(24).transpose() - (0.5 * v24 + 0.5 * about_hip(v24) + params.transl)).norm(), 1e-6);
+    EXPECT_LE(
+        (posed.vertices.row(24).transpose() - (0.5 * v24 + 0.5 * about_hip(v24) + params.transl))
+            .norm(),
+        1e-6);
     // Joints: the hip's subtree turns about the hip, the rest only shifts.
     for (int k = 0; k < kNumBodyJoints; ++k) {
       const Vector3d rest = J[k] + shape;
       const Vector3d expected = (IsJointInSubtree(k, 1) ? about_hip(rest) : rest) + params.transl;
       EXPECT_LE((posed.joints[k] - expected).norm(), 1e-9) << k;
-      EXPECT_LE((posed.vertices.row(k).transpose() - expected).norm(), 1e-6) << k;  // vertex k sits on joint k
+      EXPECT_LE((posed.vertices.row(k).transpose() - expected).norm(), 1e-6)
+          << k;  // vertex k sits on joint k
     }
     // Global orientation rotates everything about the pelvis joint.
     BodyParams turned;
@@ -359,12 +377,14 @@ TEST(NpzSmpl, MissingKeysWrongShapesAndBadIndicesAreRejected) {
     SyntheticArrays s = good;
     s.npy["weights"] = Npy("<f8", {kN, 23}, std::vector<double>(kN * 23, 1.0 / 23));
     const std::string e = load(s);
-    EXPECT_NE(e.find("field 'weights': has shape (26, 23), expected (26, 24)"), std::string::npos) << e;
+    EXPECT_NE(e.find("field 'weights': has shape (26, 23), expected (26, 24)"), std::string::npos)
+        << e;
   }
   {
     SyntheticArrays s = good;
     s.npy["v_template"] = Npy("<f8", {kN, 2}, std::vector<double>(kN * 2, 0.0));
-    EXPECT_NE(load(s).find("field 'v_template': has shape (26, 2), expected (N, 3)"), std::string::npos);
+    EXPECT_NE(load(s).find("field 'v_template': has shape (26, 2), expected (N, 3)"),
+              std::string::npos);
   }
   {
     SyntheticArrays s = good;
@@ -374,20 +394,24 @@ TEST(NpzSmpl, MissingKeysWrongShapesAndBadIndicesAreRejected) {
   {
     SyntheticArrays s = good;
     std::vector<double> kintree;
-    for (int k = 0; k < kNumBodyJoints; ++k) kintree.push_back(k == 0 ? -1 : (k == 15 ? 9 : BodyJointParents()[k]));
+    for (int k = 0; k < kNumBodyJoints; ++k)
+      kintree.push_back(k == 0 ? -1 : (k == 15 ? 9 : BodyJointParents()[k]));
     for (int k = 0; k < kNumBodyJoints; ++k) kintree.push_back(k);
     s.npy["kintree_table"] = Npy("<i8", {2, kNumBodyJoints}, kintree);
     EXPECT_NE(load(s).find("parent of joint 15 (head) is 9, SMPL's is 12"), std::string::npos);
   }
   {
     SyntheticArrays s = good;
-    s.npy["weights"] = Npy("<f8", {kN, kNumBodyJoints}, std::vector<double>(kN * kNumBodyJoints, 0.5));
+    s.npy["weights"] =
+        Npy("<f8", {kN, kNumBodyJoints}, std::vector<double>(kN * kNumBodyJoints, 0.5));
     EXPECT_NE(load(s).find("row 0 sums to 12"), std::string::npos);
   }
   {
     SyntheticArrays s = good;
-    s.npy["J_regressor"] = Npy("<f8", {kNumBodyJoints, kN + 1}, std::vector<double>(kNumBodyJoints * (kN + 1), 0.0));
-    EXPECT_NE(load(s).find("field 'J_regressor': has shape (24, 27), expected (24, 26)"), std::string::npos);
+    s.npy["J_regressor"] =
+        Npy("<f8", {kNumBodyJoints, kN + 1}, std::vector<double>(kNumBodyJoints * (kN + 1), 0.0));
+    EXPECT_NE(load(s).find("field 'J_regressor': has shape (24, 27), expected (24, 26)"),
+              std::string::npos);
   }
   // A corrupt file: truncated in the middle.
   const std::string path = WriteSynthetic("whole.npz", good, true);

@@ -10,9 +10,9 @@
 #include <random>
 #include <vector>
 
-#include "core/elevation_map.h"
-#include "core/rigid.h"
-#include "core/robot.h"
+#include "core/geometry/rigid.h"
+#include "core/planning/elevation_map.h"
+#include "core/planning/robot.h"
 
 namespace oanbv::test {
 
@@ -39,8 +39,8 @@ inline std::vector<Eigen::Vector3f> EllipsoidMesh(const Eigen::Vector3d& centre,
 // (what a depth camera there would capture of the person: P_tgt).
 inline std::vector<Eigen::Vector3f> VisibleEllipsoidPoints(const Eigen::Vector3d& centre,
                                                            const Eigen::Vector3d& radii,
-                                                           const Eigen::Vector3d& seen_from,
-                                                           int n, std::uint32_t seed) {
+                                                           const Eigen::Vector3d& seen_from, int n,
+                                                           std::uint32_t seed) {
   std::mt19937 rng(seed);
   std::normal_distribution<double> g(0.0, 1.0);
   std::vector<Eigen::Vector3f> pts;

@@ -1,11 +1,11 @@
-#include "core/traversability.h"
+#include "core/planning/traversability.h"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <limits>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 #include "tests/core/planning_fixtures.h"
 
 namespace oanbv {
@@ -90,10 +90,10 @@ TEST(Traversability, FootprintErosionIsTheDisc) {
   strict.min_known_fraction = 1.0;
   const auto r = ComputeTraversability(map, Eigen::Vector2d(-1.0, -1.0), strict);
   EXPECT_EQ(r.At(30, 30), CellState::kNoData);
-  EXPECT_EQ(r.At(35, 30), CellState::kFootprint);   // 0.30 m away
-  EXPECT_EQ(r.At(36, 30), CellState::kReachable);   // 0.36 m away
-  EXPECT_EQ(r.At(34, 33), CellState::kFootprint);   // 0.30 m away (4, 3)
-  EXPECT_EQ(r.At(35, 34), CellState::kReachable);   // 0.384 m away (5, 4)
+  EXPECT_EQ(r.At(35, 30), CellState::kFootprint);  // 0.30 m away
+  EXPECT_EQ(r.At(36, 30), CellState::kReachable);  // 0.36 m away
+  EXPECT_EQ(r.At(34, 33), CellState::kFootprint);  // 0.30 m away (4, 3)
+  EXPECT_EQ(r.At(35, 34), CellState::kReachable);  // 0.384 m away (5, 4)
 }
 
 TEST(Traversability, HolesAreUnknownGroundNotObstacles) {

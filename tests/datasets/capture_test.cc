@@ -6,7 +6,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 #include "datasets/capture.h"
 #include "datasets/cloud_io.h"
 #include "datasets/fixture_scene.h"
@@ -31,8 +31,12 @@ std::string WriteFixture(const std::string& tag = "capture") {
   return dir;
 }
 
-json LoadManifest(const std::string& dir) { return json::parse(test::ReadText(dir + "/capture.json")); }
-void SaveManifest(const std::string& dir, const json& j) { test::WriteText(dir + "/capture.json", j.dump(2)); }
+json LoadManifest(const std::string& dir) {
+  return json::parse(test::ReadText(dir + "/capture.json"));
+}
+void SaveManifest(const std::string& dir, const json& j) {
+  test::WriteText(dir + "/capture.json", j.dump(2));
+}
 
 // Expects ReadCapture to throw an InputError whose message contains every needle.
 void ExpectRejected(const std::string& dir, std::initializer_list<std::string> needles) {
@@ -42,7 +46,8 @@ void ExpectRejected(const std::string& dir, std::initializer_list<std::string> n
   } catch (const InputError& e) {
     const std::string msg = e.what();
     EXPECT_EQ(msg.find('\n'), std::string::npos) << "message must be one line: " << msg;
-    for (const auto& n : needles) EXPECT_NE(msg.find(n), std::string::npos) << "'" << n << "' not in: " << msg;
+    for (const auto& n : needles)
+      EXPECT_NE(msg.find(n), std::string::npos) << "'" << n << "' not in: " << msg;
   }
   EXPECT_FALSE(ValidateCapture(dir).ok);
 }
@@ -72,8 +77,10 @@ TEST(Capture, WriteThenReadRoundTripsExactly) {
   ASSERT_TRUE(b.elevation && a.elevation);
   ASSERT_EQ(b.elevation->data.size(), a.elevation->data.size());
   for (size_t i = 0; i < a.elevation->data.size(); ++i) {
-    if (std::isnan(a.elevation->data[i])) EXPECT_TRUE(std::isnan(b.elevation->data[i]));
-    else EXPECT_EQ(b.elevation->data[i], a.elevation->data[i]);
+    if (std::isnan(a.elevation->data[i]))
+      EXPECT_TRUE(std::isnan(b.elevation->data[i]));
+    else
+      EXPECT_EQ(b.elevation->data[i], a.elevation->data[i]);
   }
   EXPECT_EQ(b.elevation->origin, a.elevation->origin);
   ASSERT_TRUE(b.human && b.human->smpl);

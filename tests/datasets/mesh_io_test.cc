@@ -5,14 +5,14 @@
 
 #include <set>
 
-#include "core/body_template.h"
-#include "core/error.h"
+#include "core/body/body_template.h"
+#include "core/geometry/error.h"
 #include "tests/test_util.h"
 
 namespace oanbv {
 namespace {
 
-constexpr double kFloatTol = 1e-6;  // m; files store float32
+constexpr double kFloatTol = 1e-6;                // m; files store float32
 constexpr double kColorTol = 1.0 / 255.0 + 1e-6;  // PLY/OBJ may quantise colours to 8 bits
 
 // A closed octahedron with a colour per vertex.
@@ -64,13 +64,15 @@ TEST_P(MeshIoFormat, RoundTripsGeometryOrientationAndColour) {
     faces.insert(t);
   }
   for (int f = 0; f < original.faces.rows(); ++f) {
-    std::array<int, 3> t = {match[original.faces(f, 0)], match[original.faces(f, 1)], match[original.faces(f, 2)]};
+    std::array<int, 3> t = {match[original.faces(f, 0)], match[original.faces(f, 1)],
+                            match[original.faces(f, 2)]};
     std::rotate(t.begin(), std::min_element(t.begin(), t.end()), t.end());
     EXPECT_TRUE(faces.count(t)) << "face " << f << " missing or reversed";
   }
   ASSERT_EQ(loaded.colors.rows(), 6) << "colours lost";
   for (int i = 0; i < 6; ++i)
-    for (int c = 0; c < 3; ++c) EXPECT_NEAR(loaded.colors(match[i], c), original.colors(i, c), kColorTol);
+    for (int c = 0; c < 3; ++c)
+      EXPECT_NEAR(loaded.colors(match[i], c), original.colors(i, c), kColorTol);
 }
 
 INSTANTIATE_TEST_SUITE_P(Formats, MeshIoFormat, ::testing::Values(".obj", ".ply", ".gltf", ".glb"),
@@ -88,7 +90,8 @@ TEST(MeshIo, BodyMeshWithoutColourKeepsCounts) {
     EXPECT_EQ(loaded.vertices.rows(), mesh.vertices.rows()) << ext;
     EXPECT_EQ(loaded.faces.rows(), mesh.faces.rows()) << ext;
     EXPECT_EQ(loaded.colors.rows(), 0) << ext;
-    EXPECT_NEAR(loaded.vertices.col(1).maxCoeff(), mesh.vertices.col(1).maxCoeff(), kFloatTol) << ext;
+    EXPECT_NEAR(loaded.vertices.col(1).maxCoeff(), mesh.vertices.col(1).maxCoeff(), kFloatTol)
+        << ext;
   }
 }
 

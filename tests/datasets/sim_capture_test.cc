@@ -1,4 +1,4 @@
-// The simulator end to end (issue 5 items 4-6): initial views, the capture
+// The simulator end to end: initial views, the capture
 // writer, determinism, re-observation and the CLI.
 #include <gtest/gtest.h>
 
@@ -8,9 +8,9 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
-#include "core/body_model.h"
-#include "core/error.h"
-#include "core/traversability.h"
+#include "core/body/body_model.h"
+#include "core/geometry/error.h"
+#include "core/planning/traversability.h"
 #include "datasets/capture.h"
 #include "datasets/mesh_io.h"
 #include "datasets/simulator.h"
@@ -34,7 +34,8 @@ SimulatorOptions Small(SceneFamily family, int env, uint32_t seed) {
 std::map<std::string, std::string> ReadTree(const std::string& dir) {
   std::map<std::string, std::string> files;
   for (const auto& e : fs::recursive_directory_iterator(dir))
-    if (e.is_regular_file()) files[fs::relative(e.path(), dir).string()] = test::ReadText(e.path().string());
+    if (e.is_regular_file())
+      files[fs::relative(e.path(), dir).string()] = test::ReadText(e.path().string());
   return files;
 }
 
@@ -94,7 +95,8 @@ TEST(SimCapture, EveryInitialViewIsPartiallyOccludedWithinTheBand) {
       const Simulator sim(o);
       const InitialView iv = sim.SampleInitialView(seed);
       ++total;
-      SCOPED_TRACE(std::string(ToString(f)) + " " + SubEnvironmentNames(f)[env] + ": " + iv.message);
+      SCOPED_TRACE(std::string(ToString(f)) + " " + SubEnvironmentNames(f)[env] + ": " +
+                   iv.message);
       if (!iv.found) continue;
       ++found;
       const double share = iv.keypoints.fraction();
@@ -106,12 +108,14 @@ TEST(SimCapture, EveryInitialViewIsPartiallyOccludedWithinTheBand) {
       EXPECT_LE(iv.distance, o.initial_view.max_distance + 0.35);
       // Re-checked independently from the camera pose.
       VisibilityOptions vo;
-      const KeypointVisibility again = sim.oracle().Keypoints(sim.camera(), sim.WorldFromCamera(iv.pose), vo);
+      const KeypointVisibility again =
+          sim.oracle().Keypoints(sim.camera(), sim.WorldFromCamera(iv.pose), vo);
       EXPECT_EQ(again.n_visible, iv.keypoints.n_visible);
       // The robot stands on a traversable cell of the ground-truth map.
       const ElevationMap& gt = sim.GroundTruthMap();
       TraversabilityOptions to;
-      const TraversabilityResult t = ComputeTraversability(gt, Eigen::Vector2d(iv.pose.x, iv.pose.y), to);
+      const TraversabilityResult t =
+          ComputeTraversability(gt, Eigen::Vector2d(iv.pose.x, iv.pose.y), to);
       const auto cell = gt.CellOf(Eigen::Vector2d(iv.pose.x, iv.pose.y));
       ASSERT_TRUE(cell);
       const CellState s = t.At(cell->x(), cell->y());
@@ -167,7 +171,8 @@ TEST(SimCapture, WrittenCaptureValidatesAndCarriesTheSimulatedOutputs) {
     const json kp = json::parse(test::ReadText(dir + "/truth/keypoints.json"));
     for (const auto& w : kp["world"]) {
       const Eigen::Vector3d p(w[0].get<double>(), w[1].get<double>(), w[2].get<double>());
-      EXPECT_TRUE(((p - lo).array() > -0.05).all() && ((hi - p).array() > -0.05).all()) << p.transpose();
+      EXPECT_TRUE(((p - lo).array() > -0.05).all() && ((hi - p).array() > -0.05).all())
+          << p.transpose();
     }
     ASSERT_EQ(truth.colors.rows(), truth.vertices.rows());
     EXPECT_GE(truth.colors.minCoeff(), 0.0f);
@@ -178,7 +183,8 @@ TEST(SimCapture, WrittenCaptureValidatesAndCarriesTheSimulatedOutputs) {
   EXPECT_EQ(desc["scene"]["env"], 4);
   EXPECT_EQ(desc["scene"]["seed"], 21);
   EXPECT_EQ(desc["human"]["pose"].size(), 24u);
-  EXPECT_DOUBLE_EQ(desc["initial_view"]["keypoint_visibility"].get<double>(), r.initial_view.keypoints.fraction());
+  EXPECT_DOUBLE_EQ(desc["initial_view"]["keypoint_visibility"].get<double>(),
+                   r.initial_view.keypoints.fraction());
   // The mask is the person's instance mask up to boundary noise.
   const cv::Mat ids = cv::imread(dir + "/truth/instance_mask.png", cv::IMREAD_UNCHANGED);
   ASSERT_EQ(ids.type(), CV_16UC1);
@@ -206,7 +212,8 @@ TEST(SimCapture, NoiselessEstimateIsTheGroundTruthInTheCameraFrame) {
   double worst = 0;
   for (int i = 0; i < est.vertices.rows(); ++i)
     worst = std::max(worst, (est.vertices.row(i).transpose() -
-                             cam_from_world * sim.human().mesh.vertices[i].cast<double>()).norm());
+                             cam_from_world * sim.human().mesh.vertices[i].cast<double>())
+                                .norm());
   EXPECT_LT(worst, 1e-4);
 
   // With the default noise the depth is off by ~15 % (1 sigma), the image
@@ -263,7 +270,8 @@ TEST(SimCapture, ElevationCellsUnderWallsAreUntraversable) {
   const SimObservation ob = sim.Observe(iv.pose, 0, 1);
   const ElevationMap& map = *ob.capture.elevation;
   TraversabilityOptions to;
-  const TraversabilityResult t = ComputeTraversability(map, Eigen::Vector2d(iv.pose.x, iv.pose.y), to);
+  const TraversabilityResult t =
+      ComputeTraversability(map, Eigen::Vector2d(iv.pose.x, iv.pose.y), to);
   int under_wall = 0;
   for (const auto& o : sim.scene().objects) {
     if (o.kind != ObjectKind::kWall) continue;
@@ -272,7 +280,8 @@ TEST(SimCapture, ElevationCellsUnderWallsAreUntraversable) {
         const Eigen::Vector2d p = map.CellCentre(ix, iy);
         for (const auto& b : o.boxes) {
           const Eigen::Vector3d q = b.world_from_box.inverse() * Eigen::Vector3d(p.x(), p.y(), 0.5);
-          if (std::abs(q.x()) < b.half.x() && std::abs(q.y()) < b.half.y() && std::abs(q.z()) < b.half.z()) {
+          if (std::abs(q.x()) < b.half.x() && std::abs(q.y()) < b.half.y() &&
+              std::abs(q.z()) < b.half.z()) {
             ++under_wall;
             const CellState s = t.At(ix, iy);
             EXPECT_TRUE(s != CellState::kReachable && s != CellState::kDisconnected)
@@ -301,10 +310,12 @@ TEST(SimCapture, ReobservationRendersTheSameSceneFromANewPose) {
     EXPECT_EQ(test::ReadText(root + "/v0/" + f), test::ReadText(root + "/v0again/" + f)) << f;
   // A step towards the person: a new view of the same person.
   ReobserveOptions step;
-  const Eigen::Vector2d to = (Simulator::FromSceneDescription(
-                                  json::parse(test::ReadText(root + "/v0/truth/scene.json")), "scene.json")
-                                  ->human().centroid_in_world.head<2>() -
-                              Eigen::Vector2d(r.observation.pose.x, r.observation.pose.y));
+  const Eigen::Vector2d to =
+      (Simulator::FromSceneDescription(json::parse(test::ReadText(root + "/v0/truth/scene.json")),
+                                       "scene.json")
+           ->human()
+           .centroid_in_world.head<2>() -
+       Eigen::Vector2d(r.observation.pose.x, r.observation.pose.y));
   const Eigen::Vector2d xy = Eigen::Vector2d(r.observation.pose.x, r.observation.pose.y) + 0.3 * to;
   step.pose = {xy.x(), xy.y(), std::atan2(to.y(), to.x()), 0.2};
   const SimObservation moved = Reobserve(root + "/v0", step);
@@ -312,7 +323,8 @@ TEST(SimCapture, ReobservationRendersTheSameSceneFromANewPose) {
   ASSERT_TRUE(ValidateCapture(root + "/v1").ok);
   EXPECT_EQ(moved.view_index, 1);
   EXPECT_DOUBLE_EQ(moved.capture.stamp, kSimStampOrigin + 1);
-  EXPECT_EQ(test::ReadText(root + "/v0/truth/person.ply"), test::ReadText(root + "/v1/truth/person.ply"));
+  EXPECT_EQ(test::ReadText(root + "/v0/truth/person.ply"),
+            test::ReadText(root + "/v1/truth/person.ply"));
   EXPECT_NE(test::ReadText(root + "/v0/rgb.png"), test::ReadText(root + "/v1/rgb.png"));
   EXPECT_NEAR(moved.capture.world_from_base.translation().x(), xy.x(), 1e-12);
   // Chained: re-observing the re-observation gives view 2.
@@ -326,19 +338,23 @@ TEST(SimCapture, ReobservationRendersTheSameSceneFromANewPose) {
 
 TEST(SimCli, SimulateAndReobserve) {
   const std::string root = test::TempDir("sim_cli");
-  auto r = test::RunCli("simulate --family outdoor --env 2 --seed 3 --width 160 --height 120 --out " + root + "/a");
+  auto r = test::RunCli(
+      "simulate --family outdoor --env 2 --seed 3 --width 160 --height 120 --out " + root + "/a");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.out.find("keypoints visible"), std::string::npos) << r.out;
   EXPECT_TRUE(ValidateCapture(root + "/a").ok);
   const json desc = json::parse(test::ReadText(root + "/a/truth/scene.json"));
   const double x = desc["view"]["x"], y = desc["view"]["y"], yaw = desc["view"]["yaw"];
   r = test::RunCli("simulate --from-capture " + root + "/a --base-pose " + std::to_string(x) + "," +
-                   std::to_string(y) + "," + std::to_string(yaw + 0.2) + " --pitch 0.1 --out " + root + "/b --json");
+                   std::to_string(y) + "," + std::to_string(yaw + 0.2) + " --pitch 0.1 --out " +
+                   root + "/b --json");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(json::parse(r.out)["view_index"], 1);
   EXPECT_TRUE(ValidateCapture(root + "/b").ok);
-  r = test::RunCli("simulate --family indoor --env office --seed 1 --count 2 --width 160 --height 120 "
-                   "--no-scene-meshes --out " + root + "/batch");
+  r = test::RunCli(
+      "simulate --family indoor --env office --seed 1 --count 2 --width 160 --height 120 "
+      "--no-scene-meshes --out " +
+      root + "/batch");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.err.find("2/2"), std::string::npos) << r.err;  // the progress bar
   EXPECT_TRUE(ValidateCapture(root + "/batch/indoor-00-s000001").ok);

@@ -1,10 +1,10 @@
-// Scene generator and human placement (issue 5 items 1-2).
+// Scene generator and human placement.
 #include <gtest/gtest.h>
 
 #include <set>
 
-#include "core/body_template.h"
-#include "core/error.h"
+#include "core/body/body_template.h"
+#include "core/geometry/error.h"
 #include "datasets/sim_human.h"
 #include "datasets/sim_scene.h"
 
@@ -40,7 +40,8 @@ TEST(SimScene, VocabulariesRoundTrip) {
   }
   SceneFamily f;
   EXPECT_FALSE(SceneFamilyFromString("space", &f));
-  for (PlacementMode m : {PlacementMode::kFloor, PlacementMode::kAgainstWall, PlacementMode::kUnderTable}) {
+  for (PlacementMode m :
+       {PlacementMode::kFloor, PlacementMode::kAgainstWall, PlacementMode::kUnderTable}) {
     PlacementMode back;
     ASSERT_TRUE(PlacementModeFromString(ToString(m), &back));
     EXPECT_EQ(back, m);
@@ -141,7 +142,8 @@ TEST(SimHuman, PlacementsRespectTheStatedTolerance) {
   for (SceneFamily f : {SceneFamily::kIndoor, SceneFamily::kOutdoor})
     for (int env : {0, 3, 7, 9, 14})
       for (uint32_t seed : {1u, 2u}) {
-        SCOPED_TRACE(std::string(ToString(f)) + " env " + std::to_string(env) + " seed " + std::to_string(seed));
+        SCOPED_TRACE(std::string(ToString(f)) + " env " + std::to_string(env) + " seed " +
+                     std::to_string(seed));
         const SimScene s = GenerateScene(Opts(f, env, seed));
         const PlacedHuman h = PlaceHuman(s, model, opt, seed);
         ++total;
@@ -168,7 +170,8 @@ TEST(SimHuman, PlacementsRespectTheStatedTolerance) {
 TEST(SimHuman, SittingAgainstAWallTouchesIt) {
   const BodyModel& model = OpenBodyModel();
   for (uint32_t seed = 1; seed < 40; ++seed) {
-    const SimScene s = GenerateScene(Opts(SceneFamily::kIndoor, 2, seed));  // corridor: walls likely
+    const SimScene s =
+        GenerateScene(Opts(SceneFamily::kIndoor, 2, seed));  // corridor: walls likely
     if (s.sites[0].mode != PlacementMode::kAgainstWall) continue;
     const PlacedHuman h = PlaceHuman(s, model, HumanPlacementOptions(), seed);
     if (!h.ok || h.mode != PlacementMode::kAgainstWall) continue;

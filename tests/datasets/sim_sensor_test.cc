@@ -1,11 +1,11 @@
-// Robot, sensor models and the visibility oracle (issue 5 items 3 and 7).
+// Robot, sensor models and the visibility oracle.
 #include <gtest/gtest.h>
 
 #include <cmath>
 
-#include "core/body_template.h"
-#include "core/candidates.h"
-#include "core/traversability.h"
+#include "core/body/body_template.h"
+#include "core/planning/candidates.h"
+#include "core/planning/traversability.h"
 #include "datasets/sim_human.h"
 #include "datasets/sim_oracle.h"
 #include "datasets/sim_scene.h"
@@ -83,7 +83,7 @@ TEST(SimDepth, NoiseFollowsIntelsRmsModelAndRangeIsGated) {
   o.height = 150;
   o.edge_hole_probability = 0;
   o.dropout_probability = 0;
-  EXPECT_NEAR(o.DepthSigma(1.0), 0.08 / (383.0 * 0.05), 1e-12);  // 4.18 mm
+  EXPECT_NEAR(o.DepthSigma(1.0), 0.08 / (383.0 * 0.05), 1e-12);    // 4.18 mm
   EXPECT_NEAR(o.DepthSigma(2.0) / o.DepthSigma(1.0), 4.0, 1e-12);  // grows with z^2
   for (double z : {1.0, 3.0}) {
     cv::Mat truth(o.height, o.width, CV_32FC1, cv::Scalar(z));
@@ -104,7 +104,8 @@ TEST(SimDepth, NoiseFollowsIntelsRmsModelAndRangeIsGated) {
     EXPECT_NEAR(sigma, expected, 0.05 * expected) << "z = " << z;
     EXPECT_NEAR(sum / n, 0.0, 0.1 * expected);
   }
-  cv::Mat near(o.height, o.width, CV_32FC1, cv::Scalar(0.2f)), far(o.height, o.width, CV_32FC1, cv::Scalar(7.0f));
+  cv::Mat near(o.height, o.width, CV_32FC1, cv::Scalar(0.2f)),
+      far(o.height, o.width, CV_32FC1, cv::Scalar(7.0f));
   EXPECT_EQ(cv::countNonZero(SimulateDepth(near, o, 1)), 0);
   EXPECT_EQ(cv::countNonZero(SimulateDepth(far, o, 1)), 0);
 }
@@ -157,7 +158,8 @@ TEST(SimLidar, CellsTheLidarCannotSeeAreInvalidAndWallsAreUntraversable) {
       const Eigen::Vector2d p = map.CellCentre(ix, iy);
       // Behind the wall: every point of the cell's column up to 2.5 m hides
       // behind it seen from the LiDAR (its ground and anything on it).
-      const bool behind = p.x() > 2.2 && std::abs(p.y()) < 1.5 * (p.x() - lidar.x()) / (2.0 - lidar.x()) - 0.1 &&
+      const bool behind = p.x() > 2.2 &&
+                          std::abs(p.y()) < 1.5 * (p.x() - lidar.x()) / (2.0 - lidar.x()) - 0.1 &&
                           std::abs(p.y()) < 1.3;
       if (behind) {
         ++shadow;
@@ -298,7 +300,8 @@ TEST(SimOracle, AgreesWithTheRenderedInstanceMask) {
   const double hidden_rate = hidden_agree / double(std::max(hidden, 1));
   std::cout << "oracle vs instance mask: " << visible << " visible vertices, exact pixel "
             << 100 * exact << " %, within 1 px " << 100 * within1 << " %; " << hidden
-            << " scene-occluded in-view vertices, " << 100 * hidden_rate << " % not on person pixels\n";
+            << " scene-occluded in-view vertices, " << 100 * hidden_rate
+            << " % not on person pixels\n";
   EXPECT_GE(within1, 0.95);
   EXPECT_GE(exact, 0.80);
   EXPECT_GE(hidden_rate, 0.95);

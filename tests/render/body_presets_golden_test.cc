@@ -1,14 +1,13 @@
-// Golden images of the open body model in every triage preset (issue 3:
-// "once the renderer lands, golden images of the presets"). One 3x3 sheet of
+// Golden images of the open body model in every triage preset. One 3x3 sheet of
 // 120x160 tiles, each preset placed on the ground and seen from the same
 // camera, coloured by body part so a broken rig or labelling shows at once.
 #include <gtest/gtest.h>
 
 #include <opencv2/imgproc.hpp>
 
-#include "core/body_model.h"
-#include "core/body_presets.h"
-#include "core/body_template.h"
+#include "core/body/body_model.h"
+#include "core/body/body_presets.h"
+#include "core/body/body_template.h"
 #include "render/renderer.h"
 #include "tests/render/golden.h"
 
@@ -30,13 +29,16 @@ cv::Mat RenderPreset(BodyPreset preset) {
   const Rigid3d world_from_smpl = WorldFromSmpl();
   TriangleMesh mesh;
   for (Eigen::Index i = 0; i < posed.vertices.rows(); ++i) {
-    mesh.vertices.push_back((world_from_smpl * Eigen::Vector3d(posed.vertices.row(i))).cast<float>());
+    mesh.vertices.push_back(
+        (world_from_smpl * Eigen::Vector3d(posed.vertices.row(i))).cast<float>());
     mesh.vertex_colors.push_back(PartColor(model.part_of_vertex[i]));
   }
-  for (Eigen::Index i = 0; i < model.faces.rows(); ++i) mesh.triangles.push_back(model.faces.row(i).transpose());
+  for (Eigen::Index i = 0; i < model.faces.rows(); ++i)
+    mesh.triangles.push_back(model.faces.row(i).transpose());
   RenderScene scene;
   scene.AddMesh(mesh);
-  const PinholeCamera camera = PinholeCamera::FromK(120, 160, {160.0, 0, 59.5, 0, 160.0, 79.5, 0, 0, 1});
+  const PinholeCamera camera =
+      PinholeCamera::FromK(120, 160, {160.0, 0, 59.5, 0, 160.0, 79.5, 0, 0, 1});
   const Rigid3d cam_from_world = LookAt({2.2, -1.2, 1.5}, {0.0, 0.0, 0.5}).inverse();
   RenderOptions opt;
   opt.want_depth = opt.want_ids = false;

@@ -25,9 +25,9 @@
 #include <cstdlib>
 #include <filesystem>
 #include <iostream>
-#include <vector>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -37,9 +37,9 @@
 namespace oanbv::test {
 
 struct GoldenTolerance {
-  int pixel_threshold = 24;           // 0..255, per-pixel max channel difference
+  int pixel_threshold = 24;            // 0..255, per-pixel max channel difference
   double max_differing_share = 0.005;  // share of pixels allowed above the threshold
-  double max_mean_diff = 1.5;         // mean of the per-pixel max channel difference
+  double max_mean_diff = 1.5;          // mean of the per-pixel max channel difference
 };
 
 inline std::string GoldenPath(const std::string& name) {
@@ -113,9 +113,8 @@ inline ::testing::AssertionResult MatchesGolden(const std::string& name, const c
     const std::string out_dir = ArtifactDir() + "/golden";
     fs::create_directories(out_dir);
     cv::imwrite(out_dir + "/" + name + ".actual.png", actual);
-    return ::testing::AssertionFailure()
-           << "missing golden " << path << " (actual written to " << out_dir
-           << "; create it with OANBV_UPDATE_GOLDEN=1)";
+    return ::testing::AssertionFailure() << "missing golden " << path << " (actual written to "
+                                         << out_dir << "; create it with OANBV_UPDATE_GOLDEN=1)";
   }
   return MatchesImage(name, expected, actual, tol);
 }

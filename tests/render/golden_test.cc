@@ -49,8 +49,8 @@ TEST(GoldenTest, SceneRgbDepthIds) {
   ground.point_radius = 0.02;
   scene.AddCloud(*GoldenGround(), ground);
   scene.AddMesh(GoldenBody());
-  scene.AddLines(FrustumLines(GoldenCamera(), LookAt({0.5, 1.0, 0.6}, {1.5, 0, 0.4}), 0.4,
-                              {255, 255, 0}));
+  scene.AddLines(
+      FrustumLines(GoldenCamera(), LookAt({0.5, 1.0, 0.6}, {1.5, 0, 0.4}), 0.4, {255, 255, 0}));
   scene.AddLines(AxesLines(Rigid3d::Identity(), 0.5), {2.0f});
   Renderer renderer;
   RenderOptions options;

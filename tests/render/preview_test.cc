@@ -7,7 +7,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 #include "render/overlay.h"
 #include "tests/render/render_fixtures.h"
 #include "tests/test_util.h"
@@ -48,8 +48,8 @@ TEST(OverlayTest, MeshIsTranslucentWithOutlineAndPointsAreColoured) {
     const auto px = PinholeCamera::PixelOf(*camera.Project({x, y, 2.0}));
     return out.at<cv::Vec3b>(px.y(), px.x());
   };
-  EXPECT_EQ(at(-0.9, 0.4), cv::Vec3b(options.target_color.b, options.target_color.g,
-                                     options.target_color.r));
+  EXPECT_EQ(at(-0.9, 0.4),
+            cv::Vec3b(options.target_color.b, options.target_color.g, options.target_color.r));
   EXPECT_EQ(at(0.9, 0.4), cv::Vec3b(options.background_color.b, options.background_color.g,
                                     options.background_color.r));
   EXPECT_EQ(at(0, -0.8), cv::Vec3b(options.keypoint_color.b, options.keypoint_color.g,
@@ -60,7 +60,8 @@ TEST(OverlayTest, MeshIsTranslucentWithOutlineAndPointsAreColoured) {
   const cv::Mat orig = image(cv::Rect(kp.x() + 5, kp.y() - 10, 20, 10));
   EXPECT_GT(cv::norm(label, orig, cv::NORM_L1), 0);
   // The input is untouched.
-  EXPECT_EQ(cv::norm(image, cv::Mat(image.size(), CV_8UC3, cv::Scalar(0, 100, 0)), cv::NORM_INF), 0);
+  EXPECT_EQ(cv::norm(image, cv::Mat(image.size(), CV_8UC3, cv::Scalar(0, 100, 0)), cv::NORM_INF),
+            0);
 }
 
 TEST(OverlayTest, WrongImageSizeOrTypeIsAnInputError) {
@@ -85,7 +86,8 @@ TEST(PreviewTest, OccludedVerticesAreHighlighted) {
   PreviewOptions options;
   PreviewRenderer previews(Cloud(), body, options);
   ASSERT_TRUE(previews.has_mesh());
-  const cv::Vec3b flag(options.occluded_color.b, options.occluded_color.g, options.occluded_color.r);
+  const cv::Vec3b flag(options.occluded_color.b, options.occluded_color.g,
+                       options.occluded_color.r);
   auto count_flag_like = [&](const cv::Mat& rgb) {
     int n = 0;
     for (int r = 0; r < rgb.rows; ++r)
@@ -101,7 +103,8 @@ TEST(PreviewTest, OccludedVerticesAreHighlighted) {
   const cv::Mat rgb = previews.Render(Camera(), Rigid3d::Identity(), occluded);
   EXPECT_GT(count_flag_like(rgb), 1000);
   // Right half (x > 0 in optical frame = image right) is flagged, left is not.
-  EXPECT_GT(count_flag_like(rgb.colRange(90, 160)), 10 * count_flag_like(rgb.colRange(0, 70)) + 100);
+  EXPECT_GT(count_flag_like(rgb.colRange(90, 160)),
+            10 * count_flag_like(rgb.colRange(0, 70)) + 100);
   const RenderResult all = previews.RenderAll(Camera(), Rigid3d::Identity(), occluded);
   EXPECT_EQ(all.ids.at<uint16_t>(60, 80), previews.mesh_instance_id());
   EXPECT_NEAR(all.depth_m.at<float>(60, 80), 2.0f, 0.02f);
@@ -110,7 +113,8 @@ TEST(PreviewTest, OccludedVerticesAreHighlighted) {
 TEST(PreviewTest, ContactSheetOfTwelveIsLaidOutAndFast) {
   Cloud::Ptr ground = test::MakeGridCloud({-2, -2, 0}, {6, 0, 0}, {0, 4, 0}, 300, 200);
   PreviewRenderer previews(*ground, test::MakeSphere({1.5f, 0, 0.5f}, 0.4f, 30, 60));
-  const PinholeCamera camera = PinholeCamera::FromK(640, 480, {615, 0, 319.5, 0, 615, 239.5, 0, 0, 1});
+  const PinholeCamera camera =
+      PinholeCamera::FromK(640, 480, {615, 0, 319.5, 0, 615, 239.5, 0, 0, 1});
   std::vector<PreviewRequest> requests(12);
   for (int k = 0; k < 12; ++k) {
     const double a = 0.3 * k;
@@ -135,7 +139,8 @@ TEST(PreviewTest, ContactSheetOfTwelveIsLaidOutAndFast) {
   EXPECT_EQ(cv::norm(back, sheet, cv::NORM_INF), 0);
   // No temp files left next to it.
   int files = 0;
-  for (const auto& e : std::filesystem::directory_iterator(std::filesystem::path(path).parent_path()))
+  for (const auto& e :
+       std::filesystem::directory_iterator(std::filesystem::path(path).parent_path()))
     files += e.is_regular_file();
   EXPECT_EQ(files, 1);
 }
@@ -147,7 +152,8 @@ TEST(PreviewTest, CaptionAndSheetErrors) {
   EXPECT_THROW(ComposeContactSheet({cv::Mat(10, 10, CV_32F)}, {PreviewCaption()}), InputError);
   ContactSheetOptions bad;
   bad.columns = 0;
-  EXPECT_THROW(ComposeContactSheet({cv::Mat(10, 10, CV_8UC3)}, {PreviewCaption()}, bad), InputError);
+  EXPECT_THROW(ComposeContactSheet({cv::Mat(10, 10, CV_8UC3)}, {PreviewCaption()}, bad),
+               InputError);
   EXPECT_THROW(WritePngAtomic("/nonexistent-dir/x.png", cv::Mat(4, 4, CV_8UC3)), RuntimeError);
 }
 

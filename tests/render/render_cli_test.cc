@@ -1,8 +1,8 @@
 // `oanbv render` end to end on the code-made fixture capture.
 #include <gtest/gtest.h>
 
-#include <cstdlib>
 #include <algorithm>
+#include <cstdlib>
 #include <filesystem>
 #include <vector>
 
@@ -85,16 +85,18 @@ TEST(RenderCliTest, OwnViewWritesAllImagesConsistentWithTheCapture) {
 TEST(RenderCliTest, OtherPosesAndSizes) {
   const std::string tmp = test::TempDir();
   const std::string cap = WriteFixture(tmp);
-  const test::CliResult r = test::RunCli("render " + cap + " --base-pose 0.5,0.8,-0.3 --pitch 0.2 --size 80x60 --out " + tmp + "/a");
+  const test::CliResult r = test::RunCli(
+      "render " + cap + " --base-pose 0.5,0.8,-0.3 --pitch 0.2 --size 80x60 --out " + tmp + "/a");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const cv::Mat rgb = cv::imread(tmp + "/a/rgb.png");
   EXPECT_EQ(rgb.size(), cv::Size(80, 60));
   const nlohmann::json meta = nlohmann::json::parse(test::ReadText(tmp + "/a/render.json"));
   EXPECT_EQ(meta["pose_source"], "base-pose");
   // The same pose given as a file renders the same image.
-  test::WriteText(tmp + "/pose.json", nlohmann::json{{"world_from_camera", meta["world_from_camera"]}}.dump());
-  const test::CliResult r2 =
-      test::RunCli("render " + cap + " --camera-pose " + tmp + "/pose.json --size 80x60 --out " + tmp + "/b");
+  test::WriteText(tmp + "/pose.json",
+                  nlohmann::json{{"world_from_camera", meta["world_from_camera"]}}.dump());
+  const test::CliResult r2 = test::RunCli("render " + cap + " --camera-pose " + tmp +
+                                          "/pose.json --size 80x60 --out " + tmp + "/b");
   ASSERT_EQ(r2.exit_code, 0) << r2.err;
   EXPECT_EQ(cv::norm(cv::imread(tmp + "/b/rgb.png"), rgb, cv::NORM_INF), 0);
   // The EGL backend (when this machine has it) renders the same pixels.
@@ -104,7 +106,8 @@ TEST(RenderCliTest, OtherPosesAndSizes) {
   unsetenv("OANBV_GL");
   if (r3.exit_code == 0) {
     EXPECT_EQ(cv::norm(cv::imread(tmp + "/c/rgb.png"), rgb, cv::NORM_INF), 0);
-    EXPECT_EQ(nlohmann::json::parse(test::ReadText(tmp + "/c/render.json"))["gl"]["backend"], "egl");
+    EXPECT_EQ(nlohmann::json::parse(test::ReadText(tmp + "/c/render.json"))["gl"]["backend"],
+              "egl");
   } else {
     EXPECT_EQ(r3.exit_code, 1);
     EXPECT_NE(r3.err.find("EGL backend unavailable"), std::string::npos) << r3.err;

@@ -4,7 +4,7 @@
 #include <cmath>
 #include <random>
 
-#include "core/point_cloud.h"
+#include "core/geometry/point_cloud.h"
 #include "render/renderer.h"
 
 namespace oanbv::test {
@@ -18,9 +18,10 @@ inline render::TriangleMesh MakeSphere(const Eigen::Vector3f& centre_in_world, f
     const float theta = static_cast<float>(M_PI) * i / stacks;
     for (int j = 0; j < slices; ++j) {
       const float phi = 2.f * static_cast<float>(M_PI) * j / slices;
-      mesh.vertices.push_back(centre_in_world + radius * Eigen::Vector3f(std::sin(theta) * std::cos(phi),
-                                                                         std::sin(theta) * std::sin(phi),
-                                                                         std::cos(theta)));
+      mesh.vertices.push_back(centre_in_world +
+                              radius * Eigen::Vector3f(std::sin(theta) * std::cos(phi),
+                                                       std::sin(theta) * std::sin(phi),
+                                                       std::cos(theta)));
       if (colored)
         mesh.vertex_colors.push_back({static_cast<uint8_t>(255 * i / stacks), 120,
                                       static_cast<uint8_t>(255 - 255 * i / stacks)});

@@ -7,7 +7,7 @@
 #include <random>
 #include <string>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 #include "render/gl_context.h"
 #include "tests/render/render_fixtures.h"
 
@@ -73,8 +73,8 @@ TEST(RendererTest, PointsLandOnThePixelCoreProjectionGives) {
   std::vector<Eigen::Vector2i> expected;
   // Every 7th pixel on a grid plus the four corners; one point per pixel so
   // points never share a pixel.
-  std::vector<Eigen::Vector2i> pixels = {{0, 0}, {camera.width - 1, 0}, {0, camera.height - 1},
-                                         {camera.width - 1, camera.height - 1}};
+  std::vector<Eigen::Vector2i> pixels = {
+      {0, 0}, {camera.width - 1, 0}, {0, camera.height - 1}, {camera.width - 1, camera.height - 1}};
   for (int r = 3; r < camera.height - 3; r += 7)
     for (int c = 3; c < camera.width - 3; c += 7) pixels.emplace_back(c, r);
   for (const auto& px : pixels) {
@@ -120,7 +120,8 @@ TEST(RendererTest, DepthIsMetricOpticalAxisZPerPixel) {
   const Eigen::Vector3d e2 = n_in_world.cross(e1);
   const Eigen::Vector3d o = -50 * e1 - 50 * e2;
   RenderScene scene;
-  scene.AddMesh(test::MakeQuad(o.cast<float>(), (100 * e1).cast<float>(), (100 * e2).cast<float>()));
+  scene.AddMesh(
+      test::MakeQuad(o.cast<float>(), (100 * e1).cast<float>(), (100 * e2).cast<float>()));
   Renderer renderer;
   const RenderResult r = renderer.Render(scene, camera, cam_from_world);
   const Eigen::Vector3d n_in_cam = cam_from_world.linear() * n_in_world;
@@ -167,7 +168,7 @@ TEST(RendererTest, IdsAndRgbPerObjectAndRowZeroIsTop) {
   EXPECT_EQ(r.ids.at<uint16_t>(20, 80), 7);
   EXPECT_EQ(r.ids.at<uint16_t>(90, 80), scene.instance_id(b));
   EXPECT_EQ(scene.instance_id(b), 2);
-  EXPECT_EQ(r.rgb.at<cv::Vec3b>(20, 80), cv::Vec3b(0, 0, 255));   // red in BGR
+  EXPECT_EQ(r.rgb.at<cv::Vec3b>(20, 80), cv::Vec3b(0, 0, 255));  // red in BGR
   EXPECT_EQ(r.rgb.at<cv::Vec3b>(90, 80), cv::Vec3b(255, 0, 0));  // blue in BGR
   EXPECT_FLOAT_EQ(r.depth_m.at<float>(20, 80), 2.0f);
   EXPECT_FLOAT_EQ(r.depth_m.at<float>(90, 80), 3.0f);
@@ -208,7 +209,8 @@ TEST(RendererTest, PointSizeFromDistanceClosesSurfaces) {
     RenderScene scene;
     const float half = 0.4f * z;  // same image extent at every distance
     const int n = static_cast<int>(2 * half / 0.02f) + 1;
-    scene.AddCloud(*test::MakeGridCloud({-half, -half, z}, {2 * half, 0, 0}, {0, 2 * half, 0}, n, n));
+    scene.AddCloud(
+        *test::MakeGridCloud({-half, -half, z}, {2 * half, 0, 0}, {0, 2 * half, 0}, n, n));
     Renderer renderer;
     const RenderResult r = renderer.Render(scene, camera, Rigid3d::Identity());
     // Inner box, a few pixels inside the grid's projected edges.
@@ -311,10 +313,12 @@ TEST(RendererTest, BadInputGetsClearErrors) {
   Renderer renderer;
   const Rigid3d id = Rigid3d::Identity();
   EXPECT_THROW(renderer.Render(scene, PinholeCamera::FromFov(0, 0, 1.0), id), InputError);
-  EXPECT_THROW(renderer.Render(scene, PinholeCamera::FromK(64, 48, {0, 0, 32, 0, 100, 24, 0, 0, 1}), id),
-               InputError);
-  EXPECT_THROW(renderer.Render(scene, PinholeCamera::FromK(64, 48, {100, 0, NAN, 0, 100, 24, 0, 0, 1}), id),
-               InputError);
+  EXPECT_THROW(
+      renderer.Render(scene, PinholeCamera::FromK(64, 48, {0, 0, 32, 0, 100, 24, 0, 0, 1}), id),
+      InputError);
+  EXPECT_THROW(
+      renderer.Render(scene, PinholeCamera::FromK(64, 48, {100, 0, NAN, 0, 100, 24, 0, 0, 1}), id),
+      InputError);
   Rigid3d scaled = Rigid3d::Identity();
   scaled.linear() *= 2.0;
   EXPECT_THROW(renderer.Render(scene, PinholeCamera::FromFov(64, 48, 1.0), scaled), InputError);

@@ -5,7 +5,7 @@
 
 #include <filesystem>
 
-#include "core/error.h"
+#include "core/geometry/error.h"
 #include "sessions/html_report.h"
 #include "sessions/session_store.h"
 #include "tests/test_util.h"

@@ -1,0 +1,75 @@
+// `oanbv serve` — the operator page and the robot API (docs/API.md,
+// docs/OPERATOR.md). Parses flags into ServerOptions and runs the server.
+#include <cstdlib>
+#include <memory>
+
+#include "app/cli/command.h"
+#include "app/cli/plan_flags.h"
+#include "app/pipeline/app_util.h"
+#include "app/server/server.h"
+#include "core/geometry/error.h"
+
+namespace oanbv::app {
+namespace {
+
+struct ServeArgs {
+  ServerOptions server;
+  PlanFlags planning;  // for submitted captures
+  double max_upload_mb = 256;
+};
+
+int RunServe(ServeArgs a) {
+  ServerOptions& o = a.server;
+  if (o.token.empty())
+    if (const char* env = std::getenv("OANBV_TOKEN")) o.token = env;
+  ApplyPlanFlags(a.planning, &o.pipeline.plan);
+  if (!(a.max_upload_mb >= 0.01 && a.max_upload_mb <= 65536))
+    throw InputError("--max-upload-mb", "", "must be in [0.01, 65536] MiB");
+  o.max_upload_bytes = static_cast<size_t>(a.max_upload_mb * 1024 * 1024);
+  o.verbose = o.verbose || Globals().verbose;
+  std::string err;
+  if (!o.IsValid(&err)) throw InputError("serve", "", err);
+  return RunServerUntilSignal(o);
+}
+
+void Setup(CLI::App& parent, Action* action) {
+  auto* cmd = parent.add_subcommand(
+      "serve",
+      "Operator page and robot API on http://127.0.0.1:8080 (docs/API.md): plans submitted "
+      "captures, "
+      "stores approve / override / reject / replan decisions in the session database");
+  auto a = std::make_shared<ServeArgs>();
+  ServerOptions& o = a->server;
+  cmd->add_option("--host", o.host, "Address to bind; anything but loopback requires --token")
+      ->capture_default_str();
+  cmd->add_option("--port", o.port, "Port (0 = any free port; see --port-file)")
+      ->capture_default_str();
+  cmd->add_option(
+      "--token", o.token,
+      "Shared secret every request must carry (Authorization: Bearer TOKEN or ?token=); "
+      "default $OANBV_TOKEN");
+  cmd->add_option("--db", o.db_path, "Session database (SQLite, WAL)")->capture_default_str();
+  cmd->add_option("--captures", o.captures_dir,
+                  "Where uploaded captures are stored (default: <db>.captures)");
+  cmd->add_option("--mission", o.mission, "Active mission name (found or created)")
+      ->capture_default_str();
+  cmd->add_option("--session", o.session, "Active session name (default: today's date, UTC)");
+  cmd->add_option("--plan", o.plan_at_start, "Capture directory to plan at start (repeatable)");
+  cmd->add_option("--port-file", o.port_file, "Write the bound port to this file once listening");
+  cmd->add_option("--vendor-dir", o.vendor_dir,
+                  "node_modules directory holding three/ (default: searched)");
+  cmd->add_option("--body-model", o.body_model,
+                  "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
+  AddPlanFlags(cmd, &a->planning, "Candidate sampling seed for submitted captures");
+  cmd->add_option("--threads", o.threads, "HTTP worker threads")->capture_default_str();
+  cmd->add_option("--max-wait", o.max_wait_seconds, "Longest long-poll wait, s")
+      ->capture_default_str();
+  cmd->add_option("--max-upload-mb", a->max_upload_mb, "Largest capture upload, MiB")
+      ->capture_default_str();
+  cmd->add_flag("--log-requests", o.verbose, "Log every request to stderr");
+  cmd->callback([a, action] { *action = [a] { return RunServe(*a); }; });
+}
+
+}  // namespace
+OANBV_REGISTER_COMMAND(serve, Setup);
+}  // namespace oanbv::app

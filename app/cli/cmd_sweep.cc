@@ -1,0 +1,117 @@
+// `oanbv sweep` — the evaluator weight sweep of Sec. IV-B.
+//
+//   oanbv sweep --out DIR [--trials 20] [--families indoor,outdoor] [--step 0.02]
+//   oanbv sweep --out DIR --from DIR/sweep_candidates.csv [--step 0.01]   (re-grid only)
+//
+// Writes sweep_candidates.csv (S_v, S_a, S_o, R_vis per valid candidate),
+// sweep_grid.csv (SNR per weight triple), heatmap.png and sweep.md.
+#include <chrono>
+#include <filesystem>
+#include <iomanip>
+#include <iostream>
+#include <memory>
+#include <sstream>
+
+#include "app/cli/command.h"
+#include "app/experiments/benchmark.h"
+#include "app/experiments/sweep.h"
+#include "app/pipeline/app_util.h"
+#include "core/geometry/error.h"
+
+namespace oanbv::app {
+namespace {
+namespace fs = std::filesystem;
+
+struct SweepArgs {
+  std::string out, from;
+  int trials = 20;
+  uint32_t seed = 0;
+  std::string families = "indoor,outdoor";
+  int width = 320, height = 240;
+  int positions = 100, pitches = 10;
+  double step = 0.02;
+  bool quiet = false;
+};
+
+int Run(const SweepArgs& a) {
+  if (a.out.empty()) throw InputError("--out", "", "is required");
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<SweepCandidate> cands;
+  if (!a.from.empty()) {
+    cands = ReadSweepCandidatesCsv(a.from);
+  } else {
+    SweepOptions o;
+    o.families.clear();
+    std::stringstream ss(a.families);
+    std::string f;
+    while (std::getline(ss, f, ',')) {
+      SceneFamily fam;
+      if (!SceneFamilyFromString(f, &fam))
+        throw InputError("--families", "", "unknown family \"" + f + "\"");
+      o.families.push_back(fam);
+    }
+    o.trials = a.trials;
+    o.seed = a.seed;
+    o.width = a.width;
+    o.height = a.height;
+    o.elevation.num_positions = a.positions;
+    o.elevation.num_pitches = a.pitches;
+    std::string error;
+    if (!o.IsValid(&error)) throw InputError("sweep", "", error);
+    std::unique_ptr<Progress> bar;
+    if (!a.quiet) bar = std::make_unique<Progress>("sweep", o.families.size() * o.trials);
+    cands = RunSweepTrials(o, [&](const BenchProgress& p) {
+      if (bar) bar->Update(p.done);
+    });
+    if (bar) bar->Finish();
+  }
+  const SweepResult r = SweepWeights(cands, a.step);
+  fs::create_directories(a.out);
+  if (a.from.empty())
+    WriteFileAtomically((fs::path(a.out) / "sweep_candidates.csv").string(),
+                        SweepCandidatesCsv(cands));
+  WriteFileAtomically((fs::path(a.out) / "sweep_grid.csv").string(), SweepGridCsv(r));
+  WriteSweepHeatmap(r, (fs::path(a.out) / "heatmap.png").string());
+  std::ostringstream md;
+  md << std::fixed << std::setprecision(3) << "trials " << r.trials << ", candidates "
+     << cands.size() << ", step " << r.step << ", " << r.cells.size() << " weight triples\n\n"
+     << "| | w_v | w_a | w_o | mean R_vis | std | SNR |\n|---|---|---|---|---|---|---|\n"
+     << "| ours (best SNR) | " << r.best.w_v << " | " << r.best.w_a << " | " << r.best.w_o << " | "
+     << r.best.mean << " | " << r.best.std << " | " << r.best.snr << " |\n"
+     << "| paper's optimum (nearest grid point) | " << r.paper.w_v << " | " << r.paper.w_a << " | "
+     << r.paper.w_o << " | " << r.paper.mean << " | " << r.paper.std << " | " << r.paper.snr
+     << " |\n";
+  WriteFileAtomically((fs::path(a.out) / "sweep.md").string(), md.str());
+  std::cout << md.str() << "wall time " << std::fixed << std::setprecision(1)
+            << std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()
+            << " s\n";
+  return kExitOk;
+}
+
+void Setup(CLI::App& parent, Action* action) {
+  auto* cmd = parent.add_subcommand(
+      "sweep", "Weight sweep of the OA-NBV evaluator (SNR of R_vis, paper Sec. IV-B)");
+  auto a = std::make_shared<SweepArgs>();
+  cmd->add_option("--out", a->out, "Output directory (required)");
+  cmd->add_option("--from", a->from,
+                  "Re-grid an earlier sweep_candidates.csv instead of simulating");
+  cmd->add_option("--trials", a->trials, "Trials per family")->capture_default_str();
+  cmd->add_option("--seed", a->seed, "Base seed (same scenes as `oanbv bench`)")
+      ->capture_default_str();
+  cmd->add_option("--families", a->families, "Scene families, comma-separated")
+      ->capture_default_str();
+  cmd->add_option("--width", a->width, "Simulated image width, px")->capture_default_str();
+  cmd->add_option("--height", a->height, "Simulated image height, px")->capture_default_str();
+  cmd->add_option("--positions", a->positions, "Elevation candidates: base positions M")
+      ->capture_default_str();
+  cmd->add_option("--pitches", a->pitches, "Elevation candidates: pitches per position")
+      ->capture_default_str();
+  cmd->add_option("--step", a->step, "Weight grid step (<= 0.02 for the paper's sweep)")
+      ->capture_default_str();
+  cmd->add_flag("--quiet", a->quiet, "No progress bar");
+  cmd->callback([a, action] { *action = [a] { return Run(*a); }; });
+}
+
+}  // namespace
+OANBV_REGISTER_COMMAND(sweep, Setup);
+}  // namespace oanbv::app

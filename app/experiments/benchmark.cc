@@ -1,0 +1,1056 @@
+#include "app/experiments/benchmark.h"
+
+#include <optional>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <limits>
+#include <set>
+#include <sstream>
+#include <tuple>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "app/pipeline/plan_path.h"
+#include "core/geometry/error.h"
+#include "core/planning/map_occluders.h"
+#include "datasets/simulator.h"
+
+namespace oanbv {
+namespace fs = std::filesystem;
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+bool Fail(std::string* error, const std::string& message) {
+  if (error) *error = message;
+  return false;
+}
+
+// Scene seed of a trial: independent streams per family and trial.
+uint32_t TrialSeed(uint32_t base, SceneFamily family, int trial, int attempt) {
+  return SubSeed(SubSeed(base, 1 + static_cast<uint32_t>(family)),
+                 static_cast<uint32_t>(trial) * 16u + static_cast<uint32_t>(attempt));
+}
+
+SimulatorOptions TrialSimulatorOptions(SceneFamily family, int env, uint32_t seed, int width,
+                                       int height, double min_visible, double max_visible,
+                                       const std::string& preset) {
+  SimulatorOptions so;
+  so.human.preset = preset;
+  so.scene.family = family;
+  so.scene.env = env;
+  so.scene.seed = seed;
+  so.sensor.camera.width = width;
+  so.sensor.camera.height = height;
+  so.initial_view.min_visible = min_visible;
+  so.initial_view.max_visible = max_visible;
+  so.write_scene_meshes = false;
+  return so;
+}
+
+// A simulator with an initial view in the band: up to 8 scene seeds.
+struct TrialScene {
+  std::unique_ptr<Simulator> sim;
+  InitialView view;
+  uint32_t seed = 0;
+  int env = 0;
+};
+TrialScene MakeTrialScene(SceneFamily family, int trial, uint32_t base_seed, int width, int height,
+                          double min_visible, double max_visible, const std::string& preset = "") {
+  TrialScene ts;
+  ts.env = trial % kNumSubEnvironments;
+  for (int attempt = 0; attempt < 8; ++attempt) {
+    ts.seed = TrialSeed(base_seed, family, trial, attempt);
+    ts.sim = std::make_unique<Simulator>(TrialSimulatorOptions(
+        family, ts.env, ts.seed, width, height, min_visible, max_visible, preset));
+    if (!ts.sim->human().ok) continue;
+    ts.view = ts.sim->SampleInitialView(ts.seed);
+    if (ts.view.found) return ts;
+  }
+  ts.sim.reset();
+  return ts;
+}
+
+MeshVertices TruthVertices(const Simulator& sim) {
+  const auto& v = sim.human().mesh.vertices;
+  MeshVertices m(static_cast<Eigen::Index>(v.size()), 3);
+  for (size_t i = 0; i < v.size(); ++i)
+    m.row(static_cast<Eigen::Index>(i)) = v[i].cast<double>().transpose();
+  return m;
+}
+
+double MpvpeMm(const MeshVertices& estimate, const MeshVertices& truth) {
+  if (estimate.rows() != truth.rows() || estimate.rows() == 0) return -1;
+  return 1000.0 * Mpvpe(estimate, truth);
+}
+
+// The robot pose that executes a candidate (see the header, "Moving").
+RobotPose PoseFromCandidate(const Candidate& c, const RobotModel& robot,
+                            const Eigen::Vector3d& target) {
+  RobotPose p;
+  if (c.generator == GeneratorKind::kElevation) {
+    p.x = c.x;
+    p.y = c.y;
+    p.yaw = c.yaw;
+    p.pitch = c.pitch;
+    return p;
+  }
+  const Eigen::Vector3d eye = c.world_from_camera.translation();
+  const double yaw = std::atan2(target.y() - eye.y(), target.x() - eye.x());
+  const double ahead = robot.base_from_camera.translation().x();
+  p.x = eye.x() - ahead * std::cos(yaw);
+  p.y = eye.y() - ahead * std::sin(yaw);
+  p.yaw = yaw;
+  p.pitch = std::clamp(c.pitch, robot.pitch_range[0], robot.pitch_range[1]);
+  return p;
+}
+
+bool Detected(const SimObservation& ob, const DetectorModelOptions& d) {
+  return ob.person_detected && ob.keypoints.n_visible >= d.min_keypoints &&
+         ob.normalized_area >= d.min_area;
+}
+
+struct ViewEstimate {
+  bool has_state = false;
+  TargetExtraction target;  // Algorithm 1 on the view (the plan path's step 1)
+  double mpvpe_mm = -1;
+};
+
+ViewEstimate Estimate(const SimObservation& ob, const Simulator& sim, const MeshVertices& truth,
+                      const ExtractionOptions& options) {
+  ViewEstimate e;
+  if (!ob.capture.human) return e;
+  // A view can see a person in the image but give no depth at all (e.g. a
+  // robot pose pressed against a wall: every pixel closer than the sensor's
+  // 0.3 m minimum). That is an observation without a usable estimate, like
+  // no person at all, not a reason to stop the run.
+  std::string source;
+  const Cloud::ConstPtr cloud = SceneCloud(ob.capture, &source);
+  if (!cloud || cloud->empty()) return e;
+  e.target = ExtractFromCapture(ob.capture, sim.body_model(), options, cloud);
+  e.has_state = true;
+  e.mpvpe_mm = MpvpeMm(e.target.extraction.aligned_in_world, truth);
+  return e;
+}
+
+// The plan path's options for an OA-NBV method of the bench: the method's
+// generator and the operator tool's extensions it names (PlanOptions'
+// defaults for each), on the bench's evaluator settings.
+PipelineOptions OaNbvPlanOptions(const BenchOptions& o, const BenchMethod& method,
+                                 const GeneratorOptions& generator) {
+  const PlanOptions tool;
+  PipelineOptions p;
+  p.extraction = o.extraction;
+  p.plan.generator = generator;
+  p.plan.evaluator = o.scorers.oanbv;
+  p.plan.evaluator.min_in_frame =
+      method.in_frame_floor ? tool.evaluator.min_in_frame : o.scorers.oanbv.min_in_frame;
+  p.plan.map_occluders = method.map_occluders;
+  p.plan.map = tool.map;
+  p.plan.max_unmapped = method.prefer_mapped ? tool.max_unmapped : 0.0;
+  return p;
+}
+
+// The detector whose verdict is `success` (kBoth: the model decides).
+const char* DecidingDetector(const BenchOptions& o) {
+  return o.success_detector == SuccessDetector::kHog ? "hog" : "model";
+}
+
+BenchRow RowOf(const TrialScene& ts, SceneFamily family, int trial, const std::string& method,
+               int it, const SimObservation& ob, const BenchOptions& o, double mpvpe_mm) {
+  BenchRow r;
+  r.family = ToString(family);
+  r.env = ts.env;
+  r.seed = ts.seed;
+  r.trial = trial;
+  r.method = method;
+  r.iteration = it;
+  r.success_model = Detected(ob, o.detector);
+  if (o.success_detector != SuccessDetector::kModel) {
+    const HogDetectionResult hog = DetectHog(ob, o.hog);
+    r.success_hog = hog.success ? 1 : 0;
+    r.hog_boxes = static_cast<int>(hog.boxes.size());
+  }
+  r.detector = DecidingDetector(o);
+  r.success = o.success_detector == SuccessDetector::kHog ? r.success_hog == 1 : r.success_model;
+  r.area = r.success ? ob.normalized_area : 0.0;
+  r.r_vis = r.success ? ob.keypoints.fraction() : 0.0;
+  r.n_visible = ob.keypoints.n_visible;
+  r.mpvpe_mm = mpvpe_mm;
+  r.in_collision = ob.pose_in_collision;
+  r.seconds_observe = ob.seconds;
+  return r;
+}
+
+std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts, SceneFamily family,
+                                    int trial, const BenchMethod& method, const SimObservation& ob0,
+                                    const ViewEstimate& est0, const MeshVertices& truth) {
+  std::vector<BenchRow> rows;
+  const Simulator& sim = *ts.sim;
+  const std::string label = method.Label();
+  rows.push_back(RowOf(ts, family, trial, label, 0, ob0, o, est0.mpvpe_mm));
+  SimObservation ob = ob0;
+  ViewEstimate est = est0;
+  ViewEstimate last = est0;
+  for (int it = 1; it <= o.iterations; ++it) {
+    const auto t0 = Clock::now();
+    if (est.has_state) last = est;
+    RobotPose pose = ob.pose;
+    std::optional<Rigid3d> free_camera;  // a shell viewpoint executed as a free camera
+    int chosen = -1;
+    int n_cand = 0, n_reach = 0, n_obst = 0;
+    if (last.has_state) {
+      // 1-2. Candidates around the (latest) target estimate.
+      const Capture& c = ob.capture;
+      const TargetState& state = last.target.extraction.state;
+      const RobotModel robot = RobotFromCapture(c);
+      GeneratorOptions go;
+      go.kind = method.generator;
+      go.seed = SubSeed(ts.seed, 100u + static_cast<uint32_t>(it));
+      go.shell = o.shell;
+      // The paper's simulation protocol: shell viewpoints are free cameras,
+      // selectable whatever the elevation map says (n_reachable keeps the
+      // map's verdict for the ablation).
+      go.shell.free_camera = o.shell_free;
+      go.elevation = o.elevation;
+      std::vector<Candidate> candidates;
+      if (method.scorer == NbvMethod::kOaNbv) {
+        // 3. OA-NBV through the operator tool's plan path (the same
+        // candidates, scores, occluders and ranking rule as `oanbv plan`).
+        const PlanRun run = PlanOnTarget(c, "", last.target, OaNbvPlanOptions(o, method, go));
+        for (const auto& r : run.plan.ranked) candidates.push_back(r.candidate);
+        std::sort(candidates.begin(), candidates.end(),
+                  [](const Candidate& x, const Candidate& y) { return x.id < y.id; });
+        n_reach = run.plan.n_reachable;
+        chosen = run.plan.recommended_id;
+      } else {
+        GeneratorInput gi;
+        gi.target_centroid_in_world = state.target_centroid_in_world;
+        gi.world_from_base = c.world_from_base;
+        gi.robot = robot;
+        gi.elevation = c.elevation ? &*c.elevation : nullptr;
+        CandidateSet cs = GenerateCandidates(gi, go);
+        n_reach = cs.n_reachable;
+        candidates = std::move(cs.candidates);
+        // 3. The baseline's choice.
+        ScorerOptions so = o.scorers;
+        so.method = method.scorer;
+        so.random.seed = SubSeed(ts.seed, 200u + static_cast<uint32_t>(it));
+        chosen =
+            ScoreWithMethod(state, {c.world_from_camera().translation()}, candidates, c.camera, so)
+                .best;
+      }
+      n_cand = static_cast<int>(candidates.size());
+      for (const auto& cand : candidates) {
+        const Eigen::Vector3d eye = cand.world_from_camera.translation();
+        if (sim.SupportHeight(eye.x(), eye.y()) > eye.z() || PenetrationDepth(sim.scene(), eye) > 0)
+          ++n_obst;
+      }
+      if (chosen >= 0) {
+        const Candidate& best = candidates.at(static_cast<size_t>(chosen));
+        pose = PoseFromCandidate(best, robot, state.target_centroid_in_world);
+        if (best.generator == GeneratorKind::kShell && o.shell_free)
+          free_camera = best.world_from_camera;
+      }
+    }
+    const double plan_s = Since(t0);
+    // 4. Move and observe (same noise stream per iteration for every method).
+    const uint32_t view_seed = SubSeed(ts.seed, 7000u + static_cast<uint32_t>(it));
+    ob = free_camera ? sim.ObserveCamera(*free_camera, it, view_seed)
+                     : sim.Observe(pose, it, view_seed);
+    // 5. Metrics (and the estimate the next step plans on).
+    est = Estimate(ob, sim, truth, o.extraction);
+    BenchRow r = RowOf(ts, family, trial, label, it, ob, o, est.mpvpe_mm);
+    r.n_candidates = n_cand;
+    r.n_reachable = n_reach;
+    r.n_in_obstacle = n_obst;
+    r.chosen = chosen;
+    r.seconds_plan = plan_s;
+    rows.push_back(r);
+  }
+  return rows;
+}
+
+std::string Num(double v, int digits = 6) {
+  std::ostringstream s;
+  s << std::setprecision(digits) << v;
+  return s.str();
+}
+
+std::vector<std::string> SplitCsv(const std::string& line) {
+  std::vector<std::string> out;
+  std::stringstream ss(line);
+  std::string item;
+  while (std::getline(ss, item, ',')) out.push_back(item);
+  if (!line.empty() && line.back() == ',') out.push_back("");
+  return out;
+}
+
+constexpr int kBenchColumns = 23;
+constexpr int kBenchColumnsV1 = 19;  // before the detector columns
+// The header before the detector columns; still read (docs/results/ holds such files).
+const char* kBenchHeaderV1 =
+    "family,env,seed,trial,method,iteration,success,area,r_vis,n_visible,mpvpe_mm,"
+    "n_candidates,n_reachable,n_in_obstacle,chosen,in_collision,seconds_plan,seconds_observe,end";
+
+// Normal-approximation CI of the mean, clipped to the metric's range (a
+// share cannot have a negative lower bound, whatever the approximation says).
+MetricStat MeanCi(const std::vector<double>& v, double min_value, double max_value) {
+  MetricStat s;
+  s.n = static_cast<int>(v.size());
+  if (v.empty()) return s;
+  double sum = 0;
+  for (double x : v) sum += x;
+  s.mean = sum / v.size();
+  double var = 0;
+  for (double x : v) var += (x - s.mean) * (x - s.mean);
+  const double sd = v.size() > 1 ? std::sqrt(var / (v.size() - 1)) : 0.0;
+  const double h = 1.96 * sd / std::sqrt(double(v.size()));
+  s.lo = std::max(min_value, s.mean - h);
+  s.hi = std::min(max_value, s.mean + h);
+  return s;
+}
+
+MetricStat WilsonCi(int successes, int n) {
+  MetricStat s;
+  s.n = n;
+  if (n == 0) return s;
+  const double p = successes / double(n), z = 1.96, z2 = z * z;
+  const double centre = (p + z2 / (2 * n)) / (1 + z2 / n);
+  const double half = z * std::sqrt(p * (1 - p) / n + z2 / (4.0 * n * n)) / (1 + z2 / n);
+  s.mean = p;
+  s.lo = centre - half;
+  s.hi = centre + half;
+  return s;
+}
+
+nlohmann::ordered_json StatJson(const MetricStat& s) {
+  return {{"n", s.n}, {"mean", s.mean}, {"ci95", {s.lo, s.hi}}};
+}
+
+std::string Pct(const MetricStat& s) {
+  std::ostringstream o;
+  o << std::fixed << std::setprecision(1) << 100 * s.mean << " [" << 100 * s.lo << ", "
+    << 100 * s.hi << "]";
+  return o.str();
+}
+
+}  // namespace
+
+// ------------------------------------------------------------------ options --
+
+std::string BenchMethod::Label() const {
+  return std::string(ToString(scorer)) + (map_occluders ? "+map" : "") +
+         (in_frame_floor ? "+frame" : "") + (prefer_mapped ? "+mapped" : "") + ":" +
+         ToString(generator);
+}
+
+bool FromString(const std::string& text, BenchMethod* m) {
+  const auto colon = text.find(':');
+  BenchMethod out;
+  const std::string head = text.substr(0, colon);
+  size_t plus = head.find('+');
+  if (!FromString(head.substr(0, plus), &out.scorer)) return false;
+  while (plus != std::string::npos) {
+    const size_t next = head.find('+', plus + 1);
+    const std::string mod =
+        head.substr(plus + 1, next == std::string::npos ? std::string::npos : next - plus - 1);
+    bool* flag = mod == "map"      ? &out.map_occluders
+                 : mod == "frame"  ? &out.in_frame_floor
+                 : mod == "mapped" ? &out.prefer_mapped
+                                   : nullptr;
+    if (!flag || *flag) return false;  // unknown or repeated
+    *flag = true;
+    plus = next;
+  }
+  if ((out.map_occluders || out.in_frame_floor || out.prefer_mapped) &&
+      out.scorer != NbvMethod::kOaNbv)
+    return false;
+  out.generator = GeneratorKind::kShell;
+  if (colon != std::string::npos && !FromString(text.substr(colon + 1), &out.generator))
+    return false;
+  *m = out;
+  return true;
+}
+
+bool DetectorModelOptions::IsValid(std::string* error) const {
+  if (min_keypoints < 0 || min_keypoints > kNumCocoKeypoints)
+    return Fail(error, "detector.min_keypoints must be in [0, 17]");
+  if (!(min_area >= 0 && min_area < 1)) return Fail(error, "detector.min_area must be in [0, 1)");
+  return true;
+}
+
+const char* ToString(SuccessDetector d) {
+  switch (d) {
+    case SuccessDetector::kModel:
+      return "model";
+    case SuccessDetector::kHog:
+      return "hog";
+    case SuccessDetector::kBoth:
+      return "both";
+  }
+  return "model";
+}
+
+bool FromString(const std::string& text, SuccessDetector* d) {
+  for (SuccessDetector c : {SuccessDetector::kModel, SuccessDetector::kHog, SuccessDetector::kBoth})
+    if (text == ToString(c)) {
+      *d = c;
+      return true;
+    }
+  return false;
+}
+
+bool BenchOptions::IsValid(std::string* error) const {
+  if (families.empty()) return Fail(error, "families must not be empty");
+  if (trials < 1 || trials > 100000) return Fail(error, "trials must be in [1, 100000]");
+  if (iterations < 1 || iterations > 20) return Fail(error, "iterations must be in [1, 20]");
+  if (methods.empty()) return Fail(error, "methods must not be empty");
+  if (width < 32 || height < 24 || width > 4096 || height > 4096)
+    return Fail(error, "width x height must be within [32 x 24, 4096 x 4096] px");
+  if (!(0 <= min_visible && min_visible <= max_visible && max_visible <= 1))
+    return Fail(error, "need 0 <= min_visible <= max_visible <= 1");
+  if (shard_count < 1 || shard_index < 0 || shard_index >= shard_count)
+    return Fail(error, "shard must be i/n with 0 <= i < n");
+  std::set<std::string> labels;
+  for (const auto& m : methods)
+    if (!labels.insert(m.Label()).second)
+      return Fail(error, "method " + m.Label() + " given twice");
+  if (!person_preset.empty()) {
+    BodyPreset p;
+    if (!BodyPresetFromString(person_preset, &p))
+      return Fail(error, "person_preset \"" + person_preset +
+                             "\" is not a body preset (core/body/body_presets.h)");
+  }
+  return shell.IsValid(error) && elevation.IsValid(error) && scorers.IsValid(error) &&
+         extraction.IsValid(error) && detector.IsValid(error) && hog.IsValid(error);
+}
+
+bool AlignmentAblationOptions::IsValid(std::string* error) const {
+  if (trials < 1 || trials > 100000) return Fail(error, "trials must be in [1, 100000]");
+  if (!(0 <= min_visible && min_visible <= max_visible && max_visible <= 1))
+    return Fail(error, "need 0 <= min_visible <= max_visible <= 1");
+  if (width < 32 || height < 24) return Fail(error, "image too small");
+  return extraction.IsValid(error);
+}
+
+// ---------------------------------------------------------------------- CSV --
+
+std::string BenchCsvHeader() {
+  return "family,env,seed,trial,method,iteration,success,area,r_vis,n_visible,mpvpe_mm,"
+         "n_candidates,n_reachable,n_in_obstacle,chosen,in_collision,seconds_plan,seconds_observe,"
+         "detector,success_model,success_hog,hog_boxes,end";
+}
+
+std::string ToCsvLine(const BenchRow& r) {
+  std::ostringstream s;
+  s << r.family << ',' << r.env << ',' << r.seed << ',' << r.trial << ',' << r.method << ','
+    << r.iteration << ',' << (r.success ? 1 : 0) << ',' << Num(r.area) << ',' << Num(r.r_vis) << ','
+    << r.n_visible << ',' << (r.mpvpe_mm >= 0 ? Num(r.mpvpe_mm) : "") << ',' << r.n_candidates
+    << ',' << r.n_reachable << ',' << r.n_in_obstacle << ',' << r.chosen << ','
+    << (r.in_collision ? 1 : 0) << ',' << Num(r.seconds_plan, 4) << ',' << Num(r.seconds_observe, 4)
+    << ',' << r.detector << ',' << (r.success_model ? 1 : 0) << ','
+    << (r.success_hog >= 0 ? std::to_string(r.success_hog) : "") << ','
+    << (r.hog_boxes >= 0 ? std::to_string(r.hog_boxes) : "") << ",1";
+  return s.str();
+}
+
+std::vector<BenchRow> ReadBenchCsv(const std::string& path, int* skipped) {
+  std::vector<BenchRow> rows;
+  int bad = 0;
+  std::ifstream in(path);
+  if (!in) throw InputError(path, "", "cannot open the bench CSV");
+  std::string line;
+  if (!std::getline(in, line) || (line != BenchCsvHeader() && line != kBenchHeaderV1))
+    throw InputError(path, "header", "not a bench CSV (expected \"" + BenchCsvHeader() + "\")");
+  const bool v1 = line == kBenchHeaderV1;
+  const int columns = v1 ? kBenchColumnsV1 : kBenchColumns;
+  while (std::getline(in, line)) {
+    const auto f = SplitCsv(line);
+    // The trailing "end" column guards against torn lines.
+    if (static_cast<int>(f.size()) != columns || f.back() != "1") {
+      ++bad;
+      continue;
+    }
+    try {
+      BenchRow r;
+      r.family = f[0];
+      r.env = std::stoi(f[1]);
+      r.seed = static_cast<uint32_t>(std::stoul(f[2]));
+      r.trial = std::stoi(f[3]);
+      r.method = f[4];
+      r.iteration = std::stoi(f[5]);
+      r.success = f[6] == "1";
+      r.area = std::stod(f[7]);
+      r.r_vis = std::stod(f[8]);
+      r.n_visible = std::stoi(f[9]);
+      r.mpvpe_mm = f[10].empty() ? -1 : std::stod(f[10]);
+      r.n_candidates = std::stoi(f[11]);
+      r.n_reachable = std::stoi(f[12]);
+      r.n_in_obstacle = std::stoi(f[13]);
+      r.chosen = std::stoi(f[14]);
+      r.in_collision = f[15] == "1";
+      r.seconds_plan = std::stod(f[16]);
+      r.seconds_observe = std::stod(f[17]);
+      if (v1) {
+        r.success_model = r.success;
+      } else {
+        if (f[18] != "model" && f[18] != "hog") throw std::invalid_argument(f[18]);
+        r.detector = f[18];
+        r.success_model = f[19] == "1";
+        r.success_hog = f[20].empty() ? -1 : std::stoi(f[20]);
+        r.hog_boxes = f[21].empty() ? -1 : std::stoi(f[21]);
+      }
+      rows.push_back(r);
+    } catch (const std::exception&) {
+      ++bad;
+    }
+  }
+  if (skipped) *skipped = bad;
+  return rows;
+}
+
+std::vector<BenchRow> Deduplicated(const std::vector<BenchRow>& rows) {
+  std::map<std::tuple<std::string, int, std::string, int>, BenchRow> by_key;
+  for (const auto& r : rows) by_key[{r.family, r.trial, r.method, r.iteration}] = r;
+  std::vector<BenchRow> out;
+  for (auto& [k, r] : by_key) out.push_back(r);
+  return out;
+}
+
+std::vector<TrialId> ShardTrials(const BenchOptions& o) {
+  std::vector<TrialId> out;
+  int g = 0;
+  for (SceneFamily f : o.families)
+    for (int t = 0; t < o.trials; ++t, ++g)
+      if (g % o.shard_count == o.shard_index) out.push_back({f, t, g});
+  return out;
+}
+
+// --------------------------------------------------------------------- loop --
+
+std::vector<BenchRow> RunTrial(const BenchOptions& o, const TrialId& id) {
+  std::string error;
+  if (!o.IsValid(&error)) throw InputError("bench options", "", error);
+  std::vector<BenchRow> rows;
+  TrialScene ts = MakeTrialScene(id.family, id.trial, o.seed, o.width, o.height, o.min_visible,
+                                 o.max_visible, o.person_preset);
+  if (!ts.sim) return rows;  // no scene with a view in the band (rare): no rows
+  const MeshVertices truth = TruthVertices(*ts.sim);
+  const SimObservation ob0 = ts.sim->Observe(ts.view.pose, 0, SubSeed(ts.seed, 7000));
+  const ViewEstimate est0 = Estimate(ob0, *ts.sim, truth, o.extraction);
+  for (const auto& m : o.methods) {
+    auto r = RunMethodLoop(o, ts, id.family, id.trial, m, ob0, est0, truth);
+    rows.insert(rows.end(), r.begin(), r.end());
+  }
+  return rows;
+}
+
+cv::Mat TruthPersonMask(const SimObservation& ob) {
+  const auto it = ob.capture.extra_files.find("truth/instance_mask.png");
+  if (it == ob.capture.extra_files.end()) return cv::Mat();
+  const std::vector<uchar> bytes(it->second.begin(), it->second.end());
+  const cv::Mat ids = cv::imdecode(bytes, cv::IMREAD_UNCHANGED);
+  if (ids.empty() || ids.type() != CV_16UC1)
+    throw RuntimeError("truth/instance_mask.png is not a 16-bit PNG");
+  return ids == kSimPersonInstanceId;
+}
+
+HogDetectionResult DetectHog(const SimObservation& ob, const HogDetectorOptions& options) {
+  return DetectPersonHog(ob.capture.rgb, TruthPersonMask(ob), options);
+}
+
+int RunBenchmark(const BenchOptions& o, const std::string& csv_path,
+                 const std::function<void(const BenchProgress&)>& progress) {
+  std::string error;
+  if (!o.IsValid(&error)) throw InputError("bench options", "", error);
+  // Resume: complete (family, trial, method) units already in the file.
+  std::set<std::tuple<std::string, int, std::string>> done;
+  if (fs::exists(csv_path)) {
+    {
+      // Cut a torn last line (interrupted write) so appends start clean.
+      std::ifstream in(csv_path, std::ios::binary);
+      std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+      const auto last_nl = all.find_last_of('\n');
+      const size_t keep = last_nl == std::string::npos ? 0 : last_nl + 1;
+      if (keep != all.size()) fs::resize_file(csv_path, keep);
+    }
+    if (fs::file_size(csv_path) == 0) {
+      std::ofstream(csv_path) << BenchCsvHeader() << "\n";
+    } else {
+      const std::vector<BenchRow> old_rows = ReadBenchCsv(csv_path);
+      // Rows of another detector setting would be mixed into one summary.
+      const std::string deciding = DecidingDetector(o);
+      const bool want_hog = o.success_detector != SuccessDetector::kModel;
+      for (const auto& r : old_rows)
+        if (r.detector != deciding || (r.success_hog >= 0) != want_hog)
+          throw InputError(csv_path, "detector",
+                           "was written with another --detector setting (rows decided by \"" +
+                               r.detector + "\", HOG " + (r.success_hog >= 0 ? "run" : "not run") +
+                               "); rerun with that setting or use another --out");
+      std::map<std::tuple<std::string, int, std::string>, std::set<int>> its;
+      for (const auto& r : old_rows) its[{r.family, r.trial, r.method}].insert(r.iteration);
+      for (const auto& [k, s] : its)
+        if (static_cast<int>(s.size()) == o.iterations + 1) done.insert(k);
+      // A file with the older header is rewritten in the current format
+      // before rows are appended to it.
+      std::ifstream in(csv_path);
+      std::string header;
+      std::getline(in, header);
+      if (header != BenchCsvHeader()) {
+        std::string text = BenchCsvHeader() + "\n";
+        for (const auto& r : old_rows) text += ToCsvLine(r) + "\n";
+        WriteFileAtomically(csv_path, text);
+      }
+    }
+  } else {
+    if (fs::path(csv_path).has_parent_path())
+      fs::create_directories(fs::path(csv_path).parent_path());
+    std::ofstream out(csv_path);
+    if (!out) throw InputError(csv_path, "", "cannot create the bench CSV");
+    out << BenchCsvHeader() << "\n";
+  }
+  const std::vector<TrialId> trials = ShardTrials(o);
+  BenchProgress p;
+  p.total = trials.size() * o.methods.size();
+  for (const auto& t : trials)
+    for (const auto& m : o.methods) p.done += done.count({ToString(t.family), t.trial, m.Label()});
+  if (progress) progress(p);
+  int ran = 0;
+  std::ofstream out(csv_path, std::ios::app);
+  for (const auto& t : trials) {
+    BenchOptions todo = o;
+    todo.methods.clear();
+    for (const auto& m : o.methods)
+      if (!done.count({ToString(t.family), t.trial, m.Label()})) todo.methods.push_back(m);
+    if (todo.methods.empty()) continue;
+    const std::vector<BenchRow> rows = RunTrial(todo, t);
+    // One write per method unit, flushed: an interruption loses at most the
+    // unit in flight.
+    for (const auto& m : todo.methods) {
+      std::string block;
+      for (const auto& r : rows)
+        if (r.method == m.Label()) block += ToCsvLine(r) + "\n";
+      out << block << std::flush;
+      ++ran;
+      ++p.done;
+      p.label =
+          std::string(ToString(t.family)) + " trial " + std::to_string(t.trial) + " " + m.Label();
+      if (progress) progress(p);
+    }
+  }
+  return ran;
+}
+
+// ------------------------------------------------------------------ summary --
+
+std::vector<MethodSummary> Summarize(const std::vector<BenchRow>& all_rows) {
+  const std::vector<BenchRow> rows = Deduplicated(all_rows);
+  std::map<std::pair<std::string, std::string>, std::map<int, std::vector<const BenchRow*>>> groups;
+  for (const auto& r : rows) groups[{r.family, r.method}][r.iteration].push_back(&r);
+  std::vector<MethodSummary> out;
+  for (const auto& [key, by_it] : groups) {
+    MethodSummary s;
+    s.family = key.first;
+    s.method = key.second;
+    const int max_it = by_it.rbegin()->first;
+    s.iterations.resize(max_it + 1);
+    std::set<int> trials;
+    std::set<std::string> detectors;
+    for (const auto& [it, rs] : by_it) {
+      IterationStat& st = s.iterations[it];
+      int succ = 0, succ_model = 0, succ_hog = 0, n_hog = 0;
+      std::vector<double> a, rv, mp;
+      double cand = 0, reach = 0, obst = 0;
+      for (const BenchRow* r : rs) {
+        trials.insert(r->trial);
+        detectors.insert(r->detector);
+        succ += r->success;
+        succ_model += r->success_model;
+        if (r->success_hog >= 0) {
+          ++n_hog;
+          succ_hog += r->success_hog;
+          ++st.hog_steps;
+          const bool h = r->success_hog == 1;
+          st.hog_both += h && r->success_model;
+          st.hog_model_only += !h && r->success_model;
+          st.hog_only += h && !r->success_model;
+        }
+        a.push_back(r->area);
+        rv.push_back(r->r_vis);
+        if (r->mpvpe_mm >= 0) mp.push_back(r->mpvpe_mm);
+        cand += r->n_candidates;
+        reach += r->n_reachable;
+        obst += r->n_in_obstacle;
+      }
+      st.success = WilsonCi(succ, static_cast<int>(rs.size()));
+      st.success_model = WilsonCi(succ_model, static_cast<int>(rs.size()));
+      st.success_hog = WilsonCi(succ_hog, n_hog);
+      st.area = MeanCi(a, 0, 1);
+      st.r_vis = MeanCi(rv, 0, 1);
+      st.mpvpe_mm = MeanCi(mp, 0, std::numeric_limits<double>::infinity());
+      st.candidates = cand / rs.size();
+      st.reachable_share = cand > 0 ? reach / cand : 0;
+      st.in_obstacle_share = cand > 0 ? obst / cand : 0;
+    }
+    s.trials = static_cast<int>(trials.size());
+    s.detector = detectors.size() == 1 ? *detectors.begin() : "mixed";
+    for (int it = 1; it <= max_it; ++it) {
+      const IterationStat& st = s.iterations[it];
+      if (st.success_hog.n > 0 &&
+          (s.peak_success_hog.n == 0 || st.success_hog.mean > s.peak_success_hog.mean))
+        s.peak_success_hog = st.success_hog, s.peak_success_hog_it = it;
+      if (it == 1 || st.success.mean > s.peak_success.mean)
+        s.peak_success = st.success, s.peak_success_it = it;
+      if (it == 1 || st.area.mean > s.peak_area.mean) s.peak_area = st.area, s.peak_area_it = it;
+      if (it == 1 || st.r_vis.mean > s.peak_r_vis.mean)
+        s.peak_r_vis = st.r_vis, s.peak_r_vis_it = it;
+    }
+    out.push_back(s);
+  }
+  return out;
+}
+
+std::string SummaryMarkdown(const std::vector<MethodSummary>& summary) {
+  std::ostringstream s;
+  std::set<std::string> detectors;
+  bool any_hog = false;
+  for (const auto& m : summary) {
+    detectors.insert(m.detector);
+    for (const auto& st : m.iterations) any_hog |= st.success_hog.n > 0;
+  }
+  std::string deciding;
+  for (const auto& d : detectors) deciding += (deciding.empty() ? "" : ", ") + d;
+  s << "Success detector: " << deciding
+    << (detectors.count("model")
+            ? " (model = the visibility-based detector model: person mask written, >= 3 "
+              "oracle-visible keypoints, A >= 0.2 %)"
+            : "")
+    << (detectors.count("hog")
+            ? " (hog = OpenCV HOG people detector on the rendered RGB, matched to the "
+              "ground-truth mask box)"
+            : "")
+    << "; it also gates A and R_vis."
+    << (any_hog && !detectors.count("hog") ? " HOG also ran (table below)." : "") << "\n\n";
+  s << "Peak over iterations 1-K of the mean (%, 95 % CI; @k = iteration of the peak).\n\n";
+  s << "| family | method | trials | keypoint visibility R_vis | normalized area A | success rate "
+       "| "
+       "iteration-0 success |\n|---|---|---|---|---|---|---|\n";
+  for (const auto& m : summary) {
+    s << "| " << m.family << " | " << m.method << " | " << m.trials << " | " << Pct(m.peak_r_vis)
+      << " @" << m.peak_r_vis_it << " | " << Pct(m.peak_area) << " @" << m.peak_area_it << " | "
+      << Pct(m.peak_success) << " @" << m.peak_success_it << " | "
+      << (m.iterations.empty() ? std::string("-") : Pct(m.iterations[0].success)) << " |\n";
+  }
+  s << "\nPer iteration (mean): success / A / R_vis / MPVPE mm / candidates / reachable share / "
+       "in-obstacle share\n\n| family | method | it | success | A | R_vis | MPVPE mm | cand | "
+       "reach | "
+       "in obst |\n|---|---|---|---|---|---|---|---|---|---|\n";
+  for (const auto& m : summary)
+    for (size_t it = 0; it < m.iterations.size(); ++it) {
+      const auto& st = m.iterations[it];
+      s << "| " << m.family << " | " << m.method << " | " << it << " | " << std::fixed
+        << std::setprecision(1) << 100 * st.success.mean << " | " << std::setprecision(2)
+        << 100 * st.area.mean << " | " << std::setprecision(1) << 100 * st.r_vis.mean << " | "
+        << std::setprecision(0) << st.mpvpe_mm.mean << " | " << st.candidates << " | "
+        << std::setprecision(2) << st.reachable_share << " | " << st.in_obstacle_share << " |\n";
+    }
+  if (any_hog) {
+    s << "\nHOG people detector vs the detector model, over every step with both verdicts "
+         "(iterations "
+         "0-K): success rates, agreement (same verdict) and the peak HOG success over 1-K.\n\n"
+         "| family | method | steps | model success | HOG success | agreement | both | model only "
+         "| HOG only | "
+         "peak HOG success |\n|---|---|---|---|---|---|---|---|---|---|\n";
+    for (const auto& m : summary) {
+      int n = 0, both = 0, model_only = 0, hog_only = 0;
+      for (const auto& st : m.iterations) {
+        n += st.hog_steps;
+        both += st.hog_both;
+        model_only += st.hog_model_only;
+        hog_only += st.hog_only;
+      }
+      if (n == 0) continue;
+      s << "| " << m.family << " | " << m.method << " | " << n << " | " << std::fixed
+        << std::setprecision(1) << 100.0 * (both + model_only) / n << " | "
+        << 100.0 * (both + hog_only) / n << " | " << 100.0 * (n - model_only - hog_only) / n
+        << " | " << both << " | " << model_only << " | " << hog_only << " | "
+        << Pct(m.peak_success_hog) << " @" << m.peak_success_hog_it << " |\n";
+    }
+  }
+  return s.str();
+}
+
+nlohmann::ordered_json SummaryJson(const std::vector<MethodSummary>& summary) {
+  nlohmann::ordered_json j = nlohmann::ordered_json::array();
+  for (const auto& m : summary) {
+    nlohmann::ordered_json its = nlohmann::ordered_json::array();
+    for (const auto& st : m.iterations)
+      its.push_back({{"success", StatJson(st.success)},
+                     {"area", StatJson(st.area)},
+                     {"r_vis", StatJson(st.r_vis)},
+                     {"mpvpe_mm", StatJson(st.mpvpe_mm)},
+                     {"success_model", StatJson(st.success_model)},
+                     {"success_hog", StatJson(st.success_hog)},
+                     {"hog_confusion",
+                      {{"steps", st.hog_steps},
+                       {"both", st.hog_both},
+                       {"model_only", st.hog_model_only},
+                       {"hog_only", st.hog_only}}},
+                     {"candidates", st.candidates},
+                     {"reachable_share", st.reachable_share},
+                     {"in_obstacle_share", st.in_obstacle_share}});
+    j.push_back({{"family", m.family},
+                 {"method", m.method},
+                 {"trials", m.trials},
+                 {"detector", m.detector},
+                 {"peak",
+                  {{"r_vis", StatJson(m.peak_r_vis)},
+                   {"r_vis_iteration", m.peak_r_vis_it},
+                   {"area", StatJson(m.peak_area)},
+                   {"area_iteration", m.peak_area_it},
+                   {"success", StatJson(m.peak_success)},
+                   {"success_iteration", m.peak_success_it},
+                   {"success_hog", StatJson(m.peak_success_hog)},
+                   {"success_hog_iteration", m.peak_success_hog_it}}},
+                 {"iterations", its}});
+  }
+  return j;
+}
+
+std::string MetricPlotSvg(const std::vector<MethodSummary>& summary, const std::string& metric) {
+  // Our own minimal SVG: one panel per family, one polyline per method.
+  std::vector<std::string> families;
+  for (const auto& m : summary)
+    if (std::find(families.begin(), families.end(), m.family) == families.end())
+      families.push_back(m.family);
+  auto value = [&](const IterationStat& st) {
+    return metric == "success" ? st.success.mean : metric == "area" ? st.area.mean : st.r_vis.mean;
+  };
+  double ymax = 0;
+  int xmax = 1;
+  for (const auto& m : summary) {
+    xmax = std::max<int>(xmax, static_cast<int>(m.iterations.size()) - 1);
+    for (const auto& st : m.iterations) ymax = std::max(ymax, value(st));
+  }
+  ymax = metric == "area" ? std::max(0.01, std::ceil(ymax * 100 / 2) * 2 / 100) : 1.0;
+  const int pw = 380, ph = 260, ml = 55, mt = 35, mb = 40, gap = 30;
+  const int W = ml + static_cast<int>(families.size()) * (pw + gap) + 150, H = mt + ph + mb;
+  const char* colors[] = {"#d62728", "#1f77b4", "#2ca02c", "#9467bd",
+                          "#ff7f0e", "#8c564b", "#e377c2"};
+  const std::string title = metric == "success" ? "Success rate"
+                            : metric == "area"  ? "Normalized target area A"
+                                                : "Keypoint visibility R_vis";
+  std::ostringstream s;
+  s << "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"" << W << "\" height=\"" << H
+    << "\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" "
+       "fill=\"white\"/>\n";
+  std::vector<std::string> methods;
+  for (const auto& m : summary)
+    if (std::find(methods.begin(), methods.end(), m.method) == methods.end())
+      methods.push_back(m.method);
+  for (size_t f = 0; f < families.size(); ++f) {
+    const int x0 = ml + static_cast<int>(f) * (pw + gap), y0 = mt;
+    auto X = [&](double it) { return x0 + it / xmax * pw; };
+    auto Y = [&](double v) { return y0 + ph - v / ymax * ph; };
+    s << "<text x=\"" << x0 + pw / 2 << "\" y=\"" << y0 - 12
+      << "\" text-anchor=\"middle\" font-weight=\"bold\">" << title << " — " << families[f]
+      << "</text>\n";
+    s << "<rect x=\"" << x0 << "\" y=\"" << y0 << "\" width=\"" << pw << "\" height=\"" << ph
+      << "\" fill=\"none\" stroke=\"#444\"/>\n";
+    for (int k = 0; k <= 5; ++k) {
+      const double v = ymax * k / 5;
+      s << "<line x1=\"" << x0 << "\" x2=\"" << x0 + pw << "\" y1=\"" << Y(v) << "\" y2=\"" << Y(v)
+        << "\" stroke=\"#ddd\"/>\n<text x=\"" << x0 - 6 << "\" y=\"" << Y(v) + 4
+        << "\" text-anchor=\"end\">" << std::fixed << std::setprecision(metric == "area" ? 1 : 0)
+        << 100 * v << "</text>\n";
+    }
+    for (int it = 0; it <= xmax; ++it)
+      s << "<text x=\"" << X(it) << "\" y=\"" << y0 + ph + 16 << "\" text-anchor=\"middle\">" << it
+        << "</text>\n";
+    s << "<text x=\"" << x0 + pw / 2 << "\" y=\"" << y0 + ph + 34
+      << "\" text-anchor=\"middle\">iteration</text>\n";
+    for (const auto& m : summary) {
+      if (m.family != families[f]) continue;
+      const size_t ci = std::find(methods.begin(), methods.end(), m.method) - methods.begin();
+      s << "<polyline fill=\"none\" stroke-width=\"2\" stroke=\"" << colors[ci % 7]
+        << "\" points=\"";
+      for (size_t it = 0; it < m.iterations.size(); ++it)
+        s << X(it) << "," << Y(value(m.iterations[it])) << " ";
+      s << "\"/>\n";
+      for (size_t it = 0; it < m.iterations.size(); ++it)
+        s << "<circle cx=\"" << X(it) << "\" cy=\"" << Y(value(m.iterations[it]))
+          << "\" r=\"3\" fill=\"" << colors[ci % 7] << "\"/>\n";
+    }
+  }
+  const int lx = ml + static_cast<int>(families.size()) * (pw + gap);
+  for (size_t ci = 0; ci < methods.size(); ++ci) {
+    const int ly = mt + 10 + static_cast<int>(ci) * 20;
+    s << "<line x1=\"" << lx << "\" x2=\"" << lx + 20 << "\" y1=\"" << ly << "\" y2=\"" << ly
+      << "\" stroke=\"" << colors[ci % 7] << "\" stroke-width=\"2\"/><text x=\"" << lx + 26
+      << "\" y=\"" << ly + 4 << "\">" << methods[ci] << "</text>\n";
+  }
+  s << "<text x=\"12\" y=\"" << mt + ph / 2 << "\" transform=\"rotate(-90 12 " << mt + ph / 2
+    << ")\" text-anchor=\"middle\">%</text>\n</svg>\n";
+  return s.str();
+}
+
+void WriteFileAtomically(const std::string& path, const std::string& text) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) throw RuntimeError("cannot write " + tmp);
+    out << text;
+    if (!out) throw RuntimeError("write failed: " + tmp);
+  }
+  fs::rename(tmp, path);
+}
+
+void WriteBenchReports(const std::vector<BenchRow>& rows, const std::string& dir) {
+  fs::create_directories(dir);
+  const auto summary = Summarize(rows);
+  WriteFileAtomically((fs::path(dir) / "summary.md").string(), SummaryMarkdown(summary));
+  WriteFileAtomically((fs::path(dir) / "summary.json").string(),
+                      SummaryJson(summary).dump(1) + "\n");
+  for (const std::string m : {"success", "area", "r_vis"})
+    WriteFileAtomically((fs::path(dir) / (m + ".svg")).string(), MetricPlotSvg(summary, m));
+}
+
+// ---------------------------------------------------------------- ablation --
+
+Distribution Describe(std::vector<double> v) {
+  Distribution d;
+  d.n = static_cast<int>(v.size());
+  if (v.empty()) return d;
+  std::sort(v.begin(), v.end());
+  auto q = [&](double p) {
+    const double pos = p * (v.size() - 1);
+    const size_t i = static_cast<size_t>(std::floor(pos));
+    const double f = pos - i;
+    return i + 1 < v.size() ? v[i] * (1 - f) + v[i + 1] * f : v[i];
+  };
+  double sum = 0;
+  for (double x : v) sum += x;
+  d.mean = sum / v.size();
+  d.q25 = q(0.25);
+  d.median = q(0.5);
+  d.q75 = q(0.75);
+  d.min = v.front();
+  d.max = v.back();
+  return d;
+}
+
+std::vector<AlignmentAblationRow> RunAlignmentAblation(
+    const AlignmentAblationOptions& o, const std::function<void(const BenchProgress&)>& progress) {
+  std::string error;
+  if (!o.IsValid(&error)) throw InputError("alignment ablation options", "", error);
+  std::vector<AlignmentAblationRow> rows;
+  BenchProgress p;
+  p.total = o.trials;
+  for (int t = 0; t < o.trials; ++t) {
+    TrialScene ts =
+        MakeTrialScene(o.family, t, o.seed, o.width, o.height, o.min_visible, o.max_visible);
+    ++p.done;
+    p.label = "trial " + std::to_string(t);
+    if (progress) progress(p);
+    if (!ts.sim) continue;
+    const SimObservation ob = ts.sim->Observe(ts.view.pose, 0, SubSeed(ts.seed, 7000));
+    if (!ob.capture.human) continue;
+    const MeshVertices truth = TruthVertices(*ts.sim);
+    ExtractionOptions eo = o.extraction;
+    eo.alignment.mode = AlignmentMode::kPart;
+    const ExtractionResult ex = ExtractFromCapture(ob.capture, ts.sim->body_model(), eo).extraction;
+    AlignmentAblationRow r;
+    r.trial = t;
+    r.env = ts.env;
+    r.seed = ts.seed;
+    r.keypoint_visibility = ob.keypoints.fraction();
+    r.n_parts = static_cast<int>(ob.capture.human->parts.size());
+    r.n_target_points = static_cast<int>(ex.state.target_points_in_world.size());
+    r.mpvpe_unaligned_mm = MpvpeMm(ex.estimate_in_world, truth);
+    // The same inputs through AlignMesh in both modes, timed alone.
+    AlignmentInput ai;
+    ai.vertices_in_world = ex.estimate_in_world;
+    ai.faces = ex.faces;
+    ai.part_vertices = ex.part_vertices;
+    ai.target_in_world = ex.state.target_points_in_world;
+    ai.camera_in_world = ob.capture.world_from_camera().translation();
+    ai.camera = ob.capture.camera;
+    ai.world_from_camera = ob.capture.world_from_camera();
+    AlignmentOptions part = eo.alignment, full = eo.alignment;
+    part.mode = AlignmentMode::kPart;
+    full.mode = AlignmentMode::kFull;
+    auto t0 = Clock::now();
+    const AlignmentResult rp = AlignMesh(ai, part);
+    r.seconds_part = Since(t0);
+    t0 = Clock::now();
+    const AlignmentResult rf = AlignMesh(ai, full);
+    r.seconds_full = Since(t0);
+    AlignmentOptions guess_only = eo.alignment;
+    guess_only.mode = AlignmentMode::kNone;
+    const AlignmentResult rg = AlignMesh(ai, guess_only);
+    r.mpvpe_guess_mm = MpvpeMm(rg.aligned_vertices, truth);
+    r.part_fell_back = ex.part_vertices.empty();
+    r.mpvpe_part_mm = MpvpeMm(rp.aligned_vertices, truth);
+    r.mpvpe_full_mm = MpvpeMm(rf.aligned_vertices, truth);
+    rows.push_back(r);
+  }
+  return rows;
+}
+
+std::string AlignmentAblationCsv(const std::vector<AlignmentAblationRow>& rows) {
+  std::ostringstream s;
+  s << "trial,env,seed,keypoint_visibility,n_parts,n_target_points,mpvpe_unaligned_mm,mpvpe_guess_"
+       "mm,"
+       "mpvpe_full_mm,mpvpe_part_mm,seconds_full,seconds_part,part_fell_back\n";
+  for (const auto& r : rows)
+    s << r.trial << ',' << r.env << ',' << r.seed << ',' << Num(r.keypoint_visibility) << ','
+      << r.n_parts << ',' << r.n_target_points << ',' << Num(r.mpvpe_unaligned_mm) << ','
+      << Num(r.mpvpe_guess_mm) << ',' << Num(r.mpvpe_full_mm) << ',' << Num(r.mpvpe_part_mm) << ','
+      << Num(r.seconds_full, 4) << ',' << Num(r.seconds_part, 4) << ','
+      << (r.part_fell_back ? 1 : 0) << "\n";
+  return s.str();
+}
+
+std::string AlignmentAblationMarkdown(const std::vector<AlignmentAblationRow>& rows) {
+  std::vector<double> un, guess, full, part, tf, tp;
+  int part_better_full = 0, part_better_un = 0;
+  for (const auto& r : rows) {
+    un.push_back(r.mpvpe_unaligned_mm);
+    guess.push_back(r.mpvpe_guess_mm);
+    full.push_back(r.mpvpe_full_mm);
+    part.push_back(r.mpvpe_part_mm);
+    tf.push_back(1000 * r.seconds_full);
+    tp.push_back(1000 * r.seconds_part);
+    part_better_full += r.mpvpe_part_mm < r.mpvpe_full_mm;
+    part_better_un += r.mpvpe_part_mm < r.mpvpe_unaligned_mm;
+  }
+  std::ostringstream s;
+  s << std::fixed << std::setprecision(1);
+  s << "| estimate | n | mean | q25 | median | q75 | min | max "
+       "|\n|---|---|---|---|---|---|---|---|\n";
+  auto line = [&](const char* name, const std::vector<double>& v) {
+    const Distribution d = Describe(v);
+    s << "| " << name << " | " << d.n << " | " << d.mean << " | " << d.q25 << " | " << d.median
+      << " | " << d.q75 << " | " << d.min << " | " << d.max << " |\n";
+  };
+  line("unaligned estimate (MPVPE mm)", un);
+  line("initial guess only, no ICP (MPVPE mm)", guess);
+  line("full-mesh ICP (MPVPE mm)", full);
+  line("part-mesh ICP (MPVPE mm)", part);
+  line("AlignMesh full (ms)", tf);
+  line("AlignMesh part (ms)", tp);
+  s << "\npart < full in " << part_better_full << "/" << rows.size()
+    << " captures; part < unaligned in " << part_better_un << "/" << rows.size() << ".\n";
+  return s.str();
+}
+
+}  // namespace oanbv

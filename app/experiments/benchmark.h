@@ -1,0 +1,275 @@
+// The paper's simulation experiments (Sec. IV):
+// the iterative render-evaluate-move loop, its CSV / Table I summary / plots,
+// and the two ablations (part vs full mesh alignment; elevation vs shell
+// candidates). docs/RESULTS.md records the numbers; docs/BENCHMARKS.md
+// ("Benchmark loop") the wall times.
+//
+// One trial (family f, trial t) of the loop, for every method:
+//   0. the scene (env = t mod 15, seed from the base seed and t) and an
+//      occluded initial view (10-60 % keypoints visible by default);
+//      iteration 0 is that view (identical for every method);
+//   for k = 1..iterations:
+//   1. Algorithm 1 on the current observation (the capture in memory:
+//      mask, SMPL estimate, cloud) -> TargetState; when the person was not
+//      detected in it, the last TargetState is kept (no new estimate);
+//   2. candidates around the target centroid (elevation map or shell, the
+//      method's generator; seed per trial and k);
+//   3. the method's scores (core/baselines/baselines.h) -> i*;
+//   4. the robot moves to i* (Move below) and the simulator observes again;
+//   5. metrics of the new view (below).
+//
+// Moving: elevation candidates are robot poses (x, y, yaw, pitch). A shell
+// candidate is a free camera pose. With shell_free (default, the paper's
+// simulation protocol: Blender's camera flies to the shell viewpoint) it is
+// observed as a free camera (Simulator::ObserveCamera). Without it (the
+// real robot, --shell-map) it is executed as the robot pose whose camera
+// sits above the candidate's ground point: base placed so the camera's xy
+// is the candidate's, heading to the target, pitch = the candidate's
+// depression angle clamped to the robot's pitch range; its camera height is
+// then the robot's, not the shell's (docs/RESULTS.md).
+//
+// Metrics of a view (paper Sec. IV "Metrics"):
+//   success   of the detector chosen by BenchOptions::success_detector:
+//             model (default): the detector model: the simulator wrote a
+//             person (enough mask pixels), at least `min_keypoints` COCO
+//             keypoints are visible to the ground-truth oracle and
+//             A >= min_area — a stand-in for "SAT-HMR returns a box with
+//             confidence > 0.3";
+//             hog: OpenCV's HOG people detector on the rendered RGB matched
+//             against the ground-truth person mask's box
+//             (app/experiments/hog_detector.h has the rule);
+//             both: runs both; `model` decides success, A and R_vis (so
+//             Table I stays comparable) and HOG's verdict is recorded beside
+//             it. Every row names its deciding detector (column `detector`)
+//             and carries success_model and, when HOG ran, success_hog;
+//   A         person pixels / image pixels (rendered instance ids); 0 when
+//             the detector fails (paper: "If detection fails, we set A = 0");
+//   R_vis     oracle-visible COCO keypoints / 17; 0 when detection fails;
+//   MPVPE     of M_aligned (Algorithm 1 on that view) against the
+//             ground-truth mesh, mm; empty when there was no estimate.
+//
+// Randomness: every seed derives from BenchOptions::seed, the trial and the
+// iteration, so a trial's rows do not depend on sharding or resumption.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "app/experiments/hog_detector.h"
+#include "core/baselines/baselines.h"
+#include "core/perception/extraction.h"
+#include "core/planning/candidates.h"
+#include "datasets/sim_scene.h"
+
+namespace oanbv {
+
+struct SimObservation;  // datasets/simulator.h
+
+// A method of the benchmark: a scorer and the candidate generator it uses.
+struct BenchMethod {
+  NbvMethod scorer = NbvMethod::kOaNbv;
+  GeneratorKind generator = GeneratorKind::kShell;
+  // OA-NBV only: the step's elevation map adds occluders (core/planning/map_occluders.h),
+  // as `oanbv plan` does by default. Label "oanbv+map:elevation".
+  bool map_occluders = false;
+  // OA-NBV only: recommend only views with min_in_frame (0.25) of the body
+  // in frame, as `oanbv plan` does by default. Label "oanbv+frame:...".
+  bool in_frame_floor = false;
+  // OA-NBV only, an experiment: recommend the best view whose lines of sight
+  // are mostly mapped (unmapped share < 0.25) when there is one
+  // (BestPreferringMappedViews). Label "oanbv+mapped:...".
+  bool prefer_mapped = false;
+  std::string Label() const;  // "oanbv:shell", "oanbv+map+frame:elevation"
+};
+// "oanbv:shell", "volumetric" (= :shell), "oanbv:elevation", "oanbv+map:elevation",
+// "oanbv+map+frame:elevation" (modifiers in any order). False if unknown,
+// and for a modifier on another scorer.
+bool FromString(const std::string& text, BenchMethod* method);
+
+struct DetectorModelOptions {
+  int min_keypoints = 3;    // oracle-visible COCO keypoints for a detection
+  double min_area = 0.002;  // A floor (share of the image)
+  bool IsValid(std::string* error) const;
+};
+
+// Which detector decides success (see "Metrics of a view" above).
+enum class SuccessDetector { kModel, kHog, kBoth };
+const char* ToString(SuccessDetector detector);  // "model" | "hog" | "both"
+bool FromString(const std::string& text, SuccessDetector* detector);
+
+struct BenchOptions {
+  std::vector<SceneFamily> families = {SceneFamily::kIndoor, SceneFamily::kOutdoor};
+  int trials = 20;         // per family; trial t uses env t mod 15
+  int iterations = 5;      // NBV steps after the initial view; 1..20
+  std::uint32_t seed = 0;  // base seed
+  std::vector<BenchMethod> methods = {{NbvMethod::kOaNbv, GeneratorKind::kShell},
+                                      {NbvMethod::kVolumetric, GeneratorKind::kShell},
+                                      {NbvMethod::kPredNbv, GeneratorKind::kShell}};
+  int width = 320, height = 240;                  // px, simulated camera in the loop (fx scales)
+  double min_visible = 0.10, max_visible = 0.60;  // initial-view keypoint band
+  ShellGeneratorOptions shell = [] {
+    ShellGeneratorOptions s;
+    s.per_shell = 30;  // the paper uses 100; 30 x 7 shells = 210 (time)
+    return s;
+  }();
+  ElevationGeneratorOptions elevation = [] {
+    ElevationGeneratorOptions e;
+    e.num_pitches = 5;  // the paper uses 10 (time)
+    return e;
+  }();
+  // Shell candidates are free cameras (the paper's simulation): selectable
+  // regardless of the elevation map and observed from the shell pose itself.
+  // false = only those whose ground projection is a reachable cell of the
+  // current map, executed as a robot pose under them (see "Moving").
+  bool shell_free = true;
+  ScorerOptions scorers = [] {
+    ScorerOptions s;
+    s.prednbv.max_predicted_points = 1500;  // HPR per candidate (time)
+    return s;
+  }();  // weights, volumetric and Pred-NBV settings
+  ExtractionOptions extraction;
+  DetectorModelOptions detector;
+  SuccessDetector success_detector = SuccessDetector::kModel;
+  HogDetectorOptions hog;
+  // Forces the person's pose preset (core/body/body_presets.h, e.g. "standing");
+  // empty = the placement mode's own (lying / sitting, datasets/sim_human.h).
+  std::string person_preset;
+  int shard_index = 0, shard_count = 1;  // this process runs trials g with g mod count == index
+  bool IsValid(std::string* error) const;
+};
+
+// One CSV row: one trial x method x iteration.
+struct BenchRow {
+  std::string family;
+  int env = 0;
+  std::uint32_t seed = 0;
+  int trial = 0;
+  std::string method;  // BenchMethod::Label()
+  int iteration = 0;
+  bool success = false;            // of the deciding detector (`detector`)
+  std::string detector = "model";  // "model" | "hog": which detector `success` is
+  bool success_model = false;      // the detector model's verdict (always computed)
+  int success_hog = -1;            // HOG's verdict: 1 / 0, -1 = not run (empty in the CSV)
+  int hog_boxes = -1;              // HOG detections anywhere in the image, -1 = not run
+  double area = 0;                 // A (0 when not detected)
+  double r_vis = 0;                // R_vis (0 when not detected)
+  int n_visible = 0;               // oracle keypoints visible (regardless of detection)
+  double mpvpe_mm = -1;            // < 0: no estimate
+  int n_candidates = 0, n_reachable = 0, n_in_obstacle = 0;  // of the step that led here
+  int chosen = -1;            // candidate index chosen (-1: iteration 0 or no move)
+  bool in_collision = false;  // the simulator found the robot pose in collision
+  double seconds_plan = 0, seconds_observe = 0;
+};
+
+std::string BenchCsvHeader();
+std::string ToCsvLine(const BenchRow& row);
+// Reads a bench CSV; malformed or torn (incomplete last) lines are skipped
+// and counted in *skipped. Also reads the older header without the detector
+// columns (rows get detector "model", success_model = success, no HOG).
+// Throws InputError when the header is neither.
+std::vector<BenchRow> ReadBenchCsv(const std::string& path, int* skipped = nullptr);
+// Later rows with the same (family, trial, method, iteration) replace earlier ones.
+std::vector<BenchRow> Deduplicated(const std::vector<BenchRow>& rows);
+
+// The trial list of the options (after sharding): (family, trial) pairs.
+struct TrialId {
+  SceneFamily family = SceneFamily::kIndoor;
+  int trial = 0;
+  int global_index = 0;
+};
+std::vector<TrialId> ShardTrials(const BenchOptions& options);
+
+struct BenchProgress {
+  size_t done = 0, total = 0;  // trial x method units
+  std::string label;
+};
+
+// Runs every trial x method of this shard not already complete in
+// `csv_path` (resumable: rows are appended, each unit's rows in one write
+// and flush; a torn last line from an interrupted run is cut off first).
+// Returns the number of units run. Throws InputError on invalid options.
+int RunBenchmark(const BenchOptions& options, const std::string& csv_path,
+                 const std::function<void(const BenchProgress&)>& progress = nullptr);
+
+// Runs one trial for every method (no files); for tests.
+std::vector<BenchRow> RunTrial(const BenchOptions& options, const TrialId& trial);
+
+// The ground-truth person mask of an observation (CV_8UC1, 255 = person;
+// from the rendered instance ids in truth/instance_mask.png), and HOG on the
+// observation's rendered RGB against it: exactly what the loop records.
+cv::Mat TruthPersonMask(const SimObservation& observation);
+HogDetectionResult DetectHog(const SimObservation& observation, const HogDetectorOptions& options);
+
+// ---- summary (Table I) ----
+
+struct MetricStat {
+  int n = 0;
+  double mean = 0, lo = 0, hi = 0;  // 95 % CI (Wilson for success, normal for the others)
+};
+struct IterationStat {
+  MetricStat success, area, r_vis, mpvpe_mm;
+  MetricStat success_model, success_hog;  // success_hog.n = 0 when HOG did not run
+  // Rows with a HOG verdict, by (model, HOG) verdicts; agreement = steps - model_only - hog_only.
+  int hog_steps = 0, hog_both = 0, hog_model_only = 0, hog_only = 0;
+  double candidates = 0, reachable_share = 0, in_obstacle_share = 0;
+};
+struct MethodSummary {
+  std::string family, method;
+  std::vector<IterationStat> iterations;  // index = iteration
+  // Table I: the peak over iterations 1..K of the mean, and where it was.
+  MetricStat peak_success, peak_area, peak_r_vis;
+  int peak_success_it = 0, peak_area_it = 0, peak_r_vis_it = 0;
+  int trials = 0;
+  std::string detector;         // the rows' deciding detector ("model" | "hog" | "mixed")
+  MetricStat peak_success_hog;  // peak over 1..K of the HOG success (n = 0: not run)
+  int peak_success_hog_it = 0;
+};
+std::vector<MethodSummary> Summarize(const std::vector<BenchRow>& rows);
+std::string SummaryMarkdown(const std::vector<MethodSummary>& summary);
+nlohmann::ordered_json SummaryJson(const std::vector<MethodSummary>& summary);
+// success.svg, area.svg, r_vis.svg: metric against iteration, one panel per family.
+std::string MetricPlotSvg(const std::vector<MethodSummary>& summary, const std::string& metric);
+// Writes summary.md, summary.json and the three SVGs into `dir`, each by
+// atomic rename of a temporary file.
+void WriteBenchReports(const std::vector<BenchRow>& rows, const std::string& dir);
+// Writes `text` to `path` via a temporary sibling and rename.
+void WriteFileAtomically(const std::string& path, const std::string& text);
+
+// ---- ablation: part-mesh vs full-mesh alignment ----
+
+struct AlignmentAblationOptions {
+  int trials = 100;
+  std::uint32_t seed = 0;
+  SceneFamily family = SceneFamily::kOutdoor;
+  double min_visible = 0.10, max_visible = 0.40;  // "heavily occluded"
+  int width = 640, height = 480;
+  ExtractionOptions extraction;
+  bool IsValid(std::string* error) const;
+};
+struct AlignmentAblationRow {
+  int trial = 0, env = 0;
+  std::uint32_t seed = 0;
+  double keypoint_visibility = 0;
+  int n_parts = 0, n_target_points = 0;
+  double mpvpe_unaligned_mm = 0, mpvpe_full_mm = 0, mpvpe_part_mm = 0;
+  double mpvpe_guess_mm = 0;                  // the initial guess alone (AlignmentMode::kNone)
+  double seconds_full = 0, seconds_part = 0;  // AlignMesh wall time
+  bool part_fell_back = false;                // no parts reported: part = full
+};
+struct Distribution {
+  int n = 0;
+  double mean = 0, q25 = 0, median = 0, q75 = 0, min = 0, max = 0;
+};
+Distribution Describe(std::vector<double> values);
+std::vector<AlignmentAblationRow> RunAlignmentAblation(
+    const AlignmentAblationOptions& options,
+    const std::function<void(const BenchProgress&)>& progress = nullptr);
+std::string AlignmentAblationCsv(const std::vector<AlignmentAblationRow>& rows);
+std::string AlignmentAblationMarkdown(const std::vector<AlignmentAblationRow>& rows);
+
+}  // namespace oanbv

@@ -1,0 +1,163 @@
+// The operator loop's shared pieces (DESIGN.md "Operator loop"), used by the
+// web server (`oanbv serve`), the terminal mode (`oanbv plan --ask`) and the
+// review / report commands, so a decision means the same thing everywhere:
+//
+//   * a PlanContext holds what one stored plan was made from (capture,
+//     extraction, plan) and renders its images on demand, cached;
+//   * a custom viewpoint (map cell + pitch) is built with Eq. 1, checked
+//     against the traversability map and scored with Eq. 2-3 on the spot;
+//   * a decision request (approve / override / reject / replan) is checked
+//     against the plan and turned into a DecisionRecord with the robot's goal.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "app/pipeline/plan_path.h"
+#include "core/body/body_model.h"
+#include "core/planning/evaluator.h"
+#include "core/planning/traversability.h"
+#include "datasets/capture.h"
+#include "sessions/session_store.h"
+
+namespace oanbv::render {
+class PreviewRenderer;
+}
+
+namespace oanbv::app {
+
+// Eq. (2) weights as the operator set them.
+struct Weights {
+  double w_v = kDefaultWv, w_a = kDefaultWa, w_o = kDefaultWo;
+};
+// {"w_v", "w_a", "w_o"}: finite, >= 0, summing to 1 within 1e-3 (the page's
+// sliders round); re-normalised to sum exactly 1. Throws InputError.
+Weights WeightsFromJson(const nlohmann::json& j, const std::string& where);
+nlohmann::json WeightsToJson(const Weights& w);
+Weights PlanWeights(const Plan& plan);
+
+// Find-or-create the mission and session with these names.
+SessionRecord OpenOperatorSession(SessionStore& store, const std::string& mission,
+                                  const std::string& session);
+
+// The store row for a plan: capture hash, robot pose, weights, the plan JSON.
+PlanRecord PlanRecordFor(const Plan& plan);
+
+// A custom viewpoint proposed by the operator: a cell of the capture's
+// elevation map and a camera pitch (rad, Eq. 1's alpha); yaw faces the
+// target centroid unless given.
+struct CustomViewpointRequest {
+  int ix = 0, iy = 0;
+  double pitch = 0;
+  std::optional<double> yaw;
+};
+// {"cell": [ix, iy], "pitch": p, "yaw"?: y}. Throws InputError.
+CustomViewpointRequest CustomViewpointFromJson(const nlohmann::json& j, const std::string& where);
+
+struct CustomViewpoint {
+  CustomViewpointRequest request;
+  Candidate candidate;   // id = -1; reachable = the cell is reachable
+  CandidateScore score;  // Eq. 2-3 with the requested weights
+  CellState cell_state = CellState::kNoData;
+  std::string message;         // why it is (not) a valid goal
+  double unmapped_share = -1;  // as RankedCandidate::unmapped_share; -1 = no map
+  nlohmann::json ToJson() const;
+};
+
+// Everything one stored plan was made from, plus cached renders. Thread
+// safe: renders serialise on an internal mutex.
+class PlanContext {
+ public:
+  PlanContext(Capture capture, PlanRun run);
+  ~PlanContext();
+
+  const Capture& capture() const { return capture_; }
+  const PlanRun& run() const { return run_; }
+  const Plan& plan() const { return run_.plan; }
+
+  // The capture's rgb with the aligned mesh drawn over it (PNG).
+  std::string OverlayPng();
+  // The capture's rgb as it came (PNG).
+  std::string CameraPng();
+  // What the camera at `candidate` would see, `width` px wide (PNG), with
+  // the vertices the evaluator counts as occluded in magenta. Cached by key.
+  std::string PreviewPng(const Candidate& candidate, int width, const std::string& cache_key);
+  // Rendered preview of a listed candidate; throws InputError if unknown.
+  std::string CandidatePreviewPng(int candidate_id, int width);
+
+  // The traversability map the generator used (recomputed; cheap).
+  const TraversabilityResult& Traversability();
+  // Builds and scores a custom viewpoint. Throws InputError when the capture
+  // has no elevation map, the cell is outside it or the pitch is outside the
+  // robot's range; an unreachable cell is data (candidate.reachable false).
+  CustomViewpoint EvaluateCustom(const CustomViewpointRequest& request, const Weights& weights);
+
+  // The page's 3D data: cloud (subsampled to at most max_points), aligned
+  // mesh, elevation map with cell states, robot, camera intrinsics.
+  nlohmann::json SceneJson(size_t max_points);
+
+ private:
+  render::PreviewRenderer& Previews();  // lazily created; call with render_mu_ held
+  const OaNbvScorer& Scorer();          // lazily created, then immutable
+
+  Capture capture_;
+  PlanRun run_;
+  // Two locks, so the 3D data and custom viewpoints are not held up behind a
+  // queue of preview renders: mu_ guards the lazily built scorer,
+  // traversability and scene JSON; render_mu_ the GL renderer and PNG cache.
+  std::recursive_mutex mu_;
+  std::mutex render_mu_;
+  std::unique_ptr<render::PreviewRenderer> previews_;
+  std::unique_ptr<OaNbvScorer> scorer_;
+  std::optional<TraversabilityResult> traversability_;
+  std::map<std::string, std::string> png_cache_;
+  std::string scene_json_;
+};
+
+// Rebuilds the context of a stored plan through the one plan path: reads
+// the capture from record.capture_dir (its hash must still match) and
+// re-makes the plan from the options stored with it (ReloadPlan), so
+// custom viewpoints and preview marks use the same P_bg as the ranked list
+// the operator saw. Throws InputError when the capture is gone or changed,
+// or when this build does not reproduce the stored plan.
+std::shared_ptr<PlanContext> LoadPlanContext(const PlanRecord& record, const BodyModel& model);
+
+// What an operator asked for, as parsed from the page, the API or --ask.
+struct DecisionRequest {
+  DecisionAction action = DecisionAction::kApprove;
+  std::string operator_name;
+  std::optional<int> candidate_id;               // approve: default recommendation
+  std::optional<CustomViewpointRequest> custom;  // override with a custom viewpoint
+  std::string reason;
+  std::optional<Weights> weights;  // the operator's sliders, default the plan's
+};
+// {"operator", "action", "candidate_id"?, "custom"?, "reason"?, "weights"?}.
+// Throws InputError naming the field.
+DecisionRequest DecisionRequestFromJson(const nlohmann::json& j);
+
+// Checks the request against the plan (known candidate, reachable, sees the
+// target; custom cell reachable) and builds the record with its goal JSON.
+// Throws InputError; staleness is left to the store (SessionStore::Decide).
+DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record,
+                             const DecisionRequest& request);
+
+// The robot's goal of a stored approve / override decision: base pose in
+// world (x, y, z, yaw), camera pitch, world_from_camera (16 numbers),
+// candidate id (null for a custom viewpoint), plan ids, operator.
+nlohmann::json GoalJson(const PlanRecord& plan, const DecisionRecord& decision);
+
+// A decision as JSON (the stored fields; goal and custom pose parsed).
+nlohmann::json DecisionJson(const DecisionRecord& decision);
+
+// Plan state for the page and the robot: "approved" / "overridden" once a
+// goal was sent; else "rejected" / "replan" (the latest decision); else
+// "superseded" (a newer plan arrived first) or "pending".
+std::string PlanState(const PlanRecord& plan, const std::vector<DecisionRecord>& decisions);
+
+}  // namespace oanbv::app

@@ -1,0 +1,130 @@
+#include "app/pipeline/plan_outputs.h"
+
+#include <chrono>
+#include <cstdio>
+#include <sstream>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "app/pipeline/app_util.h"
+#include "core/planning/map_occluders.h"
+#include "render/overlay.h"
+#include "render/preview.h"
+#include "sessions/html_report.h"
+
+namespace oanbv::app {
+
+namespace {
+
+std::string Fixed(double v, int d = 3) {
+  char b[64];
+  std::snprintf(b, sizeof b, "%.*f", d, v);
+  return b;
+}
+
+}  // namespace
+
+PlanOutputs RenderPlanOutputs(const Capture& c, const PlanRun& run, const PlanOutputOptions& opt) {
+  const auto t0 = std::chrono::steady_clock::now();
+  PlanOutputs out;
+  const ExtractionResult& ex = run.extraction;
+  const render::TriangleMesh mesh = ToRenderMesh(ex.aligned_in_world, ex.faces);
+  const Cloud tgt = ToCloud(ex.state.target_points_in_world);
+  render::OverlayInputs oi;
+  oi.mesh = &mesh;
+  oi.target_points = &tgt;
+  render::OverlayOptions oo;
+  oo.point_radius_px = 0;
+  const cv::Mat overlay =
+      render::DrawOverlay(c.rgb, c.camera, c.world_from_camera().inverse(), oi, oo);
+  out.overlay_png = EncodePng(overlay);
+
+  std::vector<ReportImage> images{
+      {"Aligned estimate over the camera image (target points red)", out.overlay_png}};
+  if (opt.previews && !run.plan.ranked.empty()) {
+    std::string source;
+    const Cloud::ConstPtr scene = run.scene_cloud ? run.scene_cloud : SceneCloud(c, &source);
+    render::PreviewRenderer previews(*scene, mesh);
+    const int w = opt.preview_width;
+    const int h =
+        static_cast<int>(std::lround(static_cast<double>(w) * c.camera.height / c.camera.width));
+    const PinholeCamera small = c.camera.Scaled(w, h);
+    std::vector<render::PreviewRequest> reqs;
+    for (const auto& r : run.plan.ranked) {
+      if (static_cast<int>(reqs.size()) >= run.plan.options.top_k) break;
+      if (!r.candidate.reachable || r.score.n_in == 0) break;
+      render::PreviewRequest q;
+      q.cam_from_world = r.candidate.world_from_camera.inverse();
+      q.occluded = OccludedVertexFlags(ex.state, r.candidate, c.camera, run.plan.options.evaluator);
+      q.caption.rank = r.rank;
+      q.caption.total = r.score.S_total;
+      q.caption.S_v = r.score.S_v;
+      q.caption.S_a = r.score.S_a;
+      q.caption.S_o = r.score.S_o;
+      q.caption.label = "#" + std::to_string(r.candidate.id);
+      reqs.push_back(std::move(q));
+    }
+    if (!reqs.empty()) {
+      render::ContactSheetOptions so;
+      so.tile_width = w;
+      so.tile_height = h;
+      const cv::Mat sheet = render::RenderContactSheet(previews, small, reqs, so);
+      out.contact_sheet_png = EncodePng(sheet);
+      images.push_back({"Top " + std::to_string(reqs.size()) +
+                            " previews (what the robot would see; magenta = vertices the evaluator "
+                            "counts as occluded)",
+                        out.contact_sheet_png});
+    }
+  }
+  out.seconds_render = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+
+  PlanReportInput ri;
+  ri.plan = &run.plan;
+  ri.title = opt.title;
+  ri.images = images;
+  ri.extraction_summary = ex.Summary();
+  ri.facts = {{"candidates", std::to_string(run.plan.ranked.size())},
+              {"timing", "extract " + Fixed(run.seconds_extract) + " s, generate " +
+                             Fixed(run.plan.seconds_generate) + " s, score " +
+                             Fixed(run.plan.seconds_score) + " s, render " +
+                             Fixed(out.seconds_render) + " s"}};
+  out.report_html = PlanReportHtml(ri);
+  return out;
+}
+
+void WritePlanOutputs(const std::string& dir, const PlanRun& run, const PlanOutputs& o) {
+  StagedDir staged(dir);
+  WriteTextAtomic(staged.Path("plan.json"), run.plan.ToJson().dump(1) + "\n");
+  auto write_bytes = [&](const std::string& name, const std::string& bytes) {
+    if (!bytes.empty()) WriteTextAtomic(staged.Path(name), bytes);
+  };
+  write_bytes("overlay.png", o.overlay_png);
+  write_bytes("contact_sheet.png", o.contact_sheet_png);
+  write_bytes("report.html", o.report_html);
+  write_bytes("extraction.txt", run.extraction.Summary());
+  staged.Commit();
+}
+
+std::string PlanTable(const Plan& plan, int rows) {
+  std::ostringstream s;
+  s << "rank    id      x       y     yaw   pitch   S_total   S_v    S_a     S_o   note\n";
+  int n = 0;
+  for (const auto& r : plan.ranked) {
+    if (n++ >= rows) break;
+    char unmapped[64] = "";
+    if (r.unmapped_share >= kUnmappedWarnShare)
+      std::snprintf(unmapped, sizeof unmapped, "%sunmapped %.0f%%",
+                    r.score.reason.empty() ? "" : "; ", 100 * r.unmapped_share);
+    char line[320];
+    std::snprintf(
+        line, sizeof line, "%4d %5d %7.2f %7.2f %6.2f %6.2f   %7.4f %6.3f %6.4f %6.3f   %s%s%s\n",
+        r.rank, r.candidate.id, r.candidate.x, r.candidate.y, r.candidate.yaw, r.candidate.pitch,
+        r.score.S_total, r.score.S_v, r.score.S_a, r.score.S_o,
+        r.candidate.id == plan.recommended_id ? "<- recommended " : "",
+        r.score.reason.empty() ? r.candidate.reason.c_str() : r.score.reason.c_str(), unmapped);
+    s << line;
+  }
+  return s.str();
+}
+
+}  // namespace oanbv::app

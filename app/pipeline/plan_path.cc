@@ -1,0 +1,255 @@
+#include "app/pipeline/plan_path.h"
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+
+#include "core/geometry/error.h"
+
+#if __has_include("datasets/mesh_io.h")
+#include "datasets/mesh_io.h"
+#define OANBV_HAVE_MESH_IO 1
+#endif
+
+namespace oanbv {
+namespace fs = std::filesystem;
+
+bool PipelineOptions::IsValid(std::string* error) const {
+  return extraction.IsValid(error) && plan.IsValid(error);
+}
+
+RobotModel RobotFromCapture(const Capture& c) {
+  RobotModel r;
+  r.standing_height = c.robot.standing_height;
+  r.step_height = c.robot.step_height;
+  r.pitch_range = c.robot.pitch_range;
+  r.footprint_radius = c.robot.footprint_radius;
+  r.base_from_camera = c.base_from_camera;
+  return r;
+}
+
+Cloud::Ptr SceneCloud(const Capture& c, std::string* source) {
+  if (c.has_cloud()) {
+    if (source) *source = "cloud file " + c.files.cloud;
+    return c.cloud;
+  }
+  if (c.has_depth()) {
+    if (source) *source = "lifted from depth " + c.files.depth;
+    return DepthToCloud(c.depth, c.camera, c.world_from_camera(), c.rgb);
+  }
+  throw InputError(c.directory, "files", "the capture has neither depth nor a cloud");
+}
+
+EstimatedMesh EstimateFromCapture(const Capture& c, const BodyModel& model) {
+  if (!c.human)
+    throw InputError(c.directory, "files.human",
+                     "the capture has no human estimate (person not found by the mesh estimator); "
+                     "planning needs one");
+  const HumanEstimate& h = *c.human;
+  const Rigid3d camera_from_world = c.world_from_camera().inverse();
+  if (h.smpl)
+    return MeshFromSmpl(model, *h.smpl, h.frame, camera_from_world, c.camera, h.hmr_camera_K);
+#ifdef OANBV_HAVE_MESH_IO
+  const std::string path = (fs::path(c.directory) / *h.mesh_file).string();
+  const MeshData mesh = LoadMesh(path);
+  EstimatedMesh m;
+  m.vertices_in_camera = mesh.vertices;
+  m.faces = mesh.faces;
+  if (h.frame == HumanEstimate::Frame::kWorld)
+    for (Eigen::Index i = 0; i < m.vertices_in_camera.rows(); ++i)
+      m.vertices_in_camera.row(i) =
+          (camera_from_world * Eigen::Vector3d(m.vertices_in_camera.row(i))).transpose();
+  if (m.vertices_in_camera.rows() == model.num_vertices()) m.part_of_vertex = model.part_of_vertex;
+  if (h.hmr_camera_K && h.frame == HumanEstimate::Frame::kCamera) {
+    ReprojectFromHmrCamera(*h.hmr_camera_K, c.camera, &m.vertices_in_camera);
+    m.reprojected = true;
+  }
+  m.source = "mesh:" + *h.mesh_file;
+  return m;
+#else
+  throw InputError(c.directory, "human.mesh", "mesh-file estimates need datasets/mesh_io");
+#endif
+}
+
+ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& model,
+                                           std::string* cloud_source, Cloud::ConstPtr scene_cloud) {
+  ExtractionInput in;
+  in.rgb = c.rgb;
+  in.depth = c.depth;
+  in.capture_mask = c.mask;
+  if (scene_cloud) {
+    in.cloud_in_world = scene_cloud;
+    if (cloud_source)
+      *cloud_source =
+          c.has_cloud() ? "cloud file " + c.files.cloud : "lifted from depth " + c.files.depth;
+  } else {
+    in.cloud_in_world = SceneCloud(c, cloud_source);
+  }
+  in.camera = c.camera;
+  in.world_from_camera = c.world_from_camera();
+  in.estimate = EstimateFromCapture(c, model);
+  if (c.human) {
+    in.visible_parts = c.human->parts;
+    in.bbox = c.human->bbox;
+    in.human_provider = c.human->provider;
+  }
+  return in;
+}
+
+TargetExtraction ExtractFromCapture(const Capture& c, const BodyModel& model,
+                                    const ExtractionOptions& options, Cloud::ConstPtr scene_cloud) {
+  const auto t0 = std::chrono::steady_clock::now();
+  TargetExtraction t;
+  // The cloud is lifted from depth at most once per step (when the capture
+  // has no cloud file); previews reuse it through PlanRun::scene_cloud.
+  const ExtractionInput in = ExtractionInputFromCapture(c, model, &t.cloud_source, scene_cloud);
+  t.scene_cloud = in.cloud_in_world;
+  t.estimate_source = in.estimate.source;
+  t.extraction = ExtractTarget(in, options);
+  t.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return t;
+}
+
+namespace {
+
+// `cloud` with `points` appended in mid grey.
+Cloud::Ptr WithGreyPoints(const Cloud& cloud, const std::vector<Eigen::Vector3f>& points) {
+  auto out = std::make_shared<Cloud>(cloud);
+  out->reserve(out->size() + points.size());
+  for (const auto& q : points) {
+    PointT pt;
+    pt.x = q.x(), pt.y = q.y(), pt.z = q.z();
+    pt.r = pt.g = pt.b = 128;
+    out->push_back(pt);
+  }
+  return out;
+}
+
+}  // namespace
+
+PlanRun PlanOnTarget(const Capture& c, const std::string& capture_hash, TargetExtraction target,
+                     const PipelineOptions& options) {
+  std::string err;
+  if (!options.IsValid(&err)) throw InputError("options", "", err);
+  PlanRun run;
+  run.cloud_source = std::move(target.cloud_source);
+  run.scene_cloud = std::move(target.scene_cloud);
+  run.extraction = std::move(target.extraction);
+  run.seconds_extract = target.seconds;
+
+  GeneratorInput gi;
+  gi.target_centroid_in_world = run.extraction.state.target_centroid_in_world;
+  gi.world_from_base = c.world_from_base;
+  gi.robot = RobotFromCapture(c);
+  gi.elevation = c.elevation ? &*c.elevation : nullptr;
+  PlanOptions popt = options.plan;
+  if (popt.generator.kind == GeneratorKind::kElevation && !c.elevation)
+    throw InputError(c.directory, "files.elevation",
+                     "the elevation generator needs an elevation map; pass --generator shell to "
+                     "sample a spherical shell instead");
+  // Occluders the camera did not see, from the LiDAR map (core/planning/map_occluders.h).
+  // They join P_bg of the state every later step scores with (the plan, the
+  // previews' occluded-vertex marks, the operator page's re-scoring).
+  const size_t n_cloud_bg = run.extraction.state.background_points_in_world.size();
+  std::string map_line, map_note;
+  if (popt.map_occluders && c.elevation) {
+    try {
+      const MapOccluders mo = AddMapOccluders(*c.elevation, popt.map, &run.extraction.state);
+      run.n_map_occluders = mo.points.size();
+      map_line = mo.Describe(popt.map);
+      // Previews and the operator's 3D view draw them too (mid grey), so a
+      // view the map blocks shows what blocks it.
+      if (!mo.points.empty() && run.scene_cloud)
+        run.scene_cloud = WithGreyPoints(*run.scene_cloud, mo.points);
+    } catch (const InputError& e) {
+      // Too rough a map for the point budget: plan without it and say so
+      // (the state is untouched: the budget is checked before any sample).
+      popt.map_occluders = false;
+      map_note = std::string("elevation map not used as occluders: ") + e.what() +
+                 "; scored with the camera cloud only";
+    }
+  } else {
+    popt.map_occluders = false;  // recorded as not used, so the plan says what it scored
+  }
+  if (!popt.map_occluders)
+    map_line = !c.elevation        ? "no elevation map in the capture"
+               : !map_note.empty() ? "elevation map not used (too many obstacle faces)"
+                                   : "elevation map not used (--no-map-occluders)";
+  run.plan = MakePlan(run.extraction.state, c.camera, gi, popt, capture_hash);
+  if (!map_note.empty()) run.plan.notes.push_back(map_note);
+  run.plan.extraction_options = ExtractionOptionsToJson(options.extraction);
+  run.plan.capture_dir = c.directory;
+  run.plan.capture_stamp = c.stamp;
+  run.plan.providers.push_back("human estimate: " + run.extraction.human_provider + " (" +
+                               target.estimate_source + ")");
+  // Who made the stored mask: the simulator and importers name it in an
+  // optional provenance.json next to the manifest (not part of the v1
+  // contract; absent for robot captures, where it is e.g. SAM 2's output).
+  std::string stored_mask_by = "stored in the capture";
+  if (!c.directory.empty()) {
+    const fs::path prov = fs::path(c.directory) / "provenance.json";
+    std::ifstream f(prov);
+    if (f) {
+      const nlohmann::json j = nlohmann::json::parse(f, nullptr, false);
+      if (j.is_object() && j.contains("mask") && j["mask"].is_object() &&
+          j["mask"].contains("provider") && j["mask"]["provider"].is_string())
+        stored_mask_by =
+            "stored in the capture, made by " + j["mask"]["provider"].get<std::string>();
+    }
+  }
+  const SegmentationProvider ran = run.extraction.segmentation.provider;
+  run.plan.providers.push_back(std::string("mask: ") + ToString(ran) +
+                               (ran == SegmentationProvider::kCapture ? " (" + stored_mask_by + ")"
+                                                                      : " (classical fallback)"));
+  run.plan.providers.push_back("cloud: " + run.cloud_source);
+  run.plan.providers.push_back("occluders: camera cloud (" + std::to_string(n_cloud_bg) +
+                               " background points); " + map_line);
+  run.plan.providers.push_back(std::string("alignment: ") +
+                               ToString(run.extraction.alignment.mode));
+  for (const auto& f : run.extraction.fallbacks) run.plan.notes.push_back(f);
+  return run;
+}
+
+PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const BodyModel& model,
+                    const PipelineOptions& options) {
+  std::string err;
+  if (!options.IsValid(&err)) throw InputError("options", "", err);
+  return PlanOnTarget(c, capture_hash, ExtractFromCapture(c, model, options.extraction), options);
+}
+
+PipelineOptions PipelineOptionsOf(const Plan& plan) {
+  PipelineOptions o;
+  o.plan = plan.options;
+  o.extraction = ExtractionOptionsFromJson(plan.extraction_options, "plan " + plan.plan_id);
+  return o;
+}
+
+PlanRun ReloadPlan(const Capture& capture, const Plan& stored, const BodyModel& model) {
+  const std::string where = "plan " + stored.plan_id;
+  PlanRun run = PlanCapture(capture, stored.capture_hash, model, PipelineOptionsOf(stored));
+  const Plan& again = run.plan;
+  auto refuse = [&](const std::string& what) {
+    throw InputError(where, "reload",
+                     "re-making the plan from its capture and stored options gave a different "
+                     "plan (" +
+                         what + "); this build cannot reproduce it: replan the capture");
+  };
+  if (again.plan_id != stored.plan_id) refuse("plan id " + again.plan_id);
+  if (again.ranked.size() != stored.ranked.size())
+    refuse(std::to_string(again.ranked.size()) + " candidates, stored " +
+           std::to_string(stored.ranked.size()));
+  for (const RankedCandidate& s : stored.ranked) {
+    const RankedCandidate* r = again.FindCandidate(s.candidate.id);
+    if (!r) refuse("no candidate " + std::to_string(s.candidate.id));
+    if (r->score.n_in != s.score.n_in || r->score.n_occ != s.score.n_occ)
+      refuse("candidate " + std::to_string(s.candidate.id) + ": n_in " +
+             std::to_string(r->score.n_in) + ", n_occ " + std::to_string(r->score.n_occ) +
+             "; stored " + std::to_string(s.score.n_in) + ", " + std::to_string(s.score.n_occ));
+  }
+  run.plan = stored;
+  return run;
+}
+
+}  // namespace oanbv

@@ -1,0 +1,104 @@
+// The one plan path: a capture, the body model and the plan's options in,
+// the plan run out. Every caller that makes or re-makes a plan calls it:
+// `oanbv plan`, `serve` (first plan, replan, reload after an eviction or a
+// restart), `review`, `report`, `demo` and the bench.
+//
+//   1. Algorithm 1 on the capture (ExtractFromCapture): mesh m*, mask,
+//      P_tgt / P_bg, part-aware ICP -> M_aligned;
+//   2. the elevation map's obstacle faces join P_bg (PlanOptions::map_occluders);
+//   3. candidates (Eq. 1), OA-NBV scores (Eq. 2-3), the ranking rule
+//      (core/planning/plan.h), notes and the provider of every input.
+//
+// A stored plan is re-made from the options it records (ReloadPlan) and
+// checked against what was stored, candidate by candidate.
+#pragma once
+
+#include <string>
+
+#include "core/body/body_model.h"
+#include "core/perception/extraction.h"
+#include "core/planning/plan.h"
+#include "core/planning/robot.h"
+#include "datasets/capture.h"
+
+namespace oanbv {
+
+struct PipelineOptions {
+  ExtractionOptions extraction;
+  PlanOptions plan;
+  bool IsValid(std::string* error) const;
+};
+
+// The planner's view of the capture's robot block and camera mount.
+RobotModel RobotFromCapture(const Capture& capture);
+
+// The scene cloud in world: the capture's cloud file, else lifted from depth.
+// `source` says which. Throws InputError when the capture has neither.
+Cloud::Ptr SceneCloud(const Capture& capture, std::string* source);
+
+// m* from the capture's human block: SMPL parameters posed with `model`, or
+// the mesh file (read by assimp) in the given frame; moved to the real K
+// when the estimator assumed its own camera. Throws InputError when the
+// capture has no human estimate ("person not found" upstream).
+EstimatedMesh EstimateFromCapture(const Capture& capture, const BodyModel& model);
+
+// Algorithm 1's input from a capture. `scene_cloud` (optional) is the
+// capture's SceneCloud when the caller has it already; `cloud_source`
+// (optional) receives SceneCloud's description of the cloud.
+ExtractionInput ExtractionInputFromCapture(const Capture& capture, const BodyModel& model,
+                                           std::string* cloud_source = nullptr,
+                                           Cloud::ConstPtr scene_cloud = nullptr);
+
+// Step 1's output with its provenance.
+struct TargetExtraction {
+  ExtractionResult extraction;
+  std::string cloud_source;     // SceneCloud's description of the cloud
+  std::string estimate_source;  // EstimatedMesh::source ("smpl:<model>", "mesh:<file>")
+  Cloud::ConstPtr scene_cloud;  // the cloud the step ran on
+  double seconds = 0;
+};
+
+// Step 1. `scene_cloud` as for ExtractionInputFromCapture. Throws
+// InputError as ExtractionInputFromCapture and ExtractTarget do.
+TargetExtraction ExtractFromCapture(const Capture& capture, const BodyModel& model,
+                                    const ExtractionOptions& options,
+                                    Cloud::ConstPtr scene_cloud = nullptr);
+
+struct PlanRun {
+  ExtractionResult extraction;
+  Plan plan;
+  std::string cloud_source;
+  // The cloud the step ran on (previews reuse it), with the map occluder
+  // points appended in grey when there are any.
+  Cloud::ConstPtr scene_cloud;
+  // Elevation-map occluder points appended to extraction.state's P_bg
+  // (PlanOptions::map_occluders); they are its last n_map_occluders points.
+  size_t n_map_occluders = 0;
+  double seconds_extract = 0;
+};
+
+// Steps 2-3 on an extracted target. The bench plans on the latest estimate
+// when the current view has none, so the target may come from an earlier
+// capture of the same scene. `capture_hash` identifies the capture on disk
+// (CaptureHash(dir); "" for an in-memory capture).
+PlanRun PlanOnTarget(const Capture& capture, const std::string& capture_hash,
+                     TargetExtraction target, const PipelineOptions& options);
+
+// Steps 1-3. The plan records the capture hash, the options (plan and
+// extraction) and the providers of its inputs.
+PlanRun PlanCapture(const Capture& capture, const std::string& capture_hash, const BodyModel& model,
+                    const PipelineOptions& options);
+
+// The options a stored plan was made with: its PlanOptions and recorded
+// extraction options (defaults for what older plans did not record).
+// Throws InputError for malformed recorded options.
+PipelineOptions PipelineOptionsOf(const Plan& plan);
+
+// Re-makes `stored` on `capture` with PipelineOptionsOf(stored) and checks
+// that it is the same plan: the same plan id and, for every stored
+// candidate, the same n_in and n_occ. Returns the run holding the stored
+// plan (what the operator saw). Throws InputError naming the plan and the
+// first difference when this build cannot reproduce it.
+PlanRun ReloadPlan(const Capture& capture, const Plan& stored, const BodyModel& model);
+
+}  // namespace oanbv

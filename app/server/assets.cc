@@ -1,0 +1,91 @@
+#include "app/server/assets.h"
+
+#include <cstdlib>
+#include <filesystem>
+#include <utility>
+#include <vector>
+
+#include "app/server/http_util.h"
+#include "app/server/web_assets.h"
+
+// Last: see http_util.h.
+#include <httplib.h>
+
+namespace oanbv::app {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+void ReplaceAll(std::string* text, const std::string& mark, const std::string& with) {
+  for (size_t p = text->find(mark); p != std::string::npos; p = text->find(mark, p + with.size()))
+    text->replace(p, mark.size(), with);
+}
+
+}  // namespace
+
+std::string FindVendorDir(const std::string& explicit_dir) {
+  std::vector<fs::path> candidates;
+  if (!explicit_dir.empty()) candidates.push_back(explicit_dir);
+  if (const char* env = std::getenv("OANBV_NODE_MODULES")) candidates.push_back(env);
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    candidates.push_back(exe.parent_path() / "../node_modules");
+    candidates.push_back(exe.parent_path() / "../../node_modules");
+    candidates.push_back(exe.parent_path() / "../share/oanbv/node_modules");
+  }
+#ifdef OANBV_SOURCE_DIR
+  candidates.push_back(fs::path(OANBV_SOURCE_DIR) / "node_modules");
+#endif
+  for (const auto& c : candidates)
+    if (fs::is_regular_file(c / "three/build/three.module.js", ec))
+      return fs::weakly_canonical(c, ec).string();
+  return "";
+}
+
+PageAssets::PageAssets(std::string vendor_dir, std::string token)
+    : vendor_dir_(std::move(vendor_dir)), token_(std::move(token)) {}
+
+std::string PageAssets::IndexHtml() const {
+  const WebAsset* a = FindWebAsset("index.html");
+  if (!a) throw HttpError(500, "index.html is not embedded in this build");
+  std::string html(reinterpret_cast<const char*>(a->data), a->size);
+  // Only reached with a valid token (or none), so the page may carry it.
+  ReplaceAll(&html, "__OANBV_Q__", token_.empty() ? "" : "?token=" + token_);
+  ReplaceAll(&html, "__OANBV_THREE__", has_three() ? "true" : "false");
+  return html;
+}
+
+void PageAssets::ServeEmbedded(const std::string& name, httplib::Response& res) const {
+  if (!IsSafeRelativePath(name, 1))
+    throw HttpError(400, "refusing asset path '" + name + "' (path traversal)");
+  const WebAsset* a = FindWebAsset(name);
+  if (!a || name == "index.html") throw HttpError(404, "no such asset: " + name);
+  res.set_header("Cache-Control", "no-cache");
+  res.set_content(std::string(reinterpret_cast<const char*>(a->data), a->size),
+                  MimeOf(name).c_str());
+}
+
+void PageAssets::ServeVendor(const std::string& rel, httplib::Response& res) const {
+  if (!IsSafeRelativePath(rel, 8))
+    throw HttpError(400, "refusing asset path '" + rel + "' (path traversal)");
+  if (vendor_dir_.empty())
+    throw HttpError(
+        404,
+        "three.js is not installed: run `npm install` in the source tree (or pass --vendor-dir)");
+  const std::string ext = fs::path(rel).extension().string();
+  if (ext != ".js" && ext != ".mjs")
+    throw HttpError(404, "only JavaScript modules are served from /vendor");
+  const fs::path root = fs::path(vendor_dir_) / "three";
+  std::error_code ec;
+  const fs::path p = fs::weakly_canonical(root / rel, ec);
+  const std::string root_s = fs::weakly_canonical(root, ec).string() + "/";
+  if (ec || p.string().rfind(root_s, 0) != 0)
+    throw HttpError(400, "refusing asset path '" + rel + "' (outside three/)");
+  if (!fs::is_regular_file(p, ec)) throw HttpError(404, "no such asset: three/" + rel);
+  res.set_header("Cache-Control", "max-age=3600");
+  res.set_content(ReadFileBytes(p), MimeOf(p.string()).c_str());
+}
+
+}  // namespace oanbv::app

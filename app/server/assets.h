@@ -1,0 +1,40 @@
+// The operator page's files: the app/web assets embedded at build time
+// (web_assets.h), index.html with the token and the 3D view's availability
+// filled in, and three.js served from a node_modules directory so the page
+// needs no internet (docs/API.md, "Page assets").
+#pragma once
+
+#include <string>
+
+namespace httplib {
+struct Response;
+}  // namespace httplib
+
+namespace oanbv::app {
+
+// The first node_modules holding three/build/three.module.js: `explicit_dir`,
+// $OANBV_NODE_MODULES, next to the binary, then the source tree; "" if none.
+std::string FindVendorDir(const std::string& explicit_dir);
+
+class PageAssets {
+ public:
+  // `vendor_dir` as found by FindVendorDir ("" = no 3D view); `token` the
+  // server's (carried into the page's own URLs).
+  PageAssets(std::string vendor_dir, std::string token);
+
+  bool has_three() const { return !vendor_dir_.empty(); }
+
+  // index.html; throws HttpError 500 if the build embedded none.
+  std::string IndexHtml() const;
+  // GET /assets/NAME: an embedded file other than index.html (400 for an
+  // unsafe name, 404 for an unknown one).
+  void ServeEmbedded(const std::string& name, httplib::Response& res) const;
+  // GET /vendor/three/REL: a JavaScript module inside three/ (400 for a
+  // path leaving it, 404 when three.js is not installed or the file is not there).
+  void ServeVendor(const std::string& rel, httplib::Response& res) const;
+
+ private:
+  std::string vendor_dir_, token_;
+};
+
+}  // namespace oanbv::app

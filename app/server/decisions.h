@@ -1,0 +1,49 @@
+// The operator's decisions on a stored plan (docs/API.md, "Decisions"):
+// approve / override are checked against the plan's context and refused
+// (409) on a plan that is no longer current; reject / replan need only a
+// reason, and replan queues a new plan of the same capture. A robot
+// long-polls for the decision.
+#pragma once
+
+#include <cstdint>
+
+#include <nlohmann/json.hpp>
+
+#include "app/pipeline/plan_path.h"
+#include "app/server/events.h"
+#include "app/server/jobs.h"
+#include "app/server/plan_cache.h"
+#include "sessions/session_store.h"
+
+namespace oanbv::app {
+
+class Decisions {
+ public:
+  // `defaults`: the server's options for a replan of a plan whose stored
+  // options cannot be read.
+  Decisions(SessionStore& store, PlanCache& plans, JobQueue& jobs, Events& events,
+            PipelineOptions defaults);
+
+  // Stores the decision of a request body (DecisionRequestFromJson) on store
+  // row `row`; returns the 201 answer {"decision", "state", "goal", "job"?}.
+  // Throws HttpError (404, 409) or InputError (400); a refusal stores nothing.
+  nlohmann::json Decide(int64_t row, const nlohmann::json& body);
+
+  // Answers at once when the plan has a decision newer than decision id
+  // `since` or is superseded, else waits up to `seconds` for one. The answer
+  // is State() plus "timed_out".
+  nlohmann::json Wait(int64_t row, double seconds, int64_t since);
+
+  // {"plan", "plan_id", "state", "current", "superseded_reason",
+  //  "decision": latest | null, "goal": latest goal | null}
+  nlohmann::json State(const PlanRecord& plan);
+
+ private:
+  SessionStore& store_;
+  PlanCache& plans_;
+  JobQueue& jobs_;
+  Events& events_;
+  PipelineOptions defaults_;
+};
+
+}  // namespace oanbv::app

@@ -1,0 +1,139 @@
+#include "app/server/http_util.h"
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <fstream>
+#include <iterator>
+
+// Last: see http_util.h.
+#include <httplib.h>
+
+namespace oanbv::app {
+
+using nlohmann::json;
+
+void SendJson(httplib::Response& res, int status, const json& body) {
+  res.status = status;
+  res.set_content(body.dump(), "application/json");
+}
+
+void SendError(httplib::Response& res, int status, const std::string& message) {
+  SendJson(res, status, json{{"error", message}, {"status", status}});
+}
+
+void SendPng(httplib::Response& res, const std::string& png) {
+  res.set_header("Cache-Control", "private, max-age=3600");
+  res.set_content(png, "image/png");
+}
+
+std::string StatusText(int status) {
+  switch (status) {
+    case 400:
+      return "bad request";
+    case 401:
+      return "unauthorized";
+    case 403:
+      return "forbidden";
+    case 404:
+      return "not found";
+    case 405:
+      return "method not allowed";
+    case 408:
+      return "request timeout";
+    case 409:
+      return "conflict";
+    case 413:
+      return "request body too large";
+    case 414:
+      return "request URI too long";
+    case 415:
+      return "unsupported media type";
+    case 416:
+      return "range not satisfiable";
+    default:
+      return "HTTP error " + std::to_string(status);
+  }
+}
+
+int64_t ParseId(const std::string& s, const char* what) {
+  try {
+    size_t used = 0;
+    const long long v = std::stoll(s, &used);
+    if (used != s.size() || v <= 0) throw std::invalid_argument(s);
+    return v;
+  } catch (const std::exception&) {
+    throw HttpError(400, std::string(what) + " must be a positive integer (got '" + s + "')");
+  }
+}
+
+double ParamNumber(const httplib::Request& req, const char* name, double fallback) {
+  if (!req.has_param(name)) return fallback;
+  const std::string s = req.get_param_value(name);
+  try {
+    size_t used = 0;
+    const double v = std::stod(s, &used);
+    if (used != s.size() || !std::isfinite(v)) throw std::invalid_argument(s);
+    return v;
+  } catch (const std::exception&) {
+    throw HttpError(
+        400, std::string("query parameter '") + name + "' must be a number (got '" + s + "')");
+  }
+}
+
+bool ParamBool(const httplib::Request& req, const char* name, bool fallback) {
+  if (!req.has_param(name)) return fallback;
+  const std::string s = req.get_param_value(name);
+  if (s == "1" || s == "true" || s == "yes") return true;
+  if (s == "0" || s == "false" || s == "no") return false;
+  throw HttpError(400, std::string("query parameter '") + name + "' must be true or false");
+}
+
+json JsonBody(const httplib::Request& req, size_t max_bytes) {
+  if (req.body.size() > max_bytes)
+    throw HttpError(413, "JSON body of " + std::to_string(req.body.size()) +
+                             " bytes exceeds the limit of " + std::to_string(max_bytes) + " bytes");
+  if (req.body.empty()) throw HttpError(400, "the request needs a JSON body");
+  try {
+    return json::parse(req.body);
+  } catch (const json::parse_error& e) {
+    throw HttpError(400, std::string("malformed JSON: ") + e.what());
+  }
+}
+
+bool IsSafeRelativePath(const std::string& path, size_t max_depth) {
+  if (path.empty() || path.size() > 512 || path.front() == '/') return false;
+  size_t depth = 0, start = 0;
+  while (start <= path.size()) {
+    const size_t end = std::min(path.find('/', start), path.size());
+    const std::string seg = path.substr(start, end - start);
+    if (seg.empty() || seg == "." || seg == "..") return false;
+    for (char c : seg)
+      if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '-'))
+        return false;
+    if (++depth > max_depth) return false;
+    start = end + 1;
+  }
+  return true;
+}
+
+std::string MimeOf(const std::string& name) {
+  auto ends = [&](const char* s) {
+    const std::string e(s);
+    return name.size() >= e.size() && name.compare(name.size() - e.size(), e.size(), e) == 0;
+  };
+  if (ends(".html")) return "text/html; charset=utf-8";
+  if (ends(".js") || ends(".mjs")) return "text/javascript; charset=utf-8";
+  if (ends(".css")) return "text/css; charset=utf-8";
+  if (ends(".json")) return "application/json";
+  if (ends(".png")) return "image/png";
+  if (ends(".svg")) return "image/svg+xml";
+  return "application/octet-stream";
+}
+
+std::string ReadFileBytes(const std::filesystem::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+}  // namespace oanbv::app

@@ -1,0 +1,59 @@
+// HTTP plumbing every handler of the operator server shares: the typed error
+// a handler throws, JSON answers, query parameters, request bodies, MIME
+// types and the safe-path rule for asset and upload paths.
+//
+// Headers of app/server declare httplib types only: <httplib.h> pulls in
+// <resolv.h>, whose macro `_res` collides with Eigen parameter names, so a
+// .cc file includes it after every project header.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <stdexcept>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+namespace httplib {
+struct Request;
+struct Response;
+}  // namespace httplib
+
+namespace oanbv::app {
+
+// An HTTP error with its status; what() is the message sent as {"error"}.
+class HttpError : public std::runtime_error {
+ public:
+  HttpError(int status, const std::string& message)
+      : std::runtime_error(message), status_(status) {}
+  int status() const { return status_; }
+
+ private:
+  int status_;
+};
+
+void SendJson(httplib::Response& res, int status, const nlohmann::json& body);
+// {"error": message, "status": status} (docs/API.md, Conventions).
+void SendError(httplib::Response& res, int status, const std::string& message);
+void SendPng(httplib::Response& res, const std::string& png);
+// A short reason phrase for an error status httplib raised itself.
+std::string StatusText(int status);
+
+// A positive integer id from a path segment; else 400 naming `what`.
+int64_t ParseId(const std::string& s, const char* what);
+// A finite number from the query (`fallback` when absent); text, NaN or an
+// infinity is a 400 naming the parameter.
+double ParamNumber(const httplib::Request& req, const char* name, double fallback);
+// true / false (also 1 / 0, yes / no); else 400 naming the parameter.
+bool ParamBool(const httplib::Request& req, const char* name, bool fallback);
+// The request body as JSON: 413 over `max_bytes`, 400 when empty or malformed.
+nlohmann::json JsonBody(const httplib::Request& req, size_t max_bytes);
+
+// A relative path inside an asset or capture directory: at most `max_depth`
+// segments of [A-Za-z0-9._-], none empty, "." or ".."; no absolute paths.
+bool IsSafeRelativePath(const std::string& path, size_t max_depth);
+std::string MimeOf(const std::string& name);
+std::string ReadFileBytes(const std::filesystem::path& p);
+
+}  // namespace oanbv::app

@@ -1,0 +1,137 @@
+#include "app/server/review.h"
+
+#include <string>
+
+#include "app/pipeline/operator.h"
+#include "app/server/http_util.h"
+
+namespace oanbv::app {
+
+using nlohmann::json;
+
+PlanRecord PlanOr404(SessionStore& store, int64_t row) {
+  auto rec = store.GetPlan(row);
+  if (!rec) throw HttpError(404, "unknown plan " + std::to_string(row));
+  return *rec;
+}
+
+int64_t CurrentRow(SessionStore& store, int64_t session) {
+  const auto cur = store.CurrentPlan(session);
+  return cur ? cur->id : 0;
+}
+
+json PlanSummary(const PlanRecord& p, const std::vector<DecisionRecord>& decisions,
+                 int64_t current_row) {
+  json j = {{"plan", p.id},
+            {"plan_id", p.plan_id},
+            {"session", p.session_id},
+            {"created", p.created},
+            {"capture_hash", p.capture_hash},
+            {"capture_dir", p.capture_dir},
+            {"superseded", p.superseded},
+            {"superseded_reason", p.superseded_reason},
+            {"current", p.id == current_row},
+            {"state", PlanState(p, decisions)},
+            {"decisions", decisions.size()}};
+  j["weights"] = json::parse(p.weights, nullptr, false);
+  j["robot_pose"] = json::parse(p.robot_pose, nullptr, false);
+  const json plan = json::parse(p.plan_json, nullptr, false);
+  if (plan.is_object()) {
+    j["recommended_id"] = plan.value("recommended_id", -1);
+    j["capture_stamp"] = plan.value("capture_stamp", 0.0);
+    j["n_candidates"] = plan.contains("candidates") ? plan["candidates"].size() : 0;
+  }
+  const std::string base = "/api/plans/" + std::to_string(p.id);
+  j["urls"] = {{"self", base},
+               {"overlay", base + "/overlay.png"},
+               {"camera", base + "/camera.png"},
+               {"scene", base + "/scene"},
+               {"preview", base + "/previews/{candidate_id}.png"},
+               {"ranking", base + "/ranking?w_v={w_v}&w_a={w_a}&w_o={w_o}"},
+               {"decision", base + "/decision"},
+               {"goal", base + "/goal"}};
+  return j;
+}
+
+json FullPlan(SessionStore& store, const PlanRecord& rec) {
+  const auto decisions = store.Decisions(rec.id);
+  json j = PlanSummary(rec, decisions, CurrentRow(store, rec.session_id));
+  j["plan_json"] = json::parse(rec.plan_json);
+  json ds = json::array();
+  for (const auto& d : decisions) ds.push_back(DecisionJson(d));
+  j["decision_list"] = ds;
+  const auto goal = store.GoalDecision(rec.id);
+  j["goal"] = goal ? GoalJson(rec, *goal) : json(nullptr);
+  return j;
+}
+
+json Timeline(SessionStore& store, int64_t session_id) {
+  const auto session = store.Session(session_id);
+  if (!session) throw HttpError(404, "unknown session " + std::to_string(session_id));
+  const auto plans = store.Plans(session_id);
+  const int64_t current = plans.empty() ? 0 : plans.back().id;
+  json entries = json::array();
+  for (size_t i = 0; i < plans.size(); ++i) {
+    const auto& p = plans[i];
+    const auto decisions = store.Decisions(p.id);
+    json e = PlanSummary(p, decisions, current);
+    json ds = json::array();
+    for (const auto& d : decisions) {
+      json dj = DecisionJson(d);
+      const std::string base = "/api/plans/" + std::to_string(p.id);
+      if (d.candidate_id) {
+        dj["preview_url"] = base + "/previews/" + std::to_string(*d.candidate_id) + ".png";
+      } else if (dj["custom"].is_object() && dj["custom"].contains("cell")) {
+        const auto& c = dj["custom"];
+        dj["preview_url"] = base + "/viewpoint.png?ix=" + std::to_string(c["cell"][0].get<int>()) +
+                            "&iy=" + std::to_string(c["cell"][1].get<int>()) +
+                            "&pitch=" + json(c["pitch"].get<double>()).dump();
+      }
+      ds.push_back(dj);
+    }
+    e["decision_list"] = ds;
+    // The capture the robot took after moving to this plan's goal: the next plan's.
+    if (store.GoalDecision(p.id) && i + 1 < plans.size()) {
+      const auto& n = plans[i + 1];
+      e["after_move"] = {{"plan", n.id},
+                         {"capture_hash", n.capture_hash},
+                         {"capture_dir", n.capture_dir},
+                         {"overlay", "/api/plans/" + std::to_string(n.id) + "/overlay.png"},
+                         {"camera", "/api/plans/" + std::to_string(n.id) + "/camera.png"}};
+    } else {
+      e["after_move"] = nullptr;
+    }
+    entries.push_back(e);
+  }
+  json j = {{"session",
+             {{"id", session->id},
+              {"name", session->name},
+              {"mission", session->mission_id},
+              {"created", session->created}}},
+            {"entries", entries}};
+  for (const auto& m : store.Missions())
+    if (m.id == session->mission_id) j["mission"] = {{"id", m.id}, {"name", m.name}};
+  return j;
+}
+
+json MissionsJson(SessionStore& store, int64_t active_session) {
+  json out = json::array();
+  for (const auto& m : store.Missions()) {
+    json ss = json::array();
+    for (const auto& s : store.Sessions(m.id)) {
+      const auto plans = store.Plans(s.id);
+      size_t n_dec = 0;
+      for (const auto& p : plans) n_dec += store.Decisions(p.id).size();
+      ss.push_back({{"id", s.id},
+                    {"name", s.name},
+                    {"created", s.created},
+                    {"plans", plans.size()},
+                    {"decisions", n_dec},
+                    {"active", s.id == active_session}});
+    }
+    out.push_back({{"id", m.id}, {"name", m.name}, {"created", m.created}, {"sessions", ss}});
+  }
+  return out;
+}
+
+}  // namespace oanbv::app

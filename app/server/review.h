@@ -1,0 +1,32 @@
+// What the store holds, as the API shows it (docs/API.md, "Plans" and
+// "Review"): plan summaries and full plans, a session's timeline with each
+// decision's preview and the capture taken after the move, the missions.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "sessions/session_store.h"
+
+namespace oanbv::app {
+
+// The stored plan; throws HttpError 404 for an unknown row.
+PlanRecord PlanOr404(SessionStore& store, int64_t row);
+// The store row of the session's current (newest) plan; 0 if none.
+int64_t CurrentRow(SessionStore& store, int64_t session);
+
+// A plan summary: ids, capture, state, weights, recommended_id,
+// n_candidates and the plan's URLs. `current_row` is the session's newest plan.
+nlohmann::json PlanSummary(const PlanRecord& plan, const std::vector<DecisionRecord>& decisions,
+                           int64_t current_row);
+// The summary plus plan_json, decision_list and goal (GET /api/plans/P).
+nlohmann::json FullPlan(SessionStore& store, const PlanRecord& plan);
+
+// GET /api/sessions/S/timeline; throws HttpError 404 for an unknown session.
+nlohmann::json Timeline(SessionStore& store, int64_t session_id);
+// Every mission with its sessions (plan and decision counts; which is active).
+nlohmann::json MissionsJson(SessionStore& store, int64_t active_session);
+
+}  // namespace oanbv::app

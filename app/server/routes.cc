@@ -1,0 +1,307 @@
+#include "app/server/routes.h"
+
+#include <algorithm>
+#include <functional>
+#include <iostream>
+
+#include <nlohmann/json.hpp>
+
+#include "app/pipeline/operator.h"
+#include "app/server/http_util.h"
+#include "app/server/review.h"
+#include "app/server/uploads.h"
+#include "core/geometry/error.h"
+
+// Last: see http_util.h.
+#include <httplib.h>
+
+namespace oanbv::app {
+
+using nlohmann::json;
+
+namespace {
+
+using Handler = std::function<void(const httplib::Request&, httplib::Response&)>;
+
+// Maps what a handler throws to the answer: HttpError its status,
+// InputError and a bad JSON value 400, anything else 500 (logged).
+httplib::Server::Handler Wrap(Handler fn) {
+  return [fn = std::move(fn)](const httplib::Request& req, httplib::Response& res) {
+    try {
+      fn(req, res);
+    } catch (const HttpError& e) {
+      SendError(res, e.status(), e.what());
+    } catch (const InputError& e) {
+      SendError(res, 400, e.what());
+    } catch (const json::exception& e) {
+      SendError(res, 400, std::string("bad JSON value: ") + e.what());
+    } catch (const std::exception& e) {
+      std::cerr << "serve: " << req.method << " " << req.path << ": internal error: " << e.what()
+                << "\n";
+      SendError(res, 500, std::string("internal error: ") + e.what());
+    } catch (...) {
+      SendError(res, 500, "internal error");
+    }
+  };
+}
+
+int64_t Row(const httplib::Request& req) { return ParseId(req.matches[1], "plan"); }
+
+// The session a request names (body field or query parameter "session"),
+// else the active one; 404 if it does not exist.
+int64_t SessionParam(const ServerParts& p, const httplib::Request& req, const json* body) {
+  int64_t id = p.active_session.id;
+  if (body && body->contains("session") && !(*body)["session"].is_null()) {
+    if (!(*body)["session"].is_number_integer())
+      throw HttpError(400, "field 'session' must be a session id");
+    id = (*body)["session"].get<int64_t>();
+  } else if (req.has_param("session")) {
+    id = ParseId(req.get_param_value("session"), "session");
+  }
+  if (!p.store.Session(id)) throw HttpError(404, "unknown session " + std::to_string(id));
+  return id;
+}
+
+int PreviewWidth(const ServerParts& p, const httplib::Request& req) {
+  const double w = ParamNumber(req, "width", p.options.preview_width);
+  if (w < 32 || w > 1920) throw HttpError(400, "width must be 32..1920 px");
+  return static_cast<int>(w);
+}
+
+// 201 with the plan and its recommended candidate once the job is done
+// (within `wait_seconds`), 202 while it is not, the job's error status if
+// it failed.
+void RespondJob(const ServerParts& p, httplib::Response& res, int64_t id, double wait_seconds) {
+  const Job job = p.jobs.Wait(id, wait_seconds > 0 ? wait_seconds : 0.0);
+  if (job.state == "failed") {
+    json j = job.ToJson();
+    j["status"] = job.error_status;
+    j["error"] = job.error;
+    SendJson(res, job.error_status ? job.error_status : 500, j);
+    return;
+  }
+  if (job.state != "done") {
+    json j = job.ToJson();
+    j["url"] = "/api/jobs/" + std::to_string(id);
+    SendJson(res, 202, j);
+    return;
+  }
+  const PlanRecord rec = PlanOr404(p.store, job.plan);
+  json j = job.ToJson();
+  j["plan"] = PlanSummary(rec, {}, CurrentRow(p.store, rec.session_id));
+  const json plan = json::parse(rec.plan_json);
+  j["recommended"] = nullptr;
+  for (const auto& c : plan["candidates"])
+    if (c["id"] == plan["recommended_id"]) j["recommended"] = c;
+  SendJson(res, 201, j);
+}
+
+void SubmitCapture(const ServerParts& p, const httplib::Request& req, httplib::Response& res) {
+  const CaptureSubmission s = ReadSubmission(req, p.captures_dir, p.options.max_json_bytes);
+  try {
+    Job job;
+    job.session = SessionParam(p, req, &s.body);
+    job.capture_dir = s.capture_dir;
+    job.remove_dir_on_failure = s.uploaded;
+    job.options = OptionsFromJson(s.body.value("options", json()), p.options.pipeline);
+    bool wait = ParamBool(req, "wait", true);
+    if (s.body.contains("wait")) wait = s.body["wait"].is_boolean() && s.body["wait"].get<bool>();
+    const double timeout = std::min(ParamNumber(req, "timeout", p.options.max_wait_seconds),
+                                    p.options.max_wait_seconds);
+    const int64_t id = p.jobs.Enqueue(job);
+    RespondJob(p, res, id, wait ? timeout : 0.0);
+  } catch (...) {
+    DiscardUpload(s);
+    throw;
+  }
+}
+
+void AddPageRoutes(httplib::Server& s, const ServerParts& p) {
+  s.Get("/", Wrap([p](const auto&, auto& res) {
+          res.set_header("Cache-Control", "no-cache");
+          res.set_content(p.assets.IndexHtml(), "text/html; charset=utf-8");
+        }));
+  s.Get("/index.html", Wrap([p](const auto&, auto& res) {
+          res.set_content(p.assets.IndexHtml(), "text/html; charset=utf-8");
+        }));
+  s.Get(R"(/assets/(.+))",
+        Wrap([p](const auto& req, auto& res) { p.assets.ServeEmbedded(req.matches[1], res); }));
+  s.Get(R"(/vendor/three/(.+))",
+        Wrap([p](const auto& req, auto& res) { p.assets.ServeVendor(req.matches[1], res); }));
+}
+
+void AddStateRoutes(httplib::Server& s, const ServerParts& p) {
+  s.Get("/api/health", Wrap([p](const auto&, auto& res) {
+          SendJson(res, 200,
+                   {{"ok", true},
+                    {"version", OANBV_VERSION},
+                    {"three", p.assets.has_three()},
+                    {"session", p.active_session.id},
+                    {"mission", p.active_mission.name}});
+        }));
+  s.Get("/api/state", Wrap([p](const auto& req, auto& res) {
+          const int64_t session = SessionParam(p, req, nullptr);
+          json j = {{"session", session},
+                    {"active_session", p.active_session.id},
+                    {"mission", {{"id", p.active_mission.id}, {"name", p.active_mission.name}}}};
+          j["version"] = p.events.Version();
+          const int64_t cur = CurrentRow(p.store, session);
+          j["current_plan"] = cur ? json(cur) : json(nullptr);
+          json busy = json::array();
+          for (const Job& job : p.jobs.Active()) busy.push_back(job.ToJson());
+          j["jobs"] = busy;
+          SendJson(res, 200, j);
+        }));
+}
+
+void AddPlanningRoutes(httplib::Server& s, const ServerParts& p) {
+  s.Post("/api/captures", Wrap([p](const auto& req, auto& res) { SubmitCapture(p, req, res); }));
+  s.Get(R"(/api/jobs/(\d+))", Wrap([p](const auto& req, auto& res) {
+          const int64_t id = ParseId(req.matches[1], "job");
+          const double wait =
+              std::clamp(ParamNumber(req, "wait", 0.0), 0.0, p.options.max_wait_seconds);
+          SendJson(res, 200, p.jobs.Wait(id, wait).ToJson());
+        }));
+}
+
+void AddPlanRoutes(httplib::Server& s, const ServerParts& p) {
+  s.Get("/api/plans", Wrap([p](const auto& req, auto& res) {
+          const int64_t session = SessionParam(p, req, nullptr);
+          const auto plans = p.store.Plans(session);
+          const int64_t cur = plans.empty() ? 0 : plans.back().id;
+          json list = json::array();
+          for (const auto& r : plans) list.push_back(PlanSummary(r, p.store.Decisions(r.id), cur));
+          SendJson(res, 200, {{"session", session}, {"plans", list}});
+        }));
+  s.Get("/api/plans/current", Wrap([p](const auto& req, auto& res) {
+          const int64_t session = SessionParam(p, req, nullptr);
+          const auto cur = p.store.CurrentPlan(session);
+          if (!cur) throw HttpError(404, "session " + std::to_string(session) + " has no plan yet");
+          SendJson(res, 200, FullPlan(p.store, *cur));
+        }));
+  s.Get(R"(/api/plans/(\d+))", Wrap([p](const auto& req, auto& res) {
+          SendJson(res, 200, FullPlan(p.store, PlanOr404(p.store, Row(req))));
+        }));
+  s.Get(R"(/api/plans/(\d+)/ranking)", Wrap([p](const auto& req, auto& res) {
+          const int64_t row = Row(req);
+          const Weights w = WeightsFromQuery(req);
+          SendJson(res, 200, p.rankings.Ranking(row, w));
+        }));
+  s.Get(R"(/api/plans/(\d+)/overlay\.png)", Wrap([p](const auto& req, auto& res) {
+          PlanOr404(p.store, Row(req));
+          SendPng(res, p.plans.Get(Row(req))->OverlayPng());
+        }));
+  s.Get(R"(/api/plans/(\d+)/camera\.png)", Wrap([p](const auto& req, auto& res) {
+          PlanOr404(p.store, Row(req));
+          SendPng(res, p.plans.Get(Row(req))->CameraPng());
+        }));
+  s.Get(R"(/api/plans/(\d+)/previews/(-?\d+)\.png)", Wrap([p](const auto& req, auto& res) {
+          PlanOr404(p.store, Row(req));
+          const int id = std::stoi(req.matches[2].str());
+          auto ctx = p.plans.Get(Row(req));
+          if (!ctx->plan().FindCandidate(id))
+            throw HttpError(404, "plan has no candidate " + std::to_string(id));
+          SendPng(res, ctx->CandidatePreviewPng(id, PreviewWidth(p, req)));
+        }));
+  s.Get(R"(/api/plans/(\d+)/scene)", Wrap([p](const auto& req, auto& res) {
+          PlanOr404(p.store, Row(req));
+          SendJson(res, 200, p.plans.Get(Row(req))->SceneJson(p.options.scene_max_points));
+        }));
+  s.Post(R"(/api/plans/(\d+)/viewpoint)", Wrap([p](const auto& req, auto& res) {
+           const json body = JsonBody(req, p.options.max_json_bytes);
+           const PlanRecord rec = PlanOr404(p.store, Row(req));
+           const CustomViewpointRequest v = CustomViewpointFromJson(body, "viewpoint");
+           auto ctx = p.plans.Get(rec.id);
+           const Weights w = body.contains("weights") && !body["weights"].is_null()
+                                 ? WeightsFromJson(body["weights"], "viewpoint")
+                                 : PlanWeights(ctx->plan());
+           json j = ctx->EvaluateCustom(v, w).ToJson();
+           j["preview_url"] = "/api/plans/" + std::to_string(rec.id) +
+                              "/viewpoint.png?ix=" + std::to_string(v.ix) +
+                              "&iy=" + std::to_string(v.iy) + "&pitch=" + json(v.pitch).dump();
+           SendJson(res, 200, j);
+         }));
+  s.Get(R"(/api/plans/(\d+)/viewpoint\.png)", Wrap([p](const auto& req, auto& res) {
+          const PlanRecord rec = PlanOr404(p.store, Row(req));
+          for (const char* k : {"ix", "iy", "pitch"})
+            if (!req.has_param(k))
+              throw HttpError(400, std::string("query parameter '") + k + "' is required");
+          CustomViewpointRequest v;
+          v.ix = static_cast<int>(ParamNumber(req, "ix", 0));
+          v.iy = static_cast<int>(ParamNumber(req, "iy", 0));
+          v.pitch = ParamNumber(req, "pitch", 0);
+          auto ctx = p.plans.Get(rec.id);
+          const CustomViewpoint cv = ctx->EvaluateCustom(v, PlanWeights(ctx->plan()));
+          const std::string key =
+              "v" + std::to_string(v.ix) + "_" + std::to_string(v.iy) + "_" + json(v.pitch).dump();
+          SendPng(res, ctx->PreviewPng(cv.candidate, PreviewWidth(p, req), key));
+        }));
+}
+
+void AddDecisionRoutes(httplib::Server& s, const ServerParts& p) {
+  s.Post(R"(/api/plans/(\d+)/decisions)", Wrap([p](const auto& req, auto& res) {
+           const int64_t row = Row(req);
+           SendJson(res, 201, p.decisions.Decide(row, JsonBody(req, p.options.max_json_bytes)));
+         }));
+  s.Get(R"(/api/plans/(\d+)/decision)", Wrap([p](const auto& req, auto& res) {
+          const int64_t row = Row(req);
+          const double wait =
+              std::clamp(ParamNumber(req, "wait", 0.0), 0.0, p.options.max_wait_seconds);
+          const int64_t since =
+              req.has_param("since") ? static_cast<int64_t>(ParamNumber(req, "since", 0)) : 0;
+          SendJson(res, 200, p.decisions.Wait(row, wait, since));
+        }));
+  s.Get(R"(/api/plans/(\d+)/goal)", Wrap([p](const auto& req, auto& res) {
+          const PlanRecord rec = PlanOr404(p.store, Row(req));
+          const auto goal = p.store.GoalDecision(rec.id);
+          if (!goal)
+            throw HttpError(404, "plan " + std::to_string(rec.id) +
+                                     " has no approved goal yet (state: " +
+                                     PlanState(rec, p.store.Decisions(rec.id)) + ")");
+          SendJson(res, 200, GoalJson(rec, *goal));
+        }));
+}
+
+void AddReviewRoutes(httplib::Server& s, const ServerParts& p) {
+  s.Get("/api/missions", Wrap([p](const auto&, auto& res) {
+          SendJson(res, 200,
+                   {{"missions", MissionsJson(p.store, p.active_session.id)},
+                    {"active_session", p.active_session.id}});
+        }));
+  s.Post("/api/sessions", Wrap([p](const auto& req, auto& res) {
+           const json body = JsonBody(req, p.options.max_json_bytes);
+           if (!body.is_object() || !body.contains("name") || !body["name"].is_string() ||
+               body["name"].get<std::string>().empty() ||
+               body["name"].get<std::string>().size() > 200)
+             throw HttpError(400, "field 'name' (1..200 characters) is required");
+           std::string mission = p.active_mission.name;
+           if (body.contains("mission")) {
+             if (!body["mission"].is_string() || body["mission"].get<std::string>().empty())
+               throw HttpError(400, "field 'mission' must be a mission name");
+             mission = body["mission"].get<std::string>();
+           }
+           const SessionRecord s =
+               OpenOperatorSession(p.store, mission, body["name"].get<std::string>());
+           SendJson(res, 201, {{"id", s.id}, {"name", s.name}, {"mission", s.mission_id}});
+         }));
+  s.Get(R"(/api/sessions/(\d+)/timeline)", Wrap([p](const auto& req, auto& res) {
+          SendJson(res, 200, Timeline(p.store, ParseId(req.matches[1], "session")));
+        }));
+  s.Get("/api/audit", Wrap([p](const auto& req, auto& res) {
+          const double limit = std::clamp(ParamNumber(req, "limit", 100), 1.0, 10000.0);
+          SendJson(res, 200, {{"events", p.store.Audit(static_cast<int64_t>(limit))}});
+        }));
+}
+
+}  // namespace
+
+void AddRoutes(httplib::Server& http, const ServerParts& parts) {
+  AddPageRoutes(http, parts);
+  AddStateRoutes(http, parts);
+  AddPlanningRoutes(http, parts);
+  AddPlanRoutes(http, parts);
+  AddDecisionRoutes(http, parts);
+  AddReviewRoutes(http, parts);
+}
+
+}  // namespace oanbv::app

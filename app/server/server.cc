@@ -1,0 +1,253 @@
+#include "app/server/server.h"
+
+#include <signal.h>
+
+#include <condition_variable>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <mutex>
+#include <thread>
+
+#include "app/pipeline/app_util.h"
+#include "app/pipeline/operator.h"
+#include "app/server/assets.h"
+#include "app/server/auth.h"
+#include "app/server/decisions.h"
+#include "app/server/events.h"
+#include "app/server/http_util.h"
+#include "app/server/jobs.h"
+#include "app/server/plan_cache.h"
+#include "app/server/ranking.h"
+#include "app/server/routes.h"
+#include "core/geometry/error.h"
+#include "sessions/session_store.h"
+
+// Last: see http_util.h.
+#include <httplib.h>
+
+namespace oanbv::app {
+
+namespace fs = std::filesystem;
+
+bool ServerOptions::IsValid(std::string* error) const {
+  auto fail = [&](const std::string& e) {
+    if (error) *error = e;
+    return false;
+  };
+  if (host.empty()) return fail("--host must not be empty");
+  if (port < 0 || port > 65535) return fail("--port must be 0..65535 (0 = any free port)");
+  const std::string binding = BindingError(host, token);
+  if (!binding.empty()) return fail(binding);
+  if (db_path.empty()) return fail("--db must not be empty");
+  if (max_upload_bytes < 1024 || max_json_bytes < 1024) return fail("body limits must be >= 1 KiB");
+  if (!(max_wait_seconds > 0 && max_wait_seconds <= 3600))
+    return fail("max_wait_seconds must be in (0, 3600]");
+  if (preview_width < 32 || preview_width > 1920) return fail("preview width must be 32..1920 px");
+  if (threads < 2 || threads > 256) return fail("--threads must be 2..256");
+  if (cached_plans < 1) return fail("cached_plans must be >= 1");
+  std::string e;
+  if (!pipeline.IsValid(&e)) return fail(e);
+  return true;
+}
+
+namespace {
+
+ServerOptions Validated(ServerOptions o) {
+  std::string err;
+  if (!o.IsValid(&err)) throw InputError("serve", "", err);
+  if (o.session.empty()) o.session = TodayUtc();
+  return o;
+}
+
+}  // namespace
+
+// The parts in construction order (each may refer to those above it); the
+// HTTP server last, so it is torn down first.
+struct OperatorServer::Impl {
+  ServerOptions options;
+  BodyModel model;
+  std::string captures_dir;
+  std::unique_ptr<SessionStore> store;
+  SessionRecord active_session;
+  MissionRecord active_mission;
+  std::unique_ptr<PageAssets> assets;
+  Events events;
+  std::unique_ptr<PlanCache> plans;
+  std::unique_ptr<JobQueue> jobs;
+  std::unique_ptr<PlanRankings> rankings;
+  std::unique_ptr<Decisions> decisions;
+  httplib::Server http;
+  int port = 0;
+  std::thread http_thread;
+  bool stopping = false;  // guarded by stop_mu
+  bool stopped = false;
+  std::mutex stop_mu;
+  std::condition_variable stop_cv;
+
+  explicit Impl(const ServerOptions& o)
+      : options(Validated(o)), model(SelectBodyModel(options.body_model)) {
+    captures_dir =
+        options.captures_dir.empty() ? options.db_path + ".captures" : options.captures_dir;
+    std::error_code ec;
+    fs::create_directories(captures_dir, ec);
+    if (ec)
+      throw InputError("--captures", "", "cannot create " + captures_dir + ": " + ec.message());
+    store = OpenSqliteSessionStore(options.db_path);
+    active_session = OpenOperatorSession(*store, options.mission, options.session);
+    for (const auto& m : store->Missions())
+      if (m.id == active_session.mission_id) active_mission = m;
+    const std::string vendor_dir = FindVendorDir(options.vendor_dir);
+    if (!options.vendor_dir.empty() && vendor_dir.empty())
+      throw InputError("--vendor-dir", "",
+                       options.vendor_dir + " holds no three/build/three.module.js");
+    assets = std::make_unique<PageAssets>(vendor_dir, options.token);
+    plans = std::make_unique<PlanCache>(*store, model, options.cached_plans);
+    jobs = std::make_unique<JobQueue>(*store, model, *plans, events);
+    rankings = std::make_unique<PlanRankings>(*store, options.cached_plans);
+    decisions = std::make_unique<Decisions>(*store, *plans, *jobs, events, options.pipeline);
+  }
+
+  void Configure() {
+    const int threads = options.threads;
+    http.new_task_queue = [threads] {
+      return new httplib::ThreadPool(static_cast<size_t>(threads));
+    };
+    http.set_payload_max_length(options.max_upload_bytes);
+    http.set_read_timeout(30, 0);
+    http.set_write_timeout(30, 0);
+    http.set_keep_alive_timeout(10);
+    // Answers go out at once: with Nagle's algorithm a response written in
+    // two parts waits for the client's delayed ACK (40 ms on Linux) on a
+    // kept-alive connection, longer than a frame of the page.
+    http.set_tcp_nodelay(true);
+    http.set_default_headers(
+        {{"X-Content-Type-Options", "nosniff"}, {"Referrer-Policy", "no-referrer"}});
+    http.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
+      return Authorize(req, res, options.token) ? httplib::Server::HandlerResponse::Unhandled
+                                                : httplib::Server::HandlerResponse::Handled;
+    });
+    http.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
+      if (!res.body.empty()) return;
+      std::string msg = StatusText(res.status);
+      if (res.status == 404) msg = "no such endpoint: " + req.method + " " + req.path;
+      SendError(res, res.status, msg);
+    });
+    http.set_exception_handler(
+        [](const httplib::Request&, httplib::Response& res, std::exception_ptr ep) {
+          std::string msg = "internal error";
+          try {
+            if (ep) std::rethrow_exception(ep);
+          } catch (const std::exception& e) {
+            msg += std::string(": ") + e.what();
+          } catch (...) {
+          }
+          SendError(res, 500, msg);
+        });
+    if (options.verbose)
+      http.set_logger([](const httplib::Request& req, const httplib::Response& res) {
+        std::cerr << "serve: " << req.method << " " << req.path << " -> " << res.status << "\n";
+      });
+    AddRoutes(http, ServerParts{options, *store, active_session, active_mission, captures_dir,
+                                *assets, events, *plans, *jobs, *rankings, *decisions});
+  }
+};
+
+OperatorServer::OperatorServer(const ServerOptions& options)
+    : impl_(std::make_unique<Impl>(options)) {
+  impl_->Configure();
+}
+
+OperatorServer::~OperatorServer() { Stop(); }
+
+int OperatorServer::Start() {
+  Impl& m = *impl_;
+  const std::string host = m.options.host == "[::1]" ? "::1" : m.options.host;
+  if (m.options.port == 0) {
+    m.port = m.http.bind_to_any_port(host);
+    if (m.port <= 0) throw RuntimeError("cannot bind " + host + " on any port");
+  } else {
+    if (!m.http.bind_to_port(host, m.options.port))
+      throw RuntimeError("cannot bind " + host + ":" + std::to_string(m.options.port) +
+                         " (in use? another `oanbv serve` running?)");
+    m.port = m.options.port;
+  }
+  m.jobs->Start();
+  m.http_thread = std::thread([&m] { m.http.listen_after_bind(); });
+  if (!m.options.port_file.empty()) {
+    const std::string tmp = m.options.port_file + ".tmp";
+    {
+      std::ofstream out(tmp);
+      out << m.port << "\n";
+    }
+    fs::rename(tmp, m.options.port_file);
+  }
+  for (const auto& dir : m.options.plan_at_start) EnqueueCaptureDir(dir);
+  return m.port;
+}
+
+int64_t OperatorServer::EnqueueCaptureDir(const std::string& capture_dir) {
+  ReadCapture(capture_dir);  // refuse a bad capture now, with its message
+  Job job;
+  job.session = impl_->active_session.id;
+  std::error_code ec;
+  job.capture_dir = fs::weakly_canonical(capture_dir, ec).string();
+  job.options = impl_->options.pipeline;
+  return impl_->jobs->Enqueue(job);
+}
+
+void OperatorServer::Wait() {
+  std::unique_lock<std::mutex> lock(impl_->stop_mu);
+  impl_->stop_cv.wait(lock, [&] { return impl_->stopped; });
+}
+
+void OperatorServer::Stop() {
+  Impl& m = *impl_;
+  {
+    std::lock_guard<std::mutex> lock(m.stop_mu);
+    if (m.stopping) return;
+    m.stopping = true;
+  }
+  // Wake the long-polls first: the HTTP server's stop waits for its handlers.
+  m.jobs->RequestStop();
+  m.events.Stop();
+  m.http.stop();
+  if (m.http_thread.joinable()) m.http_thread.join();
+  m.jobs->Join();
+  {
+    std::lock_guard<std::mutex> lock(m.stop_mu);
+    m.stopped = true;
+  }
+  m.stop_cv.notify_all();
+}
+
+std::string OperatorServer::Url() const {
+  const std::string& h = impl_->options.host;
+  const std::string host = h.find(':') != std::string::npos && h.front() != '[' ? "[" + h + "]" : h;
+  std::string url = "http://" + host + ":" + std::to_string(impl_->port) + "/";
+  if (!impl_->options.token.empty()) url += "?token=" + impl_->options.token;
+  return url;
+}
+
+int RunServerUntilSignal(const ServerOptions& options) {
+  // Block the stop signals in every thread; this thread waits for them.
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &set, nullptr);
+  signal(SIGPIPE, SIG_IGN);
+  OperatorServer server(options);
+  server.Start();
+  std::cout << "oanbv serve: operator page at " << server.Url() << "\n"
+            << "  session store " << options.db_path << "; Ctrl-C stops\n"
+            << std::flush;
+  int sig = 0;
+  sigwait(&set, &sig);
+  std::cout << "oanbv serve: stopping (signal " << sig << ")\n" << std::flush;
+  server.Stop();
+  return kExitOk;
+}
+
+}  // namespace oanbv::app

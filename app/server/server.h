@@ -1,0 +1,98 @@
+// The operator web server behind `oanbv serve` (docs/API.md is the
+// contract, docs/OPERATOR.md the page). cpp-httplib, JSON over HTTP:
+//
+//   * the operator page (assets embedded in the binary; three.js served
+//     from the project's node_modules, so the page needs no internet);
+//   * the robot API: submit a capture, read its plan, wait for the
+//     decision, read the goal;
+//   * a stored plan re-ranked for the operator's weights by the plan's own
+//     rule (the page asks rather than ranking by itself);
+//   * decisions stored in the SessionStore with the plan they were made on;
+//     approving a plan that is no longer current is refused (409);
+//   * review: missions, sessions, the timeline of a session.
+//
+// Planning runs on a worker thread; requests are served by a thread pool, so
+// a long plan never blocks the page. Every handler maps bad input to a 4xx
+// with {"error": message} and changes nothing stored; an unexpected failure
+// is a 500 with a message, never a crash.
+//
+// One file per concern: http_util (errors, parameters, MIME, safe paths),
+// auth (binding rule, token check), assets (the page's files), events (the
+// change counter long-polls wait on), jobs (the planning queue and its
+// worker), plan_cache (plan contexts), ranking (re-ranking for other
+// weights), uploads (capture submissions), decisions, review (plan and
+// session views), routes (the route table); this file and server.cc hold
+// the options and the server's lifecycle.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "app/pipeline/plan_path.h"
+
+namespace oanbv::app {
+
+struct ServerOptions {
+  std::string host = "127.0.0.1";  // any non-loopback address requires `token`
+  int port = 8080;                 // 0 = pick a free port (printed, and written to port_file)
+  // Shared secret; when set every request must carry it ("Authorization:
+  // Bearer TOKEN" or "?token=TOKEN"). 8..200 characters of [A-Za-z0-9._~-].
+  std::string token;
+  std::string db_path = "oanbv-sessions.db";  // SQLite session store (WAL)
+  std::string captures_dir;                // uploaded captures land here; "" = <db_path>.captures
+  std::string mission = "default";         // active mission name (found or created)
+  std::string session;                     // active session name; "" = today's date (UTC)
+  std::vector<std::string> plan_at_start;  // capture directories planned when the server starts
+  std::string port_file;     // when set, the bound port is written here (tests, scripts)
+  std::string vendor_dir;    // node_modules holding three/; "" = search (see docs/API.md)
+  std::string body_model;    // SMPL .npz; "" = $OANBV_BODY_MODEL, else the open model
+  PipelineOptions pipeline;  // defaults for submitted captures (seed, M, P, weights, ...)
+  size_t max_upload_bytes = size_t{256} << 20;  // multipart capture uploads
+  size_t max_json_bytes = size_t{1} << 20;      // every JSON request body
+  double max_wait_seconds = 60;                 // longest long-poll / synchronous-submit wait, s
+  int preview_width = 320;                      // default preview width, px
+  size_t scene_max_points = 25000;              // cloud points sent to the 3D view
+  // Plan contexts (capture + extraction + renders) kept in memory; as many
+  // parsed plans are kept for re-ranking.
+  size_t cached_plans = 6;
+  int threads = 32;      // HTTP worker threads (long-polls hold one each)
+  bool verbose = false;  // log every request to stderr
+  bool IsValid(std::string* error) const;
+};
+
+// True for 127.0.0.1 (any 127/8), ::1 and localhost.
+bool IsLoopbackHost(const std::string& host);
+
+class OperatorServer {
+ public:
+  // Opens the store and the active session. Throws InputError for invalid
+  // options (e.g. a non-loopback host without a token) or an unusable db.
+  explicit OperatorServer(const ServerOptions& options);
+  ~OperatorServer();
+  OperatorServer(const OperatorServer&) = delete;
+  OperatorServer& operator=(const OperatorServer&) = delete;
+
+  // Binds and serves on background threads; returns the bound port.
+  // Throws RuntimeError when the address cannot be bound.
+  int Start();
+  // Blocks until Stop() (from another thread or a signal handler thread).
+  void Wait();
+  void Stop();
+  std::string Url() const;  // http://host:port/ (with ?token= when one is set)
+
+  // Plans a capture directory into the active session in the background
+  // (what `--plan DIR` and `oanbv demo` use); returns the job id.
+  int64_t EnqueueCaptureDir(const std::string& capture_dir);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Starts the server, prints its URL, serves until SIGINT or SIGTERM.
+int RunServerUntilSignal(const ServerOptions& options);
+
+}  // namespace oanbv::app

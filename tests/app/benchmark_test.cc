@@ -1,0 +1,247 @@
+#include "app/experiments/benchmark.h"
+
+#include <gtest/gtest.h>
+
+#include <map>
+
+#include <filesystem>
+#include <fstream>
+#include <set>
+
+#include "app/experiments/sweep.h"
+#include "core/geometry/error.h"
+#include "tests/test_util.h"
+
+namespace oanbv {
+namespace {
+
+BenchOptions Tiny() {
+  BenchOptions o;
+  o.families = {SceneFamily::kIndoor};
+  o.trials = 2;
+  o.iterations = 1;
+  o.width = 160;
+  o.height = 120;
+  o.shell.per_shell = 6;
+  o.methods = {{NbvMethod::kOaNbv, GeneratorKind::kShell},
+               {NbvMethod::kRandom, GeneratorKind::kShell}};
+  o.scorers.prednbv.max_predicted_points = 300;
+  return o;
+}
+
+TEST(BenchMethod, LabelsRoundTrip) {
+  BenchMethod m;
+  ASSERT_TRUE(FromString("prednbv:elevation", &m));
+  EXPECT_EQ(m.scorer, NbvMethod::kPredNbv);
+  EXPECT_EQ(m.generator, GeneratorKind::kElevation);
+  EXPECT_EQ(m.Label(), "prednbv:elevation");
+  ASSERT_TRUE(FromString("volumetric", &m));
+  EXPECT_EQ(m.Label(), "volumetric:shell");
+  EXPECT_FALSE(FromString("octomap:shell", &m));
+  EXPECT_FALSE(FromString("oanbv:sphere", &m));
+  ASSERT_TRUE(FromString("oanbv+map:elevation", &m));
+  EXPECT_EQ(m.scorer, NbvMethod::kOaNbv);
+  EXPECT_TRUE(m.map_occluders);
+  EXPECT_EQ(m.Label(), "oanbv+map:elevation");
+  ASSERT_TRUE(FromString("oanbv:elevation", &m));
+  EXPECT_FALSE(m.map_occluders);
+  EXPECT_FALSE(FromString("volumetric+map:shell", &m));  // only OA-NBV scores occlusion
+  EXPECT_FALSE(FromString("+map:shell", &m));
+  ASSERT_TRUE(FromString("oanbv+frame+map:elevation", &m));
+  EXPECT_TRUE(m.map_occluders && m.in_frame_floor);
+  EXPECT_EQ(m.Label(), "oanbv+map+frame:elevation");  // one spelling per method
+  ASSERT_TRUE(FromString("oanbv+frame", &m));
+  EXPECT_EQ(m.Label(), "oanbv+frame:shell");
+  EXPECT_FALSE(FromString("oanbv+map+map:shell", &m));
+  EXPECT_FALSE(FromString("oanbv+fast:shell", &m));
+  EXPECT_FALSE(FromString("oanbv+:shell", &m));
+  EXPECT_FALSE(FromString("prednbv+frame:shell", &m));
+  ASSERT_TRUE(FromString("oanbv+mapped+map+frame:elevation", &m));
+  EXPECT_EQ(m.Label(), "oanbv+map+frame+mapped:elevation");
+}
+
+// OA-NBV with the map's occluders runs as its own method: own rows, and the
+// same trial's initial view.
+TEST(Benchmark, MapOccludersAreAMethodOfTheirOwn) {
+  BenchOptions o = Tiny();
+  o.families = {SceneFamily::kOutdoor};
+  o.trials = 1;
+  o.elevation.num_positions = 20;
+  o.elevation.num_pitches = 3;
+  o.methods = {{NbvMethod::kOaNbv, GeneratorKind::kElevation, false},
+               {NbvMethod::kOaNbv, GeneratorKind::kElevation, true}};
+  std::string e;
+  ASSERT_TRUE(o.IsValid(&e)) << e;
+  const std::string csv = test::TempDir("bench_map") + "/b.csv";
+  RunBenchmark(o, csv);
+  const auto rows = ReadBenchCsv(csv);
+  std::map<std::string, std::vector<BenchRow>> by;
+  for (const auto& r : rows) by[r.method].push_back(r);
+  ASSERT_EQ(by.size(), 2u);
+  ASSERT_EQ(by["oanbv:elevation"].size(), by["oanbv+map:elevation"].size());
+  EXPECT_EQ(by["oanbv:elevation"][0].n_visible,
+            by["oanbv+map:elevation"][0].n_visible);  // iteration 0
+}
+
+TEST(BenchOptions, RejectsBadShardsAndDuplicates) {
+  BenchOptions o = Tiny();
+  std::string e;
+  EXPECT_TRUE(o.IsValid(&e)) << e;
+  o.shard_index = 2;
+  o.shard_count = 2;
+  EXPECT_FALSE(o.IsValid(&e));
+  o = Tiny();
+  o.methods.push_back(o.methods[0]);
+  EXPECT_FALSE(o.IsValid(&e));
+  EXPECT_THROW(RunBenchmark(o, test::TempDir("bad") + "/b.csv"), InputError);
+}
+
+TEST(Benchmark, ShardsPartitionTheTrials) {
+  BenchOptions o = Tiny();
+  o.families = {SceneFamily::kIndoor, SceneFamily::kOutdoor};
+  o.trials = 5;
+  std::set<int> seen;
+  for (int i = 0; i < 3; ++i) {
+    o.shard_index = i;
+    o.shard_count = 3;
+    for (const auto& t : ShardTrials(o)) EXPECT_TRUE(seen.insert(t.global_index).second);
+  }
+  EXPECT_EQ(seen.size(), 10u);
+}
+
+TEST(Benchmark, CsvRoundTripsAndToleratesATornLine) {
+  BenchRow r;
+  r.family = "outdoor";
+  r.trial = 3;
+  r.method = "oanbv:shell";
+  r.iteration = 2;
+  r.success = true;
+  r.area = 0.0123;
+  r.r_vis = 0.5;
+  r.mpvpe_mm = 234.5;
+  const std::string path = test::TempDir("csv") + "/b.csv";
+  {
+    std::ofstream out(path);
+    out << BenchCsvHeader() << "\n" << ToCsvLine(r) << "\n" << ToCsvLine(r).substr(0, 20);
+  }
+  int skipped = 0;
+  const auto rows = ReadBenchCsv(path, &skipped);
+  ASSERT_EQ(rows.size(), 1u);
+  EXPECT_EQ(skipped, 1);
+  EXPECT_EQ(rows[0].method, "oanbv:shell");
+  EXPECT_DOUBLE_EQ(rows[0].area, 0.0123);
+  EXPECT_DOUBLE_EQ(rows[0].mpvpe_mm, 234.5);
+}
+
+TEST(Benchmark, SummaryTakesThePeakOverIterations) {
+  std::vector<BenchRow> rows;
+  for (int t = 0; t < 4; ++t)
+    for (int it = 0; it <= 3; ++it) {
+      BenchRow r;
+      r.family = "indoor";
+      r.trial = t;
+      r.method = "m";
+      r.iteration = it;
+      r.success = it == 2 || (it == 3 && t < 2);
+      r.r_vis = r.success ? 0.5 : 0;
+      rows.push_back(r);
+    }
+  const auto s = Summarize(rows);
+  ASSERT_EQ(s.size(), 1u);
+  EXPECT_EQ(s[0].peak_success_it, 2);
+  EXPECT_DOUBLE_EQ(s[0].peak_success.mean, 1.0);
+  EXPECT_LE(s[0].peak_success.lo, 1.0);
+  EXPECT_DOUBLE_EQ(s[0].iterations[3].success.mean, 0.5);
+  const std::string svg = MetricPlotSvg(s, "success");
+  EXPECT_NE(svg.find("<svg"), std::string::npos);
+  EXPECT_NE(svg.find("polyline"), std::string::npos);
+}
+
+TEST(Benchmark, ConfidenceIntervalsStayInsideTheMetricsRange) {
+  // Three trials, one success with a tiny area and full visibility: the
+  // normal approximation gives a negative lower bound for A and an upper
+  // bound above 1 for R_vis; the summary clips both.
+  std::vector<BenchRow> rows;
+  for (int t = 0; t < 3; ++t)
+    for (int it = 0; it <= 1; ++it) {
+      BenchRow r;
+      r.family = "outdoor";
+      r.trial = t;
+      r.method = "m";
+      r.iteration = it;
+      r.success = it == 1;
+      r.area = (it == 1 && t == 0) ? 0.3 : 0.0;
+      r.r_vis = it == 1 ? (t == 2 ? 0.7 : 1.0) : 0.0;
+      r.mpvpe_mm = t == 0 ? 5 : 400;
+      rows.push_back(r);
+    }
+  const auto s = Summarize(rows);
+  ASSERT_EQ(s.size(), 1u);
+  const IterationStat& i1 = s[0].iterations[1];
+  EXPECT_NEAR(i1.area.mean, 0.1, 1e-12);
+  EXPECT_DOUBLE_EQ(i1.area.lo, 0.0);  // unclipped: 0.1 - 1.96 * 0.173 / sqrt(3) < 0
+  EXPECT_GT(i1.area.hi, i1.area.mean);
+  EXPECT_DOUBLE_EQ(i1.r_vis.hi, 1.0);  // unclipped: 0.9 + 0.196 > 1
+  EXPECT_LT(i1.r_vis.lo, i1.r_vis.mean);
+  EXPECT_GE(i1.mpvpe_mm.lo, 0.0);
+}
+
+TEST(Benchmark, ResumesWithoutRedoingCompleteUnits) {
+  const BenchOptions o = Tiny();
+  const std::string path = test::TempDir("resume") + "/bench.csv";
+  const int first = RunBenchmark(o, path);
+  EXPECT_EQ(first, 4);  // 2 trials x 2 methods
+  const auto rows = ReadBenchCsv(path);
+  EXPECT_EQ(rows.size(), 4u * (o.iterations + 1));
+  for (const auto& r : rows) {
+    EXPECT_GE(r.area, 0);
+    EXPECT_LE(r.r_vis, 1);
+    if (!r.success) {
+      EXPECT_EQ(r.r_vis, 0);
+    }
+  }
+  EXPECT_EQ(RunBenchmark(o, path), 0);
+  EXPECT_EQ(ReadBenchCsv(path).size(), rows.size());
+}
+
+TEST(Sweep, GridCoversTheSimplexAndFindsAPlantedOptimum) {
+  // Two candidates per trial: one best by S_o with high R_vis, one by S_a.
+  std::vector<SweepCandidate> c;
+  for (int t = 0; t < 6; ++t) {
+    c.push_back({t, "indoor", 0, 0.5, 0.01, 0.9, 0.8 + 0.02 * t});
+    c.push_back({t, "indoor", 1, 0.9, 0.05, 0.2, 0.1});
+  }
+  const SweepResult r = SweepWeights(c, 0.02);
+  EXPECT_EQ(r.cells.size(), 51u * 52u / 2u);
+  EXPECT_GT(r.best.w_o, 0.05);
+  EXPECT_NEAR(r.paper.w_o, 0.82, 0.011);
+  EXPECT_THROW(SweepWeights(c, 0.03), InputError);
+}
+
+}  // namespace
+}  // namespace oanbv
+
+namespace oanbv {
+namespace {
+
+TEST(Benchmark, AViewWithoutDepthIsDataNotAnAbort) {
+  // Outdoor trial 5 at the defaults: an elevation-map step moves the robot
+  // to a pose whose camera sees the person but returns no depth (closer than
+  // the sensor's minimum range everywhere). Before the fix the whole run
+  // stopped with "extraction: the scene cloud is empty"; now that step has
+  // no estimate and the loop goes on from the last one.
+  BenchOptions o;
+  o.families = {SceneFamily::kOutdoor};
+  o.trials = 6;
+  o.methods = {{NbvMethod::kOaNbv, GeneratorKind::kElevation}};
+  std::vector<BenchRow> rows;
+  ASSERT_NO_THROW(rows = RunTrial(o, TrialId{SceneFamily::kOutdoor, 5}));
+  ASSERT_EQ(rows.size(), static_cast<size_t>(o.iterations + 1));
+  for (const auto& r : rows) {
+    EXPECT_EQ(r.trial, 5);
+    EXPECT_GE(r.area, 0);
+  }
+}
+
+}  // namespace
+}  // namespace oanbv

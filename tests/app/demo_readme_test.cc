@@ -1,0 +1,85 @@
+// The figures README.md quotes for the demo are what `oanbv demo --headless`
+// prints and writes: the README is read, its numbers are parsed and compared
+// with a fresh run, at the precision the README states them.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <regex>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "tests/test_util.h"
+
+namespace oanbv {
+namespace {
+
+// The first match of `pattern` in `text`; fails the test when there is none.
+std::smatch Find(const std::string& text, const std::string& pattern, const std::string& what) {
+  std::smatch m;
+  EXPECT_TRUE(std::regex_search(text, m, std::regex(pattern)))
+      << what << ": no match for " << pattern;
+  return m;
+}
+
+// `printed` rounded to the decimals `quoted` is written with equals `quoted`.
+void ExpectSameAtQuotedPrecision(const std::string& quoted, double printed,
+                                 const std::string& what) {
+  const size_t dot = quoted.find('.');
+  const int decimals = dot == std::string::npos ? 0 : static_cast<int>(quoted.size() - dot - 1);
+  const double scale = std::pow(10.0, decimals);
+  EXPECT_DOUBLE_EQ(std::round(printed * scale) / scale, std::stod(quoted))
+      << what << ": README says " << quoted << ", the demo gives " << printed;
+}
+
+TEST(DemoReadme, TheReadmeQuotesWhatTheDemoDoes) {
+  const std::string readme = test::ReadText(test::SourceDir() + "/README.md");
+  const std::string out = test::TempDir() + "/demo";
+  const test::CliResult r = test::RunCli("demo --headless --out " + out);
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+
+  // Alignment: "696 → 56 mm MPVPE" in the README; "MPVPE 696 mm unaligned -> 56 mm aligned".
+  const std::smatch rm = Find(readme, R"((\d+) → (\d+) mm\s+MPVPE)", "README MPVPE");
+  const std::smatch dm =
+      Find(r.out, R"(MPVPE\s+(\d+) mm unaligned -> (\d+) mm aligned)", "demo MPVPE");
+  if (rm.size() == 3 && dm.size() == 3) {
+    EXPECT_EQ(rm[1].str(), dm[1].str()) << "unaligned MPVPE";
+    EXPECT_EQ(rm[2].str(), dm[2].str()) << "aligned MPVPE";
+  }
+
+  // Before and after the move: keypoints visible and the normalized area A.
+  const std::smatch rk =
+      Find(readme, R"((\d+)% → (\d+)% of COCO\s+keypoints visible, A ([0-9.]+) → ([0-9.]+))",
+           "README keypoints");
+  const std::smatch dk =
+      Find(r.out, R"((\d+)% -> (\d+)%, normalized target area A ([0-9.]+) -> ([0-9.]+))",
+           "demo keypoints");
+  if (rk.size() == 5 && dk.size() == 5) {
+    EXPECT_EQ(rk[1].str(), dk[1].str()) << "keypoints visible before";
+    EXPECT_EQ(rk[2].str(), dk[2].str()) << "keypoints visible after";
+    ExpectSameAtQuotedPrecision(rk[3].str(), std::stod(dk[3].str()), "A before");
+    ExpectSameAtQuotedPrecision(rk[4].str(), std::stod(dk[4].str()), "A after");
+  }
+
+  // The plan: its id, candidate count and recommendation.
+  const nlohmann::json plan =
+      nlohmann::json::parse(test::ReadText(out + "/plan/plan.json"), nullptr, false);
+  ASSERT_TRUE(plan.is_object());
+  const std::smatch rc = Find(readme, R"(([0-9,]+) elevation-map candidates)", "README candidates");
+  if (rc.size() == 2) {
+    std::string n = rc[1].str();
+    n.erase(std::remove(n.begin(), n.end(), ','), n.end());
+    EXPECT_EQ(std::stoul(n), plan["candidates"].size());
+  }
+  const std::smatch rp =
+      Find(readme, R"(plan `([0-9a-f]{16})`, recommending candidate (\d+))", "README plan id");
+  if (rp.size() == 3) {
+    EXPECT_EQ(rp[1].str(), plan["plan_id"].get<std::string>());
+    EXPECT_EQ(std::stoi(rp[2].str()), plan["recommended_id"].get<int>());
+  }
+}
+
+}  // namespace
+}  // namespace oanbv

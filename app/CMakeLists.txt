@@ -7,8 +7,20 @@
 #   web          the operator page's assets (embedded into the server)
 oanbv_folder_library(oanbv_pipeline pipeline
   DEPS oanbv_datasets oanbv_render oanbv_sessions oanbv_core)
-# OANBV_VERSION: `oanbv --version`, plan reports, shard records.
-target_compile_definitions(oanbv_pipeline PRIVATE OANBV_VERSION="${PROJECT_VERSION}")
+# OANBV_VERSION and OANBV_GIT_COMMIT: `oanbv --version` and the code
+# version shard records carry. The commit is read at configure time; a new
+# commit (.git/logs/HEAD changes) re-runs the configure.
+set(OANBV_GIT_COMMIT "")
+find_program(OANBV_GIT git)
+if(OANBV_GIT AND EXISTS ${PROJECT_SOURCE_DIR}/.git)
+  execute_process(COMMAND ${OANBV_GIT} rev-parse --short=12 HEAD WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+                  OUTPUT_VARIABLE OANBV_GIT_COMMIT OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+  if(EXISTS ${PROJECT_SOURCE_DIR}/.git/logs/HEAD)
+    set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/.git/logs/HEAD)
+  endif()
+endif()
+target_compile_definitions(oanbv_pipeline PRIVATE OANBV_VERSION="${PROJECT_VERSION}"
+                           OANBV_GIT_COMMIT="${OANBV_GIT_COMMIT}")
 
 oanbv_folder_library(oanbv_experiments experiments DEPS oanbv_pipeline opencv_objdetect)
 

@@ -16,7 +16,11 @@ APT_PACKAGES=(
   libosmesa6-dev libgl-dev libcgal-dev liboctomap-dev libsqlite3-dev
   libcpp-httplib-dev nlohmann-json3-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev zlib1g-dev
+  # clang and its runtimes (ASan, UBSan, TSan, libFuzzer): scripts/sanitize.sh, scripts/fuzz.sh
+  clang libclang-rt-14-dev
   chromium
+  # a single-node Slurm cluster for the job-array test (scripts/slurm/local-cluster.sh); time: shard RSS
+  slurmctld slurmd slurm-client munge time
 )
 # Off x86-64 (e.g. aarch64), the evaluator's SSE2 intrinsics come from SIMDe.
 if [[ "$(uname -m)" != "x86_64" ]]; then APT_PACKAGES+=(libsimde-dev); fi

@@ -32,6 +32,20 @@ if(OANBV_NODE)
   set_tests_properties(browser_e2e PROPERTIES TIMEOUT 300 SKIP_REGULAR_EXPRESSION "SKIPPED")
 endif()
 
+# libFuzzer targets of the readers (cmake/OanbvSanitizers.cmake, scripts/fuzz.sh).
+if(OANBV_FUZZ)
+  add_subdirectory(fuzz)
+endif()
+
+# A small bench through a real single-node Slurm cluster (job array +
+# dependent merge) equals the same bench in one process. Needs root and
+# Debian's slurmctld, slurmd, slurm-client and munge (scripts/setup.sh);
+# fails under CI without them.
+add_test(NAME slurm_bench
+         COMMAND ${PROJECT_SOURCE_DIR}/tests/slurm/slurm_bench_test.sh $<TARGET_FILE:oanbv>
+                 ${CMAKE_BINARY_DIR}/test-output/slurm)
+set_tests_properties(slurm_bench PROPERTIES TIMEOUT 900 RUN_SERIAL TRUE SKIP_REGULAR_EXPRESSION "SKIPPED")
+
 # The tree is formatted by .clang-format (scripts/check-format.sh --fix formats it).
 add_test(NAME clang_format COMMAND ${PROJECT_SOURCE_DIR}/scripts/check-format.sh)
 

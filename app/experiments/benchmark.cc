@@ -409,6 +409,124 @@ bool FromString(const std::string& text, SuccessDetector* d) {
   return false;
 }
 
+// ------------------------------------------------------------ shard record --
+
+nlohmann::json BenchOptionsJson(const BenchOptions& o) {
+  using json = nlohmann::json;
+  json families = json::array(), methods = json::array();
+  for (SceneFamily f : o.families) families.push_back(ToString(f));
+  for (const BenchMethod& m : o.methods) methods.push_back(m.Label());
+  const EvaluatorOptions& e = o.scorers.oanbv;
+  const VolumetricOptions& v = o.scorers.volumetric;
+  const PredNbvOptions& pn = o.scorers.prednbv;
+  const HogDetectorOptions& h = o.hog;
+  return {{"families", families},
+          {"trials", o.trials},
+          {"iterations", o.iterations},
+          {"seed", o.seed},
+          {"methods", methods},
+          {"width", o.width},
+          {"height", o.height},
+          {"visible_band", {o.min_visible, o.max_visible}},
+          {"shell",
+           {{"radius", {o.shell.radius_min, o.shell.radius_max, o.shell.radius_step}},
+            {"per_shell", o.shell.per_shell},
+            {"upper_hemisphere_only", o.shell.upper_hemisphere_only},
+            {"free", o.shell_free}}},
+          {"elevation",
+           {{"positions", o.elevation.num_positions},
+            {"pitches", o.elevation.num_pitches},
+            {"min_target_distance", o.elevation.min_target_distance},
+            {"start_search_radius", o.elevation.start_search_radius}}},
+          {"oanbv",
+           {{"weights", {e.w_v, e.w_a, e.w_o}},
+            {"point_radius", e.point_radius},
+            {"footprint_px", {e.min_footprint_px, e.max_footprint_px}},
+            {"tau", {e.tau_abs, e.tau_rel}},
+            {"eye", ToString(e.eye)},
+            {"occluders", ToString(e.occluders)},
+            {"min_in_frame", e.min_in_frame}}},
+          {"volumetric",
+           {{"resolution", v.resolution},
+            {"target_margin", v.target_margin},
+            {"max_range", v.max_range},
+            {"pixel_stride", v.pixel_stride},
+            {"max_insert_points", v.max_insert_points}}},
+          {"prednbv",
+           {{"prediction", ToString(pn.prediction)},
+            {"observed_radius", pn.observed_radius},
+            {"hpr_radius_factor", pn.hpr_radius_factor},
+            {"lambda", pn.lambda},
+            {"max_predicted_points", pn.max_predicted_points}}},
+          {"random_seed", o.scorers.random.seed},
+          {"extraction", ExtractionOptionsToJson(o.extraction)},
+          {"detector",
+           {{"success", ToString(o.success_detector)},
+            {"min_keypoints", o.detector.min_keypoints},
+            {"min_area", o.detector.min_area}}},
+          {"hog",
+           {{"upscale", h.upscale},
+            {"border", h.border},
+            {"hit_threshold", h.hit_threshold},
+            {"win_stride", h.win_stride},
+            {"scale_step", h.scale_step},
+            {"group_threshold", h.group_threshold},
+            {"min_truth_coverage", h.min_truth_coverage},
+            {"min_box_fill", h.min_box_fill}}},
+          {"person_preset", o.person_preset}};
+}
+
+nlohmann::json ShardRecord::ToJson() const {
+  return {{"format", "oanbv-bench-shard"},
+          {"version", version},
+          {"shard", {index, count}},
+          {"options", options}};
+}
+
+ShardRecord ShardRecord::FromJson(const nlohmann::json& j, const std::string& where) {
+  if (!j.is_object() || j.value("format", "") != "oanbv-bench-shard")
+    throw InputError(where, "format", "is not a bench shard record (oanbv-bench-shard)");
+  ShardRecord r;
+  if (!j.contains("version") || !j["version"].is_string())
+    throw InputError(where, "version", "must be a string");
+  r.version = j["version"].get<std::string>();
+  const auto& sh = j.contains("shard") ? j["shard"] : nlohmann::json();
+  if (!sh.is_array() || sh.size() != 2 || !sh[0].is_number_integer() || !sh[1].is_number_integer())
+    throw InputError(where, "shard", "must be [index, count]");
+  r.index = sh[0].get<int>();
+  r.count = sh[1].get<int>();
+  if (!j.contains("options") || !j["options"].is_object())
+    throw InputError(where, "options", "must be an object");
+  r.options = j["options"];
+  return r;
+}
+
+namespace {
+// The first key path where two JSON values differ, with both values.
+std::string FirstDifference(const nlohmann::json& a, const nlohmann::json& b,
+                            const std::string& path) {
+  if (a.is_object() && b.is_object()) {
+    for (const auto& [k, v] : a.items()) {
+      const std::string p = path + "." + k;
+      if (!b.contains(k)) return p + ": " + v.dump() + " vs (absent)";
+      const std::string d = FirstDifference(v, b[k], p);
+      if (!d.empty()) return d;
+    }
+    for (const auto& [k, v] : b.items())
+      if (!a.contains(k)) return path + "." + k + ": (absent) vs " + v.dump();
+    return "";
+  }
+  return a == b ? "" : path + ": " + a.dump() + " vs " + b.dump();
+}
+}  // namespace
+
+std::string ShardDifference(const ShardRecord& a, const ShardRecord& b) {
+  if (a.version != b.version) return "version: " + a.version + " vs " + b.version;
+  if (a.count != b.count)
+    return "shard count: " + std::to_string(a.count) + " vs " + std::to_string(b.count);
+  return FirstDifference(a.options, b.options, "options");
+}
+
 bool BenchOptions::IsValid(std::string* error) const {
   if (families.empty()) return Fail(error, "families must not be empty");
   if (trials < 1 || trials > 100000) return Fail(error, "trials must be in [1, 100000]");

@@ -176,6 +176,25 @@ std::vector<BenchRow> ReadBenchCsv(const std::string& path, int* skipped = nullp
 // Later rows with the same (family, trial, method, iteration) replace earlier ones.
 std::vector<BenchRow> Deduplicated(const std::vector<BenchRow>& rows);
 
+// What a shard ran with. `oanbv bench` writes it as shard.json in its
+// output directory before the first trial; a resumed run and the merge
+// compare it, so rows made by different options or code are never mixed.
+struct ShardRecord {
+  std::string version;     // the code version (app::CodeVersion())
+  nlohmann::json options;  // BenchOptionsJson: everything that changes a row
+  int index = 0, count = 1;
+  nlohmann::json ToJson() const;
+  // Throws InputError naming `where` on a malformed record.
+  static ShardRecord FromJson(const nlohmann::json& j, const std::string& where);
+};
+
+// Every option that changes a row (thread counts and the shard do not).
+nlohmann::json BenchOptionsJson(const BenchOptions& options);
+
+// Empty when `a` and `b` are shards of one run (same version, options and
+// shard count); else the first difference, e.g. "options.trials: 8 vs 10".
+std::string ShardDifference(const ShardRecord& a, const ShardRecord& b);
+
 // The trial list of the options (after sharding): (family, trial) pairs.
 struct TrialId {
   SceneFamily family = SceneFamily::kIndoor;

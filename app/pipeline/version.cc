@@ -11,9 +11,14 @@
 
 namespace oanbv::app {
 
+std::string CodeVersion() {
+  const std::string commit = OANBV_GIT_COMMIT;
+  return commit.empty() ? std::string(OANBV_VERSION) : std::string(OANBV_VERSION) + "+" + commit;
+}
+
 std::string VersionText(bool verbose) {
   std::ostringstream s;
-  s << "oanbv " << OANBV_VERSION << "\n";
+  s << "oanbv " << CodeVersion() << "\n";
   if (!verbose) return s.str();
   s << "  eigen   " << EIGEN_WORLD_VERSION << "." << EIGEN_MAJOR_VERSION << "."
     << EIGEN_MINOR_VERSION << "\n";

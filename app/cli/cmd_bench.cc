@@ -34,13 +34,6 @@
 namespace oanbv::app {
 namespace {
 
-std::string ReadTextFile(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) throw InputError(path, "", "cannot be read");
-  std::ostringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
 namespace fs = std::filesystem;
 
 struct BenchArgs {
@@ -173,24 +166,7 @@ int RunBench(const BenchArgs& a) {
   record.options = BenchOptionsJson(o);
   record.index = o.shard_index;
   record.count = o.shard_count;
-  const fs::path record_path = fs::path(a.out) / "shard.json";
-  if (fs::exists(record_path)) {
-    const ShardRecord before = ShardRecord::FromJson(
-        nlohmann::json::parse(ReadTextFile(record_path.string()), nullptr, false),
-        record_path.string());
-    const std::string diff = ShardDifference(before, record);
-    if (!diff.empty() || before.index != record.index)
-      throw InputError(record_path.string(), "",
-                       "this output directory holds another run (" +
-                           (diff.empty() ? "shard index " + std::to_string(before.index) : diff) +
-                           "); use a new --out or delete it");
-  } else if (fs::exists(csv)) {
-    throw InputError(csv, "",
-                     "holds rows without a shard record (shard.json), so they cannot be checked "
-                     "against these options; use a new --out");
-  } else {
-    WriteFileAtomically(record_path.string(), record.ToJson().dump(1) + "\n");
-  }
+  WriteOrCheckShardRecord(a.out, "bench.csv", record);
   const auto t0 = std::chrono::steady_clock::now();
   std::unique_ptr<Progress> bar;
   size_t first_done = 0;
@@ -224,54 +200,19 @@ int RunMerge(const BenchArgs& a) {
   if (a.inputs.empty())
     throw InputError("merge", "", "give the shard directories or CSVs to merge");
   std::vector<BenchRow> rows;
-  // Shards of one run only: the same code version, options and shard count
-  // in every shard record, and every shard present.
-  std::optional<ShardRecord> first;
-  std::string first_where;
-  std::set<int> indices;
-  int unrecorded = 0;
+  std::vector<std::string> csvs;
   for (const auto& in : a.inputs) {
     const std::string csv = fs::is_directory(in) ? (fs::path(in) / "bench.csv").string() : in;
     if (!fs::exists(csv)) throw InputError(csv, "", "no such bench CSV");
-    const fs::path record_path = fs::path(csv).parent_path() / "shard.json";
-    if (fs::exists(record_path)) {
-      const ShardRecord r = ShardRecord::FromJson(
-          nlohmann::json::parse(ReadTextFile(record_path.string()), nullptr, false),
-          record_path.string());
-      if (!first) {
-        first = r;
-        first_where = record_path.string();
-      } else if (const std::string d = ShardDifference(*first, r); !d.empty()) {
-        throw InputError(record_path.string(), "",
-                         "was made by a different run than " + first_where + " (" + d +
-                             "); shards of different options or code versions are not merged");
-      }
-      if (!indices.insert(r.index).second)
-        throw InputError(record_path.string(), "shard",
-                         "shard " + std::to_string(r.index) + " is given twice");
-    } else {
-      ++unrecorded;
-    }
+    csvs.push_back(csv);
+  }
+  // Shards of one run only (same code version, options, shard count; all there).
+  std::vector<int> indices;
+  const std::optional<ShardRecord> first = CheckShardSet(csvs, a.partial, &indices);
+  for (const auto& csv : csvs) {
     const auto r = ReadBenchCsv(csv);
     rows.insert(rows.end(), r.begin(), r.end());
   }
-  if (first && unrecorded > 0)
-    throw InputError("merge", "",
-                     std::to_string(unrecorded) +
-                         " input(s) have no shard record (shard.json) and cannot be checked "
-                         "against the others");
-  if (first && !a.partial) {
-    std::string missing;
-    for (int i = 0; i < first->count; ++i)
-      if (!indices.count(i)) missing += (missing.empty() ? "" : ", ") + std::to_string(i);
-    if (!missing.empty())
-      throw InputError("merge", "",
-                       "shard(s) " + missing + " of " + std::to_string(first->count) +
-                           " are missing (resubmit them, or --partial to merge what is there)");
-  }
-  if (!first)
-    std::cerr << "warning: the inputs have no shard records (shard.json): options and code "
-                 "versions were not checked\n";
   rows = Deduplicated(rows);
   fs::create_directories(a.out);
   std::string text = BenchCsvHeader() + "\n";
@@ -280,7 +221,7 @@ int RunMerge(const BenchArgs& a) {
   if (first) {
     nlohmann::json merged = first->ToJson();
     merged["shard"] = nullptr;
-    merged["merged_shards"] = std::vector<int>(indices.begin(), indices.end());
+    merged["merged_shards"] = indices;
     WriteFileAtomically((fs::path(a.out) / "merge.json").string(), merged.dump(1) + "\n");
   }
   WriteBenchReports(rows, a.out);

@@ -2,20 +2,24 @@
 //
 //   oanbv sweep --out DIR [--trials 20] [--families indoor,outdoor] [--step 0.02]
 //   oanbv sweep --out DIR --from DIR/sweep_candidates.csv [--step 0.01]   (re-grid only)
+//   oanbv sweep --out DIR/shard-i --shard i/n ...; oanbv sweep --out DIR --from DIR/shard-*
 //
 // Writes sweep_candidates.csv (S_v, S_a, S_o, R_vis per valid candidate),
 // sweep_grid.csv (SNR per weight triple), heatmap.png and sweep.md.
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <iomanip>
 #include <iostream>
 #include <memory>
 #include <sstream>
+#include <vector>
 
 #include "app/cli/command.h"
 #include "app/experiments/benchmark.h"
 #include "app/experiments/sweep.h"
 #include "app/pipeline/app_util.h"
+#include "app/pipeline/version.h"
 #include "core/geometry/error.h"
 
 namespace oanbv::app {
@@ -23,7 +27,10 @@ namespace {
 namespace fs = std::filesystem;
 
 struct SweepArgs {
-  std::string out, from;
+  std::string out;
+  std::vector<std::string> from;  // candidate CSVs (or their directories) to re-grid or merge
+  std::string shard = "0/1";
+  bool partial = false;
   int trials = 20;
   uint32_t seed = 0;
   std::string families = "indoor,outdoor";
@@ -38,7 +45,19 @@ int Run(const SweepArgs& a) {
   const auto t0 = std::chrono::steady_clock::now();
   std::vector<SweepCandidate> cands;
   if (!a.from.empty()) {
-    cands = ReadSweepCandidatesCsv(a.from);
+    // Re-grid stored candidates; several inputs are the shards of one run.
+    std::vector<std::string> csvs;
+    for (const auto& in : a.from)
+      csvs.push_back(fs::is_directory(in) ? (fs::path(in) / "sweep_candidates.csv").string() : in);
+    CheckShardSet(csvs, a.partial);
+    for (const auto& csv : csvs) {
+      const auto c = ReadSweepCandidatesCsv(csv);
+      cands.insert(cands.end(), c.begin(), c.end());
+    }
+    // Trial order, as one process writes them (shards interleave trials).
+    std::stable_sort(
+        cands.begin(), cands.end(),
+        [](const SweepCandidate& x, const SweepCandidate& y) { return x.trial < y.trial; });
   } else {
     SweepOptions o;
     o.families.clear();
@@ -56,20 +75,40 @@ int Run(const SweepArgs& a) {
     o.height = a.height;
     o.elevation.num_positions = a.positions;
     o.elevation.num_pitches = a.pitches;
+    const auto slash = a.shard.find('/');
+    try {
+      if (slash == std::string::npos) throw std::invalid_argument(a.shard);
+      o.shard_index = std::stoi(a.shard.substr(0, slash));
+      o.shard_count = std::stoi(a.shard.substr(slash + 1));
+    } catch (const std::exception&) {
+      throw InputError("--shard", "", "must be i/n (e.g. 0/4), got \"" + a.shard + "\"");
+    }
     std::string error;
     if (!o.IsValid(&error)) throw InputError("sweep", "", error);
+    ShardRecord record;
+    record.version = CodeVersion();
+    record.options = SweepOptionsJson(o);
+    record.index = o.shard_index;
+    record.count = o.shard_count;
+    WriteOrCheckShardRecord(a.out, "sweep_candidates.csv", record);
     std::unique_ptr<Progress> bar;
     if (!a.quiet) bar = std::make_unique<Progress>("sweep", o.families.size() * o.trials);
     cands = RunSweepTrials(o, [&](const BenchProgress& p) {
       if (bar) bar->Update(p.done);
     });
     if (bar) bar->Finish();
+    if (o.shard_count > 1) {
+      WriteFileAtomically((fs::path(a.out) / "sweep_candidates.csv").string(),
+                          SweepCandidatesCsv(cands));
+      std::cout << "shard " << a.shard << ": " << cands.size() << " candidates in " << a.out
+                << "/sweep_candidates.csv (merge: oanbv sweep --out DIR --from SHARD_DIRS...)\n";
+      return kExitOk;
+    }
   }
   const SweepResult r = SweepWeights(cands, a.step);
   fs::create_directories(a.out);
-  if (a.from.empty())
-    WriteFileAtomically((fs::path(a.out) / "sweep_candidates.csv").string(),
-                        SweepCandidatesCsv(cands));
+  WriteFileAtomically((fs::path(a.out) / "sweep_candidates.csv").string(),
+                      SweepCandidatesCsv(cands));
   WriteFileAtomically((fs::path(a.out) / "sweep_grid.csv").string(), SweepGridCsv(r));
   WriteSweepHeatmap(r, (fs::path(a.out) / "heatmap.png").string());
   std::ostringstream md;
@@ -94,7 +133,13 @@ void Setup(CLI::App& parent, Action* action) {
   auto a = std::make_shared<SweepArgs>();
   cmd->add_option("--out", a->out, "Output directory (required)");
   cmd->add_option("--from", a->from,
-                  "Re-grid an earlier sweep_candidates.csv instead of simulating");
+                  "Re-grid earlier sweep_candidates.csv files (or their directories) instead of "
+                  "simulating; several = the shards of one run, merged");
+  cmd->add_option("--shard", a->shard,
+                  "Run shard i of n (trials g with g mod n == i); writes only "
+                  "sweep_candidates.csv and shard.json (merge with --from)")
+      ->capture_default_str();
+  cmd->add_flag("--partial", a->partial, "With --from: merge even when some shards are missing");
   cmd->add_option("--trials", a->trials, "Trials per family")->capture_default_str();
   cmd->add_option("--seed", a->seed, "Base seed (same scenes as `oanbv bench`)")
       ->capture_default_str();

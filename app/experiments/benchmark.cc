@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
+#include <iostream>
 #include <limits>
 #include <set>
 #include <sstream>
@@ -525,6 +526,87 @@ std::string ShardDifference(const ShardRecord& a, const ShardRecord& b) {
   if (a.count != b.count)
     return "shard count: " + std::to_string(a.count) + " vs " + std::to_string(b.count);
   return FirstDifference(a.options, b.options, "options");
+}
+
+namespace {
+std::string ReadWhole(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) throw InputError(path, "", "cannot be read");
+  std::ostringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+ShardRecord ReadShardRecord(const std::string& path) {
+  return ShardRecord::FromJson(nlohmann::json::parse(ReadWhole(path), nullptr, false), path);
+}
+}  // namespace
+
+void WriteOrCheckShardRecord(const std::string& dir, const std::string& data_file,
+                             const ShardRecord& record) {
+  const std::string path = (fs::path(dir) / "shard.json").string();
+  if (fs::exists(path)) {
+    const ShardRecord before = ReadShardRecord(path);
+    const std::string diff = ShardDifference(before, record);
+    if (!diff.empty() || before.index != record.index)
+      throw InputError(path, "",
+                       "this output directory holds another run (" +
+                           (diff.empty() ? "shard index " + std::to_string(before.index) : diff) +
+                           "); use a new --out or delete it");
+    return;
+  }
+  if (fs::exists(fs::path(dir) / data_file))
+    throw InputError((fs::path(dir) / data_file).string(), "",
+                     "holds results without a shard record (shard.json), so they cannot be "
+                     "checked against these options; use a new --out");
+  fs::create_directories(dir);
+  WriteFileAtomically(path, record.ToJson().dump(1) + "\n");
+}
+
+std::optional<ShardRecord> CheckShardSet(const std::vector<std::string>& data_files,
+                                         bool allow_partial, std::vector<int>* out_indices) {
+  std::optional<ShardRecord> first;
+  std::string first_where;
+  std::set<int> indices;
+  int unrecorded = 0;
+  for (const auto& file : data_files) {
+    const fs::path record_path = fs::path(file).parent_path() / "shard.json";
+    if (!fs::exists(record_path)) {
+      ++unrecorded;
+      continue;
+    }
+    const ShardRecord r = ReadShardRecord(record_path.string());
+    if (!first) {
+      first = r;
+      first_where = record_path.string();
+    } else if (const std::string d = ShardDifference(*first, r); !d.empty()) {
+      throw InputError(record_path.string(), "",
+                       "was made by a different run than " + first_where + " (" + d +
+                           "); shards of different options or code versions are not merged");
+    }
+    if (!indices.insert(r.index).second)
+      throw InputError(record_path.string(), "shard",
+                       "shard " + std::to_string(r.index) + " is given twice");
+  }
+  if (first && unrecorded > 0)
+    throw InputError("merge", "",
+                     std::to_string(unrecorded) +
+                         " input(s) have no shard record (shard.json) and cannot be checked "
+                         "against the others");
+  if (first && !allow_partial) {
+    std::string missing;
+    for (int i = 0; i < first->count; ++i)
+      if (!indices.count(i)) missing += (missing.empty() ? "" : ", ") + std::to_string(i);
+    if (!missing.empty())
+      throw InputError("merge", "",
+                       "shard(s) " + missing + " of " + std::to_string(first->count) +
+                           " are missing (resubmit them, or --partial to merge what is there)");
+  }
+  if (!first && !data_files.empty())
+    std::cerr << "warning: the inputs have no shard records (shard.json): options and code "
+                 "versions were not checked\n";
+  if (out_indices) out_indices->assign(indices.begin(), indices.end());
+  return first;
 }
 
 bool BenchOptions::IsValid(std::string* error) const {

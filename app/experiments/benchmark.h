@@ -55,6 +55,7 @@
 #include <cstdint>
 #include <functional>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -187,6 +188,20 @@ struct ShardRecord {
   // Throws InputError naming `where` on a malformed record.
   static ShardRecord FromJson(const nlohmann::json& j, const std::string& where);
 };
+
+// The output directory `dir` holds one run: writes dir/shard.json when the
+// directory has none (and no `data_file` from before records existed), else
+// checks that it is `record` (same run, same shard). Throws InputError.
+void WriteOrCheckShardRecord(const std::string& dir, const std::string& data_file,
+                             const ShardRecord& record);
+
+// The shard records next to `data_files` (each file's directory's
+// shard.json) are of one run: same version, options and shard count, no
+// shard twice, and all present unless `allow_partial`. Inputs without any
+// record pass with a warning on stderr (older outputs). Throws InputError
+// naming the file and the first difference. Returns the common record.
+std::optional<ShardRecord> CheckShardSet(const std::vector<std::string>& data_files,
+                                         bool allow_partial, std::vector<int>* indices = nullptr);
 
 // Every option that changes a row (thread counts and the shard do not).
 nlohmann::json BenchOptionsJson(const BenchOptions& options);

@@ -31,7 +31,34 @@ bool SweepOptions::IsValid(std::string* error) const {
     return Fail(error, "need 0 <= min_visible <= max_visible <= 1");
   if (min_keypoints < 0 || min_keypoints > kNumCocoKeypoints)
     return Fail(error, "min_keypoints must be in [0, 17]");
+  if (shard_count < 1 || shard_index < 0 || shard_index >= shard_count)
+    return Fail(error, "shard must be i/n with 0 <= i < n");
   return elevation.IsValid(error) && evaluator.IsValid(error) && extraction.IsValid(error);
+}
+
+nlohmann::json SweepOptionsJson(const SweepOptions& o) {
+  nlohmann::json families = nlohmann::json::array();
+  for (SceneFamily f : o.families) families.push_back(ToString(f));
+  const EvaluatorOptions& e = o.evaluator;
+  return {{"families", families},
+          {"trials", o.trials},
+          {"seed", o.seed},
+          {"width", o.width},
+          {"height", o.height},
+          {"visible_band", {o.min_visible, o.max_visible}},
+          {"elevation",
+           {{"positions", o.elevation.num_positions},
+            {"pitches", o.elevation.num_pitches},
+            {"min_target_distance", o.elevation.min_target_distance},
+            {"start_search_radius", o.elevation.start_search_radius}}},
+          {"evaluator",
+           {{"point_radius", e.point_radius},
+            {"footprint_px", {e.min_footprint_px, e.max_footprint_px}},
+            {"tau", {e.tau_abs, e.tau_rel}},
+            {"eye", ToString(e.eye)},
+            {"occluders", ToString(e.occluders)}}},
+          {"extraction", ExtractionOptionsToJson(o.extraction)},
+          {"min_keypoints", o.min_keypoints}};
 }
 
 std::vector<SweepCandidate> RunSweepTrials(
@@ -40,10 +67,12 @@ std::vector<SweepCandidate> RunSweepTrials(
   if (!o.IsValid(&error)) throw InputError("sweep options", "", error);
   std::vector<SweepCandidate> out;
   BenchProgress p;
-  p.total = o.families.size() * o.trials;
+  const int all = static_cast<int>(o.families.size()) * o.trials;
+  p.total = static_cast<size_t>((all - o.shard_index + o.shard_count - 1) / o.shard_count);
   int global = 0;
   for (SceneFamily family : o.families) {
     for (int t = 0; t < o.trials; ++t, ++global) {
+      if (global % o.shard_count != o.shard_index) continue;
       ++p.done;
       p.label = std::string(ToString(family)) + " trial " + std::to_string(t);
       // The benchmark loop's first scene seed of this trial (app/experiments/benchmark.cc).

@@ -22,6 +22,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "app/experiments/benchmark.h"
 #include "core/perception/extraction.h"
 #include "core/planning/candidates.h"
@@ -40,8 +42,13 @@ struct SweepOptions {
   EvaluatorOptions evaluator;           // occlusion settings (weights unused)
   ExtractionOptions extraction;
   int min_keypoints = 3;
+  int shard_index = 0, shard_count = 1;  // this process runs trials g with g mod count == index
   bool IsValid(std::string* error) const;
 };
+
+// Every option that changes a candidate row (the shard does not), for the
+// shard record (app/experiments/benchmark.h, ShardRecord).
+nlohmann::json SweepOptionsJson(const SweepOptions& options);
 
 struct SweepCandidate {
   int trial = 0;  // index over all trials of all families

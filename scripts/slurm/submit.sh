@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
-# Runs `oanbv bench` as a Slurm job array with a dependent merge job.
+# Runs `oanbv bench` or `oanbv sweep` as a Slurm job array with a dependent
+# merge job.
 #
-#   scripts/slurm/submit.sh bench --out DIR --trials N --shards K
+#   scripts/slurm/submit.sh bench|sweep --out DIR --trials N --shards K
 #       [--threads T] [--mem SIZE] [--time HH:MM:SS] [--sbatch "OPTS"]
-#       [-- BENCH ARGS...]
+#       [-- EXPERIMENT ARGS...]
 #
-# Writes DIR/array.sbatch (array task i runs `oanbv bench --shard i/K --out
-# DIR/shard-i`) and DIR/merge.sbatch (`oanbv bench merge` of all shards into
-# DIR/merged), submits the array, then the merge with
+# Writes DIR/array.sbatch (array task i runs `oanbv bench|sweep --shard i/K
+# --out DIR/shard-i`) and DIR/merge.sbatch (`oanbv bench merge`, or `oanbv
+# sweep --from`, of all shards into DIR/merged), submits the array, then the merge with
 # --dependency=afterok:<array job>, and prints both job ids.
 #
 # Layout: DIR/shard-<i>/{bench.csv, shard.json, summary.*, rss_kb}, DIR/logs/,
@@ -32,9 +33,9 @@ EXPERIMENT="${1:-}"
 [[ -n "$EXPERIMENT" ]] || { usage >&2; exit 2; }
 shift
 case "$EXPERIMENT" in
-  bench) ;;
-  sweep | align) die "'$EXPERIMENT' has no shards yet; only 'bench' runs as a job array" ;;
-  *) die "unknown experiment '$EXPERIMENT' (bench)" ;;
+  bench | sweep) ;;
+  align) die "'align' has no shards yet; 'bench' and 'sweep' run as job arrays" ;;
+  *) die "unknown experiment '$EXPERIMENT' (bench or sweep)" ;;
 esac
 
 OUT="" TRIALS="" SHARDS="" THREADS=1 MEM=1G TIME=12:00:00 SBATCH_OPTS="" BENCH_ARGS=()
@@ -67,10 +68,15 @@ q() { printf '%q' "$1"; }
 ARGS_Q=""
 for x in "${BENCH_ARGS[@]}"; do ARGS_Q+=" $(q "$x")"; done
 LAST=$((SHARDS - 1))
+if [[ "$EXPERIMENT" == bench ]]; then
+  THREADS_FLAG=' --threads "$n"' MERGE_CMD="bench merge" MERGE_FROM=""
+else  # the sweep's threads follow LP_NUM_THREADS and the OpenCV variable below
+  THREADS_FLAG="" MERGE_CMD="sweep" MERGE_FROM=" --from"
+fi
 
 cat > "$OUT/array.sbatch" <<SB
 #!/usr/bin/env bash
-#SBATCH --job-name=oanbv-bench
+#SBATCH --job-name=oanbv-$EXPERIMENT
 #SBATCH --array=0-$LAST
 #SBATCH --cpus-per-task=$THREADS
 #SBATCH --mem=$MEM
@@ -81,7 +87,7 @@ i="\$SLURM_ARRAY_TASK_ID"
 n="\${SLURM_CPUS_PER_TASK:-$THREADS}"
 export LP_NUM_THREADS="\$n" OPENCV_FOR_THREADS_NUM="\$n" OMP_NUM_THREADS="\$n"
 mkdir -p $(q "$OUT")/shard-"\$i"
-run=($(q "$OANBV") bench --shard "\$i/$SHARDS" --out $(q "$OUT")/shard-"\$i" --trials $TRIALS --threads "\$n" --quiet$ARGS_Q)
+run=($(q "$OANBV") $EXPERIMENT --shard "\$i/$SHARDS" --out $(q "$OUT")/shard-"\$i" --trials $TRIALS$THREADS_FLAG --quiet$ARGS_Q)
 if [[ -x /usr/bin/time ]]; then
   /usr/bin/time -f %M -o $(q "$OUT")/shard-"\$i"/rss_kb "\${run[@]}"
 else
@@ -99,7 +105,7 @@ cat > "$OUT/merge.sbatch" <<SB
 set -euo pipefail
 shards=()
 for i in \$(seq 0 $LAST); do shards+=($(q "$OUT")/shard-"\$i"); done
-exec $(q "$OANBV") bench merge --out $(q "$OUT")/merged "\${shards[@]}"
+exec $(q "$OANBV") $MERGE_CMD --out $(q "$OUT")/merged$MERGE_FROM "\${shards[@]}"
 SB
 
 # shellcheck disable=SC2086

@@ -85,4 +85,24 @@ if "$OANBV" bench merge --out "$WORK/bad2" "$WORK/array/shard-0" "$WORK/array/sh
   exit 1
 fi
 grep -q "2, 3 of 4 are missing" "$WORK/bad2.err" || { echo "FAIL: refusal does not name the missing shards:" >&2; cat "$WORK/bad2.err" >&2; exit 1; }
-echo "PASS: $N_ARRAY rows from 4 array tasks equal the one-process run; mismatched and incomplete merges refused"
+
+# The weight sweep as a 2-task array: the merged candidates and SNR grid
+# equal the one-process sweep's.
+SWEEP=(--families outdoor --positions 20 --pitches 3)
+OANBV="$OANBV" "$ROOT/scripts/slurm/submit.sh" sweep --out "$WORK/sweep" --trials 4 --shards 2 --mem 600M \
+  -- "${SWEEP[@]}"
+read -r _ S_ARRAY < <(grep '^array' "$WORK/sweep/jobs")
+read -r _ S_MERGE < <(grep '^merge' "$WORK/sweep/jobs")
+"$OANBV" sweep --out "$WORK/sweep_single" --trials 4 --quiet "${SWEEP[@]}" >/dev/null
+for _ in $(seq 1 600); do
+  if ! squeue -h -j "$S_ARRAY,$S_MERGE" 2>/dev/null | grep -q .; then break; fi
+  sleep 1
+done
+for f in sweep_candidates.csv sweep_grid.csv; do
+  if ! cmp -s "$WORK/sweep/merged/$f" "$WORK/sweep_single/$f"; then
+    echo "FAIL: the merged sweep's $f differs from the one-process sweep's" >&2
+    tail -n 20 "$WORK"/sweep/logs/*.out >&2 || true
+    exit 1
+  fi
+done
+echo "PASS: $N_ARRAY bench rows from 4 array tasks equal the one-process run; mismatched and incomplete merges refused; the 2-task sweep equals the one-process sweep"

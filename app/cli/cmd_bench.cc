@@ -12,6 +12,7 @@
 // Outputs in DIR: bench.csv (one row per trial x method x iteration),
 // summary.md / summary.json (Table I: peak over iterations 1..K, 95 % CI),
 // success.svg, area.svg, r_vis.svg.
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
@@ -35,6 +36,18 @@ namespace oanbv::app {
 namespace {
 
 namespace fs = std::filesystem;
+
+// "--shard i/n" -> (i, n); the range is checked by the options' IsValid.
+void ParseShard(const std::string& text, int* index, int* count) {
+  const auto slash = text.find('/');
+  try {
+    if (slash == std::string::npos) throw std::invalid_argument(text);
+    *index = std::stoi(text.substr(0, slash));
+    *count = std::stoi(text.substr(slash + 1));
+  } catch (const std::exception&) {
+    throw InputError("--shard", "", "must be i/n (e.g. 0/4), got \"" + text + "\"");
+  }
+}
 
 struct BenchArgs {
   std::string out;
@@ -94,16 +107,7 @@ BenchOptions ToOptions(const BenchArgs& a) {
               "once)");
     o.methods.push_back(bm);
   }
-  {
-    const auto slash = a.shard.find('/');
-    try {
-      if (slash == std::string::npos) throw std::invalid_argument(a.shard);
-      o.shard_index = std::stoi(a.shard.substr(0, slash));
-      o.shard_count = std::stoi(a.shard.substr(slash + 1));
-    } catch (const std::exception&) {
-      throw InputError("--shard", "", "must be i/n (e.g. 0/4), got \"" + a.shard + "\"");
-    }
-  }
+  ParseShard(a.shard, &o.shard_index, &o.shard_count);
   o.trials = a.trials;
   o.iterations = a.iterations;
   o.seed = a.seed;
@@ -232,25 +236,49 @@ int RunMerge(const BenchArgs& a) {
 
 int RunAlign(const BenchArgs& a) {
   if (a.out.empty()) throw InputError("--out", "", "is required");
-  AlignmentAblationOptions o;
-  o.trials = a.trials;
-  o.seed = a.seed;
-  o.min_visible = a.min_visible;
-  o.max_visible = a.max_visible;
-  o.width = a.width;
-  o.height = a.height;
-  const auto fams = SplitList(a.families);
-  if (fams.size() != 1 || !SceneFamilyFromString(fams[0], &o.family))
-    throw InputError("--families", "", "bench align takes one family (e.g. outdoor)");
-  std::string error;
-  if (!o.IsValid(&error)) throw InputError("bench align", "", error);
-  std::unique_ptr<Progress> bar;
-  if (!a.quiet) bar = std::make_unique<Progress>("align", o.trials);
   const auto t0 = std::chrono::steady_clock::now();
-  const auto rows = RunAlignmentAblation(o, [&](const BenchProgress& p) {
-    if (bar) bar->Update(p.done);
-  });
-  if (bar) bar->Finish();
+  std::vector<AlignmentAblationRow> rows;
+  if (!a.inputs.empty()) {
+    // Merge the shards of one run (--from), in trial order.
+    std::vector<std::string> csvs;
+    for (const auto& in : a.inputs)
+      csvs.push_back(fs::is_directory(in) ? (fs::path(in) / "alignment.csv").string() : in);
+    CheckShardSet(csvs, a.partial);
+    for (const auto& csv : csvs) {
+      const auto r = ReadAlignmentAblationCsv(csv);
+      rows.insert(rows.end(), r.begin(), r.end());
+    }
+    std::stable_sort(rows.begin(), rows.end(),
+                     [](const AlignmentAblationRow& x, const AlignmentAblationRow& y) {
+                       return x.trial < y.trial;
+                     });
+  } else {
+    AlignmentAblationOptions o;
+    o.trials = a.trials;
+    o.seed = a.seed;
+    o.min_visible = a.min_visible;
+    o.max_visible = a.max_visible;
+    o.width = a.width;
+    o.height = a.height;
+    ParseShard(a.shard, &o.shard_index, &o.shard_count);
+    const auto fams = SplitList(a.families);
+    if (fams.size() != 1 || !SceneFamilyFromString(fams[0], &o.family))
+      throw InputError("--families", "", "bench align takes one family (e.g. outdoor)");
+    std::string error;
+    if (!o.IsValid(&error)) throw InputError("bench align", "", error);
+    ShardRecord record;
+    record.version = CodeVersion();
+    record.options = AlignmentAblationOptionsJson(o);
+    record.index = o.shard_index;
+    record.count = o.shard_count;
+    WriteOrCheckShardRecord(a.out, "alignment.csv", record);
+    std::unique_ptr<Progress> bar;
+    if (!a.quiet) bar = std::make_unique<Progress>("align", o.trials);
+    rows = RunAlignmentAblation(o, [&](const BenchProgress& p) {
+      if (bar) bar->Update(p.done);
+    });
+    if (bar) bar->Finish();
+  }
   fs::create_directories(a.out);
   WriteFileAtomically((fs::path(a.out) / "alignment.csv").string(), AlignmentAblationCsv(rows));
   const std::string md = AlignmentAblationMarkdown(rows);
@@ -352,6 +380,12 @@ void Setup(CLI::App& parent, Action* action) {
       a->max_visible = 0.40;
     });
     common(align, false);
+    align->add_option("--shard", a->shard, "Run shard i of n (trials t with t mod n == i)")
+        ->capture_default_str();
+    align->add_option("--from", a->inputs,
+                      "Merge the alignment.csv of these shard directories instead of running");
+    align->add_flag("--partial", a->partial,
+                    "With --from: merge even when some shards are missing");
   }
   cmd->require_subcommand(0, 1);
   merge->callback([a, action] { *action = [a] { return RunMerge(*a); }; });

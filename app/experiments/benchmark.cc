@@ -639,6 +639,8 @@ bool AlignmentAblationOptions::IsValid(std::string* error) const {
   if (!(0 <= min_visible && min_visible <= max_visible && max_visible <= 1))
     return Fail(error, "need 0 <= min_visible <= max_visible <= 1");
   if (width < 32 || height < 24) return Fail(error, "image too small");
+  if (shard_count < 1 || shard_index < 0 || shard_index >= shard_count)
+    return Fail(error, "shard must be i/n with 0 <= i < n");
   return extraction.IsValid(error);
 }
 
@@ -1154,8 +1156,9 @@ std::vector<AlignmentAblationRow> RunAlignmentAblation(
   if (!o.IsValid(&error)) throw InputError("alignment ablation options", "", error);
   std::vector<AlignmentAblationRow> rows;
   BenchProgress p;
-  p.total = o.trials;
+  p.total = static_cast<size_t>((o.trials - o.shard_index + o.shard_count - 1) / o.shard_count);
   for (int t = 0; t < o.trials; ++t) {
+    if (t % o.shard_count != o.shard_index) continue;
     TrialScene ts =
         MakeTrialScene(o.family, t, o.seed, o.width, o.height, o.min_visible, o.max_visible);
     ++p.done;
@@ -1218,6 +1221,51 @@ std::string AlignmentAblationCsv(const std::vector<AlignmentAblationRow>& rows) 
       << Num(r.seconds_full, 4) << ',' << Num(r.seconds_part, 4) << ','
       << (r.part_fell_back ? 1 : 0) << "\n";
   return s.str();
+}
+
+nlohmann::json AlignmentAblationOptionsJson(const AlignmentAblationOptions& o) {
+  return {{"trials", o.trials},
+          {"seed", o.seed},
+          {"family", ToString(o.family)},
+          {"visible_band", {o.min_visible, o.max_visible}},
+          {"width", o.width},
+          {"height", o.height},
+          {"extraction", ExtractionOptionsToJson(o.extraction)}};
+}
+
+std::vector<AlignmentAblationRow> ReadAlignmentAblationCsv(const std::string& path) {
+  std::ifstream f(path);
+  if (!f) throw InputError(path, "", "cannot be read");
+  std::string line;
+  std::getline(f, line);
+  if (line.rfind("trial,env,seed,keypoint_visibility", 0) != 0)
+    throw InputError(path, "header", "is not an alignment ablation CSV (alignment.csv)");
+  std::vector<AlignmentAblationRow> rows;
+  for (int n = 2; std::getline(f, line); ++n) {
+    if (line.empty()) continue;
+    const std::vector<std::string> c = SplitCsv(line);
+    if (c.size() != 13) throw InputError(path, "line " + std::to_string(n), "must have 13 columns");
+    try {
+      AlignmentAblationRow r;
+      r.trial = std::stoi(c[0]);
+      r.env = std::stoi(c[1]);
+      r.seed = static_cast<std::uint32_t>(std::stoul(c[2]));
+      r.keypoint_visibility = std::stod(c[3]);
+      r.n_parts = std::stoi(c[4]);
+      r.n_target_points = std::stoi(c[5]);
+      r.mpvpe_unaligned_mm = std::stod(c[6]);
+      r.mpvpe_guess_mm = std::stod(c[7]);
+      r.mpvpe_full_mm = std::stod(c[8]);
+      r.mpvpe_part_mm = std::stod(c[9]);
+      r.seconds_full = std::stod(c[10]);
+      r.seconds_part = std::stod(c[11]);
+      r.part_fell_back = c[12] == "1";
+      rows.push_back(r);
+    } catch (const std::exception&) {
+      throw InputError(path, "line " + std::to_string(n), "has a value that is not a number");
+    }
+  }
+  return rows;
 }
 
 std::string AlignmentAblationMarkdown(const std::vector<AlignmentAblationRow>& rows) {

@@ -283,8 +283,11 @@ struct AlignmentAblationOptions {
   double min_visible = 0.10, max_visible = 0.40;  // "heavily occluded"
   int width = 640, height = 480;
   ExtractionOptions extraction;
+  int shard_index = 0, shard_count = 1;  // this process runs trials t with t mod count == index
   bool IsValid(std::string* error) const;
 };
+// Every option that changes a row (the shard does not), for the shard record.
+nlohmann::json AlignmentAblationOptionsJson(const AlignmentAblationOptions& options);
 struct AlignmentAblationRow {
   int trial = 0, env = 0;
   std::uint32_t seed = 0;
@@ -304,6 +307,9 @@ std::vector<AlignmentAblationRow> RunAlignmentAblation(
     const AlignmentAblationOptions& options,
     const std::function<void(const BenchProgress&)>& progress = nullptr);
 std::string AlignmentAblationCsv(const std::vector<AlignmentAblationRow>& rows);
+// Reads what AlignmentAblationCsv writes; throws InputError naming the file
+// and line on a malformed row.
+std::vector<AlignmentAblationRow> ReadAlignmentAblationCsv(const std::string& path);
 std::string AlignmentAblationMarkdown(const std::vector<AlignmentAblationRow>& rows);
 
 }  // namespace oanbv

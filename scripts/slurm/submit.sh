@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
-# Runs `oanbv bench` or `oanbv sweep` as a Slurm job array with a dependent
-# merge job.
+# Runs `oanbv bench`, `oanbv sweep` or `oanbv bench align` as a Slurm job
+# array with a dependent merge job.
 #
-#   scripts/slurm/submit.sh bench|sweep --out DIR --trials N --shards K
+#   scripts/slurm/submit.sh bench|sweep|align --out DIR --trials N --shards K
 #       [--threads T] [--mem SIZE] [--time HH:MM:SS] [--sbatch "OPTS"]
 #       [-- EXPERIMENT ARGS...]
 #
-# Writes DIR/array.sbatch (array task i runs `oanbv bench|sweep --shard i/K
-# --out DIR/shard-i`) and DIR/merge.sbatch (`oanbv bench merge`, or `oanbv
-# sweep --from`, of all shards into DIR/merged), submits the array, then the merge with
+# Writes DIR/array.sbatch (array task i runs `oanbv bench|sweep|bench align
+# --shard i/K --out DIR/shard-i`) and DIR/merge.sbatch (`oanbv bench merge`,
+# `oanbv sweep --from` or `oanbv bench align --from` of all shards into
+# DIR/merged), submits the array, then the merge with
 # --dependency=afterok:<array job>, and prints both job ids.
 #
 # Layout: DIR/shard-<i>/{bench.csv, shard.json, summary.*, rss_kb}, DIR/logs/,
@@ -33,9 +34,8 @@ EXPERIMENT="${1:-}"
 [[ -n "$EXPERIMENT" ]] || { usage >&2; exit 2; }
 shift
 case "$EXPERIMENT" in
-  bench | sweep) ;;
-  align) die "'align' has no shards yet; 'bench' and 'sweep' run as job arrays" ;;
-  *) die "unknown experiment '$EXPERIMENT' (bench or sweep)" ;;
+  bench | sweep | align) ;;
+  *) die "unknown experiment '$EXPERIMENT' (bench, sweep or align)" ;;
 esac
 
 OUT="" TRIALS="" SHARDS="" THREADS=1 MEM=1G TIME=12:00:00 SBATCH_OPTS="" BENCH_ARGS=()
@@ -68,11 +68,14 @@ q() { printf '%q' "$1"; }
 ARGS_Q=""
 for x in "${BENCH_ARGS[@]}"; do ARGS_Q+=" $(q "$x")"; done
 LAST=$((SHARDS - 1))
-if [[ "$EXPERIMENT" == bench ]]; then
-  THREADS_FLAG=' --threads "$n"' MERGE_CMD="bench merge" MERGE_FROM=""
-else  # the sweep's threads follow LP_NUM_THREADS and the OpenCV variable below
-  THREADS_FLAG="" MERGE_CMD="sweep" MERGE_FROM=" --from"
-fi
+# The array task's and the merge's command lines per experiment. The
+# sweep's and the ablation's threads follow LP_NUM_THREADS and the OpenCV
+# variable set in the array script.
+case "$EXPERIMENT" in
+  bench) RUN_CMD="bench" THREADS_FLAG=' --threads "$n"' MERGE_CMD="bench merge" MERGE_FROM="" ;;
+  sweep) RUN_CMD="sweep" THREADS_FLAG="" MERGE_CMD="sweep" MERGE_FROM=" --from" ;;
+  align) RUN_CMD="bench align" THREADS_FLAG="" MERGE_CMD="bench align" MERGE_FROM=" --from" ;;
+esac
 
 cat > "$OUT/array.sbatch" <<SB
 #!/usr/bin/env bash
@@ -87,7 +90,7 @@ i="\$SLURM_ARRAY_TASK_ID"
 n="\${SLURM_CPUS_PER_TASK:-$THREADS}"
 export LP_NUM_THREADS="\$n" OPENCV_FOR_THREADS_NUM="\$n" OMP_NUM_THREADS="\$n"
 mkdir -p $(q "$OUT")/shard-"\$i"
-run=($(q "$OANBV") $EXPERIMENT --shard "\$i/$SHARDS" --out $(q "$OUT")/shard-"\$i" --trials $TRIALS$THREADS_FLAG --quiet$ARGS_Q)
+run=($(q "$OANBV") $RUN_CMD --shard "\$i/$SHARDS" --out $(q "$OUT")/shard-"\$i" --trials $TRIALS$THREADS_FLAG --quiet$ARGS_Q)
 if [[ -x /usr/bin/time ]]; then
   /usr/bin/time -f %M -o $(q "$OUT")/shard-"\$i"/rss_kb "\${run[@]}"
 else

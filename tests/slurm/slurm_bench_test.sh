@@ -3,7 +3,8 @@
 # as a 4-task job array with a dependent merge job; the merged CSV must
 # equal the same bench run in one process, row for row (every column but
 # the wall times). Then the merge's refusals: a shard of another run, and a
-# missing shard.
+# missing shard. Then the weight sweep and the alignment ablation as 2-task
+# arrays against their one-process runs.
 #
 #   tests/slurm/slurm_bench_test.sh OANBV_BINARY WORK_DIR
 #
@@ -105,4 +106,26 @@ for f in sweep_candidates.csv sweep_grid.csv; do
     exit 1
   fi
 done
-echo "PASS: $N_ARRAY bench rows from 4 array tasks equal the one-process run; mismatched and incomplete merges refused; the 2-task sweep equals the one-process sweep"
+
+# The alignment ablation as a 2-task array: the merged rows equal the
+# one-process run's (all but the two AlignMesh wall-time columns).
+ALIGN=(--width 320 --height 240)
+OANBV="$OANBV" "$ROOT/scripts/slurm/submit.sh" align --out "$WORK/align" --trials 4 --shards 2 --mem 600M \
+  -- "${ALIGN[@]}"
+read -r _ A_ARRAY < <(grep '^array' "$WORK/align/jobs")
+read -r _ A_MERGE < <(grep '^merge' "$WORK/align/jobs")
+"$OANBV" bench align --out "$WORK/align_single" --trials 4 --quiet "${ALIGN[@]}" >/dev/null
+for _ in $(seq 1 600); do
+  if ! squeue -h -j "$A_ARRAY,$A_MERGE" 2>/dev/null | grep -q .; then break; fi
+  sleep 1
+done
+no_times() { cut -d, -f1-10,13 "$1"; }
+if [[ ! -f "$WORK/align/merged/alignment.csv" ]] ||
+   ! diff <(no_times "$WORK/align/merged/alignment.csv") <(no_times "$WORK/align_single/alignment.csv") >/dev/null; then
+  echo "FAIL: the merged alignment ablation differs from the one-process run" >&2
+  tail -n 20 "$WORK"/align/logs/*.out >&2 || true
+  exit 1
+fi
+N_ALIGN=$(($(wc -l < "$WORK/align_single/alignment.csv") - 1))
+
+echo "PASS: $N_ARRAY bench rows from 4 array tasks equal the one-process run; mismatched and incomplete merges refused; the 2-task sweep equals the one-process sweep; the 2-task alignment ablation ($N_ALIGN rows) equals the one-process run"

@@ -18,6 +18,7 @@ list(APPEND CMAKE_MODULE_PATH ${CMAKE_SOURCE_DIR}/cmake)
 include(OanbvTargets)      # the one helper that applies standard, warnings, ccache
 include(OanbvDependencies) # every find_package call lives here
 include(OanbvLayers)       # the one-way dependencies, checked at configure time
+include(OanbvSanitizers)   # OANBV_SANITIZE / OANBV_FUZZ (scripts/sanitize.sh, scripts/fuzz.sh)
 
 # Libraries, bottom to top: core <- render <- datasets; core <- sessions; app on top.
 # Inside core: geometry <- body <- perception <- planning <- baselines. Inside

@@ -50,8 +50,15 @@ std::string Num(double v) {
   return s.str();
 }
 
-json ParseJsonFile(const fs::path& p) {
+// A JSON document in memory costs many times its text, so the file size is
+// checked before it is read.
+json ParseJsonFile(const fs::path& p, uint64_t max_bytes, const char* limit_name) {
   if (!fs::is_regular_file(p)) throw InputError(p.string(), "", "file does not exist");
+  const uint64_t size = fs::file_size(p);
+  if (size > max_bytes)
+    throw InputError(p.string(), "",
+                     "file has " + std::to_string(size) + " bytes, more than the limit of " +
+                         std::to_string(max_bytes) + " (" + limit_name + ")");
   const std::string text = ReadFileBytes(p);
   try {
     return json::parse(text);
@@ -151,28 +158,45 @@ void CheckRelative(const std::string& file, const std::string& field, const std:
       throw InputError(file, field, "must not leave the capture directory (got '" + rel + "')");
 }
 
-bool LooksLikePng(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  char sig[8] = {};
-  in.read(sig, 8);
-  static const unsigned char kSig[8] = {0x89, 'P', 'N', 'G', 0x0D, 0x0A, 0x1A, 0x0A};
-  return in.gcount() == 8 && std::memcmp(sig, kSig, 8) == 0;
+uint32_t BigEndian32(const std::string& b, size_t pos) {
+  return (uint32_t{static_cast<unsigned char>(b[pos])} << 24) |
+         (uint32_t{static_cast<unsigned char>(b[pos + 1])} << 16) |
+         (uint32_t{static_cast<unsigned char>(b[pos + 2])} << 8) |
+         uint32_t{static_cast<unsigned char>(b[pos + 3])};
 }
 
-// PNG ends with an IEND chunk; a file cut short lacks it even when libpng
-// would decode the rows it has.
-bool PngHasEnd(const fs::path& p) {
-  const std::string b = ReadFileBytes(p);
-  return b.size() >= 12 && b.compare(b.size() - 8, 4, "IEND") == 0;
-}
-
-cv::Mat LoadPng(const fs::path& p, const std::string& field) {
+// The decoder allocates width x height from the IHDR chunk, and a few KB of
+// deflate can claim gigapixels: the header is checked before decoding.
+cv::Mat LoadPng(const fs::path& p, const std::string& field, const CaptureReadOptions& options) {
   if (!fs::is_regular_file(p)) throw InputError(p.string(), field, "file does not exist");
-  if (!LooksLikePng(p)) throw InputError(p.string(), field, "not a PNG file (bad signature)");
-  if (!PngHasEnd(p)) throw InputError(p.string(), field, "PNG file is truncated (no IEND chunk)");
+  const uint64_t file_size = fs::file_size(p);
+  // Even uncompressed, a PNG at the pixel limit is at most 8 bytes a pixel
+  // plus a filter byte a row; anything larger is not an image we accept.
+  if (file_size > options.max_pixels * 8 + (64 << 20))
+    throw InputError(p.string(), field,
+                     "file has " + std::to_string(file_size) + " bytes, more than an image of " +
+                         std::to_string(options.max_pixels) + " pixels (max_pixels) can need");
+  const std::string b = ReadFileBytes(p);
+  static const unsigned char kSig[8] = {0x89, 'P', 'N', 'G', 0x0D, 0x0A, 0x1A, 0x0A};
+  if (b.size() < 8 || std::memcmp(b.data(), kSig, 8) != 0)
+    throw InputError(p.string(), field, "not a PNG file (bad signature)");
+  if (b.size() < 33 || b.compare(12, 4, "IHDR") != 0)
+    throw InputError(p.string(), field, "corrupt PNG (no IHDR chunk first)");
+  const uint64_t w = BigEndian32(b, 16), h = BigEndian32(b, 20);
+  if (w == 0 || h == 0) throw InputError(p.string(), field, "corrupt PNG (IHDR size is 0)");
+  if (w * h > options.max_pixels)
+    throw InputError(p.string(), field,
+                     "PNG IHDR declares " + std::to_string(w) + "x" + std::to_string(h) + " = " +
+                         std::to_string(w * h) + " pixels, more than the limit of " +
+                         std::to_string(options.max_pixels) + " (max_pixels)");
+  // PNG ends with an IEND chunk; a file cut short lacks it even when libpng
+  // would decode the rows it has.
+  if (b.size() < 12 || b.compare(b.size() - 8, 4, "IEND") != 0)
+    throw InputError(p.string(), field, "PNG file is truncated (no IEND chunk)");
   cv::Mat m;
   try {
-    m = cv::imread(p.string(), cv::IMREAD_UNCHANGED);
+    const cv::Mat raw(1, static_cast<int>(b.size()), CV_8UC1, const_cast<char*>(b.data()));
+    m = cv::imdecode(raw, cv::IMREAD_UNCHANGED);
   } catch (const cv::Exception& e) {
     throw InputError(p.string(), field, std::string("corrupt PNG: ") + e.what());
   }
@@ -194,9 +218,10 @@ const std::set<std::string> kHumanKeys = {"frame", "smpl",  "mesh",       "bbox"
 const std::set<std::string> kSmplKeys = {"global_orient", "body_pose", "betas", "transl"};
 const std::set<std::string> kElevationKeys = {"resolution", "width", "height", "origin", "data"};
 
-void CheckMeshFile(const fs::path& p, const std::string& where) {
+void CheckMeshFile(const fs::path& p, const std::string& where, const MeshReadOptions& options) {
   if (!fs::is_regular_file(p))
     throw InputError(where, "mesh", "mesh file '" + p.string() + "' does not exist");
+  CheckMeshFileLimits(p.string(), "human.mesh", options);
   Assimp::Importer importer;
   const aiScene* scene = importer.ReadFile(p.string(), aiProcess_Triangulate);
   if (!scene || !scene->HasMeshes() || scene->mMeshes[0]->mNumVertices == 0)
@@ -420,14 +445,14 @@ void CheckCapture(const Capture& c, const std::string& where) {
 
 // ------------------------------------------------------------------ read --
 
-Capture ReadCapture(const std::string& dir_str) {
+Capture ReadCapture(const std::string& dir_str, const CaptureReadOptions& options) {
   const fs::path dir(dir_str);
   if (!fs::is_directory(dir)) throw InputError(dir_str, "", "capture directory does not exist");
   const fs::path manifest_path = dir / kManifestName;
   const std::string mf = manifest_path.string();
   if (!fs::is_regular_file(manifest_path))
     throw InputError(mf, "", "missing manifest (a capture directory needs capture.json)");
-  const json m = ParseJsonFile(manifest_path);
+  const json m = ParseJsonFile(manifest_path, options.max_manifest_bytes, "max_manifest_bytes");
   Capture c;
   c.directory = dir_str;
   Fields f{mf, &c.warnings};
@@ -449,6 +474,12 @@ Capture ReadCapture(const std::string& dir_str) {
   f.WarnUnknown(cam, kCameraKeys, "camera.");
   const int width = f.Integer(cam, "width", "camera.width");
   const int height = f.Integer(cam, "height", "camera.height");
+  if (width > 0 && height > 0 &&
+      static_cast<uint64_t>(width) * static_cast<uint64_t>(height) > options.max_pixels)
+    throw InputError(mf, "camera.width",
+                     "camera declares " + SizeStr(width, height) +
+                         " pixels, more than the limit of " + std::to_string(options.max_pixels) +
+                         " (max_pixels)");
   const auto K = f.Array<9>(f.Require(cam, "K", "camera.K"), "camera.K");
   if (K[1] != 0 || K[3] != 0 || K[6] != 0 || K[7] != 0 || K[8] != 1)
     throw InputError(mf, "camera.K", "must be [fx, 0, cx, 0, fy, cy, 0, 0, 1] (no skew)");
@@ -502,7 +533,7 @@ Capture ReadCapture(const std::string& dir_str) {
   const bool has_human = file_name("human", &c.files.human);
 
   const std::string size = SizeStr(width, height);
-  cv::Mat rgb = LoadPng(dir / c.files.rgb, "files.rgb");
+  cv::Mat rgb = LoadPng(dir / c.files.rgb, "files.rgb", options);
   if (rgb.depth() != CV_8U || (rgb.channels() != 3 && rgb.channels() != 4 && rgb.channels() != 1))
     throw InputError((dir / c.files.rgb).string(), "files.rgb", "must be an 8-bit colour PNG");
   if (rgb.channels() == 4) cv::cvtColor(rgb, rgb, cv::COLOR_BGRA2BGR);
@@ -514,7 +545,7 @@ Capture ReadCapture(const std::string& dir_str) {
 
   if (has_depth) {
     const std::string p = (dir / c.files.depth).string();
-    cv::Mat depth = LoadPng(p, "files.depth");
+    cv::Mat depth = LoadPng(p, "files.depth", options);
     if (depth.type() != CV_16UC1)
       throw InputError(p, "files.depth", "must be a 16-bit single-channel PNG of millimetres");
     if (depth.size() != rgb.size())
@@ -525,14 +556,14 @@ Capture ReadCapture(const std::string& dir_str) {
   }
   if (has_cloud) {
     size_t dropped = 0;
-    c.cloud = LoadCloudFile((dir / c.files.cloud).string(), "files.cloud", &dropped);
+    c.cloud = LoadCloudFile((dir / c.files.cloud).string(), "files.cloud", &dropped, options.cloud);
     if (dropped)
       c.warnings.push_back((dir / c.files.cloud).string() + ": " + std::to_string(dropped) +
                            " non-finite points ignored");
   }
   if (has_mask) {
     const std::string p = (dir / c.files.mask).string();
-    cv::Mat mask = LoadPng(p, "files.mask");
+    cv::Mat mask = LoadPng(p, "files.mask", options);
     if (mask.type() != CV_8UC1)
       throw InputError(p, "files.mask", "must be an 8-bit single-channel PNG (>0 = person)");
     if (mask.size() != rgb.size())
@@ -543,14 +574,16 @@ Capture ReadCapture(const std::string& dir_str) {
   }
   if (has_elev) {
     const fs::path p = dir / c.files.elevation;
-    c.elevation = ParseElevationJson(ParseJsonFile(p), p.string(), &c.warnings);
+    c.elevation = ParseElevationJson(ParseJsonFile(p, options.max_json_bytes, "max_json_bytes"),
+                                     p.string(), &c.warnings);
   }
   if (has_human) {
     const fs::path p = dir / c.files.human;
-    c.human = ParseHumanJson(ParseJsonFile(p), p.string(), &c.warnings);
+    c.human = ParseHumanJson(ParseJsonFile(p, options.max_json_bytes, "max_json_bytes"), p.string(),
+                             &c.warnings);
     if (c.human->mesh_file) {
       const fs::path mp = dir / *c.human->mesh_file;
-      CheckMeshFile(mp, p.string());
+      CheckMeshFile(mp, p.string(), options.mesh);
       c.extra_files[*c.human->mesh_file] = ReadFileBytes(mp);
     }
   }
@@ -564,10 +597,10 @@ Capture ReadCapture(const std::string& dir_str) {
   return c;
 }
 
-ValidationReport ValidateCapture(const std::string& dir) {
+ValidationReport ValidateCapture(const std::string& dir, const CaptureReadOptions& options) {
   ValidationReport r;
   try {
-    Capture c = ReadCapture(dir);
+    Capture c = ReadCapture(dir, options);
     r.warnings = c.warnings;
     r.ok = true;
   } catch (const InputError& e) {
@@ -668,8 +701,9 @@ std::string CaptureHash(const std::string& dir_str) {
   Fnv1a h;
   auto feed = [&](const std::string& bytes) { h.Feed(bytes); };
   const fs::path manifest = dir / kManifestName;
+  const json m =
+      ParseJsonFile(manifest, CaptureReadOptions().max_manifest_bytes, "max_manifest_bytes");
   feed(ReadFileBytes(manifest));
-  const json m = ParseJsonFile(manifest);
   if (m.contains("files") && m["files"].is_object()) {
     for (auto it = m["files"].begin(); it != m["files"].end(); ++it) {
       if (!it->is_string()) continue;

@@ -23,6 +23,8 @@
 #include "core/geometry/point_cloud.h"
 #include "core/geometry/rigid.h"
 #include "core/planning/elevation_map.h"
+#include "datasets/cloud_io.h"
+#include "datasets/mesh_io.h"
 
 namespace oanbv {
 
@@ -81,16 +83,30 @@ struct Capture {
   bool has_cloud() const { return cloud != nullptr; }
 };
 
+// What a capture's files may declare before the reader allocates for them.
+// Every size a file states (JSON bytes, PNG width x height, cloud points,
+// mesh vertices and faces) is checked against these and against the file's
+// own size first, so a hostile header costs an error, not gigabytes.
+struct CaptureReadOptions {
+  uint64_t max_manifest_bytes = 1 << 20;  // capture.json (real ones are ~2 KB)
+  uint64_t max_json_bytes = 64 << 20;  // elevation.json, human.json (a 1000 x 1000 map is ~10 MB)
+  uint64_t max_pixels = 50'000'000;    // per image: camera and PNG width x height (8K is 33 M)
+  CloudReadOptions cloud;              // files.cloud: max_points
+  MeshReadOptions mesh;                // human.json's mesh: vertices, faces, bytes
+};
+
 // Reads and validates a capture directory. Throws InputError (file + field +
-// what was expected) on any violation of the contract.
-Capture ReadCapture(const std::string& dir);
+// what was expected) on any violation of the contract or of `options`.
+Capture ReadCapture(const std::string& dir,
+                    const CaptureReadOptions& options = CaptureReadOptions());
 
 struct ValidationReport {
   bool ok = false;
   std::string error;                  // the first violation, when !ok
   std::vector<std::string> warnings;  // unknown keys and other soft issues
 };
-ValidationReport ValidateCapture(const std::string& dir);
+ValidationReport ValidateCapture(const std::string& dir,
+                                 const CaptureReadOptions& options = CaptureReadOptions());
 
 struct WriteOptions {
   bool overwrite = false;  // replace an existing capture directory atomically

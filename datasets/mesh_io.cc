@@ -11,6 +11,7 @@
 #include <memory>
 
 #include "core/geometry/error.h"
+#include "datasets/cloud_io.h"
 
 namespace oanbv {
 namespace {
@@ -95,9 +96,23 @@ void SaveMesh(const std::string& path, const MeshData& mesh) {
     throw RuntimeError("cannot write mesh '" + path + "': " + exporter.GetErrorString());
 }
 
-MeshData LoadMesh(const std::string& path, const std::string& field) {
+void CheckMeshFileLimits(const std::string& path, const std::string& field,
+                         const MeshReadOptions& options) {
   if (!std::filesystem::is_regular_file(path))
     throw InputError(path, field, "mesh file does not exist");
+  const uint64_t size = std::filesystem::file_size(path);
+  if (size > options.max_file_bytes)
+    throw InputError(path, field,
+                     "mesh file has " + std::to_string(size) + " bytes, more than the limit of " +
+                         std::to_string(options.max_file_bytes) + " (max_file_bytes)");
+  // assimp's PLY reader reserves what `element vertex/face N` declares.
+  if (Extension(path) == ".ply")
+    CheckPlyHeader(path, field, options.max_vertices, options.max_faces);
+}
+
+MeshData LoadMesh(const std::string& path, const std::string& field,
+                  const MeshReadOptions& options) {
+  CheckMeshFileLimits(path, field, options);
   Assimp::Importer importer;
   // Join the per-corner vertex copies some formats (OBJ, glTF) produce.
   // assimp 5.2's Triangulate and JoinIdenticalVertices steps crash on a PLY
@@ -109,21 +124,39 @@ MeshData LoadMesh(const std::string& path, const std::string& field) {
   if (!scene || (scene->mFlags & AI_SCENE_FLAGS_INCOMPLETE) || scene->mNumMeshes == 0)
     throw InputError(path, field, std::string("cannot read mesh: ") + importer.GetErrorString());
 
-  int total_vertices = 0, total_faces = 0;
+  uint64_t total_vertices = 0, total_faces = 0;
   bool all_colored = true;
   for (unsigned m = 0; m < scene->mNumMeshes; ++m) {
     const aiMesh* in = scene->mMeshes[m];
     total_vertices += in->mNumVertices;
-    for (unsigned f = 0; f < in->mNumFaces; ++f)
-      total_faces += std::max(0, static_cast<int>(in->mFaces[f].mNumIndices) - 2);
+    for (unsigned f = 0; f < in->mNumFaces; ++f) {
+      const aiFace& face = in->mFaces[f];
+      if (face.mNumIndices > 2) total_faces += face.mNumIndices - 2;
+      for (unsigned c = 0; c < face.mNumIndices; ++c)
+        if (face.mIndices[c] >= in->mNumVertices)
+          throw InputError(path, field,
+                           "face " + std::to_string(f) + " of mesh " + std::to_string(m) +
+                               " names vertex " + std::to_string(face.mIndices[c]) + " of " +
+                               std::to_string(in->mNumVertices));
+    }
     all_colored = all_colored && in->HasVertexColors(0);
   }
+  if (total_vertices > options.max_vertices)
+    throw InputError(path, field,
+                     "mesh has " + std::to_string(total_vertices) +
+                         " vertices, more than the limit of " +
+                         std::to_string(options.max_vertices) + " (max_vertices)");
+  if (total_faces > options.max_faces)
+    throw InputError(path, field,
+                     "mesh has " + std::to_string(total_faces) +
+                         " triangles, more than the limit of " + std::to_string(options.max_faces) +
+                         " (max_faces)");
   if (total_faces == 0) throw InputError(path, field, "the file holds no triangles");
 
   MeshData mesh;
-  mesh.vertices.resize(total_vertices, 3);
-  mesh.faces.resize(total_faces, 3);
-  if (all_colored) mesh.colors.resize(total_vertices, 3);
+  mesh.vertices.resize(static_cast<Eigen::Index>(total_vertices), 3);
+  mesh.faces.resize(static_cast<Eigen::Index>(total_faces), 3);
+  if (all_colored) mesh.colors.resize(static_cast<Eigen::Index>(total_vertices), 3);
   int v0 = 0, f0 = 0;
   for (unsigned m = 0; m < scene->mNumMeshes; ++m) {
     const aiMesh* in = scene->mMeshes[m];

@@ -62,6 +62,14 @@ struct DecisionRecord {
   std::string custom_pose;          // JSON, override with a custom viewpoint
   std::string reason;
   std::string goal;  // JSON goal for the robot (approve / override)
+  // The credential the decision was made with: "token:" + the first 8 hex
+  // digits of the token's SHA-256, "no-token" (a server run without one),
+  // "terminal" (`oanbv plan --ask`), or "unknown" (stored before this was
+  // recorded, or not given).
+  std::string credential;
+  // The client's address (the server's view of it); "" from the terminal,
+  // "unknown" for decisions stored before this was recorded.
+  std::string remote_addr;
 };
 
 // Outcome of a decision request: stored, or refused with a reason (stale

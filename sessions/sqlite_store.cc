@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <mutex>
+#include <utility>
 
 #include "core/geometry/error.h"
 #include "sessions/session_store.h"
@@ -55,7 +56,8 @@ CREATE TABLE IF NOT EXISTS decisions (
   id INTEGER PRIMARY KEY, plan INTEGER NOT NULL REFERENCES plans(id),
   operator TEXT NOT NULL, time REAL NOT NULL, action TEXT NOT NULL,
   candidate_id INTEGER, custom_pose TEXT NOT NULL DEFAULT '', reason TEXT NOT NULL DEFAULT '',
-  goal TEXT NOT NULL DEFAULT '');
+  goal TEXT NOT NULL DEFAULT '', credential TEXT NOT NULL DEFAULT 'unknown',
+  remote_addr TEXT NOT NULL DEFAULT 'unknown');
 CREATE TABLE IF NOT EXISTS audit (
   id INTEGER PRIMARY KEY, time REAL NOT NULL, event TEXT NOT NULL, detail TEXT NOT NULL);
 CREATE INDEX IF NOT EXISTS plans_by_session ON plans(session_id, id);
@@ -121,6 +123,7 @@ class SqliteStore final : public SessionStore {
       Exec("PRAGMA synchronous=FULL");
       Exec("PRAGMA foreign_keys=ON");
       Exec(kSchema);
+      Migrate();
       Stmt s(db_, "SELECT value FROM meta WHERE key='schema'");
       if (!s.Step() || s.Text(0) != "oanbv-sessions-1")
         throw InputError(path, "", "not an oanbv session database");
@@ -301,10 +304,11 @@ class SqliteStore final : public SessionStore {
     }
     DecisionRecord r = d;
     r.time = Now();
+    if (r.credential.empty()) r.credential = "unknown";
     Stmt ins(db_,
              "INSERT INTO decisions(plan, operator, time, action, candidate_id, custom_pose, "
-             "reason, goal)"
-             " VALUES (?, ?, ?, ?, ?, ?, ?, ?)");
+             "reason, goal, credential, remote_addr)"
+             " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
     ins.Bind(1, r.plan)
         .Bind(2, r.operator_name)
         .Bind(3, r.time)
@@ -313,11 +317,19 @@ class SqliteStore final : public SessionStore {
       ins.Bind(5, static_cast<int64_t>(*r.candidate_id));
     else
       ins.BindNull(5);
-    ins.Bind(6, r.custom_pose).Bind(7, r.reason).Bind(8, r.goal).Step();
+    ins.Bind(6, r.custom_pose)
+        .Bind(7, r.reason)
+        .Bind(8, r.goal)
+        .Bind(9, r.credential)
+        .Bind(10, r.remote_addr)
+        .Step();
     r.id = sqlite3_last_insert_rowid(db_);
-    AuditLocked(
-        "decision." + std::string(ToString(r.action)),
-        nlohmann::json{{"decision", r.id}, {"plan", r.plan}, {"operator", r.operator_name}});
+    AuditLocked("decision." + std::string(ToString(r.action)),
+                nlohmann::json{{"decision", r.id},
+                               {"plan", r.plan},
+                               {"operator", r.operator_name},
+                               {"credential", r.credential},
+                               {"remote_addr", r.remote_addr}});
     tx.Commit();
     out.stored = true;
     out.record = r;
@@ -362,8 +374,8 @@ class SqliteStore final : public SessionStore {
       "created,"
       " superseded, superseded_reason FROM plans";
   static constexpr const char* kDecisionCols =
-      "SELECT id, plan, operator, time, action, candidate_id, custom_pose, reason, goal FROM "
-      "decisions";
+      "SELECT id, plan, operator, time, action, candidate_id, custom_pose, reason, goal, "
+      "credential, remote_addr FROM decisions";
 
   struct Tx {
     explicit Tx(SqliteStore* s) : store(s) { store->Exec("BEGIN IMMEDIATE"); }
@@ -387,6 +399,34 @@ class SqliteStore final : public SessionStore {
     }
   }
   void ExecNoThrow(const char* sql) { sqlite3_exec(db_, sql, nullptr, nullptr, nullptr); }
+
+  // Columns added since the first schema; a database made before them gets
+  // them with the value "unknown" for its rows.
+  void Migrate() {
+    auto missing = [this] {
+      bool credential = false, remote_addr = false;
+      Stmt s(db_, "PRAGMA table_info(decisions)");
+      while (s.Step()) {
+        credential = credential || s.Text(1) == "credential";
+        remote_addr = remote_addr || s.Text(1) == "remote_addr";
+      }
+      return std::make_pair(!credential, !remote_addr);
+    };
+    if (missing() == std::make_pair(false, false)) return;
+    // Checked again under the write lock: another process may have migrated.
+    Exec("BEGIN IMMEDIATE");
+    try {
+      const auto [credential, remote_addr] = missing();
+      if (credential)
+        Exec("ALTER TABLE decisions ADD COLUMN credential TEXT NOT NULL DEFAULT 'unknown'");
+      if (remote_addr)
+        Exec("ALTER TABLE decisions ADD COLUMN remote_addr TEXT NOT NULL DEFAULT 'unknown'");
+      Exec("COMMIT");
+    } catch (...) {
+      ExecNoThrow("ROLLBACK");
+      throw;
+    }
+  }
 
   void AuditLocked(const std::string& event, const nlohmann::json& detail) {
     Stmt(db_, "INSERT INTO audit(time, event, detail) VALUES (?, ?, ?)")
@@ -422,6 +462,8 @@ class SqliteStore final : public SessionStore {
     d.custom_pose = s.Text(6);
     d.reason = s.Text(7);
     d.goal = s.Text(8);
+    d.credential = s.Text(9);
+    d.remote_addr = s.Text(10);
     return d;
   }
   std::optional<PlanRecord> GetPlanLocked(int64_t id) {

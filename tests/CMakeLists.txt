@@ -1,17 +1,27 @@
 # One test executable per layer; files are picked up by glob so each layer's
 # tests live in tests/<layer>/*_test.cc.
 set(OANBV_TEST_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR})
+# Each layer's tests link the layers they use; the tests that drive the CLI
+# binary (app, render, datasets) depend on it. A sanitizer build
+# (scripts/sanitize.sh) then compiles only what its test subset needs.
+set(OANBV_TEST_DEPS_core oanbv_datasets oanbv_core)
+set(OANBV_TEST_DEPS_render oanbv_datasets oanbv_render oanbv_core)
+set(OANBV_TEST_DEPS_datasets oanbv_datasets oanbv_render oanbv_core)
+set(OANBV_TEST_DEPS_sessions oanbv_sessions oanbv_core)
+set(OANBV_TEST_DEPS_app oanbv_experiments oanbv_pipeline oanbv_datasets oanbv_render oanbv_sessions
+    oanbv_core)
 foreach(layer core render datasets sessions app)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/*_test.cc)
   if(sources)
-    # Every layer's tests may use the layers below it; app tests drive the CLI binary.
     oanbv_test(oanbv_${layer}_tests SOURCES ${sources} ${CMAKE_CURRENT_SOURCE_DIR}/test_util.cc
-               DEPS oanbv_experiments oanbv_pipeline oanbv_datasets oanbv_render oanbv_sessions oanbv_core)
+               DEPS ${OANBV_TEST_DEPS_${layer}})
     target_compile_definitions(oanbv_${layer}_tests PRIVATE
       OANBV_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
       OANBV_BINARY_DIR="${CMAKE_BINARY_DIR}"
       OANBV_CLI="$<TARGET_FILE:oanbv>")
-    add_dependencies(oanbv_${layer}_tests oanbv)
+    if(layer STREQUAL "app" OR NOT OANBV_SANITIZE)
+      add_dependencies(oanbv_${layer}_tests oanbv)
+    endif()
   endif()
 endforeach()
 

@@ -4,7 +4,8 @@
 // 3) move the simulated robot to the recommended view and re-observe;
 // 4) report how much more of the person the new view shows (ground-truth
 // oracle). With --headless it writes the reports and exits; otherwise it
-// then serves the operator page on the same capture (127.0.0.1:8080).
+// then serves the operator page on the same capture (127.0.0.1:8080, with
+// a new token in the URL it prints, as `oanbv serve` does).
 #include <filesystem>
 #include <iostream>
 #include <memory>
@@ -111,8 +112,8 @@ int RunDemo(const DemoArgs& a) {
   so.mission = "demo";
   so.plan_at_start = {capture_dir};
   so.body_model = a.body_model;
-  std::cout << "[5/5] operator page: http://127.0.0.1:" << a.port
-            << "/  (approve, override or reject the plan; Ctrl-C stops)\n";
+  std::cout << "[5/5] serving the operator page: open the URL below (approve, override or "
+               "reject the plan; Ctrl-C stops)\n";
   return RunServerUntilSignal(so);
 }
 

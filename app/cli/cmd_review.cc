@@ -41,6 +41,9 @@ std::string DecisionText(const DecisionRecord& d) {
         << c["pitch"];
   }
   if (!d.reason.empty()) s << ": \"" << d.reason << "\"";
+  s << " [via " << (d.credential.empty() ? "unknown" : d.credential);
+  if (!d.remote_addr.empty()) s << " from " << d.remote_addr;
+  s << "]";
   return s.str();
 }
 

@@ -20,7 +20,7 @@ struct ServeArgs {
 
 int RunServe(ServeArgs a) {
   ServerOptions& o = a.server;
-  if (o.token.empty())
+  if (o.token.empty() && !o.no_token)
     if (const char* env = std::getenv("OANBV_TOKEN")) o.token = env;
   ApplyPlanFlags(a.planning, &o.pipeline.plan);
   if (!(a.max_upload_mb >= 0.01 && a.max_upload_mb <= 65536))
@@ -36,18 +36,25 @@ void Setup(CLI::App& parent, Action* action) {
   auto* cmd = parent.add_subcommand(
       "serve",
       "Operator page and robot API on http://127.0.0.1:8080 (docs/API.md): plans submitted "
-      "captures, "
-      "stores approve / override / reject / replan decisions in the session database");
+      "captures, stores approve / override / reject / replan decisions in the session database. "
+      "Prints the page's URL with a new token at every start");
   auto a = std::make_shared<ServeArgs>();
   ServerOptions& o = a->server;
-  cmd->add_option("--host", o.host, "Address to bind; anything but loopback requires --token")
+  cmd->add_option("--host", o.host, "Address to bind (0.0.0.0 = every interface)")
       ->capture_default_str();
   cmd->add_option("--port", o.port, "Port (0 = any free port; see --port-file)")
       ->capture_default_str();
-  cmd->add_option(
-      "--token", o.token,
-      "Shared secret every request must carry (Authorization: Bearer TOKEN or ?token=); "
-      "default $OANBV_TOKEN");
+  cmd->add_option("--token", o.token,
+                  "Secret every API request must carry (Authorization: Bearer TOKEN); default "
+                  "$OANBV_TOKEN, else a new random one at every start");
+  cmd->add_flag("--no-token", o.no_token,
+                "Serve the API without a token (loopback only; any local program can then "
+                "approve motions)");
+  cmd->add_option("--allow-host", o.allowed_hosts,
+                  "Also accept this Host header name (as NAME and NAME:PORT), e.g. the robot's "
+                  "DNS name; repeatable");
+  cmd->add_option("--token-file", o.token_file,
+                  "Write the token to this file (mode 0600) once listening, before --port-file");
   cmd->add_option("--db", o.db_path, "Session database (SQLite, WAL)")->capture_default_str();
   cmd->add_option("--captures", o.captures_dir,
                   "Where uploaded captures are stored (default: <db>.captures)");

@@ -419,6 +419,8 @@ DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record,
   d.operator_name = req.operator_name;
   d.action = req.action;
   d.reason = req.reason;
+  d.credential = req.credential;
+  d.remote_addr = req.remote_addr;
   const Weights weights = req.weights ? *req.weights : PlanWeights(plan);
   if (req.action == DecisionAction::kReject || req.action == DecisionAction::kReplan) {
     if (req.reason.empty())
@@ -500,7 +502,9 @@ json DecisionJson(const DecisionRecord& d) {
             {"operator", d.operator_name},
             {"time", d.time},
             {"action", ToString(d.action)},
-            {"reason", d.reason}};
+            {"reason", d.reason},
+            {"credential", d.credential},
+            {"remote_addr", d.remote_addr}};
   j["candidate_id"] = d.candidate_id ? json(*d.candidate_id) : json(nullptr);
   const json custom = json::parse(d.custom_pose.empty() ? "null" : d.custom_pose, nullptr, false);
   j["custom"] = custom.is_discarded() ? json(nullptr) : custom;

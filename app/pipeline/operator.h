@@ -136,6 +136,12 @@ struct DecisionRequest {
   std::optional<CustomViewpointRequest> custom;  // override with a custom viewpoint
   std::string reason;
   std::optional<Weights> weights;  // the operator's sliders, default the plan's
+  // Who asked, recorded with the decision (never read from the body): the
+  // server sets the credential the request was admitted with and the
+  // client address; the default is the local terminal of `oanbv plan --ask`,
+  // which has no network client.
+  std::string credential = "terminal";
+  std::string remote_addr;
 };
 // {"operator", "action", "candidate_id"?, "custom"?, "reason"?, "weights"?}.
 // Throws InputError naming the field.

@@ -5,8 +5,10 @@
 #include <utility>
 #include <vector>
 
+#include "app/server/auth.h"
 #include "app/server/http_util.h"
 #include "app/server/web_assets.h"
+#include "sessions/html_report.h"
 
 // Last: see http_util.h.
 #include <httplib.h>
@@ -44,17 +46,31 @@ std::string FindVendorDir(const std::string& explicit_dir) {
   return "";
 }
 
-PageAssets::PageAssets(std::string vendor_dir, std::string token)
-    : vendor_dir_(std::move(vendor_dir)), token_(std::move(token)) {}
-
-std::string PageAssets::IndexHtml() const {
+PageAssets::PageAssets(std::string vendor_dir) : vendor_dir_(std::move(vendor_dir)) {
   const WebAsset* a = FindWebAsset("index.html");
-  if (!a) throw HttpError(500, "index.html is not embedded in this build");
-  std::string html(reinterpret_cast<const char*>(a->data), a->size);
-  // Only reached with a valid token (or none), so the page may carry it.
-  ReplaceAll(&html, "__OANBV_Q__", token_.empty() ? "" : "?token=" + token_);
-  ReplaceAll(&html, "__OANBV_THREE__", has_three() ? "true" : "false");
-  return html;
+  if (!a) return;
+  html_.assign(reinterpret_cast<const char*>(a->data), a->size);
+  ReplaceAll(&html_, "__OANBV_THREE__", has_three() ? "true" : "false");
+  // The import map cannot be a file (browsers read it inline only), so the
+  // policy allows exactly its text by hash; every other script is a file.
+  std::string script_src = "'self'";
+  const std::string open = "<script type=\"importmap\">";
+  const size_t begin = html_.find(open);
+  const size_t end = begin == std::string::npos ? begin : html_.find("</script>", begin);
+  if (end != std::string::npos) {
+    const std::string map = html_.substr(begin + open.size(), end - begin - open.size());
+    script_src += " 'sha256-" + Base64(Sha256(map)) + "'";
+  }
+  csp_ = "default-src 'self'; script-src " + script_src +
+         "; style-src 'self'; img-src 'self' data: blob:; connect-src 'self'; object-src 'none'; "
+         "base-uri 'none'; form-action 'none'; frame-ancestors 'none'";
+}
+
+void PageAssets::ServePage(httplib::Response& res) const {
+  if (html_.empty()) throw HttpError(500, "index.html is not embedded in this build");
+  res.set_header("Content-Security-Policy", csp_);
+  res.set_header("Cache-Control", "no-cache");
+  res.set_content(html_, "text/html; charset=utf-8");
 }
 
 void PageAssets::ServeEmbedded(const std::string& name, httplib::Response& res) const {

@@ -1,7 +1,8 @@
 // The operator page's files: the app/web assets embedded at build time
-// (web_assets.h), index.html with the token and the 3D view's availability
-// filled in, and three.js served from a node_modules directory so the page
-// needs no internet (docs/API.md, "Page assets").
+// (web_assets.h), index.html with the 3D view's availability filled in and
+// its Content-Security-Policy, and three.js served from a node_modules
+// directory so the page needs no internet (docs/API.md, "Page assets").
+// None of them holds data or the token, so none needs the token.
 #pragma once
 
 #include <string>
@@ -18,14 +19,17 @@ std::string FindVendorDir(const std::string& explicit_dir);
 
 class PageAssets {
  public:
-  // `vendor_dir` as found by FindVendorDir ("" = no 3D view); `token` the
-  // server's (carried into the page's own URLs).
-  PageAssets(std::string vendor_dir, std::string token);
+  // `vendor_dir` as found by FindVendorDir ("" = no 3D view).
+  explicit PageAssets(std::string vendor_dir);
 
   bool has_three() const { return !vendor_dir_.empty(); }
 
-  // index.html; throws HttpError 500 if the build embedded none.
-  std::string IndexHtml() const;
+  // GET / and /index.html: the page with its Content-Security-Policy (no
+  // inline script but the import map, allowed by its SHA-256), no-cache.
+  // Throws HttpError 500 if the build embedded no index.html.
+  void ServePage(httplib::Response& res) const;
+  // The policy ServePage sends.
+  const std::string& ContentSecurityPolicy() const { return csp_; }
   // GET /assets/NAME: an embedded file other than index.html (400 for an
   // unsafe name, 404 for an unknown one).
   void ServeEmbedded(const std::string& name, httplib::Response& res) const;
@@ -34,7 +38,7 @@ class PageAssets {
   void ServeVendor(const std::string& rel, httplib::Response& res) const;
 
  private:
-  std::string vendor_dir_, token_;
+  std::string vendor_dir_, html_, csp_;
 };
 
 }  // namespace oanbv::app

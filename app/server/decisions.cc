@@ -18,8 +18,10 @@ Decisions::Decisions(SessionStore& store, PlanCache& plans, JobQueue& jobs, Even
                      PipelineOptions defaults)
     : store_(store), plans_(plans), jobs_(jobs), events_(events), defaults_(std::move(defaults)) {}
 
-json Decisions::Decide(int64_t row, const json& body) {
-  const DecisionRequest request = DecisionRequestFromJson(body);
+json Decisions::Decide(int64_t row, const json& body, const Requester& who) {
+  DecisionRequest request = DecisionRequestFromJson(body);
+  request.credential = who.credential;
+  request.remote_addr = who.remote_addr;
   const PlanRecord rec = PlanOr404(store_, row);
   const bool moves =
       request.action == DecisionAction::kApprove || request.action == DecisionAction::kOverride;
@@ -39,6 +41,8 @@ json Decisions::Decide(int64_t row, const json& body) {
     record.operator_name = request.operator_name;
     record.action = request.action;
     record.reason = request.reason;
+    record.credential = request.credential;
+    record.remote_addr = request.remote_addr;
   }
   const DecisionOutcome out = store_.Decide(record);
   if (!out.stored) {
@@ -48,7 +52,8 @@ json Decisions::Decide(int64_t row, const json& body) {
     throw HttpError(status, out.refusal);
   }
   std::cerr << "serve: plan " << row << ": " << ToString(out.record.action) << " by "
-            << out.record.operator_name
+            << out.record.operator_name << " (" << out.record.credential << " from "
+            << out.record.remote_addr << ")"
             << (out.record.candidate_id
                     ? " (candidate " + std::to_string(*out.record.candidate_id) + ")"
                     : "")

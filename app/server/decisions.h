@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 
 #include <nlohmann/json.hpp>
 
@@ -17,6 +18,13 @@
 
 namespace oanbv::app {
 
+// Who sent a decision request: the credential it was admitted with
+// (AccessPolicy::credential) and the client address.
+struct Requester {
+  std::string credential;
+  std::string remote_addr;
+};
+
 class Decisions {
  public:
   // `defaults`: the server's options for a replan of a plan whose stored
@@ -25,9 +33,10 @@ class Decisions {
             PipelineOptions defaults);
 
   // Stores the decision of a request body (DecisionRequestFromJson) on store
-  // row `row`; returns the 201 answer {"decision", "state", "goal", "job"?}.
-  // Throws HttpError (404, 409) or InputError (400); a refusal stores nothing.
-  nlohmann::json Decide(int64_t row, const nlohmann::json& body);
+  // row `row`, with who sent it; returns the 201 answer {"decision",
+  // "state", "goal", "job"?}. Throws HttpError (404, 409) or InputError
+  // (400); a refusal stores nothing.
+  nlohmann::json Decide(int64_t row, const nlohmann::json& body, const Requester& who);
 
   // Answers at once when the plan has a decision newer than decision id
   // `since` or is superseded, else waits up to `seconds` for one. The answer

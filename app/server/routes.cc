@@ -24,9 +24,12 @@ namespace {
 using Handler = std::function<void(const httplib::Request&, httplib::Response&)>;
 
 // Maps what a handler throws to the answer: HttpError its status,
-// InputError and a bad JSON value 400, anything else 500 (logged).
+// InputError and a bad JSON value 400, anything else 500 (logged). A
+// request the access rules refused (auth.h) reaches a handler with its
+// answer set, only so that its body is read: the handler does not run.
 httplib::Server::Handler Wrap(Handler fn) {
   return [fn = std::move(fn)](const httplib::Request& req, httplib::Response& res) {
+    if (res.status != -1) return;
     try {
       fn(req, res);
     } catch (const HttpError& e) {
@@ -117,13 +120,8 @@ void SubmitCapture(const ServerParts& p, const httplib::Request& req, httplib::R
 }
 
 void AddPageRoutes(httplib::Server& s, const ServerParts& p) {
-  s.Get("/", Wrap([p](const auto&, auto& res) {
-          res.set_header("Cache-Control", "no-cache");
-          res.set_content(p.assets.IndexHtml(), "text/html; charset=utf-8");
-        }));
-  s.Get("/index.html", Wrap([p](const auto&, auto& res) {
-          res.set_content(p.assets.IndexHtml(), "text/html; charset=utf-8");
-        }));
+  s.Get("/", Wrap([p](const auto&, auto& res) { p.assets.ServePage(res); }));
+  s.Get("/index.html", Wrap([p](const auto&, auto& res) { p.assets.ServePage(res); }));
   s.Get(R"(/assets/(.+))",
         Wrap([p](const auto& req, auto& res) { p.assets.ServeEmbedded(req.matches[1], res); }));
   s.Get(R"(/vendor/three/(.+))",
@@ -131,13 +129,20 @@ void AddPageRoutes(httplib::Server& s, const ServerParts& p) {
 }
 
 void AddStateRoutes(httplib::Server& s, const ServerParts& p) {
-  s.Get("/api/health", Wrap([p](const auto&, auto& res) {
+  // Needs no token (a robot's liveness probe), so without one it says only
+  // that the server is up.
+  s.Get("/api/health", Wrap([p](const auto& req, auto& res) {
+          if (!p.access->Authorized(req)) {
+            SendJson(res, 200, {{"ok", true}});
+            return;
+          }
           SendJson(res, 200,
                    {{"ok", true},
                     {"version", OANBV_VERSION},
                     {"three", p.assets.has_three()},
                     {"session", p.active_session.id},
-                    {"mission", p.active_mission.name}});
+                    {"mission", p.active_mission.name},
+                    {"credential", p.access->credential()}});
         }));
   s.Get("/api/state", Wrap([p](const auto& req, auto& res) {
           const int64_t session = SessionParam(p, req, nullptr);
@@ -241,7 +246,9 @@ void AddPlanRoutes(httplib::Server& s, const ServerParts& p) {
 void AddDecisionRoutes(httplib::Server& s, const ServerParts& p) {
   s.Post(R"(/api/plans/(\d+)/decisions)", Wrap([p](const auto& req, auto& res) {
            const int64_t row = Row(req);
-           SendJson(res, 201, p.decisions.Decide(row, JsonBody(req, p.options.max_json_bytes)));
+           const Requester who{p.access->credential(), req.remote_addr};
+           SendJson(res, 201,
+                    p.decisions.Decide(row, JsonBody(req, p.options.max_json_bytes), who));
          }));
   s.Get(R"(/api/plans/(\d+)/decision)", Wrap([p](const auto& req, auto& res) {
           const int64_t row = Row(req);

@@ -5,9 +5,11 @@
 // message, never a crash.
 #pragma once
 
+#include <memory>
 #include <string>
 
 #include "app/server/assets.h"
+#include "app/server/auth.h"
 #include "app/server/decisions.h"
 #include "app/server/events.h"
 #include "app/server/jobs.h"
@@ -35,6 +37,8 @@ struct ServerParts {
   JobQueue& jobs;
   PlanRankings& rankings;
   Decisions& decisions;
+  // Made when the port is bound, before any request is read.
+  const std::unique_ptr<AccessPolicy>& access;
 };
 
 void AddRoutes(httplib::Server& http, const ServerParts& parts);

@@ -1,6 +1,11 @@
 #include "app/server/server.h"
 
+#include <fcntl.h>
 #include <signal.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
 
 #include <condition_variable>
 #include <filesystem>
@@ -9,6 +14,8 @@
 #include <memory>
 #include <mutex>
 #include <thread>
+
+#include <nlohmann/json.hpp>
 
 #include "app/pipeline/app_util.h"
 #include "app/pipeline/operator.h"
@@ -30,6 +37,7 @@
 namespace oanbv::app {
 
 namespace fs = std::filesystem;
+using nlohmann::json;
 
 bool ServerOptions::IsValid(std::string* error) const {
   auto fail = [&](const std::string& e) {
@@ -38,7 +46,7 @@ bool ServerOptions::IsValid(std::string* error) const {
   };
   if (host.empty()) return fail("--host must not be empty");
   if (port < 0 || port > 65535) return fail("--port must be 0..65535 (0 = any free port)");
-  const std::string binding = BindingError(host, token);
+  const std::string binding = BindingError(host, token, no_token);
   if (!binding.empty()) return fail(binding);
   if (db_path.empty()) return fail("--db must not be empty");
   if (max_upload_bytes < 1024 || max_json_bytes < 1024) return fail("body limits must be >= 1 KiB");
@@ -54,10 +62,23 @@ bool ServerOptions::IsValid(std::string* error) const {
 
 namespace {
 
+// Written whole (temp file + rename) and readable by the owner only: the
+// token lets its reader move the robot.
+void WritePrivateFile(const std::string& path, const std::string& text) {
+  const std::string tmp = path + ".tmp";
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+  if (fd < 0) throw RuntimeError("cannot write " + tmp + ": " + std::strerror(errno));
+  const bool ok = ::write(fd, text.data(), text.size()) == static_cast<ssize_t>(text.size());
+  ::close(fd);
+  if (!ok) throw RuntimeError("cannot write " + tmp);
+  fs::rename(tmp, path);
+}
+
 ServerOptions Validated(ServerOptions o) {
   std::string err;
   if (!o.IsValid(&err)) throw InputError("serve", "", err);
   if (o.session.empty()) o.session = TodayUtc();
+  if (o.token.empty() && !o.no_token) o.token = NewToken();
   return o;
 }
 
@@ -78,6 +99,7 @@ struct OperatorServer::Impl {
   std::unique_ptr<JobQueue> jobs;
   std::unique_ptr<PlanRankings> rankings;
   std::unique_ptr<Decisions> decisions;
+  std::unique_ptr<AccessPolicy> access;  // made once the port is bound
   httplib::Server http;
   int port = 0;
   std::thread http_thread;
@@ -102,7 +124,7 @@ struct OperatorServer::Impl {
     if (!options.vendor_dir.empty() && vendor_dir.empty())
       throw InputError("--vendor-dir", "",
                        options.vendor_dir + " holds no three/build/three.module.js");
-    assets = std::make_unique<PageAssets>(vendor_dir, options.token);
+    assets = std::make_unique<PageAssets>(vendor_dir);
     plans = std::make_unique<PlanCache>(*store, model, options.cached_plans);
     jobs = std::make_unique<JobQueue>(*store, model, *plans, events);
     rankings = std::make_unique<PlanRankings>(*store, options.cached_plans);
@@ -125,11 +147,25 @@ struct OperatorServer::Impl {
     http.set_default_headers(
         {{"X-Content-Type-Options", "nosniff"}, {"Referrer-Policy", "no-referrer"}});
     http.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
-      return Authorize(req, res, options.token) ? httplib::Server::HandlerResponse::Unhandled
-                                                : httplib::Server::HandlerResponse::Handled;
+      if (access->Admit(req, res)) return httplib::Server::HandlerResponse::Unhandled;
+      // A refused request's body must still be read: left on a kept-alive
+      // connection it would be parsed as the next request, so a refused
+      // text/plain POST could smuggle an admitted one. Routing reads it; the
+      // answer is already set, so no handler runs (see Wrap, routes.cc).
+      const bool has_body = req.method == "POST" || req.method == "PUT" || req.method == "PATCH" ||
+                            (req.method == "DELETE" && req.has_header("Content-Length"));
+      return has_body ? httplib::Server::HandlerResponse::Unhandled
+                      : httplib::Server::HandlerResponse::Handled;
     });
     http.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
-      if (!res.body.empty()) return;
+      if (!res.body.empty()) {
+        // A refused request whose body httplib could then not read (e.g. a
+        // malformed multipart body) keeps the status of its refusal.
+        const json j = json::parse(res.body, nullptr, false);
+        if (j.is_object() && j.contains("status") && j["status"].is_number_integer())
+          res.status = j["status"].get<int>();
+        return;
+      }
       std::string msg = StatusText(res.status);
       if (res.status == 404) msg = "no such endpoint: " + req.method + " " + req.path;
       SendError(res, res.status, msg);
@@ -150,7 +186,7 @@ struct OperatorServer::Impl {
         std::cerr << "serve: " << req.method << " " << req.path << " -> " << res.status << "\n";
       });
     AddRoutes(http, ServerParts{options, *store, active_session, active_mission, captures_dir,
-                                *assets, events, *plans, *jobs, *rankings, *decisions});
+                                *assets, events, *plans, *jobs, *rankings, *decisions, access});
   }
 };
 
@@ -173,6 +209,10 @@ int OperatorServer::Start() {
                          " (in use? another `oanbv serve` running?)");
     m.port = m.options.port;
   }
+  // The Host rule needs the bound port; no request is read before listen.
+  m.access = std::make_unique<AccessPolicy>(m.options.host, m.port, m.options.token,
+                                            m.options.allowed_hosts);
+  if (!m.options.token_file.empty()) WritePrivateFile(m.options.token_file, m.options.token + "\n");
   m.jobs->Start();
   m.http_thread = std::thread([&m] { m.http.listen_after_bind(); });
   if (!m.options.port_file.empty()) {
@@ -230,6 +270,8 @@ std::string OperatorServer::Url() const {
   return url;
 }
 
+const std::string& OperatorServer::Token() const { return impl_->options.token; }
+
 int RunServerUntilSignal(const ServerOptions& options) {
   // Block the stop signals in every thread; this thread waits for them.
   sigset_t set;
@@ -240,8 +282,12 @@ int RunServerUntilSignal(const ServerOptions& options) {
   signal(SIGPIPE, SIG_IGN);
   OperatorServer server(options);
   server.Start();
+  if (options.no_token)
+    std::cerr << "oanbv serve: warning: --no-token: any program on this machine can approve "
+                 "robot motions through the API\n";
   std::cout << "oanbv serve: operator page at " << server.Url() << "\n"
-            << "  session store " << options.db_path << "; Ctrl-C stops\n"
+            << "  open this URL (it holds the token, new at every start); session store "
+            << options.db_path << "; Ctrl-C stops\n"
             << std::flush;
   int sig = 0;
   sigwait(&set, &sig);

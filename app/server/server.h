@@ -17,9 +17,9 @@
 // is a 500 with a message, never a crash.
 //
 // One file per concern: http_util (errors, parameters, MIME, safe paths),
-// auth (binding rule, token check), assets (the page's files), events (the
-// change counter long-polls wait on), jobs (the planning queue and its
-// worker), plan_cache (plan contexts), ranking (re-ranking for other
+// auth (token, Host, Origin and content-type rules), assets (the page's
+// files), events (the change counter long-polls wait on), jobs (the
+// planning queue and its worker), plan_cache (plan contexts), ranking (re-ranking for other
 // weights), uploads (capture submissions), decisions, review (plan and
 // session views), routes (the route table); this file and server.cc hold
 // the options and the server's lifecycle.
@@ -36,17 +36,23 @@
 namespace oanbv::app {
 
 struct ServerOptions {
-  std::string host = "127.0.0.1";  // any non-loopback address requires `token`
+  std::string host = "127.0.0.1";  // address to bind (0.0.0.0 / :: = every interface)
   int port = 8080;                 // 0 = pick a free port (printed, and written to port_file)
-  // Shared secret; when set every request must carry it ("Authorization:
-  // Bearer TOKEN" or "?token=TOKEN"). 8..200 characters of [A-Za-z0-9._~-].
+  // Shared secret every API request must carry ("Authorization: Bearer
+  // TOKEN" or "?token=TOKEN"), 8..200 characters of [A-Za-z0-9._~-]; ""
+  // = a new random one at every start (NewToken), unless no_token.
   std::string token;
+  bool no_token = false;  // serve the API without a token: loopback only (a warning is printed)
+  // Host header names accepted besides the bound address (as NAME and
+  // NAME:port), e.g. the robot's DNS name or a reverse proxy's.
+  std::vector<std::string> allowed_hosts;
   std::string db_path = "oanbv-sessions.db";  // SQLite session store (WAL)
   std::string captures_dir;                // uploaded captures land here; "" = <db_path>.captures
   std::string mission = "default";         // active mission name (found or created)
   std::string session;                     // active session name; "" = today's date (UTC)
   std::vector<std::string> plan_at_start;  // capture directories planned when the server starts
   std::string port_file;     // when set, the bound port is written here (tests, scripts)
+  std::string token_file;    // when set, the token is written here (mode 0600) before port_file
   std::string vendor_dir;    // node_modules holding three/; "" = search (see docs/API.md)
   std::string body_model;    // SMPL .npz; "" = $OANBV_BODY_MODEL, else the open model
   PipelineOptions pipeline;  // defaults for submitted captures (seed, M, P, weights, ...)
@@ -68,8 +74,9 @@ bool IsLoopbackHost(const std::string& host);
 
 class OperatorServer {
  public:
-  // Opens the store and the active session. Throws InputError for invalid
-  // options (e.g. a non-loopback host without a token) or an unusable db.
+  // Opens the store and the active session; makes the token when none is
+  // given. Throws InputError for invalid options (e.g. --no-token on a
+  // non-loopback host) or an unusable db.
   explicit OperatorServer(const ServerOptions& options);
   ~OperatorServer();
   OperatorServer(const OperatorServer&) = delete;
@@ -81,7 +88,8 @@ class OperatorServer {
   // Blocks until Stop() (from another thread or a signal handler thread).
   void Wait();
   void Stop();
-  std::string Url() const;  // http://host:port/ (with ?token= when one is set)
+  std::string Url() const;           // http://host:port/?token=TOKEN (no query with --no-token)
+  const std::string& Token() const;  // "" only with --no-token
 
   // Plans a capture directory into the active session in the background
   // (what `--plan DIR` and `oanbv demo` use); returns the job id.
@@ -92,7 +100,8 @@ class OperatorServer {
   std::unique_ptr<Impl> impl_;
 };
 
-// Starts the server, prints its URL, serves until SIGINT or SIGTERM.
+// Starts the server, prints its URL (with the token: the operator opens
+// it), serves until SIGINT or SIGTERM.
 int RunServerUntilSignal(const ServerOptions& options);
 
 }  // namespace oanbv::app

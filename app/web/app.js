@@ -1,8 +1,21 @@
 // OA-NBV operator page (docs/OPERATOR.md). Plain ES module, no build step.
 // Talks to `oanbv serve` over the JSON API in docs/API.md.
 
-const params = new URLSearchParams(location.search);
-const TOKEN = params.get('token') || '';
+// The server's token (docs/API.md, "Access"): read once from the URL
+// `oanbv serve` printed, kept for this tab only (sessionStorage, so a reload
+// works) and taken out of the address bar, so it does not stay in the
+// history or show on a screen share. Every API request sends it as a header.
+const TOKEN = (() => {
+  const url = new URL(location.href);
+  const given = url.searchParams.get('token');
+  if (given !== null) {
+    sessionStorage.setItem('oanbv.token', given);
+    url.searchParams.delete('token');
+    history.replaceState(history.state, '', url.pathname + url.search + url.hash);
+  }
+  return sessionStorage.getItem('oanbv.token') || '';
+})();
+const HAS_THREE = document.querySelector('meta[name="oanbv-three"]')?.content === 'true';
 const RANKED_SHOWN = 24;      // list rows (previews) shown
 const FRUSTUM_DEPTH = 0.35;   // m, drawn frustum length
 const POLL_MS = 1500;
@@ -36,14 +49,14 @@ const S = {
 
 // ------------------------------------------------------------------ API --
 
-function withToken(path) {
-  if (!TOKEN) return path;
-  return path + (path.includes('?') ? '&' : '?') + 'token=' + encodeURIComponent(TOKEN);
+function authHeaders() {
+  return TOKEN ? { Authorization: 'Bearer ' + TOKEN } : {};
 }
 
+const NEEDS_TOKEN = 'open the URL `oanbv serve` printed (http://…/?token=…): the page needs its token';
+
 async function api(path, options = {}) {
-  const headers = Object.assign({}, options.headers || {});
-  if (TOKEN) headers['Authorization'] = 'Bearer ' + TOKEN;
+  const headers = Object.assign(authHeaders(), options.headers || {});
   if (options.body !== undefined && typeof options.body !== 'string') {
     options = Object.assign({}, options, { body: JSON.stringify(options.body) });
     headers['Content-Type'] = 'application/json';
@@ -52,11 +65,64 @@ async function api(path, options = {}) {
   let body = null;
   try { body = await res.json(); } catch (e) { body = null; }
   if (!res.ok) {
-    const err = new Error((body && body.error) || `${res.status} ${res.statusText}`);
+    let message = (body && body.error) || `${res.status} ${res.statusText}`;
+    if (res.status === 401) message = `${message}; ${NEEDS_TOKEN}`;
+    const err = new Error(message);
     err.status = res.status;
     throw err;
   }
   return body;
+}
+
+// Images come from the API, so they need the token too: an <img src> cannot
+// send a header, so each is fetched and shown from a blob: URL. Plan images
+// do not change, so each path is fetched once (the oldest are let go).
+const IMAGE_CACHE = 300;
+const imageUrls = new Map();  // path -> Promise of an object URL
+
+function imageUrl(path) {
+  let p = imageUrls.get(path);
+  if (p) return p;
+  p = fetch(path, { headers: authHeaders() }).then(async (res) => {
+    if (!res.ok) {
+      let message = `${res.status} ${res.statusText}`;
+      try { message = (await res.json()).error || message; } catch (e) { /* not JSON */ }
+      throw new Error(message);
+    }
+    return URL.createObjectURL(await res.blob());
+  });
+  p.catch(() => imageUrls.delete(path));
+  imageUrls.set(path, p);
+  if (imageUrls.size > IMAGE_CACHE) {
+    const [oldest, url] = imageUrls.entries().next().value;
+    imageUrls.delete(oldest);
+    url.then((u) => URL.revokeObjectURL(u), () => {});
+  }
+  return p;
+}
+
+async function setImage(img, path) {
+  img.dataset.src = path;
+  try {
+    const u = await imageUrl(path);
+    if (img.dataset.src === path) img.src = u;
+  } catch (e) {
+    if (img.dataset.src === path) img.title = `image unavailable: ${e.message}`;
+  }
+}
+
+// Loads an image once it scrolls near the view (what loading="lazy" did).
+const lazyImages = new IntersectionObserver((entries) => {
+  for (const e of entries) {
+    if (!e.isIntersecting) continue;
+    lazyImages.unobserve(e.target);
+    setImage(e.target, e.target.dataset.lazy);
+  }
+}, { rootMargin: '300px' });
+
+function setImageLazy(img, path) {
+  img.dataset.lazy = path;
+  lazyImages.observe(img);
 }
 
 function say(text, kind = '') {
@@ -157,9 +223,8 @@ function renderRanked() {
     if (c.id === S.topId) li.classList.add('recommended');
     if (!c.eligible) li.classList.add('ineligible');
     const img = document.createElement('img');
-    img.loading = 'lazy';
     img.alt = `preview of candidate ${c.id}`;
-    img.src = withToken(`/api/plans/${S.planRow}/previews/${c.id}.png?width=240`);
+    setImageLazy(img, `/api/plans/${S.planRow}/previews/${c.id}.png?width=240`);
     const info = document.createElement('div');
     const title = document.createElement('div');
     title.className = 'title';
@@ -286,15 +351,20 @@ function renderDecisions() {
     const what = d.candidate_id !== null ? `candidate ${d.candidate_id}`
       : (d.custom ? `custom cell (${d.custom.cell.join(', ')}), pitch ${fmt(d.custom.pitch, 2)}` : '');
     p.textContent = `${new Date(d.time * 1000).toLocaleTimeString()} · ${d.operator} · ${d.action}` +
-      (what ? ` · ${what}` : '') + (d.reason ? ` · “${d.reason}”` : '');
+      (what ? ` · ${what}` : '') + (d.reason ? ` · “${d.reason}”` : '') + ` · ${who(d)}`;
     div.appendChild(p);
   }
+}
+
+// The credential and client address a decision was stored with.
+function who(d) {
+  return `via ${d.credential || 'unknown'}` + (d.remote_addr ? ` from ${d.remote_addr}` : '');
 }
 
 function renderPlanFacts() {
   const p = S.plan.plan_json;
   $('plan-label').textContent = `plan ${S.planRow} · ${p.plan_id}`;
-  $('overlay').src = withToken(`/api/plans/${S.planRow}/overlay.png`);
+  setImage($('overlay'), `/api/plans/${S.planRow}/overlay.png`);
   $('plan-facts').textContent = [
     `capture ${p.capture_hash} (${p.capture_dir})`,
     ...(p.providers || []),
@@ -454,7 +524,7 @@ async function evaluateCustom() {
     $('custom-info').dataset.reachable = v.reachable;
     const img = $('custom-preview');
     img.hidden = !v.reachable;
-    if (v.reachable) img.src = withToken(v.preview_url);
+    if (v.reachable) setImage(img, v.preview_url);
     if (v.reachable) S.lastPick = 'custom';
     updateFrusta();
     updateButtons();
@@ -650,7 +720,7 @@ function frustumSegments(c, K, w, h, depth) {
 
 async function build3d() {
   const note = $('view3d-note');
-  if (!window.OANBV_THREE) {
+  if (!HAS_THREE) {
     note.textContent = '3D view unavailable: three.js is not installed next to the server (npm install).';
     return;
   }
@@ -860,9 +930,8 @@ async function loadTimeline(session) {
     card.dataset.plan = e.plan;
     const left = document.createElement('div');
     const img = document.createElement('img');
-    img.loading = 'lazy';
     img.alt = `capture of plan ${e.plan}`;
-    img.src = withToken(e.urls.overlay);
+    setImageLazy(img, e.urls.overlay);
     left.appendChild(img);
     const right = document.createElement('div');
     const h = document.createElement('div');
@@ -877,12 +946,12 @@ async function loadTimeline(session) {
       const row = document.createElement('div');
       row.className = `dec ${d.action}`;
       row.dataset.action = d.action;
+      row.dataset.credential = d.credential || 'unknown';
       const p = document.createElement('div');
       if (d.preview_url) {
         const pi = document.createElement('img');
-        pi.loading = 'lazy';
         pi.alt = `preview of the decision ${d.id}`;
-        pi.src = withToken(d.preview_url + (d.preview_url.includes('?') ? '&' : '?') + 'width=240');
+        setImageLazy(pi, d.preview_url + (d.preview_url.includes('?') ? '&' : '?') + 'width=240');
         p.appendChild(pi);
       }
       const txt = document.createElement('div');
@@ -890,7 +959,7 @@ async function loadTimeline(session) {
         : (d.custom ? `custom viewpoint: cell (${d.custom.cell.join(', ')}), pitch ${fmt(d.custom.pitch, 2)} rad` : '');
       txt.textContent = `${new Date(d.time * 1000).toLocaleTimeString()} · ${d.operator} · ${d.action.toUpperCase()}` +
         (what ? ` · ${what}` : '') + (d.reason ? ` · “${d.reason}”` : '') +
-        (d.goal && d.goal.score ? ` · S_total ${fmt(d.goal.score.S_total, 4)}` : '');
+        (d.goal && d.goal.score ? ` · S_total ${fmt(d.goal.score.S_total, 4)}` : '') + ` · ${who(d)}`;
       row.append(p, txt);
       right.appendChild(row);
     }
@@ -899,9 +968,8 @@ async function loadTimeline(session) {
       a.className = 'after small';
       a.append(`After the move: capture of plan ${e.after_move.plan}`);
       const ai = document.createElement('img');
-      ai.loading = 'lazy';
       ai.alt = `after-move capture (plan ${e.after_move.plan})`;
-      ai.src = withToken(e.after_move.overlay);
+      setImageLazy(ai, e.after_move.overlay);
       a.append(document.createElement('br'), ai);
       right.appendChild(a);
     }
@@ -998,6 +1066,7 @@ function init() {
   showWeights();
   drawMap();
   updateButtons();
+  if (!TOKEN) say(`No token: ${NEEDS_TOKEN} (unless the server runs with --no-token).`, 'error');
   poll();
 }
 

@@ -112,6 +112,9 @@ NpyHeader ParseHeader(const std::string& h, const std::string& where) {
 }  // namespace
 
 int64_t NpyArray::size() const {
+  // A zero dimension makes the product 0 even when the others would overflow.
+  for (const int64_t d : shape)
+    if (d == 0) return 0;
   int64_t n = 1;
   for (const int64_t d : shape) n *= d;
   return n;
@@ -168,8 +171,16 @@ NpyArray ParseNpy(const std::string& bytes, const std::string& where) {
                          "' (expected little-endian float32, float64, int32, int64 or uint32)");
   for (const int64_t dim : array.shape)
     if (dim < 0) throw InputError(where, "", "negative dimension in shape");
-  long double count_ld = 1;
-  for (const int64_t dim : array.shape) count_ld *= static_cast<long double>(dim);
+  // The product of the non-zero dimensions must be a count this process can
+  // hold, even when a zero dimension makes the array empty.
+  long double nonzero_ld = 1, count_ld = 1;
+  for (const int64_t dim : array.shape) {
+    count_ld *= static_cast<long double>(dim);
+    if (dim != 0) nonzero_ld *= static_cast<long double>(dim);
+  }
+  if (nonzero_ld > static_cast<long double>(uint64_t{1} << 53))
+    throw InputError(
+        where, "", "npy header 'shape' " + array.ShapeString() + " declares more than 2^53 values");
   const uint64_t data_start = header_start + header_len;
   if (count_ld * item > static_cast<long double>(bytes.size() - data_start))
     throw InputError(where, "",
@@ -205,18 +216,26 @@ NpyArray ParseNpy(const std::string& bytes, const std::string& where) {
   return array;
 }
 
-NpzArchive NpzArchive::Open(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
+NpzArchive NpzArchive::Open(const std::string& path, const NpzReadOptions& options) {
+  std::ifstream f(path, std::ios::binary | std::ios::ate);
   if (!f) throw InputError(path, "", "cannot open file");
+  const auto size = static_cast<uint64_t>(f.tellg());
+  if (size > options.max_file_bytes)
+    throw InputError(path, "",
+                     "file has " + std::to_string(size) + " bytes, more than the limit of " +
+                         std::to_string(options.max_file_bytes) + " (max_file_bytes)");
+  f.seekg(0);
   std::ostringstream s;
   s << f.rdbuf();
   if (f.bad()) throw InputError(path, "", "read error");
-  return FromBytes(s.str(), path);
+  return FromBytes(s.str(), path, options);
 }
 
-NpzArchive NpzArchive::FromBytes(std::string bytes, const std::string& where) {
+NpzArchive NpzArchive::FromBytes(std::string bytes, const std::string& where,
+                                 const NpzReadOptions& options) {
   NpzArchive archive;
   archive.where_ = where;
+  archive.options_ = options;
   archive.bytes_ = std::move(bytes);
   const std::string& b = archive.bytes_;
   const uint64_t n = b.size();
@@ -243,7 +262,7 @@ NpzArchive NpzArchive::FromBytes(std::string bytes, const std::string& where) {
     if (eocd < 20 || ReadLE(b, eocd - 20, 4) != kZip64LocatorSig)
       throw InputError(where, "", "corrupt zip64 archive (no zip64 locator)");
     const uint64_t z64 = ReadLE(b, eocd - 20 + 8, 8);
-    if (z64 + 56 > n || ReadLE(b, z64, 4) != kZip64EndSig)
+    if (z64 > n || n - z64 < 56 || ReadLE(b, z64, 4) != kZip64EndSig)
       throw InputError(where, "", "corrupt zip64 archive (bad zip64 end record)");
     entries = ReadLE(b, z64 + 32, 8);
     cd_size = ReadLE(b, z64 + 40, 8);
@@ -319,20 +338,30 @@ NpyArray NpzArchive::Read(const std::string& key) const {
   const std::string& b = bytes_;
   const uint64_t n = b.size();
   const uint64_t h = m.local_header_offset;
-  if (h + 30 > n || ReadLE(b, h, 4) != kLocalHeaderSig)
+  if (h > n || n - h < 30 || ReadLE(b, h, 4) != kLocalHeaderSig)
     throw InputError(where_, key, "corrupt archive (bad local header)");
   const uint64_t start = h + 30 + ReadLE(b, h + 26, 2) + ReadLE(b, h + 28, 2);
   if (start > n || m.compressed_size > n - start)
     throw InputError(where_, key, "corrupt archive (member data runs past the end of the file)");
 
+  if (m.uncompressed_size > options_.max_member_bytes)
+    throw InputError(where_, key,
+                     "member declares " + std::to_string(m.uncompressed_size) +
+                         " uncompressed bytes, more than the limit of " +
+                         std::to_string(options_.max_member_bytes) + " (max_member_bytes)");
   std::string raw;
   if (m.method == 0) {
     if (m.compressed_size != m.uncompressed_size)
       throw InputError(where_, key, "corrupt archive (stored member with differing sizes)");
     raw = b.substr(start, m.compressed_size);
   } else if (m.method == 8) {
-    if (m.uncompressed_size > (uint64_t{1} << 34))
-      throw InputError(where_, key, "member too large");
+    // Deflate expands at most 1032:1; a larger claim is a lie told to make
+    // the reader allocate.
+    if (m.uncompressed_size > m.compressed_size * 1032 + 1024)
+      throw InputError(where_, key,
+                       "member declares " + std::to_string(m.uncompressed_size) +
+                           " uncompressed bytes, more than deflate can make of " +
+                           std::to_string(m.compressed_size) + " compressed bytes");
     raw.resize(m.uncompressed_size);
     z_stream z{};
     if (inflateInit2(&z, -MAX_WBITS) != Z_OK) throw RuntimeError("zlib inflateInit2 failed");

@@ -25,16 +25,26 @@ struct NpyArray {
   std::string ShapeString() const;
 };
 
-// Parses one .npy byte string. `where` names it in errors (InputError).
+// What an archive may declare before anything is allocated for it. Each
+// member's declared sizes are checked against these and against the bytes
+// that can produce them (deflate expands at most 1032:1) before inflating.
+struct NpzReadOptions {
+  uint64_t max_file_bytes = 2ull << 30;    // the .npz file itself (SMPL models are 40-250 MB)
+  uint64_t max_member_bytes = 1ull << 30;  // one member, uncompressed (1 GiB)
+};
+
+// Parses one .npy byte string. `where` names it in errors (InputError). The
+// shape is checked against the bytes present before the array is allocated.
 NpyArray ParseNpy(const std::string& bytes, const std::string& where);
 
 class NpzArchive {
  public:
   // Reads the archive's directory. Throws InputError(path, "", ...) if the
   // file cannot be read or is not a zip archive.
-  static NpzArchive Open(const std::string& path);
+  static NpzArchive Open(const std::string& path, const NpzReadOptions& options = NpzReadOptions());
   // Same from bytes already in memory; `where` names them in errors.
-  static NpzArchive FromBytes(std::string bytes, const std::string& where);
+  static NpzArchive FromBytes(std::string bytes, const std::string& where,
+                              const NpzReadOptions& options = NpzReadOptions());
 
   // Array names (member names without ".npy"), sorted.
   std::vector<std::string> Keys() const;
@@ -53,6 +63,7 @@ class NpzArchive {
     uint64_t local_header_offset = 0;
   };
   std::string where_;
+  NpzReadOptions options_;
   std::string bytes_;
   std::map<std::string, Member> members_;
 };

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <limits>
 #include <sstream>
 
 #include "core/geometry/error.h"
@@ -313,6 +314,24 @@ double Num(const json& j, const char* key) {
   if (!v.is_number()) throw InputError("plan", key, "must be a number");
   return v.get<double>();
 }
+// Integers are range-checked before conversion: a JSON 1e300 cast to int is
+// undefined behaviour, not an error.
+int64_t Integer(const json& v, const char* key, int64_t lo, int64_t hi) {
+  if (!v.is_number_integer()) throw InputError("plan", key, "must be an integer");
+  if (v.is_number_unsigned() ? v.get<uint64_t>() > static_cast<uint64_t>(hi)
+                             : (v.get<int64_t>() < lo || v.get<int64_t>() > hi))
+    throw InputError(
+        "plan", key,
+        "must be in " + std::to_string(lo) + ".." + std::to_string(hi) + " (got " + v.dump() + ")");
+  return v.get<int64_t>();
+}
+int Int(const json& j, const char* key) {
+  return static_cast<int>(
+      Integer(Req(j, key), key, std::numeric_limits<int>::min(), std::numeric_limits<int>::max()));
+}
+size_t Count(const json& v, const char* key) {
+  return static_cast<size_t>(Integer(v, key, 0, std::numeric_limits<int64_t>::max()));
+}
 Rigid3d Transform(const json& v, const char* key) {
   if (!v.is_array() || v.size() != 16) throw InputError("plan", key, "must be 16 numbers");
   std::array<double, 16> m{};
@@ -332,7 +351,7 @@ Plan Plan::FromJson(const json& j) {
   try {
     if (Req(j, "schema") != "oanbv-plan")
       throw InputError("plan", "schema", "must be \"oanbv-plan\"");
-    p.schema_version = static_cast<int>(Num(j, "schema_version"));
+    p.schema_version = Int(j, "schema_version");
     if (p.schema_version != kPlanSchemaVersion)
       throw InputError("plan", "schema_version",
                        "unsupported version " + std::to_string(p.schema_version));
@@ -342,20 +361,21 @@ Plan Plan::FromJson(const json& j) {
     p.capture_dir = Req(j, "capture_dir").get<std::string>();
     p.capture_stamp = Num(j, "capture_stamp");
     p.world_from_base = Transform(Req(j, "world_from_base"), "world_from_base");
-    p.recommended_id = static_cast<int>(Num(j, "recommended_id"));
+    p.recommended_id = Int(j, "recommended_id");
     const json& o = Req(j, "options");
     GeneratorKind gk;
     if (!FromString(Req(o, "generator").get<std::string>(), &gk))
       throw InputError("plan", "options.generator", "unknown generator");
     p.options.generator.kind = gk;
-    p.options.generator.seed = Req(o, "seed").get<uint32_t>();
-    p.options.generator.elevation.num_positions = Req(o, "num_positions").get<int>();
-    p.options.generator.elevation.num_pitches = Req(o, "num_pitches").get<int>();
+    p.options.generator.seed =
+        static_cast<uint32_t>(Integer(Req(o, "seed"), "options.seed", 0, 0xFFFFFFFFll));
+    p.options.generator.elevation.num_positions = Int(o, "num_positions");
+    p.options.generator.elevation.num_pitches = Int(o, "num_pitches");
     const json& w = Req(o, "weights");
     p.options.evaluator.w_v = Num(w, "w_v");
     p.options.evaluator.w_a = Num(w, "w_a");
     p.options.evaluator.w_o = Num(w, "w_o");
-    p.options.top_k = Req(o, "top_k").get<int>();
+    p.options.top_k = Int(o, "top_k");
     // The occlusion test (optional: plans written before they were recorded
     // used the defaults).
     p.options.evaluator.point_radius = o.value("point_radius", p.options.evaluator.point_radius);
@@ -384,9 +404,9 @@ Plan Plan::FromJson(const json& j) {
     p.notes = j.value("notes", std::vector<std::string>{});
     for (const json& c : Req(j, "candidates")) {
       RankedCandidate r;
-      r.rank = Req(c, "rank").get<int>();
-      r.candidate.id = Req(c, "id").get<int>();
-      r.candidate.position_index = Req(c, "position_index").get<int>();
+      r.rank = Int(c, "rank");
+      r.candidate.id = Int(c, "id");
+      r.candidate.position_index = Int(c, "position_index");
       FromString(Req(c, "generator").get<std::string>(), &r.candidate.generator);
       r.candidate.reachable = Req(c, "reachable").get<bool>();
       r.candidate.reason = c.value("reachability_note", "");
@@ -402,9 +422,9 @@ Plan Plan::FromJson(const json& j) {
       r.candidate.world_from_camera = Transform(Req(c, "world_from_camera"), "world_from_camera");
       r.score.candidate_id = r.candidate.id;
       r.score.reachable = r.candidate.reachable;
-      r.score.n_in = Req(c, "n_in").get<size_t>();
-      r.score.n_occ = Req(c, "n_occ").get<size_t>();
-      r.score.n_front = c.value("n_front", size_t{0});
+      r.score.n_in = Count(Req(c, "n_in"), "n_in");
+      r.score.n_occ = Count(Req(c, "n_occ"), "n_occ");
+      r.score.n_front = c.contains("n_front") ? Count(c["n_front"], "n_front") : 0;
       if (c.contains("unmapped_share") && c["unmapped_share"].is_number())
         r.unmapped_share = c["unmapped_share"].get<double>();
       r.score.S_v = Num(c, "S_v");

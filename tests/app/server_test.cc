@@ -1,9 +1,14 @@
 // API tests of `oanbv serve` against a real server on loopback:
 // the server runs as a child process of the built binary, on a free port,
-// with its own session database; requests go through cpp-httplib's client.
+// with its own session database and the token it made at start (read from
+// --token-file); requests go through cpp-httplib's client, and the attacks
+// that need exact headers (Host, Origin, Content-Type) through a raw socket.
+#include <arpa/inet.h>
 #include <gtest/gtest.h>
+#include <netinet/in.h>
 #include <signal.h>
 #include <spawn.h>
+#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -14,6 +19,7 @@
 #include <filesystem>
 #include <fstream>
 #include <mutex>
+#include <regex>
 #include <set>
 #include <thread>
 #include <tuple>
@@ -57,12 +63,13 @@ class ServerProcess {
   explicit ServerProcess(const std::string& dir, std::vector<std::string> extra = {}) : dir_(dir) {
     db_ = dir + "/sessions.db";
     const std::string port_file = dir + "/port";
+    const std::string token_file = dir + "/token";
     fs::remove(port_file);
+    fs::remove(token_file);
     std::vector<std::string> args = {
-        OANBV_CLI,     "serve", "--port",    "0",          "--port-file",
-        port_file,     "--db",  db_,         "--captures", dir + "/captures",
-        "--positions", "8",     "--pitches", "3",          "--max-wait",
-        "20"};
+        OANBV_CLI,      "serve",    "--port",    "0", "--port-file", port_file,
+        "--token-file", token_file, "--db",      db_, "--captures",  dir + "/captures",
+        "--positions",  "8",        "--pitches", "3", "--max-wait",  "20"};
     args.insert(args.end(), extra.begin(), extra.end());
     std::vector<char*> argv;
     for (auto& a : args) argv.push_back(a.data());
@@ -89,6 +96,9 @@ class ServerProcess {
       std::this_thread::sleep_for(std::chrono::milliseconds(50));
     }
     port_ = std::stoi(test::ReadText(port_file));
+    // Written before the port file.
+    token_ = test::ReadText(token_file);
+    while (!token_.empty() && token_.back() == '\n') token_.pop_back();
   }
   ~ServerProcess() { Stop(SIGTERM); }
 
@@ -107,20 +117,24 @@ class ServerProcess {
   int port() const { return port_; }
   int exit_code() const { return exit_code_; }
   const std::string& db() const { return db_; }
+  const std::string& token() const { return token_; }
   std::string Log() const {
     return test::ReadText(dir_ + "/stdout") + test::ReadText(dir_ + "/stderr");
   }
 
-  httplib::Client Client(const std::string& token = "") const {
+  // A client that sends the server's token.
+  httplib::Client Client() const { return ClientWith(token_); }
+  // A client that sends `token` ("" = none).
+  httplib::Client ClientWith(const std::string& token) const {
     httplib::Client c("127.0.0.1", port_);
     c.set_read_timeout(60, 0);
     c.set_connection_timeout(5, 0);
-    if (!token.empty()) c.set_bearer_token_auth(token);
+    if (!token.empty()) c.set_bearer_token_auth(token.c_str());
     return c;
   }
 
  private:
-  std::string dir_, db_;
+  std::string dir_, db_, token_;
   pid_t pid_ = -1;
   int port_ = 0;
   int exit_code_ = -1;
@@ -147,6 +161,68 @@ json GetJson(httplib::Client& c, const std::string& path) {
 
 size_t AuditCount(httplib::Client& c) {
   return GetJson(c, "/api/audit?limit=10000")["events"].size();
+}
+
+// One request over a raw socket, exactly as written (Host, Origin and
+// Content-Type included; httplib's client would fill some in itself).
+struct RawAnswer {
+  int status = -1;
+  std::string head;  // status line and headers, lowercased
+  json body;
+  std::string Header(const std::string& lower_name) const {
+    const size_t at = head.find("\r\n" + lower_name + ":");
+    if (at == std::string::npos) return "";
+    const size_t from = at + 2 + lower_name.size() + 1;
+    return head.substr(from, head.find("\r\n", from) - from);
+  }
+};
+
+RawAnswer RawRequest(int port, const std::string& method, const std::string& path,
+                     const std::vector<std::pair<std::string, std::string>>& headers,
+                     const std::string& body = "") {
+  RawAnswer a;
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(static_cast<uint16_t>(port));
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) {
+    close(fd);
+    return a;
+  }
+  std::string req = method + " " + path + " HTTP/1.1\r\nConnection: close\r\n";
+  for (const auto& [k, v] : headers) req += k + ": " + v + "\r\n";
+  if (!body.empty() || method != "GET")
+    req += "Content-Length: " + std::to_string(body.size()) + "\r\n";
+  req += "\r\n" + body;
+  size_t sent = 0;
+  while (sent < req.size()) {
+    const ssize_t n = send(fd, req.data() + sent, req.size() - sent, MSG_NOSIGNAL);
+    if (n <= 0) break;
+    sent += static_cast<size_t>(n);
+  }
+  std::string got;
+  char buf[65536];
+  for (ssize_t n; (n = recv(fd, buf, sizeof buf, 0)) > 0;) got.append(buf, static_cast<size_t>(n));
+  close(fd);
+  const size_t split = got.find("\r\n\r\n");
+  if (got.rfind("HTTP/1.1 ", 0) != 0 || split == std::string::npos) return a;
+  a.status = std::stoi(got.substr(9, 3));
+  a.head = got.substr(0, split + 2);
+  for (char& c : a.head) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  a.body = json::parse(got.substr(split + 4), nullptr, false);
+  return a;
+}
+
+// The first 8 hex digits of SHA-256(text), by the system's sha256sum.
+std::string Sha256Prefix(const std::string& text) {
+  const std::string dir = test::TempDir("sha");
+  test::WriteText(dir + "/in", text);
+  FILE* p = popen(("sha256sum " + dir + "/in").c_str(), "r");
+  char buf[128] = {0};
+  const bool ok = p && fgets(buf, sizeof buf, p);
+  if (p) pclose(p);
+  return ok ? std::string(buf).substr(0, 8) : "";
 }
 
 class ServerTest : public ::testing::Test {
@@ -644,17 +720,30 @@ TEST_F(ServerTest, RankingRefusesBadWeightsAndUnknownPlans) {
   EXPECT_EQ(GetJson(c, "/api/health")["ok"], true);
 }
 
+// Three plans are queued on the one planning worker; the last one is still
+// queued or running after the other requests are answered, so they were
+// answered while planning went on (no clock involved).
 TEST_F(ServerTest, PlanningDoesNotBlockOtherRequests) {
   auto c = server_->Client();
-  const json r = PostJson(c, "/api/captures?wait=false",
-                          {{"capture_dir", capture_a_}, {"options", {{"positions", 60}}}});
-  ASSERT_EQ(r["_status"], 202) << r.dump();
-  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<std::string> jobs;
+  for (int i = 0; i < 3; ++i) {
+    const json r = PostJson(c, "/api/captures?wait=false",
+                            {{"capture_dir", capture_a_}, {"options", {{"positions", 60}}}});
+    ASSERT_EQ(r["_status"], 202) << r.dump();
+    jobs.push_back(r["url"].get<std::string>());
+  }
   EXPECT_EQ(GetJson(c, "/api/health")["ok"], true);
   EXPECT_EQ(GetJson(c, "/api/missions")["_status"], 200);
-  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 1.0);
-  const json job = GetJson(c, r["url"].get<std::string>() + "?wait=30");
-  EXPECT_EQ(job["state"], "done") << job.dump();
+  EXPECT_EQ(GetJson(c, "/api/plans")["_status"], 200);
+  const json last = GetJson(c, jobs.back());
+  EXPECT_TRUE(last["state"] == "queued" || last["state"] == "running")
+      << "the requests above were answered after planning ended: " << last.dump();
+  const json state = GetJson(c, "/api/state");
+  EXPECT_FALSE(state["jobs"].empty()) << state.dump();
+  for (const auto& url : jobs) {
+    const json job = GetJson(c, url + "?wait=20");
+    EXPECT_EQ(job["state"], "done") << job.dump();
+  }
 }
 
 TEST_F(ServerTest, ReviewTimelineShowsDecisionsAndTheAfterMoveCapture) {
@@ -740,40 +829,402 @@ TEST(ServerReload, APlanIsReMadeFromItsOwnOptionsAfterARestart) {
   }
 }
 
-TEST(ServerAuth, NonLoopbackBindNeedsAToken) {
-  const std::string dir = test::TempDir("notoken");
-  ServerProcess s(dir, {"--host", "0.0.0.0"});
-  EXPECT_FALSE(s.running());
-  EXPECT_EQ(s.exit_code(), 2);
-  EXPECT_NE(s.Log().find("requires --token"), std::string::npos) << s.Log();
+// A token is made at every start, printed in the page's URL and written to
+// --token-file; two starts make two different tokens.
+TEST(ServerAuth, ATokenIsMadeAtEveryStartAndPrintedInTheUrl) {
+  std::string first;
+  for (int i = 0; i < 2; ++i) {
+    ServerProcess s(test::TempDir("newtoken"));
+    ASSERT_TRUE(s.running()) << s.Log();
+    EXPECT_TRUE(std::regex_match(s.token(), std::regex("[0-9a-f]{48}"))) << s.token();
+    EXPECT_NE(s.Log().find("http://127.0.0.1:" + std::to_string(s.port()) + "/?token=" + s.token()),
+              std::string::npos)
+        << s.Log();
+    EXPECT_NE(s.token(), first);
+    first = s.token();
+  }
 }
 
-TEST(ServerAuth, EveryRequestMustCarryTheToken) {
+TEST(ServerAuth, NoTokenIsForLoopbackOnlyAndWarns) {
+  ServerProcess wide(test::TempDir("notoken"), {"--host", "0.0.0.0", "--no-token"});
+  EXPECT_FALSE(wide.running());
+  EXPECT_EQ(wide.exit_code(), 2);
+  EXPECT_NE(wide.Log().find("--no-token is allowed on loopback only"), std::string::npos)
+      << wide.Log();
+  ServerProcess both(test::TempDir("notoken"), {"--no-token", "--token", "abcdefgh12"});
+  EXPECT_FALSE(both.running());
+  EXPECT_EQ(both.exit_code(), 2);
+
+  const std::string dir = test::TempDir("notoken");
+  const std::string capture = WriteFixture(dir + "/capture", 1);
+  ServerProcess s(dir, {"--no-token"});
+  ASSERT_TRUE(s.running()) << s.Log();
+  EXPECT_NE(s.Log().find("warning: --no-token"), std::string::npos) << s.Log();
+  auto c = s.ClientWith("");
+  const json sub = PostJson(c, "/api/captures", {{"capture_dir", capture}});
+  ASSERT_EQ(sub["_status"], 201) << sub.dump();
+  const json d =
+      PostJson(c, "/api/plans/" + std::to_string(sub["plan"]["plan"].get<int64_t>()) + "/decisions",
+               {{"operator", "ana"}, {"action", "reject"}, {"reason", "test"}});
+  ASSERT_EQ(d["_status"], 201) << d.dump();
+  EXPECT_EQ(d["decision"]["credential"], "no-token");
+  // Without a token the Host and Origin rules still hold.
+  const RawAnswer evil = RawRequest(s.port(), "POST", "/api/sessions",
+                                    {{"Host", "127.0.0.1:" + std::to_string(s.port())},
+                                     {"Origin", "http://evil.example"},
+                                     {"Content-Type", "application/json"}},
+                                    R"({"name": "x"})");
+  EXPECT_EQ(evil.status, 403);
+}
+
+TEST(ServerAuth, AGivenTokenGuardsTheApiOnAWildcardBind) {
   const std::string token = "s3cret-token-123";
   const std::string dir = test::TempDir("token");
   ServerProcess s(dir, {"--host", "0.0.0.0", "--token", token});
   ASSERT_TRUE(s.running()) << s.Log();
-  auto anon = s.Client();
-  for (const char* path : {"/", "/api/health", "/api/plans", "/assets/app.js",
-                           "/vendor/three/build/three.module.js"}) {
+  EXPECT_EQ(s.token(), token);
+  auto anon = s.ClientWith("");
+  for (const char* path : {"/api/plans", "/api/state", "/api/missions", "/api/audit",
+                           "/api/plans/1", "/api/plans/1/overlay.png", "/api/jobs/1"}) {
     auto r = anon.Get(path);
     ASSERT_TRUE(r) << path;
     EXPECT_EQ(r->status, 401) << path;
-    EXPECT_TRUE(json::parse(r->body, nullptr, false).contains("error")) << r->body;
+    EXPECT_EQ(r->get_header_value("WWW-Authenticate"), "Bearer") << path;
+    const json j = json::parse(r->body, nullptr, false);
+    EXPECT_NE(j.value("error", "").find("requires its token"), std::string::npos) << r->body;
   }
-  auto r = anon.Post("/api/captures", R"({"capture_dir": "/tmp"})", "application/json");
+  auto wrong = s.ClientWith("wrong-token-456");
+  auto r = wrong.Get("/api/plans");
   ASSERT_TRUE(r);
   EXPECT_EQ(r->status, 401);
-  auto wrong = s.Client("wrong-token-456");
-  EXPECT_EQ(wrong.Get("/api/health")->status, 401);
-  auto ok = s.Client(token);
-  EXPECT_EQ(ok.Get("/api/health")->status, 200);
-  EXPECT_EQ(anon.Get(("/api/health?token=" + token).c_str())->status, 200);
-  // The page it serves carries the token into its own asset URLs.
-  auto page = anon.Get(("/?token=" + token).c_str());
-  ASSERT_TRUE(page);
-  EXPECT_EQ(page->status, 200);
-  EXPECT_NE(page->body.find("/assets/app.js?token=" + token), std::string::npos);
+  EXPECT_NE(Body(r).value("error", "").find("wrong token"), std::string::npos) << r->body;
+  EXPECT_EQ(s.Client().Get("/api/plans")->status, 200);
+  EXPECT_EQ(anon.Get(("/api/plans?token=" + token).c_str())->status, 200);
+  // The health check needs no token and then says nothing but "ok".
+  const json h = GetJson(anon, "/api/health");
+  EXPECT_EQ(h["_status"], 200);
+  EXPECT_EQ(h.size(), 2u) << h.dump();  // ok and the test's _status
+  auto full = s.Client();
+  EXPECT_TRUE(GetJson(full, "/api/health").contains("session"));
+  // The page and its static files hold no data and need no token; the page
+  // carries no token either.
+  for (const char* path : {"/", "/assets/app.js", "/assets/style.css"}) {
+    auto p = anon.Get(path);
+    ASSERT_TRUE(p) << path;
+    EXPECT_EQ(p->status, 200) << path;
+    EXPECT_EQ(p->body.find(token), std::string::npos) << path;
+  }
+}
+
+// Every refusal below answers 4xx with a message and stores nothing: the
+// decisions of the plan and the audit trail are counted before and after.
+class ServerAttackTest : public ServerTest {
+ protected:
+  void SetUp() override {
+    ServerTest::SetUp();
+    row_ = Submit(capture_a_);
+    ASSERT_GT(row_, 0);
+    auto c = server_->Client();
+    audit_ = AuditCount(c);
+    host_ = "127.0.0.1:" + std::to_string(server_->port());
+  }
+  void ExpectNothingStored() {
+    auto c = server_->Client();
+    EXPECT_EQ(AuditCount(c), audit_) << "a refused request must not write anything";
+    const json plan = GetJson(c, "/api/plans/" + std::to_string(row_));
+    EXPECT_EQ(plan["decision_list"].size(), 0u) << plan["decision_list"].dump();
+    EXPECT_EQ(plan["state"], "pending");
+    EXPECT_EQ(GetJson(c, "/api/plans")["plans"].size(), 1u);
+  }
+  static void ExpectRefused(const RawAnswer& a, int status, const std::string& what,
+                            const std::string& says) {
+    EXPECT_EQ(a.status, status) << what << ": " << a.body.dump();
+    ASSERT_TRUE(a.body.is_object()) << what;
+    ASSERT_TRUE(a.body["error"].is_string()) << what << ": " << a.body.dump();
+    EXPECT_NE(a.body["error"].get<std::string>().find(says), std::string::npos)
+        << what << ": " << a.body["error"];
+    EXPECT_FALSE(a.head.find("access-control-allow") != std::string::npos) << what << a.head;
+  }
+  std::string Decisions() const { return "/api/plans/" + std::to_string(row_) + "/decisions"; }
+  std::string Bearer() const { return "Bearer " + server_->token(); }
+
+  int64_t row_ = 0;
+  size_t audit_ = 0;
+  std::string host_;
+};
+
+// The request any web page could make from the operator's browser: a
+// text/plain POST needs no CORS preflight.
+TEST_F(ServerAttackTest, CrossOriginTextPlainApproveIsRefused) {
+  const std::string approve = R"({"operator": "mallory", "action": "approve"})";
+  const int port = server_->port();
+  ExpectRefused(
+      RawRequest(
+          port, "POST", Decisions(),
+          {{"Host", host_}, {"Origin", "http://evil.example"}, {"Content-Type", "text/plain"}},
+          approve),
+      403, "the issue's curl", "cross-origin");
+  // Each rule holds on its own, even with the token.
+  ExpectRefused(RawRequest(port, "POST", Decisions(),
+                           {{"Host", host_},
+                            {"Origin", "http://evil.example"},
+                            {"Content-Type", "application/json"},
+                            {"Authorization", Bearer()}},
+                           approve),
+                403, "foreign origin with the token", "cross-origin");
+  ExpectRefused(RawRequest(port, "POST", Decisions(),
+                           {{"Host", host_},
+                            {"Origin", "http://" + host_},
+                            {"Content-Type", "text/plain"},
+                            {"Authorization", Bearer()}},
+                           approve),
+                415, "text/plain from the page's own origin", "application/json");
+  ExpectRefused(
+      RawRequest(port, "POST", Decisions(),
+                 {{"Host", host_}, {"Origin", "null"}, {"Content-Type", "text/plain"}}, approve),
+      403, "Origin null (sandboxed frame)", "cross-origin");
+  ExpectRefused(RawRequest(port, "POST", Decisions(),
+                           {{"Host", host_}, {"Content-Type", "text/plain"}}, approve),
+                401, "no Origin, no token", "token");
+  // A refused request's body is read, never taken as the next request.
+  const std::string smuggled =
+      std::string(5000, 'x') + "POST " + Decisions() + " HTTP/1.1\r\nHost: " + host_ +
+      "\r\nContent-Type: application/json\r\nAuthorization: " + Bearer() +
+      "\r\nContent-Length: " + std::to_string(approve.size()) + "\r\n\r\n" + approve;
+  ExpectRefused(
+      RawRequest(
+          port, "POST", Decisions(),
+          {{"Host", host_}, {"Origin", "http://evil.example"}, {"Content-Type", "text/plain"}},
+          smuggled),
+      403, "a request hidden in a refused body", "cross-origin");
+  ExpectNothingStored();
+  // The same decision through the page's way is stored.
+  const RawAnswer ok = RawRequest(port, "POST", Decisions(),
+                                  {{"Host", host_},
+                                   {"Origin", "http://" + host_},
+                                   {"Content-Type", "application/json; charset=utf-8"},
+                                   {"Authorization", Bearer()}},
+                                  R"({"operator": "ana", "action": "approve"})");
+  EXPECT_EQ(ok.status, 201) << ok.body.dump();
+}
+
+// DNS rebinding: a hostile name resolved to 127.0.0.1 reaches the server
+// with its own name in Host.
+TEST_F(ServerAttackTest, ForeignHostIsRefused) {
+  const int port = server_->port();
+  const std::string p = std::to_string(port);
+  for (const std::string& host :
+       std::vector<std::string>{"evil.example:" + p, "evil.example", "127.0.0.1:1",
+                                "localhost.evil.example:" + p, std::string("")}) {
+    for (const char* path : {"/api/plans", "/", "/assets/app.js", "/api/health"})
+      ExpectRefused(RawRequest(port, "GET", path, {{"Host", host}, {"Authorization", Bearer()}}),
+                    403, "Host '" + host + "' " + path, "not this server's address");
+    ExpectRefused(
+        RawRequest(
+            port, "POST", Decisions(),
+            {{"Host", host}, {"Content-Type", "application/json"}, {"Authorization", Bearer()}},
+            R"({"operator": "mallory", "action": "approve"})"),
+        403, "Host '" + host + "' approve", "not this server's address");
+  }
+  ExpectNothingStored();
+  for (const std::string& host : {host_, "localhost:" + p, "LOCALHOST:" + p, "[::1]:" + p}) {
+    const RawAnswer a =
+        RawRequest(port, "GET", "/api/plans", {{"Host", host}, {"Authorization", Bearer()}});
+    EXPECT_EQ(a.status, 200) << host << ": " << a.body.dump();
+  }
+}
+
+TEST(ServerAuth, AllowHostAddsANameToTheHostRule) {
+  ServerProcess s(test::TempDir("allowhost"), {"--allow-host", "robot.local"});
+  ASSERT_TRUE(s.running()) << s.Log();
+  const std::string p = std::to_string(s.port());
+  for (const std::string& host :
+       std::vector<std::string>{"robot.local:" + p, "robot.local", "127.0.0.1:" + p})
+    EXPECT_EQ(RawRequest(s.port(), "GET", "/api/plans",
+                         {{"Host", host}, {"Authorization", "Bearer " + s.token()}})
+                  .status,
+              200)
+        << host;
+  EXPECT_EQ(RawRequest(s.port(), "GET", "/api/plans",
+                       {{"Host", "other.local:" + p}, {"Authorization", "Bearer " + s.token()}})
+                .status,
+            403);
+  // The origin of an allowed name is the server's own.
+  EXPECT_EQ(RawRequest(s.port(), "POST", "/api/sessions",
+                       {{"Host", "robot.local:" + p},
+                        {"Origin", "http://robot.local:" + p},
+                        {"Content-Type", "application/json"},
+                        {"Authorization", "Bearer " + s.token()}},
+                       R"({"name": "field"})")
+                .status,
+            201);
+}
+
+TEST_F(ServerAttackTest, MissingOrWrongTokenIs401) {
+  const int port = server_->port();
+  const std::string approve = R"({"operator": "mallory", "action": "approve"})";
+  for (const std::string& auth :
+       {std::string(""), std::string("Bearer wrong-token-1234"), std::string("Bearer "),
+        "Basic " + server_->token(), "Bearer " + server_->token() + "x"}) {
+    std::vector<std::pair<std::string, std::string>> h = {{"Host", host_},
+                                                          {"Content-Type", "application/json"}};
+    if (!auth.empty()) h.push_back({"Authorization", auth});
+    ExpectRefused(RawRequest(port, "POST", Decisions(), h, approve), 401,
+                  "approve with '" + auth + "'", "token");
+    ExpectRefused(
+        RawRequest(port, "POST", "/api/captures", h, R"({"capture_dir": ")" + capture_b_ + R"("})"),
+        401, "submit with '" + auth + "'", "token");
+    ExpectRefused(RawRequest(port, "POST", "/api/sessions", h, R"({"name": "x"})"), 401,
+                  "new session with '" + auth + "'", "token");
+    ExpectRefused(RawRequest(port, "GET", "/api/plans/" + std::to_string(row_) + "/goal", h), 401,
+                  "goal with '" + auth + "'", "token");
+    ExpectRefused(RawRequest(port, "GET", Decisions() + "?token=wrong-token-1234", h), 401,
+                  "wrong ?token", "token");
+  }
+  ExpectNothingStored();
+}
+
+TEST_F(ServerAttackTest, WrongContentTypeIs415OnEveryStateChangingRoute) {
+  const int port = server_->port();
+  const std::string r = std::to_string(row_);
+  const std::vector<std::pair<std::string, std::string>> routes = {
+      {"/api/plans/" + r + "/decisions", R"({"operator": "mallory", "action": "approve"})"},
+      {"/api/plans/" + r + "/viewpoint", R"({"cell": [1, 1], "pitch": 0})"},
+      {"/api/captures", R"({"capture_dir": ")" + capture_b_ + R"("})"},
+      {"/api/sessions", R"({"name": "mallory"})"},
+  };
+  for (const auto& [path, body] : routes)
+    for (const std::string& type : {std::string(""), std::string("text/plain"),
+                                    std::string("application/x-www-form-urlencoded"),
+                                    std::string("multipart/form-data; boundary=x"),
+                                    std::string("application/jsonx"), std::string("text/json")}) {
+      if (path == "/api/captures" && type.rfind("multipart/", 0) == 0) continue;  // an upload
+      std::vector<std::pair<std::string, std::string>> h = {{"Host", host_},
+                                                            {"Authorization", Bearer()}};
+      if (!type.empty()) h.push_back({"Content-Type", type});
+      ExpectRefused(RawRequest(port, "POST", path, h, body), 415,
+                    "POST " + path + " as '" + type + "'", "Content-Type: application/json");
+    }
+  for (const char* method : {"PUT", "DELETE", "PATCH"})
+    ExpectRefused(
+        RawRequest(port, method, "/api/plans/" + r + "/decisions",
+                   {{"Host", host_}, {"Authorization", Bearer()}, {"Content-Type", "text/plain"}},
+                   "{}"),
+        415, method, "Content-Type");
+  ExpectNothingStored();
+}
+
+TEST_F(ServerAttackTest, OversizedAndMalformedBodiesAreRefused) {
+  const int port = server_->port();
+  const std::vector<std::pair<std::string, std::string>> h = {
+      {"Host", host_}, {"Authorization", Bearer()}, {"Content-Type", "application/json"}};
+  const std::string big = R"({"operator": "ana", "action": "approve", "reason": ")" +
+                          std::string(2u << 20, 'x') + "\"}";
+  ExpectRefused(RawRequest(port, "POST", Decisions(), h, big), 413, "2 MiB decision", "exceeds");
+  ExpectRefused(RawRequest(port, "POST", "/api/sessions", h,
+                           R"({"name": ")" + std::string(2u << 20, 'y') + "\"}"),
+                413, "2 MiB session", "exceeds");
+  for (const std::string& bad :
+       {std::string("{\"operator\": \"ana\", \"action\": "), std::string("\xff\xfe{}"),
+        std::string("{\"operator\": \"ana\"}}"), std::string("[[[[[[[[[[[["), std::string("")}) {
+    const RawAnswer a = RawRequest(port, "POST", Decisions(), h, bad);
+    ExpectRefused(a, 400, "body '" + bad + "'", bad.empty() ? "JSON body" : "JSON");
+  }
+  ExpectNothingStored();
+}
+
+// Every answer says nosniff and grants no other origin; the page has a
+// strict Content-Security-Policy and sends no referrer (the token is in the
+// URL it was opened with).
+TEST_F(ServerAttackTest, SecurityHeadersOnEveryAnswer) {
+  const int port = server_->port();
+  const std::string r = std::to_string(row_);
+  struct Case {
+    std::string method, path;
+    std::vector<std::pair<std::string, std::string>> headers;
+    int status;
+  };
+  const auto tok = std::make_pair(std::string("Authorization"), Bearer());
+  const auto host = std::make_pair(std::string("Host"), host_);
+  const auto evil = std::make_pair(std::string("Origin"), std::string("http://evil.example"));
+  const std::vector<Case> cases = {
+      {"GET", "/", {host}, 200},
+      {"GET", "/assets/app.js", {host}, 200},
+      {"GET", "/api/plans", {host, tok}, 200},
+      {"GET", "/api/plans/" + r + "/overlay.png", {host, tok}, 200},
+      {"GET", "/api/plans", {host}, 401},
+      {"GET", "/api/plans", {{"Host", "evil.example"}, tok}, 403},
+      {"GET", "/api/plans", {host, tok, evil}, 403},
+      {"GET", "/api/no/such", {host, tok}, 404},
+      {"GET", "/assets/..%2fserver.cc", {host}, 400},
+      {"POST", "/api/sessions", {host, tok, {"Content-Type", "text/plain"}}, 415},
+      {"OPTIONS",
+       "/api/plans/" + r + "/decisions",
+       {host,
+        evil,
+        {"Access-Control-Request-Method", "POST"},
+        {"Access-Control-Request-Headers", "content-type, authorization"}},
+       403},
+      {"OPTIONS", "/api/plans", {host, {"Access-Control-Request-Method", "GET"}}, 405},
+  };
+  for (const auto& k : cases) {
+    const RawAnswer a = RawRequest(port, k.method, k.path, k.headers);
+    const std::string what = k.method + " " + k.path;
+    EXPECT_EQ(a.status, k.status) << what << ": " << a.body.dump();
+    EXPECT_EQ(a.Header("x-content-type-options"), " nosniff") << what;
+    EXPECT_EQ(a.Header("referrer-policy"), " no-referrer") << what;
+    EXPECT_EQ(a.head.find("access-control-allow"), std::string::npos) << what << "\n" << a.head;
+    EXPECT_EQ(a.head.find("set-cookie"), std::string::npos) << what;
+    if (k.status >= 400) {
+      EXPECT_TRUE(a.body.contains("error")) << what;
+    }
+  }
+  const RawAnswer page = RawRequest(port, "GET", "/", {host});
+  const std::string csp = page.Header("content-security-policy");
+  for (const char* d : {"default-src 'self'", "img-src 'self' data: blob:", "connect-src 'self'",
+                        "object-src 'none'", "base-uri 'none'", "frame-ancestors 'none'"})
+    EXPECT_NE(csp.find(d), std::string::npos) << d << " missing from" << csp;
+  // Scripts: files of this origin and the import map by its hash, nothing inline.
+  EXPECT_TRUE(std::regex_search(csp, std::regex("script-src 'self' 'sha256-[A-Za-z0-9+/]+=*';")))
+      << csp;
+  EXPECT_EQ(csp.find("unsafe-inline"), std::string::npos) << csp;
+  EXPECT_EQ(csp.find("unsafe-eval"), std::string::npos) << csp;
+  auto c = server_->Client();
+  const std::string html = c.Get("/")->body;
+  std::smatch m;
+  const std::regex script("<script([^>]*)>([^<]*)</script>");
+  for (auto it = std::sregex_iterator(html.begin(), html.end(), script);
+       it != std::sregex_iterator(); ++it) {
+    const std::string attrs = (*it)[1], text = (*it)[2];
+    EXPECT_TRUE(attrs.find("src=") != std::string::npos ||
+                attrs.find("importmap") != std::string::npos)
+        << "inline script: " << it->str();
+  }
+  EXPECT_EQ(html.find(" style="), std::string::npos) << "inline style attributes";
+  EXPECT_EQ(html.find("<style"), std::string::npos) << "inline style element";
+}
+
+// Who decided: the credential (not the token) and the client address, in
+// the decision, the timeline and `oanbv review`.
+TEST_F(ServerAttackTest, DecisionsRecordTheCredentialAndTheAddress) {
+  auto c = server_->Client();
+  const json d = PostJson(c, Decisions(), {{"operator", "ana"}, {"action", "approve"}});
+  ASSERT_EQ(d["_status"], 201) << d.dump();
+  const std::string want = "token:" + Sha256Prefix(server_->token());
+  EXPECT_EQ(d["decision"]["credential"], want) << d.dump();
+  EXPECT_EQ(d["decision"]["remote_addr"], "127.0.0.1");
+  EXPECT_EQ(d.dump().find(server_->token()), std::string::npos)
+      << "the token itself is never stored";
+  const json state = GetJson(c, "/api/state");
+  const json t =
+      GetJson(c, "/api/sessions/" + std::to_string(state["session"].get<int64_t>()) + "/timeline");
+  EXPECT_EQ(t["entries"][0]["decision_list"][0]["credential"], want) << t.dump();
+  EXPECT_EQ(t["entries"][0]["decision_list"][0]["remote_addr"], "127.0.0.1");
+  const auto r = test::RunCli("review --db " + server_->db() + " --session " +
+                              std::to_string(state["session"].get<int64_t>()));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("[via " + want + " from 127.0.0.1]"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find(server_->token()), std::string::npos);
 }
 
 TEST(ServerDurability, KillNineLosesNoAcknowledgedDecision) {
@@ -862,6 +1313,8 @@ TEST(TerminalMode, AskStoresDecisionsReviewAndReportReadThem) {
   ASSERT_EQ(d1.size(), 1u);
   EXPECT_EQ(d1[0].action, DecisionAction::kApprove);
   EXPECT_EQ(d1[0].operator_name, "tom");
+  EXPECT_EQ(d1[0].credential, "terminal");
+  EXPECT_EQ(d1[0].remote_addr, "");
   EXPECT_DOUBLE_EQ(nlohmann::json::parse(d1[0].goal)["weights"]["w_v"].get<double>(), 0.5);
   const auto d2 = store->Decisions(plans[1].id);
   ASSERT_EQ(d2.size(), 1u);
@@ -873,12 +1326,16 @@ TEST(TerminalMode, AskStoresDecisionsReviewAndReportReadThem) {
   r = test::RunCli("review --db " + db);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.out.find("3 plans, 2 decisions"), std::string::npos) << r.out;
+  r = test::RunCli("review --db " + db + " --session " + std::to_string(sessions[0].id));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("[via terminal]"), std::string::npos) << r.out;
   r = test::RunCli("review --db " + db + " --session " + std::to_string(sessions[0].id) +
                    " --json");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto timeline = nlohmann::json::parse(r.out);
   ASSERT_EQ(timeline.size(), 3u);
   EXPECT_EQ(timeline[0]["state"], "approved");
+  EXPECT_EQ(timeline[0]["decisions"][0]["credential"], "terminal");
   EXPECT_EQ(timeline[1]["state"], "rejected");
   EXPECT_EQ(timeline[2]["state"], "pending");
   r = test::RunCli("review --db " + dir + "/missing.db");
@@ -890,6 +1347,7 @@ TEST(TerminalMode, AskStoresDecisionsReviewAndReportReadThem) {
   const std::string html = test::ReadText(dir + "/report/report.html");
   EXPECT_NE(html.find("data:image/png;base64,"), std::string::npos);
   EXPECT_NE(html.find("too dark"), std::string::npos);
+  EXPECT_NE(html.find("[via terminal]"), std::string::npos) << "the report says who decided";
   EXPECT_EQ(html.find("<script"), std::string::npos) << "self-contained and static";
   EXPECT_TRUE(
       fs::exists(dir + "/report/images/plan" + std::to_string(plans[0].id) + "_overlay.png"));

@@ -3,19 +3,23 @@
 //
 //   node tests/browser/e2e.mjs --oanbv build/bin/oanbv [--out DIR]
 //
-// Steps: simulate a capture, submit it, see the recommendation and the
-// plan's weights, move a weight slider and see the list become the server's
+// Steps: simulate a capture, start the server and take the page's URL (with
+// its token) from what `oanbv serve` prints, submit the capture, open the
+// URL (the page takes the token out of the address bar), see the
+// recommendation and the plan's weights, move a weight slider and see the list become the server's
 // ranking for the new weights (a late answer to an older request is
 // dropped), approve, override with a custom map cell, re-observe from the
 // approved goal (after-move capture), see the old plan superseded, and find
-// both decisions in the review view.
+// both decisions in the review view with the credential they were made with;
+// a reload keeps working (the token stays in the tab's sessionStorage).
 // Screenshots go to --out (default build/test-output/browser). When
 // /usr/bin/chromium or playwright-core is missing it prints SKIPPED and
 // exits 0, except under CI (CI=true), where it fails saying what is missing.
-import { spawn, execFileSync } from 'node:child_process';
+import { spawn, execFile, execFileSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
+import { promisify } from 'node:util';
 
 const here = path.dirname(fileURLToPath(import.meta.url));
 const root = path.resolve(here, '../..');
@@ -100,16 +104,26 @@ async function main() {
   const serverLog = fs.createWriteStream(path.join(out, 'server.log'));
   server.stdout.pipe(serverLog);
   server.stderr.pipe(serverLog);
-  await waitFor(() => fs.existsSync(portFile), 'the server port file', 20000);
-  const port = Number(fs.readFileSync(portFile, 'utf8'));
-  const base = `http://127.0.0.1:${port}`;
+  // The URL the operator opens, as `oanbv serve` prints it.
+  let printed = '';
+  server.stdout.on('data', (d) => { printed += d; });
+  const pageUrl = await waitFor(() => (printed.match(/operator page at (http:\/\/\S+)/) || [])[1],
+                                'the URL printed by oanbv serve', 20000);
+  const url = new URL(pageUrl);
+  const token = url.searchParams.get('token');
+  check(/^[0-9a-f]{32,}$/.test(token || ''), `the printed URL carries no token: ${pageUrl}`);
+  const base = url.origin;
+  const auth = { Authorization: `Bearer ${token}` };
   const api = async (p, body) => {
     const r = await fetch(base + p, body ? { method: 'POST', body: JSON.stringify(body),
-                                             headers: { 'Content-Type': 'application/json' } } : {});
+                                             headers: { 'Content-Type': 'application/json', ...auth } }
+                                         : { headers: auth });
     const j = await r.json();
     if (!r.ok) fail(`${p} -> ${r.status}: ${j.error}`);
     return j;
   };
+  const anonymous = await fetch(`${base}/api/plans`);
+  check(anonymous.status === 401, `the API answered ${anonymous.status} without the token`);
   const sub = await api('/api/captures', { capture_dir: captureA });
   const planA = sub.plan.plan;
   const recommended = sub.plan.recommended_id;
@@ -134,8 +148,10 @@ async function main() {
   };
 
   step = 'recommendation';
-  await page.goto(base + '/');
+  await page.goto(pageUrl);
   await page.fill('#operator', 'e2e-operator');
+  await page.waitForFunction(() => !location.search.includes('token='), null, { timeout: 5000 });
+  check(!page.url().includes(token), `the token stays in the address bar: ${page.url()}`);
   await page.waitForSelector('#ranked li.recommended', { timeout: 30000 });
   const recId = Number(await page.getAttribute('#ranked li.recommended', 'data-id'));
   check(recId === recommended, `page recommends ${recId}, the plan ${recommended}`);
@@ -256,8 +272,11 @@ async function main() {
   let moved = false;
   if (source === 'simulate') {
     try {
-      execFileSync(oanbv, ['simulate', '--from-capture', captureA, '--base-pose', `${g.x},${g.y},${g.yaw}`,
-                           '--pitch', '0', '--out', captureB, '--quiet', '--overwrite'], { stdio: 'pipe' });
+      // Not execFileSync: a blocked event loop misses the server closing an
+      // idle kept-alive connection, and the next fetch would use the dead socket.
+      await promisify(execFile)(oanbv, ['simulate', '--from-capture', captureA, '--base-pose',
+                                        `${g.x},${g.y},${g.yaw}`, '--pitch', '0', '--out', captureB,
+                                        '--quiet', '--overwrite']);
       moved = true;
     } catch (e) {
       log(`re-observation failed (${String(e.stderr || e.message).trim().split('\n').pop()}); re-submitting A`);
@@ -271,7 +290,7 @@ async function main() {
   await shot('05-superseded.png');
   // The server refuses a stale approval even if a client tries.
   const stale = await fetch(`${base}/api/plans/${planA}/decisions`, {
-    method: 'POST', headers: { 'Content-Type': 'application/json' },
+    method: 'POST', headers: { 'Content-Type': 'application/json', ...auth },
     body: JSON.stringify({ operator: 'e2e-operator', action: 'approve' }) });
   check(stale.status === 409, `stale approval answered ${stale.status}`);
   await page.click('#load-current');
@@ -285,8 +304,17 @@ async function main() {
   check(await entry.locator('.dec[data-action="approve"]').count() === 1, 'approval missing from the review');
   check(await entry.locator('.dec[data-action="override"]').count() === 1, 'override missing from the review');
   check(await entry.locator('.after img').count() === 1, 'after-move capture missing from the review');
+  const credential = (await api('/api/health')).credential;
+  check(await entry.locator(`.dec[data-credential="${credential}"]`).count() === 2,
+        `the review does not show the credential ${credential} on both decisions`);
   await page.waitForTimeout(1500);
   await shot('06-review.png');
+
+  step = 'reload';
+  // The token is gone from the URL but kept for this tab: a reload still works.
+  await page.reload({ waitUntil: 'domcontentloaded' });
+  await page.waitForFunction((row) => window.oanbv.state.planRow === row, planB, { timeout: 15000 });
+  check(!page.url().includes(token), 'the token is back in the address bar after a reload');
 
   const real = pageErrors.filter((e) => !/favicon/.test(e));
   check(real.length === 0, `page errors: ${real.join(' | ')}`);
@@ -297,7 +325,7 @@ let code = 0;
 try {
   await main();
 } catch (e) {
-  console.error(`e2e: FAILED at ${e.message}`);
+  console.error(`e2e: FAILED at ${e.message}${e.cause ? ` (${e.cause.message || e.cause})` : ''}`);
   code = 1;
 } finally {
   if (browser) await browser.close().catch(() => {});

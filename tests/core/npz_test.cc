@@ -305,6 +305,98 @@ TEST(Npz, CorruptArchivesGiveClearErrors) {
             std::string::npos);
 }
 
+// Size claims are checked before anything is allocated for them.
+TEST(Npz, HugeShapesAndSizeClaimsAreRefusedBeforeAllocating) {
+  // A shape of 10^10 values over 40 bytes of data, and one of 10^18.
+  const std::string huge = Npy("<f8", {100000, 100000}, {1, 2, 3, 4, 5});
+  const std::string e1 = ErrorOf([&] { ParseNpy(huge, "huge.npy"); });
+  EXPECT_NE(
+      e1.find("huge.npy: truncated array data: shape (100000, 100000) needs 80000000000 bytes"),
+      std::string::npos)
+      << e1;
+  const std::string e0 = ErrorOf([&] {
+    ParseNpy(Npy("<f8", {1000000000, 1000000000}, {1}), "huger.npy");
+  });
+  EXPECT_NE(e0.find("huger.npy: npy header 'shape' (1000000000, 1000000000) declares more than "
+                    "2^53 values"),
+            std::string::npos)
+      << e0;
+  // A zero dimension makes the array empty, but the others must still be
+  // a count (their product overflowed int64 before).
+  const std::string e2 = ErrorOf([&] {
+    ParseNpy(Npy("<f8", {1ll << 40, 1ll << 40, 0}, {}), "zero.npy");
+  });
+  EXPECT_NE(e2.find("declares more than 2^53 values"), std::string::npos) << e2;
+  EXPECT_EQ(ParseNpy(Npy("<f8", {1000, 0}, {}), "empty.npy").size(), 0);
+
+  // A deflated member whose directory claims 4 GB uncompressed.
+  ZipWriter zip;
+  zip.Add("x.npy", Npy("<f8", {4}, {1, 2, 3, 4}), true);
+  std::string bomb = zip.Finish();
+  const size_t cd = bomb.find(std::string("PK\x01\x02", 4));
+  ASSERT_NE(cd, std::string::npos);
+  const uint32_t claim = 4'000'000'000u;
+  std::memcpy(&bomb[cd + 24], &claim, 4);
+  const std::string e3 = ErrorOf([&] { NpzArchive::FromBytes(bomb, "bomb.npz").Read("x"); });
+  EXPECT_NE(e3.find("bomb.npz: field 'x': member declares 4000000000 uncompressed bytes, more "
+                    "than the limit of 1073741824 (max_member_bytes)"),
+            std::string::npos)
+      << e3;
+  NpzReadOptions wide;
+  wide.max_member_bytes = 8ull << 30;
+  const std::string e4 = ErrorOf([&] { NpzArchive::FromBytes(bomb, "bomb.npz", wide).Read("x"); });
+  EXPECT_NE(e4.find("more than deflate can make of"), std::string::npos) << e4;
+
+  // A file over the size limit is refused before it is read.
+  const std::string path = WriteFile("big.npz", std::string(4096, '\0'));
+  NpzReadOptions small;
+  small.max_file_bytes = 1024;
+  const std::string e5 = ErrorOf([&] { NpzArchive::Open(path, small); });
+  EXPECT_NE(e5.find("4096 bytes, more than the limit of 1024 (max_file_bytes)"), std::string::npos)
+      << e5;
+}
+
+// Offsets near 2^64 must not wrap past the bounds checks.
+TEST(Npz, OffsetsThatWrapAroundAreRefused) {
+  ZipWriter zip;
+  zip.Add("x.npy", Npy("<f8", {1}, {1}), false);
+  const std::string good = zip.Finish();
+  // A zip64 locator pointing just below 2^64, in front of a forced-zip64 EOCD.
+  std::string z64 = good;
+  const size_t eocd = z64.size() - 22;
+  std::string locator;
+  PutLE(&locator, 0x07064b50, 4);
+  PutLE(&locator, 0, 4);
+  PutLE(&locator, 0xFFFFFFFFFFFFFFF0ull, 8);
+  PutLE(&locator, 1, 4);
+  z64.insert(eocd, locator);
+  std::memset(&z64[z64.size() - 22 + 16], 0xFF, 4);  // central directory offset 0xFFFFFFFF
+  EXPECT_NE(ErrorOf([&] { NpzArchive::FromBytes(z64, "z64.npz"); }).find("bad zip64 end record"),
+            std::string::npos);
+  // A zip64 extra field giving a local header offset near 2^64.
+  ZipWriter wrap;
+  wrap.Add("x.npy", Npy("<f8", {1}, {1}), false);
+  std::string bytes = wrap.Finish();
+  const size_t cd = bytes.find(std::string("PK\x01\x02", 4));
+  ASSERT_NE(cd, std::string::npos);
+  std::memset(&bytes[cd + 42], 0xFF, 4);  // local header offset: see the zip64 extra field
+  std::string extra;
+  PutLE(&extra, 0x0001, 2);
+  PutLE(&extra, 8, 2);
+  PutLE(&extra, 0xFFFFFFFFFFFFFFF0ull, 8);
+  const uint64_t name_len = 5;
+  bytes.insert(cd + 46 + name_len, extra);
+  bytes[cd + 30] = static_cast<char>(extra.size());
+  // The end record's central directory size grows by the extra field.
+  const size_t end = bytes.size() - 22;
+  uint32_t cd_size = 0;
+  std::memcpy(&cd_size, &bytes[end + 12], 4);
+  cd_size += static_cast<uint32_t>(extra.size());
+  std::memcpy(&bytes[end + 12], &cd_size, 4);
+  const std::string e = ErrorOf([&] { NpzArchive::FromBytes(bytes, "wrap.npz").Read("x"); });
+  EXPECT_NE(e.find("bad local header"), std::string::npos) << e;
+}
+
 TEST(NpzSmpl, SyntheticModelMatchesHandComputedSkinning) {
   const SyntheticArrays arrays = MakeSynthetic();
   for (const bool deflate : {false, true}) {

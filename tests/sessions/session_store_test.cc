@@ -3,6 +3,8 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <sqlite3.h>
+
 #include <filesystem>
 
 #include "core/geometry/error.h"
@@ -159,6 +161,82 @@ TEST(SessionStore, KillNineLosesNothingAcknowledged) {
   const auto decisions = store->Decisions(plan);
   ASSERT_GE(static_cast<int64_t>(decisions.size()), last + 1);
   for (int i = 0; i <= last; ++i) EXPECT_EQ(*decisions[i].candidate_id, i);
+}
+
+TEST(SessionStore, DecisionsKeepTheCredentialAndTheAddress) {
+  auto store = OpenSqliteSessionStore(test::TempDir("who") + "/s.db");
+  const auto m = store->CreateMission("m");
+  const auto s = store->CreateSession(m.id, "s");
+  const auto p = store->AddPlan(s.id, MakePlan("cap", "pose"));
+  DecisionRecord d = Approve(p.id, 1);
+  d.credential = "token:0bc2893d";
+  d.remote_addr = "192.168.1.20";
+  ASSERT_TRUE(store->Decide(d).stored);
+  DecisionRecord unnamed = Approve(p.id, 2);
+  ASSERT_TRUE(store->Decide(unnamed).stored);
+  const auto ds = store->Decisions(p.id);
+  ASSERT_EQ(ds.size(), 2u);
+  EXPECT_EQ(ds[0].credential, "token:0bc2893d");
+  EXPECT_EQ(ds[0].remote_addr, "192.168.1.20");
+  EXPECT_EQ(ds[1].credential, "unknown") << "a decision that does not say is stored as unknown";
+  EXPECT_EQ(store->Audit(1)[0]["detail"]["credential"], "unknown");
+}
+
+// A database made before decisions recorded who made them: its decisions
+// read as "unknown", and new ones store the credential and address.
+TEST(SessionStore, AnOlderDatabaseIsMigrated) {
+  const std::string db = test::TempDir("migrate") + "/old.db";
+  {
+    sqlite3* h = nullptr;
+    ASSERT_EQ(sqlite3_open(db.c_str(), &h), SQLITE_OK);
+    const char* old_schema = R"sql(
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE missions (id INTEGER PRIMARY KEY, name TEXT NOT NULL, created REAL NOT NULL);
+CREATE TABLE sessions (id INTEGER PRIMARY KEY, mission_id INTEGER NOT NULL REFERENCES missions(id),
+  name TEXT NOT NULL, created REAL NOT NULL);
+CREATE TABLE plans (id INTEGER PRIMARY KEY, session_id INTEGER NOT NULL REFERENCES sessions(id),
+  plan_id TEXT NOT NULL, capture_hash TEXT NOT NULL, capture_dir TEXT NOT NULL,
+  robot_pose TEXT NOT NULL, weights TEXT NOT NULL, plan_json TEXT NOT NULL,
+  created REAL NOT NULL, superseded INTEGER NOT NULL DEFAULT 0,
+  superseded_reason TEXT NOT NULL DEFAULT '');
+CREATE TABLE decisions (id INTEGER PRIMARY KEY, plan INTEGER NOT NULL REFERENCES plans(id),
+  operator TEXT NOT NULL, time REAL NOT NULL, action TEXT NOT NULL,
+  candidate_id INTEGER, custom_pose TEXT NOT NULL DEFAULT '', reason TEXT NOT NULL DEFAULT '',
+  goal TEXT NOT NULL DEFAULT '');
+CREATE TABLE audit (id INTEGER PRIMARY KEY, time REAL NOT NULL, event TEXT NOT NULL, detail TEXT NOT NULL);
+INSERT INTO meta VALUES ('schema', 'oanbv-sessions-1');
+INSERT INTO missions VALUES (1, 'm', 1.0);
+INSERT INTO sessions VALUES (1, 1, 's', 1.0);
+INSERT INTO plans(id, session_id, plan_id, capture_hash, capture_dir, robot_pose, weights,
+  plan_json, created) VALUES (1, 1, 'p', 'c', '/c', '[]', '{}', '{}', 1.0);
+INSERT INTO decisions(id, plan, operator, time, action, candidate_id, goal)
+  VALUES (1, 1, 'old-operator', 2.0, 'approve', 3, '{}');
+)sql";
+    ASSERT_EQ(sqlite3_exec(h, old_schema, nullptr, nullptr, nullptr), SQLITE_OK)
+        << sqlite3_errmsg(h);
+    sqlite3_close(h);
+  }
+  for (int open = 0; open < 2; ++open) {  // the second open finds it migrated
+    auto store = OpenSqliteSessionStore(db);
+    const auto ds = store->Decisions(1);
+    ASSERT_GE(ds.size(), 1u);
+    EXPECT_EQ(ds[0].operator_name, "old-operator");
+    EXPECT_EQ(ds[0].credential, "unknown");
+    EXPECT_EQ(ds[0].remote_addr, "unknown");
+    if (open == 0) {
+      DecisionRecord d;
+      d.plan = 1;
+      d.operator_name = "new-operator";
+      d.action = DecisionAction::kReject;
+      d.reason = "r";
+      d.credential = "terminal";
+      ASSERT_TRUE(store->Decide(d).stored);
+    } else {
+      ASSERT_EQ(ds.size(), 2u);
+      EXPECT_EQ(ds[1].credential, "terminal");
+      EXPECT_EQ(ds[1].remote_addr, "");
+    }
+  }
 }
 
 TEST(HtmlReport, Base64AndEscaping) {

@@ -37,18 +37,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// "--shard i/n" -> (i, n); the range is checked by the options' IsValid.
-void ParseShard(const std::string& text, int* index, int* count) {
-  const auto slash = text.find('/');
-  try {
-    if (slash == std::string::npos) throw std::invalid_argument(text);
-    *index = std::stoi(text.substr(0, slash));
-    *count = std::stoi(text.substr(slash + 1));
-  } catch (const std::exception&) {
-    throw InputError("--shard", "", "must be i/n (e.g. 0/4), got \"" + text + "\"");
-  }
-}
-
 struct BenchArgs {
   std::string out;
   int trials = 20;

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "app/cli/command.h"
+#include "app/cli/plan_flags.h"
 #include "app/experiments/benchmark.h"
 #include "app/experiments/sweep.h"
 #include "app/pipeline/app_util.h"
@@ -75,14 +76,7 @@ int Run(const SweepArgs& a) {
     o.height = a.height;
     o.elevation.num_positions = a.positions;
     o.elevation.num_pitches = a.pitches;
-    const auto slash = a.shard.find('/');
-    try {
-      if (slash == std::string::npos) throw std::invalid_argument(a.shard);
-      o.shard_index = std::stoi(a.shard.substr(0, slash));
-      o.shard_count = std::stoi(a.shard.substr(slash + 1));
-    } catch (const std::exception&) {
-      throw InputError("--shard", "", "must be i/n (e.g. 0/4), got \"" + a.shard + "\"");
-    }
+    ParseShard(a.shard, &o.shard_index, &o.shard_count);
     std::string error;
     if (!o.IsValid(&error)) throw InputError("sweep", "", error);
     ShardRecord record;

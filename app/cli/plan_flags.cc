@@ -1,11 +1,23 @@
 #include "app/cli/plan_flags.h"
 
 #include <cstdio>
+#include <stdexcept>
 
 #include "app/pipeline/app_util.h"
 #include "core/geometry/error.h"
 
 namespace oanbv::app {
+
+void ParseShard(const std::string& text, int* index, int* count) {
+  const auto slash = text.find('/');
+  try {
+    if (slash == std::string::npos) throw std::invalid_argument(text);
+    *index = std::stoi(text.substr(0, slash));
+    *count = std::stoi(text.substr(slash + 1));
+  } catch (const std::exception&) {
+    throw InputError("--shard", "", "must be i/n (e.g. 0/4), got \"" + text + "\"");
+  }
+}
 
 std::string DefaultWeightsText() {
   char text[64];

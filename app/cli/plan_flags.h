@@ -11,7 +11,12 @@
 
 namespace oanbv::app {
 
-// "0.03,0.14,0.83": the default Eq. 2 weights as --weights takes them.
+// "--shard i/n" -> (i, n) for bench, sweep and bench align; throws
+// InputError naming --shard when malformed (the range is checked by the
+// options' IsValid).
+void ParseShard(const std::string& text, int* index, int* count);
+
+// The default Eq. 2 weights as --weights takes them ("w_v,w_a,w_o").
 std::string DefaultWeightsText();
 
 struct PlanFlags {

@@ -70,7 +70,8 @@ struct SweepResult {
   int trials = 0;
   std::vector<SweepCell> cells;
   SweepCell best;
-  SweepCell paper;  // the cell at (0.03, 0.14, 0.83) or the nearest grid point
+  SweepCell paper;  // the cell at the paper's weights (kDefaultWv, kDefaultWa, kDefaultWo) or the
+                    // nearest grid point
 };
 // Throws InputError when step is not in (0, 0.5] or 1/step is not an integer.
 SweepResult SweepWeights(const std::vector<SweepCandidate>& candidates, double step);

@@ -7,6 +7,7 @@
 #include <cerrno>
 #include <cstring>
 
+#include <chrono>
 #include <condition_variable>
 #include <filesystem>
 #include <fstream>
@@ -215,6 +216,12 @@ int OperatorServer::Start() {
   if (!m.options.token_file.empty()) WritePrivateFile(m.options.token_file, m.options.token + "\n");
   m.jobs->Start();
   m.http_thread = std::thread([&m] { m.http.listen_after_bind(); });
+  // httplib's stop() does nothing until the accept loop runs, so a stop
+  // signal that arrived right after the port file was written would leave
+  // the server listening forever: return only once it is accepting.
+  for (int i = 0; i < 10000 && !m.http.is_running(); ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  if (!m.http.is_running()) throw RuntimeError("the HTTP server did not start listening");
   if (!m.options.port_file.empty()) {
     const std::string tmp = m.options.port_file + ".tmp";
     {

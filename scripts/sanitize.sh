@@ -15,8 +15,9 @@
 #   OANBV_SANITIZE_EXCLUDE=REGEX  also skip these CTest names (CI skips the
 #                                 slowest, docs/TESTING.md)
 #
-# Leaks inside system libraries (Mesa's llvmpipe, fontconfig) are suppressed
-# by tests/fuzz/lsan.supp; everything in the project's own code is reported.
+# Leaks and TSan reports inside system libraries (assimp, Mesa, OpenNI2) are
+# suppressed by tests/fuzz/{lsan,tsan}.supp; everything in the project's own
+# code is reported.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 KIND="${1:-asan}"
@@ -40,6 +41,11 @@ case "$KIND" in
 esac
 
 export CCACHE_BASEDIR="$ROOT"
+# Set before the build: CTest's test discovery runs each test executable.
+export ASAN_OPTIONS="${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1:detect_stack_use_after_return=1}"
+export UBSAN_OPTIONS="${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}"
+export LSAN_OPTIONS="${LSAN_OPTIONS:-suppressions=$ROOT/tests/fuzz/lsan.supp:print_suppressions=0}"
+export TSAN_OPTIONS="${TSAN_OPTIONS:-halt_on_error=1:second_deadlock_stack=1:suppressions=$ROOT/tests/fuzz/tsan.supp}"
 # -O1 keeps the sanitized tests fast enough; line tables give symbolized
 # stack traces without the cost of full debug info. Asserts stay on.
 cmake -S "$ROOT" -B "$BUILD" -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
@@ -52,10 +58,6 @@ JOBS="${OANBV_JOBS:-$(nproc)}"
 cmake --build "$BUILD" -j "$JOBS" --target $TARGETS
 if [[ "${OANBV_SKIP_RUN:-0}" == "1" ]]; then exit 0; fi
 
-export ASAN_OPTIONS="${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1:detect_stack_use_after_return=1}"
-export UBSAN_OPTIONS="${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}"
-export LSAN_OPTIONS="${LSAN_OPTIONS:-suppressions=$ROOT/tests/fuzz/lsan.supp:print_suppressions=0}"
-export TSAN_OPTIONS="${TSAN_OPTIONS:-halt_on_error=1:second_deadlock_stack=1}"
 # Test executables that were not built register a failing *_NOT_BUILT test;
 # the browser, format and Slurm checks are not sanitizer tests.
 cd "$BUILD"

@@ -2,7 +2,9 @@
 
 #include <chrono>
 #include <mutex>
+#include <set>
 #include <utility>
+#include <vector>
 
 #include "core/geometry/error.h"
 #include "sessions/session_store.h"
@@ -33,6 +35,15 @@ bool DecisionActionFromString(const std::string& s, DecisionAction* a) {
   return false;
 }
 
+bool MovesRobot(DecisionAction a) {
+  return a == DecisionAction::kApprove || a == DecisionAction::kOverride;
+}
+
+std::optional<DecisionRecord> GoalOf(const std::vector<DecisionRecord>& decisions) {
+  if (decisions.empty() || !MovesRobot(decisions.back().action)) return std::nullopt;
+  return decisions.back();
+}
+
 namespace {
 
 double Now() {
@@ -57,7 +68,8 @@ CREATE TABLE IF NOT EXISTS decisions (
   operator TEXT NOT NULL, time REAL NOT NULL, action TEXT NOT NULL,
   candidate_id INTEGER, custom_pose TEXT NOT NULL DEFAULT '', reason TEXT NOT NULL DEFAULT '',
   goal TEXT NOT NULL DEFAULT '', credential TEXT NOT NULL DEFAULT 'unknown',
-  remote_addr TEXT NOT NULL DEFAULT 'unknown');
+  remote_addr TEXT NOT NULL DEFAULT 'unknown', request_id TEXT NOT NULL DEFAULT '',
+  request TEXT NOT NULL DEFAULT '');
 CREATE TABLE IF NOT EXISTS audit (
   id INTEGER PRIMARY KEY, time REAL NOT NULL, event TEXT NOT NULL, detail TEXT NOT NULL);
 CREATE INDEX IF NOT EXISTS plans_by_session ON plans(session_id, id);
@@ -270,45 +282,55 @@ class SqliteStore final : public SessionStore {
 
   DecisionOutcome Decide(const DecisionRecord& d) override {
     std::lock_guard<std::mutex> lock(mu_);
-    DecisionOutcome out;
-    if (d.operator_name.empty()) {
-      out.refusal = "an operator name is required";
+    using Refusal = DecisionOutcome::Refusal;
+    auto refuse = [](Refusal why, std::string message) {
+      DecisionOutcome out;
+      out.refused = why;
+      out.refusal = std::move(message);
       return out;
-    }
+    };
+    if (d.operator_name.empty()) return refuse(Refusal::kInvalid, "an operator name is required");
     Tx tx(this);
     const auto plan = GetPlanLocked(d.plan);
-    if (!plan) {
-      out.refusal = "unknown plan " + std::to_string(d.plan);
-      return out;
-    }
-    const bool moves =
-        d.action == DecisionAction::kApprove || d.action == DecisionAction::kOverride;
-    if (moves && plan->superseded) {
-      out.refusal = "plan " + std::to_string(d.plan) +
-                    " is no longer current: " + plan->superseded_reason +
-                    "; review the current plan before approving";
-      return out;
-    }
-    if (d.action == DecisionAction::kApprove && !d.candidate_id) {
-      out.refusal = "approve needs a candidate id";
-      return out;
-    }
-    if (d.action == DecisionAction::kOverride && !d.candidate_id && d.custom_pose.empty()) {
-      out.refusal = "override needs a candidate id or a custom pose";
-      return out;
-    }
-    if ((d.action == DecisionAction::kReject || d.action == DecisionAction::kReplan) &&
-        d.reason.empty()) {
-      out.refusal = std::string(ToString(d.action)) + " needs a reason";
-      return out;
+    if (!plan) return refuse(Refusal::kUnknownPlan, "unknown plan " + std::to_string(d.plan));
+    if (auto replayed = ReplayedLocked(d)) return *replayed;
+    const bool moves = MovesRobot(d.action);
+    if (moves && plan->superseded)
+      return refuse(Refusal::kNotCurrent, "plan " + std::to_string(d.plan) +
+                                              " is no longer current: " + plan->superseded_reason +
+                                              "; review the current plan before approving");
+    if (d.action == DecisionAction::kApprove && !d.candidate_id)
+      return refuse(Refusal::kInvalid, "approve needs a candidate id");
+    if (d.action == DecisionAction::kOverride && !d.candidate_id && d.custom_pose.empty())
+      return refuse(Refusal::kInvalid, "override needs a candidate id or a custom pose");
+    if (!moves && d.reason.empty())
+      return refuse(Refusal::kInvalid, std::string(ToString(d.action)) + " needs a reason");
+    if (moves && d.request_id.empty()) {
+      // A client that did not say which action this is (no request_id) and
+      // repeats the latest decision exactly is re-sending it, not deciding
+      // twice: the robot already has this goal.
+      Stmt last(db_,
+                (std::string(kDecisionCols) + " WHERE plan=? ORDER BY id DESC LIMIT 1").c_str());
+      last.Bind(1, d.plan);
+      if (last.Step()) {
+        const DecisionRecord l = ReadDecision(last);
+        if (l.action == d.action && l.operator_name == d.operator_name &&
+            l.candidate_id == d.candidate_id && l.custom_pose == d.custom_pose &&
+            l.goal == d.goal && l.reason == d.reason) {
+          DecisionOutcome out;
+          out.stored = out.already_stored = true;
+          out.record = l;
+          return out;
+        }
+      }
     }
     DecisionRecord r = d;
     r.time = Now();
     if (r.credential.empty()) r.credential = "unknown";
     Stmt ins(db_,
              "INSERT INTO decisions(plan, operator, time, action, candidate_id, custom_pose, "
-             "reason, goal, credential, remote_addr)"
-             " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+             "reason, goal, credential, remote_addr, request_id, request)"
+             " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
     ins.Bind(1, r.plan)
         .Bind(2, r.operator_name)
         .Bind(3, r.time)
@@ -322,18 +344,27 @@ class SqliteStore final : public SessionStore {
         .Bind(8, r.goal)
         .Bind(9, r.credential)
         .Bind(10, r.remote_addr)
+        .Bind(11, r.request_id)
+        .Bind(12, r.request)
         .Step();
     r.id = sqlite3_last_insert_rowid(db_);
-    AuditLocked("decision." + std::string(ToString(r.action)),
-                nlohmann::json{{"decision", r.id},
-                               {"plan", r.plan},
-                               {"operator", r.operator_name},
-                               {"credential", r.credential},
-                               {"remote_addr", r.remote_addr}});
+    nlohmann::json detail = {{"decision", r.id},
+                             {"plan", r.plan},
+                             {"operator", r.operator_name},
+                             {"credential", r.credential},
+                             {"remote_addr", r.remote_addr}};
+    if (!r.request_id.empty()) detail["request_id"] = r.request_id;
+    AuditLocked("decision." + std::string(ToString(r.action)), detail);
     tx.Commit();
+    DecisionOutcome out;
     out.stored = true;
     out.record = r;
     return out;
+  }
+
+  std::optional<DecisionOutcome> Replayed(const DecisionRecord& d) override {
+    std::lock_guard<std::mutex> lock(mu_);
+    return ReplayedLocked(d);
   }
 
   std::vector<DecisionRecord> Decisions(int64_t plan) override {
@@ -347,12 +378,12 @@ class SqliteStore final : public SessionStore {
 
   std::optional<DecisionRecord> GoalDecision(int64_t plan) override {
     std::lock_guard<std::mutex> lock(mu_);
-    Stmt s(db_, (std::string(kDecisionCols) +
-                 " WHERE plan=? AND action IN ('approve','override') ORDER BY id DESC LIMIT 1")
-                    .c_str());
+    // GoalOf looks at the latest decision only, so that is all it is given.
+    Stmt s(db_, (std::string(kDecisionCols) + " WHERE plan=? ORDER BY id DESC LIMIT 1").c_str());
     s.Bind(1, plan);
-    if (!s.Step()) return std::nullopt;
-    return ReadDecision(s);
+    std::vector<DecisionRecord> latest;
+    if (s.Step()) latest.push_back(ReadDecision(s));
+    return GoalOf(latest);
   }
 
   std::vector<nlohmann::json> Audit(int64_t limit) override {
@@ -375,7 +406,7 @@ class SqliteStore final : public SessionStore {
       " superseded, superseded_reason FROM plans";
   static constexpr const char* kDecisionCols =
       "SELECT id, plan, operator, time, action, candidate_id, custom_pose, reason, goal, "
-      "credential, remote_addr FROM decisions";
+      "credential, remote_addr, request_id, request FROM decisions";
 
   struct Tx {
     explicit Tx(SqliteStore* s) : store(s) { store->Exec("BEGIN IMMEDIATE"); }
@@ -400,27 +431,38 @@ class SqliteStore final : public SessionStore {
   }
   void ExecNoThrow(const char* sql) { sqlite3_exec(db_, sql, nullptr, nullptr, nullptr); }
 
-  // Columns added since the first schema; a database made before them gets
-  // them with the value "unknown" for its rows.
+  // Columns added to `decisions` since the first schema; a database made
+  // before them gets them, its rows with the default ("unknown": who
+  // decided was not recorded; "": no request_id).
   void Migrate() {
-    auto missing = [this] {
-      bool credential = false, remote_addr = false;
-      Stmt s(db_, "PRAGMA table_info(decisions)");
-      while (s.Step()) {
-        credential = credential || s.Text(1) == "credential";
-        remote_addr = remote_addr || s.Text(1) == "remote_addr";
-      }
-      return std::make_pair(!credential, !remote_addr);
+    static const std::vector<std::pair<std::string, std::string>> kAdded = {
+        {"credential", "TEXT NOT NULL DEFAULT 'unknown'"},
+        {"remote_addr", "TEXT NOT NULL DEFAULT 'unknown'"},
+        {"request_id", "TEXT NOT NULL DEFAULT ''"},
+        {"request", "TEXT NOT NULL DEFAULT ''"},
     };
-    if (missing() == std::make_pair(false, false)) return;
+    auto missing = [this] {
+      std::set<std::string> have;
+      Stmt s(db_, "PRAGMA table_info(decisions)");
+      while (s.Step()) have.insert(s.Text(1));
+      std::vector<std::pair<std::string, std::string>> out;
+      for (const auto& column : kAdded)
+        if (!have.count(column.first)) out.push_back(column);
+      return out;
+    };
+    const char* kRequestIndex =
+        "CREATE UNIQUE INDEX IF NOT EXISTS decisions_by_request ON decisions(request_id)"
+        " WHERE request_id <> ''";
+    if (missing().empty()) {
+      Exec(kRequestIndex);
+      return;
+    }
     // Checked again under the write lock: another process may have migrated.
     Exec("BEGIN IMMEDIATE");
     try {
-      const auto [credential, remote_addr] = missing();
-      if (credential)
-        Exec("ALTER TABLE decisions ADD COLUMN credential TEXT NOT NULL DEFAULT 'unknown'");
-      if (remote_addr)
-        Exec("ALTER TABLE decisions ADD COLUMN remote_addr TEXT NOT NULL DEFAULT 'unknown'");
+      for (const auto& [name, type] : missing())
+        Exec(("ALTER TABLE decisions ADD COLUMN " + name + " " + type).c_str());
+      Exec(kRequestIndex);
       Exec("COMMIT");
     } catch (...) {
       ExecNoThrow("ROLLBACK");
@@ -464,7 +506,28 @@ class SqliteStore final : public SessionStore {
     d.goal = s.Text(8);
     d.credential = s.Text(9);
     d.remote_addr = s.Text(10);
+    d.request_id = s.Text(11);
+    d.request = s.Text(12);
     return d;
+  }
+
+  std::optional<DecisionOutcome> ReplayedLocked(const DecisionRecord& d) {
+    if (d.request_id.empty()) return std::nullopt;
+    Stmt s(db_, (std::string(kDecisionCols) + " WHERE request_id=?").c_str());
+    s.Bind(1, d.request_id);
+    if (!s.Step()) return std::nullopt;
+    DecisionOutcome out;
+    out.record = ReadDecision(s);
+    if (out.record.plan == d.plan && out.record.request == d.request) {
+      out.stored = out.already_stored = true;
+    } else {
+      out.refused = DecisionOutcome::Refusal::kRequestIdReused;
+      out.refusal = "request_id '" + d.request_id + "' is already stored with decision " +
+                    std::to_string(out.record.id) + " (" + ToString(out.record.action) +
+                    " on plan " + std::to_string(out.record.plan) +
+                    "), a different request; a new decision needs a new request_id";
+    }
+    return out;
   }
   std::optional<PlanRecord> GetPlanLocked(int64_t id) {
     Stmt s(db_, (std::string(kPlanCols) + " WHERE id=?").c_str());

@@ -1,6 +1,9 @@
 #include "app/pipeline/operator.h"
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
+#include <limits>
 
 #include "app/pipeline/app_util.h"
 #include "app/pipeline/plan_outputs.h"
@@ -13,6 +16,8 @@ namespace oanbv::app {
 using nlohmann::json;
 
 namespace {
+
+constexpr double kPi = 3.14159265358979323846;
 
 double Round(double v, double step) { return std::round(v / step) * step; }
 
@@ -39,11 +44,24 @@ double Number(const json& j, const std::string& where, const std::string& field)
   return v;
 }
 
-int Integer(const json& j, const std::string& where, const std::string& field) {
+// An integer in [lo, hi]. JSON integers above INT64_MAX arrive unsigned and
+// would wrap if read as signed, so each kind is compared as itself.
+int Integer(const json& j, const std::string& where, const std::string& field, int64_t lo,
+            int64_t hi) {
   if (!j.is_number_integer()) throw InputError(where, field, "must be an integer");
-  const auto v = j.get<int64_t>();
-  if (v < -1000000000 || v > 1000000000) throw InputError(where, field, "is out of range");
-  return static_cast<int>(v);
+  bool in_range = false;
+  if (j.is_number_unsigned()) {
+    const uint64_t u = j.get<uint64_t>();
+    in_range = hi >= 0 && u <= static_cast<uint64_t>(hi) && static_cast<int64_t>(u) >= lo;
+  } else {
+    const int64_t v = j.get<int64_t>();
+    in_range = v >= lo && v <= hi;
+  }
+  if (!in_range)
+    throw InputError(where, field,
+                     "must be an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) +
+                         "] (got " + j.dump() + ")");
+  return static_cast<int>(j.get<int64_t>());
 }
 
 std::string Text(const json& j, const std::string& where, const std::string& field,
@@ -52,6 +70,41 @@ std::string Text(const json& j, const std::string& where, const std::string& fie
   std::string s = j.get<std::string>();
   if (s.size() > max_len)
     throw InputError(where, field, "is longer than " + std::to_string(max_len) + " characters");
+  return s;
+}
+
+// True when `s` (valid UTF-8: the JSON parser checks) holds a control
+// character: C0, DEL or C1; line breaks and tabs only if not `allow_breaks`.
+bool HasControl(const std::string& s, bool allow_breaks) {
+  for (size_t i = 0; i < s.size(); ++i) {
+    const auto c = static_cast<unsigned char>(s[i]);
+    if (allow_breaks && (c == '\n' || c == '\r' || c == '\t')) continue;
+    if (c < 0x20 || c == 0x7F) return true;
+    if (c == 0xC2 && i + 1 < s.size() && static_cast<unsigned char>(s[i + 1]) <= 0x9F)
+      return true;  // U+0080..U+009F
+  }
+  return false;
+}
+
+size_t CodePoints(const std::string& s) {
+  size_t n = 0;
+  for (const char c : s) n += (static_cast<unsigned char>(c) & 0xC0) != 0x80;
+  return n;
+}
+
+// A client's idempotency key: short and of a charset that needs no escaping
+// in a log, a URL or JSON.
+std::string RequestId(const json& j, const std::string& where) {
+  constexpr size_t kMax = 64;
+  const std::string what =
+      "must be 1.." + std::to_string(kMax) + " characters of A-Z a-z 0-9 . _ : -";
+  if (!j.is_string()) throw InputError(where, "request_id", what);
+  const std::string s = j.get<std::string>();
+  const bool ok = !s.empty() && s.size() <= kMax && std::all_of(s.begin(), s.end(), [](char c) {
+    return std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == ':' ||
+           c == '-';
+  });
+  if (!ok) throw InputError(where, "request_id", what);
   return s;
 }
 
@@ -83,7 +136,10 @@ Weights WeightsFromJson(const json& j, const std::string& where) {
   } else {
     throw InputError(where, "weights", "must be {\"w_v\", \"w_a\", \"w_o\"} or three numbers");
   }
-  if (w.w_v < 0 || w.w_a < 0 || w.w_o < 0) throw InputError(where, "weights", "must be >= 0");
+  for (const auto& [name, v] : {std::pair<const char*, double>{"weights.w_v", w.w_v},
+                                {"weights.w_a", w.w_a},
+                                {"weights.w_o", w.w_o}})
+    if (v < 0) throw InputError(where, name, "must be >= 0");
   const double sum = w.w_v + w.w_a + w.w_o;
   if (std::abs(sum - 1.0) > 1e-3)
     throw InputError(where, "weights", "must sum to 1 (Eq. 2; got " + std::to_string(sum) + ")");
@@ -99,6 +155,20 @@ Weights PlanWeights(const Plan& plan) {
 }
 
 // ----------------------------------------------------------------- sessions --
+
+std::string NameFromJson(const json& j, const std::string& where, const std::string& field,
+                         size_t max_chars) {
+  const std::string range = "1.." + std::to_string(max_chars) + " characters";
+  if (!j.is_string()) throw InputError(where, field, "is required: a name of " + range);
+  const std::string s = j.get<std::string>();
+  if (s.find_first_not_of(" ") == std::string::npos)
+    throw InputError(where, field, "is required: a name of " + range);
+  if (CodePoints(s) > max_chars) throw InputError(where, field, "must be " + range);
+  if (HasControl(s, false))
+    throw InputError(where, field,
+                     "must not contain control characters (a line break, tab or escape)");
+  return s;
+}
 
 SessionRecord OpenOperatorSession(SessionStore& store, const std::string& mission,
                                   const std::string& session) {
@@ -131,8 +201,10 @@ CustomViewpointRequest CustomViewpointFromJson(const json& j, const std::string&
   if (!cell.is_array() || cell.size() != 2)
     throw InputError(where, "custom.cell", "must be [ix, iy] (elevation map cell indices)");
   CustomViewpointRequest r;
-  r.ix = Integer(cell[0], where, "custom.cell[0]");
-  r.iy = Integer(cell[1], where, "custom.cell[1]");
+  // Any int: the map's bounds are checked against the capture (EvaluateCustom).
+  constexpr int64_t kMaxInt = std::numeric_limits<int>::max();
+  r.ix = Integer(cell[0], where, "custom.cell[0]", -kMaxInt, kMaxInt);
+  r.iy = Integer(cell[1], where, "custom.cell[1]", -kMaxInt, kMaxInt);
   r.pitch = Number(Field(j, "pitch"), where, "custom.pitch");
   if (j.contains("yaw") && !j["yaw"].is_null()) r.yaw = Number(j["yaw"], where, "custom.yaw");
   return r;
@@ -241,23 +313,31 @@ const TraversabilityResult& PlanContext::Traversability() {
 }
 
 CustomViewpoint PlanContext::EvaluateCustom(const CustomViewpointRequest& request,
-                                            const Weights& weights) {
+                                            const Weights& weights, const std::string& where,
+                                            const std::string& prefix) {
   std::lock_guard<std::recursive_mutex> lock(mu_);
-  const std::string where = "custom viewpoint";
-  const TraversabilityResult& trav = Traversability();  // throws without a map
+  if (!capture_.elevation)
+    throw InputError(where, prefix + "cell",
+                     "the capture has no elevation map, so no map cell can be chosen");
+  const TraversabilityResult& trav = Traversability();
   const ElevationMap& map = *capture_.elevation;
   if (!map.InBounds(request.ix, request.iy))
-    throw InputError(where, "cell",
+    throw InputError(where, prefix + "cell",
                      "cell (" + std::to_string(request.ix) + ", " + std::to_string(request.iy) +
                          ") is outside the " + std::to_string(map.width) + " x " +
                          std::to_string(map.height) + " elevation map");
   const RobotModel robot = RobotFromCapture(capture_);
   if (!(request.pitch >= robot.pitch_range[0] - 1e-9 &&
         request.pitch <= robot.pitch_range[1] + 1e-9))
-    throw InputError(where, "pitch",
+    throw InputError(where, prefix + "pitch",
                      "must lie in the robot's pitch range [" +
                          std::to_string(robot.pitch_range[0]) + ", " +
-                         std::to_string(robot.pitch_range[1]) + "] rad");
+                         std::to_string(robot.pitch_range[1]) + "] rad (got " +
+                         json(request.pitch).dump() + ")");
+  // One heading, one number: a goal's yaw is in (-pi, pi], as atan2 gives.
+  if (request.yaw && !(*request.yaw > -kPi && *request.yaw <= kPi))
+    throw InputError(where, prefix + "yaw",
+                     "must lie in (-pi, pi] rad (got " + json(*request.yaw).dump() + ")");
   CustomViewpoint out;
   out.request = request;
   out.cell_state = trav.At(request.ix, request.iy);
@@ -393,27 +473,45 @@ DecisionRequest DecisionRequestFromJson(const json& j) {
   const std::string where = "decision";
   if (!j.is_object()) throw InputError(where, "", "the body must be a JSON object");
   DecisionRequest r;
-  r.operator_name = Text(Field(j, "operator"), where, "operator", 100);
-  if (r.operator_name.empty()) throw InputError(where, "operator", "an operator name is required");
+  r.operator_name = NameFromJson(Field(j, "operator"), where, "operator", 100);
   const std::string action = Text(Field(j, "action"), where, "action", 20);
   if (!DecisionActionFromString(action, &r.action))
     throw InputError(where, "action",
                      "must be approve, override, reject or replan (got '" + action + "')");
   if (j.contains("candidate_id") && !j["candidate_id"].is_null())
-    r.candidate_id = Integer(j["candidate_id"], where, "candidate_id");
+    r.candidate_id =
+        Integer(j["candidate_id"], where, "candidate_id", 0, std::numeric_limits<int>::max());
   if (j.contains("custom") && !j["custom"].is_null())
     r.custom = CustomViewpointFromJson(j["custom"], where);
-  if (j.contains("reason") && !j["reason"].is_null())
+  if (j.contains("reason") && !j["reason"].is_null()) {
     r.reason = Text(j["reason"], where, "reason", 2000);
+    if (HasControl(r.reason, true))
+      throw InputError(where, "reason",
+                       "must not contain control characters other than line breaks and tabs");
+  }
   if (j.contains("weights") && !j["weights"].is_null())
     r.weights = WeightsFromJson(j["weights"], where);
+  if (j.contains("request_id") && !j["request_id"].is_null())
+    r.request_id = RequestId(j["request_id"], where);
   return r;
 }
 
-DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record,
-                             const DecisionRequest& req) {
-  const std::string where = "decision";
-  const Plan& plan = context.plan();
+json DecisionRequestJson(const DecisionRequest& r) {
+  json j = {{"action", ToString(r.action)}, {"operator", r.operator_name}, {"reason", r.reason}};
+  j["candidate_id"] = r.candidate_id ? json(*r.candidate_id) : json(nullptr);
+  j["custom"] = nullptr;
+  if (r.custom)
+    j["custom"] = {{"cell", {r.custom->ix, r.custom->iy}},
+                   {"pitch", r.custom->pitch},
+                   {"yaw", r.custom->yaw ? json(*r.custom->yaw) : json(nullptr)}};
+  j["weights"] = r.weights ? WeightsToJson(*r.weights) : json(nullptr);
+  return j;
+}
+
+namespace {
+
+// The fields every decision record takes from its request.
+DecisionRecord RecordOf(const PlanRecord& record, const DecisionRequest& req) {
   DecisionRecord d;
   d.plan = record.id;
   d.operator_name = req.operator_name;
@@ -421,12 +519,33 @@ DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record,
   d.reason = req.reason;
   d.credential = req.credential;
   d.remote_addr = req.remote_addr;
+  d.request_id = req.request_id;
+  d.request = DecisionRequestJson(req).dump();
+  return d;
+}
+
+}  // namespace
+
+DecisionRecord BuildWithdrawal(const PlanRecord& record, const DecisionRequest& req) {
+  const std::string where = "decision";
+  const std::string action = ToString(req.action);
+  if (MovesRobot(req.action))
+    throw InputError(where, "action", action + " is checked against the plan (BuildDecision)");
+  if (req.reason.empty()) throw InputError(where, "reason", action + " needs a reason");
+  if (req.candidate_id)
+    throw InputError(where, "candidate_id", action + " takes no candidate: it sends no goal");
+  if (req.custom)
+    throw InputError(where, "custom", action + " takes no custom viewpoint: it sends no goal");
+  return RecordOf(record, req);
+}
+
+DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record,
+                             const DecisionRequest& req) {
+  if (!MovesRobot(req.action)) return BuildWithdrawal(record, req);
+  const std::string where = "decision";
+  const Plan& plan = context.plan();
+  DecisionRecord d = RecordOf(record, req);
   const Weights weights = req.weights ? *req.weights : PlanWeights(plan);
-  if (req.action == DecisionAction::kReject || req.action == DecisionAction::kReplan) {
-    if (req.reason.empty())
-      throw InputError(where, "reason", std::string(ToString(req.action)) + " needs a reason");
-    return d;
-  }
   json goal = {{"plan", record.id},
                {"plan_id", record.plan_id},
                {"session", record.session_id},
@@ -441,7 +560,7 @@ DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record,
     throw InputError(where, "candidate_id", "override needs a candidate_id or a custom viewpoint");
 
   if (req.custom) {
-    const CustomViewpoint v = context.EvaluateCustom(*req.custom, weights);
+    const CustomViewpoint v = context.EvaluateCustom(*req.custom, weights, where, "custom.");
     if (!v.candidate.reachable) throw InputError(where, "custom.cell", v.message);
     goal.update(CandidatePoseJson(v.candidate));
     goal["candidate_id"] = nullptr;
@@ -462,7 +581,10 @@ DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record,
                        "the plan has no recommendation (no reachable candidate sees the target); "
                        "override with a candidate or a custom viewpoint, or replan");
     const RankedCandidate* r = plan.FindCandidate(id);
-    if (!r) throw InputError(where, "candidate_id", "plan has no candidate " + std::to_string(id));
+    if (!r)
+      throw InputError(where, "candidate_id",
+                       "plan has no candidate " + std::to_string(id) + " (it has " +
+                           std::to_string(plan.ranked.size()) + " candidates)");
     if (!r->candidate.reachable)
       throw InputError(
           where, "candidate_id",
@@ -505,6 +627,7 @@ json DecisionJson(const DecisionRecord& d) {
             {"reason", d.reason},
             {"credential", d.credential},
             {"remote_addr", d.remote_addr}};
+  j["request_id"] = d.request_id.empty() ? json(nullptr) : json(d.request_id);
   j["candidate_id"] = d.candidate_id ? json(*d.candidate_id) : json(nullptr);
   const json custom = json::parse(d.custom_pose.empty() ? "null" : d.custom_pose, nullptr, false);
   j["custom"] = custom.is_discarded() ? json(nullptr) : custom;
@@ -515,16 +638,22 @@ json DecisionJson(const DecisionRecord& d) {
 }
 
 std::string PlanState(const PlanRecord& plan, const std::vector<DecisionRecord>& decisions) {
-  std::optional<DecisionAction> goal_action, last;
-  for (const auto& d : decisions) {
-    last = d.action;
-    if (d.action == DecisionAction::kApprove || d.action == DecisionAction::kOverride)
-      goal_action = d.action;
-  }
-  if (goal_action) return *goal_action == DecisionAction::kApprove ? "approved" : "overridden";
-  if (last == DecisionAction::kReject) return "rejected";
-  if (last == DecisionAction::kReplan) return "replan";
+  if (const auto goal = GoalOf(decisions))
+    return goal->action == DecisionAction::kApprove ? "approved" : "overridden";
+  if (!decisions.empty())
+    return decisions.back().action == DecisionAction::kReject ? "rejected" : "replan";
   return plan.superseded ? "superseded" : "pending";
+}
+
+std::string NoGoalReason(const PlanRecord& plan, const std::vector<DecisionRecord>& decisions) {
+  if (GoalOf(decisions)) return "";
+  if (!decisions.empty()) {
+    const DecisionRecord& d = decisions.back();
+    return std::string(d.action == DecisionAction::kReject ? "rejected" : "replan asked") + " by " +
+           d.operator_name + ": " + d.reason;
+  }
+  if (plan.superseded) return "superseded before any decision (" + plan.superseded_reason + ")";
+  return "no decision yet (pending)";
 }
 
 }  // namespace oanbv::app

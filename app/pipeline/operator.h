@@ -46,18 +46,27 @@ Weights PlanWeights(const Plan& plan);
 SessionRecord OpenOperatorSession(SessionStore& store, const std::string& mission,
                                   const std::string& session);
 
+// A name a person typed (operator, mission, session): a string of 1 to
+// `max_chars` characters (UTF-8 code points), none of them a control
+// character (C0, DEL, C1), so that it cannot forge a line of a log or a
+// terminal escape. Throws InputError naming `field`.
+std::string NameFromJson(const nlohmann::json& j, const std::string& where,
+                         const std::string& field, size_t max_chars);
+
 // The store row for a plan: capture hash, robot pose, weights, the plan JSON.
 PlanRecord PlanRecordFor(const Plan& plan);
 
 // A custom viewpoint proposed by the operator: a cell of the capture's
-// elevation map and a camera pitch (rad, Eq. 1's alpha); yaw faces the
-// target centroid unless given.
+// elevation map and a camera pitch (rad, Eq. 1's alpha); yaw (rad, in
+// (-pi, pi]) faces the target centroid unless given.
 struct CustomViewpointRequest {
   int ix = 0, iy = 0;
   double pitch = 0;
   std::optional<double> yaw;
 };
-// {"cell": [ix, iy], "pitch": p, "yaw"?: y}. Throws InputError.
+// {"cell": [ix, iy], "pitch": p, "yaw"?: y}: integer cells, finite numbers.
+// Throws InputError. The ranges, which depend on the capture, are checked
+// by PlanContext::EvaluateCustom.
 CustomViewpointRequest CustomViewpointFromJson(const nlohmann::json& j, const std::string& where);
 
 struct CustomViewpoint {
@@ -94,9 +103,13 @@ class PlanContext {
   // The traversability map the generator used (recomputed; cheap).
   const TraversabilityResult& Traversability();
   // Builds and scores a custom viewpoint. Throws InputError when the capture
-  // has no elevation map, the cell is outside it or the pitch is outside the
-  // robot's range; an unreachable cell is data (candidate.reachable false).
-  CustomViewpoint EvaluateCustom(const CustomViewpointRequest& request, const Weights& weights);
+  // has no elevation map, the cell is outside it, the pitch is outside the
+  // robot's pitch_range or the yaw outside (-pi, pi]; an unreachable cell is
+  // data (candidate.reachable false). Errors name `where` and the field as
+  // `prefix` + "cell" / "pitch" / "yaw".
+  CustomViewpoint EvaluateCustom(const CustomViewpointRequest& request, const Weights& weights,
+                                 const std::string& where = "custom viewpoint",
+                                 const std::string& prefix = "");
 
   // The page's 3D data: cloud (subsampled to at most max_points), aligned
   // mesh, elevation map with cell states, robot, camera intrinsics.
@@ -136,6 +149,8 @@ struct DecisionRequest {
   std::optional<CustomViewpointRequest> custom;  // override with a custom viewpoint
   std::string reason;
   std::optional<Weights> weights;  // the operator's sliders, default the plan's
+  // The client's idempotency key (1..64 of [A-Za-z0-9._:-]); "" = none.
+  std::string request_id;
   // Who asked, recorded with the decision (never read from the body): the
   // server sets the credential the request was admitted with and the
   // client address; the default is the local terminal of `oanbv plan --ask`,
@@ -143,15 +158,25 @@ struct DecisionRequest {
   std::string credential = "terminal";
   std::string remote_addr;
 };
-// {"operator", "action", "candidate_id"?, "custom"?, "reason"?, "weights"?}.
-// Throws InputError naming the field.
+// {"operator", "action", "candidate_id"?, "custom"?, "reason"?, "weights"?,
+// "request_id"?}: operator 1..100 characters, no control characters;
+// reason at most 2000 bytes; candidate_id an integer >= 0; weights finite,
+// >= 0, summing to 1. Throws InputError naming the field.
 DecisionRequest DecisionRequestFromJson(const nlohmann::json& j);
+// The request as stored with its decision (DecisionRecord::request): the
+// parsed fields, so the same request always gives the same text.
+nlohmann::json DecisionRequestJson(const DecisionRequest& request);
 
 // Checks the request against the plan (known candidate, reachable, sees the
-// target; custom cell reachable) and builds the record with its goal JSON.
-// Throws InputError; staleness is left to the store (SessionStore::Decide).
+// target; custom cell on the map, reachable, pitch and yaw in range) and
+// builds the record with its goal JSON. Throws InputError; staleness is
+// left to the store (SessionStore::Decide).
 DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record,
                              const DecisionRequest& request);
+// The record of a reject / replan, which needs no plan context: a reason
+// and no candidate or custom viewpoint (it sends the robot nowhere).
+// Throws InputError.
+DecisionRecord BuildWithdrawal(const PlanRecord& record, const DecisionRequest& request);
 
 // The robot's goal of a stored approve / override decision: base pose in
 // world (x, y, z, yaw), camera pitch, world_from_camera (16 numbers),
@@ -161,9 +186,13 @@ nlohmann::json GoalJson(const PlanRecord& plan, const DecisionRecord& decision);
 // A decision as JSON (the stored fields; goal and custom pose parsed).
 nlohmann::json DecisionJson(const DecisionRecord& decision);
 
-// Plan state for the page and the robot: "approved" / "overridden" once a
-// goal was sent; else "rejected" / "replan" (the latest decision); else
-// "superseded" (a newer plan arrived first) or "pending".
+// Plan state for the page and the robot, from the latest decision:
+// "approved" / "overridden" while that is the plan's goal (GoalOf),
+// "rejected" / "replan" once one withdrew it; with no decision "superseded"
+// (a newer plan arrived first) or "pending". docs/API.md has the table.
 std::string PlanState(const PlanRecord& plan, const std::vector<DecisionRecord>& decisions);
+// Why a plan has no goal, for the 404 of GET /api/plans/P/goal, e.g.
+// "rejected by ana: wrong person"; "" when it has one.
+std::string NoGoalReason(const PlanRecord& plan, const std::vector<DecisionRecord>& decisions);
 
 }  // namespace oanbv::app

@@ -1,6 +1,7 @@
 #include "app/server/decisions.h"
 
 #include <chrono>
+#include <cstdio>
 #include <iostream>
 #include <string>
 #include <utility>
@@ -18,50 +19,97 @@ Decisions::Decisions(SessionStore& store, PlanCache& plans, JobQueue& jobs, Even
                      PipelineOptions defaults)
     : store_(store), plans_(plans), jobs_(jobs), events_(events), defaults_(std::move(defaults)) {}
 
-json Decisions::Decide(int64_t row, const json& body, const Requester& who) {
+namespace {
+
+int StatusOf(DecisionOutcome::Refusal why) {
+  switch (why) {
+    case DecisionOutcome::Refusal::kUnknownPlan:
+      return 404;
+    case DecisionOutcome::Refusal::kNotCurrent:
+    case DecisionOutcome::Refusal::kRequestIdReused:
+      return 409;
+    case DecisionOutcome::Refusal::kNone:
+    case DecisionOutcome::Refusal::kInvalid:
+      break;
+  }
+  return 400;
+}
+
+// Operator-typed text in a log line, with backslashes and control
+// characters escaped (a line break as \n, ESC as \x1b, a C1 control by its
+// code point), so that it cannot start a forged line or drive the terminal
+// that shows the log.
+std::string ForLog(const std::string& s) {
+  std::string out;
+  for (size_t i = 0; i < s.size(); ++i) {
+    const auto c = static_cast<unsigned char>(s[i]);
+    char hex[8];
+    if (c == '\\') {
+      out += "\\\\";
+    } else if (c == '\n') {
+      out += "\\n";
+    } else if (c == '\r') {
+      out += "\\r";
+    } else if (c == '\t') {
+      out += "\\t";
+    } else if (c < 0x20 || c == 0x7F) {
+      std::snprintf(hex, sizeof hex, "\\x%02x", c);
+      out += hex;
+    } else if (c == 0xC2 && i + 1 < s.size() && static_cast<unsigned char>(s[i + 1]) <= 0x9F) {
+      std::snprintf(hex, sizeof hex, "\\u%04x", static_cast<unsigned char>(s[++i]));
+      out += hex;  // C1 control (U+0080..U+009F)
+    } else {
+      out += s[i];
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+DecisionAnswer Decisions::Decide(int64_t row, const json& body, const Requester& who) {
   DecisionRequest request = DecisionRequestFromJson(body);
   request.credential = who.credential;
   request.remote_addr = who.remote_addr;
   const PlanRecord rec = PlanOr404(store_, row);
-  const bool moves =
-      request.action == DecisionAction::kApprove || request.action == DecisionAction::kOverride;
-  if (moves && rec.superseded)
-    throw HttpError(409, "plan " + std::to_string(row) + " is no longer current: " +
-                             rec.superseded_reason + "; review the current plan before approving");
-  DecisionRecord record;
-  if (moves) {
-    auto ctx = plans_.Get(row);
-    record = BuildDecision(*ctx, rec, request);
+  const bool moves = MovesRobot(request.action);
+  DecisionOutcome out;
+  // A request re-sent with its request_id is answered from the store first:
+  // it was accepted when it was first sent, even if the plan was superseded
+  // or its capture moved since.
+  DecisionRecord sent;
+  sent.plan = row;
+  sent.request_id = request.request_id;
+  sent.request = DecisionRequestJson(request).dump();
+  if (auto replayed = store_.Replayed(sent)) {
+    out = *replayed;
   } else {
-    // Reject / replan need no context (no goal).
-    if (request.reason.empty())
-      throw InputError("decision", "reason",
-                       std::string(ToString(request.action)) + " needs a reason");
-    record.plan = row;
-    record.operator_name = request.operator_name;
-    record.action = request.action;
-    record.reason = request.reason;
-    record.credential = request.credential;
-    record.remote_addr = request.remote_addr;
+    if (moves && rec.superseded)
+      throw HttpError(409, "plan " + std::to_string(row) +
+                               " is no longer current: " + rec.superseded_reason +
+                               "; review the current plan before approving");
+    const DecisionRecord record =
+        moves ? BuildDecision(*plans_.Get(row), rec, request) : BuildWithdrawal(rec, request);
+    out = store_.Decide(record);
   }
-  const DecisionOutcome out = store_.Decide(record);
-  if (!out.stored) {
-    const int status = out.refusal.find("no longer current") != std::string::npos ? 409
-                       : out.refusal.rfind("unknown plan", 0) == 0                ? 404
-                                                                                  : 400;
-    throw HttpError(status, out.refusal);
-  }
-  std::cerr << "serve: plan " << row << ": " << ToString(out.record.action) << " by "
-            << out.record.operator_name << " (" << out.record.credential << " from "
-            << out.record.remote_addr << ")"
-            << (out.record.candidate_id
-                    ? " (candidate " + std::to_string(*out.record.candidate_id) + ")"
-                    : "")
-            << (out.record.custom_pose.empty() ? "" : " (custom viewpoint)") << "\n";
-  json j = {{"decision", DecisionJson(out.record)}};
+  if (!out.stored) throw HttpError(StatusOf(out.refused), out.refusal);
+  const DecisionRecord& d = out.record;
+  std::cerr << "serve: plan " << row << ": " << ToString(d.action) << " by "
+            << ForLog(d.operator_name) << " (" << d.credential << " from " << d.remote_addr << ")"
+            << (d.candidate_id ? " (candidate " + std::to_string(*d.candidate_id) + ")" : "")
+            << (d.custom_pose.empty() ? "" : " (custom viewpoint)")
+            << (d.reason.empty() ? "" : " reason \"" + ForLog(d.reason) + "\"")
+            << (d.request_id.empty() ? "" : " [request " + d.request_id + "]")
+            << (out.already_stored ? ": already stored as decision " : ": stored as decision ")
+            << d.id << "\n";
   const PlanRecord now = PlanOr404(store_, row);
-  j["state"] = PlanState(now, store_.Decisions(row));
-  j["goal"] = moves ? GoalJson(now, out.record) : json(nullptr);
+  const auto decisions = store_.Decisions(row);
+  const auto goal = GoalOf(decisions);
+  json j = {{"decision", DecisionJson(d)},
+            {"already_stored", out.already_stored},
+            {"state", PlanState(now, decisions)},
+            {"goal", goal ? GoalJson(now, *goal) : json(nullptr)}};
+  if (out.already_stored) return {200, j};
   if (request.action == DecisionAction::kReplan) {
     Job job;
     job.kind = "replan";
@@ -85,7 +133,21 @@ json Decisions::Decide(int64_t row, const json& body, const Requester& who) {
     j["job_url"] = "/api/jobs/" + std::to_string(id);
   }
   events_.Bump();
-  return j;
+  return {201, j};
+}
+
+DecisionAnswer Decisions::Goal(int64_t row) {
+  const PlanRecord rec = PlanOr404(store_, row);
+  const auto decisions = store_.Decisions(row);
+  if (const auto goal = GoalOf(decisions)) return {200, GoalJson(rec, *goal)};
+  return {
+      404,
+      {{"error", "plan " + std::to_string(row) + " has no goal: " + NoGoalReason(rec, decisions)},
+       {"status", 404},
+       {"plan", row},
+       {"state", PlanState(rec, decisions)},
+       {"current", !rec.superseded},
+       {"decision", decisions.empty() ? json(nullptr) : DecisionJson(decisions.back())}}};
 }
 
 json Decisions::Wait(int64_t row, double seconds, int64_t since) {
@@ -113,7 +175,7 @@ json Decisions::State(const PlanRecord& rec) {
             {"current", !rec.superseded},
             {"superseded_reason", rec.superseded_reason}};
   j["decision"] = decisions.empty() ? json(nullptr) : DecisionJson(decisions.back());
-  const auto goal = store_.GoalDecision(rec.id);
+  const auto goal = GoalOf(decisions);
   j["goal"] = goal ? GoalJson(rec, *goal) : json(nullptr);
   return j;
 }

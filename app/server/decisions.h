@@ -1,8 +1,10 @@
-// The operator's decisions on a stored plan (docs/API.md, "Decisions"):
-// approve / override are checked against the plan's context and refused
-// (409) on a plan that is no longer current; reject / replan need only a
-// reason, and replan queues a new plan of the same capture. A robot
-// long-polls for the decision.
+// The operator's decisions on a stored plan (docs/API.md, "Decisions" and
+// "The goal's life cycle"): approve / override are checked against the
+// plan's context and refused (409) on a plan that is no longer current;
+// reject / replan need only a reason, withdraw the plan's goal, and replan
+// queues a new plan of the same capture. A decision re-sent with its
+// request_id is answered with the stored one (200, already_stored) and not
+// stored twice. A robot long-polls for the decision and reads the goal.
 #pragma once
 
 #include <cstdint>
@@ -25,6 +27,12 @@ struct Requester {
   std::string remote_addr;
 };
 
+// An answer's HTTP status and body.
+struct DecisionAnswer {
+  int status = 200;
+  nlohmann::json body;
+};
+
 class Decisions {
  public:
   // `defaults`: the server's options for a replan of a plan whose stored
@@ -33,10 +41,16 @@ class Decisions {
             PipelineOptions defaults);
 
   // Stores the decision of a request body (DecisionRequestFromJson) on store
-  // row `row`, with who sent it; returns the 201 answer {"decision",
-  // "state", "goal", "job"?}. Throws HttpError (404, 409) or InputError
-  // (400); a refusal stores nothing.
-  nlohmann::json Decide(int64_t row, const nlohmann::json& body, const Requester& who);
+  // row `row`, with who sent it. Answers 201 {"decision", "state", "goal"
+  // (the plan's goal now, or null), "already_stored": false, "job"?}, or 200
+  // with "already_stored": true and the stored decision when it was stored
+  // before (SessionStore::Decide). Throws HttpError (404, 409) or
+  // InputError (400); a refusal stores nothing.
+  DecisionAnswer Decide(int64_t row, const nlohmann::json& body, const Requester& who);
+
+  // GET /api/plans/P/goal: 200 with the goal, or 404 {"error" (why there is
+  // none), "status", "plan", "state", "current", "decision": latest | null}.
+  DecisionAnswer Goal(int64_t row);
 
   // Answers at once when the plan has a decision newer than decision id
   // `since` or is superseded, else waits up to `seconds` for one. The answer

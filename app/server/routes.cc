@@ -247,25 +247,22 @@ void AddDecisionRoutes(httplib::Server& s, const ServerParts& p) {
   s.Post(R"(/api/plans/(\d+)/decisions)", Wrap([p](const auto& req, auto& res) {
            const int64_t row = Row(req);
            const Requester who{p.access->credential(), req.remote_addr};
-           SendJson(res, 201,
-                    p.decisions.Decide(row, JsonBody(req, p.options.max_json_bytes), who));
+           const DecisionAnswer a =
+               p.decisions.Decide(row, JsonBody(req, p.options.max_json_bytes), who);
+           SendJson(res, a.status, a.body);
          }));
   s.Get(R"(/api/plans/(\d+)/decision)", Wrap([p](const auto& req, auto& res) {
           const int64_t row = Row(req);
           const double wait =
               std::clamp(ParamNumber(req, "wait", 0.0), 0.0, p.options.max_wait_seconds);
-          const int64_t since =
-              req.has_param("since") ? static_cast<int64_t>(ParamNumber(req, "since", 0)) : 0;
+          const std::string since_text =
+              req.has_param("since") ? req.get_param_value("since") : "0";
+          const int64_t since = since_text == "0" ? 0 : ParseId(since_text, "since");
           SendJson(res, 200, p.decisions.Wait(row, wait, since));
         }));
   s.Get(R"(/api/plans/(\d+)/goal)", Wrap([p](const auto& req, auto& res) {
-          const PlanRecord rec = PlanOr404(p.store, Row(req));
-          const auto goal = p.store.GoalDecision(rec.id);
-          if (!goal)
-            throw HttpError(404, "plan " + std::to_string(rec.id) +
-                                     " has no approved goal yet (state: " +
-                                     PlanState(rec, p.store.Decisions(rec.id)) + ")");
-          SendJson(res, 200, GoalJson(rec, *goal));
+          const DecisionAnswer a = p.decisions.Goal(Row(req));
+          SendJson(res, a.status, a.body);
         }));
 }
 
@@ -277,18 +274,14 @@ void AddReviewRoutes(httplib::Server& s, const ServerParts& p) {
         }));
   s.Post("/api/sessions", Wrap([p](const auto& req, auto& res) {
            const json body = JsonBody(req, p.options.max_json_bytes);
-           if (!body.is_object() || !body.contains("name") || !body["name"].is_string() ||
-               body["name"].get<std::string>().empty() ||
-               body["name"].get<std::string>().size() > 200)
-             throw HttpError(400, "field 'name' (1..200 characters) is required");
-           std::string mission = p.active_mission.name;
-           if (body.contains("mission")) {
-             if (!body["mission"].is_string() || body["mission"].get<std::string>().empty())
-               throw HttpError(400, "field 'mission' must be a mission name");
-             mission = body["mission"].get<std::string>();
-           }
-           const SessionRecord s =
-               OpenOperatorSession(p.store, mission, body["name"].get<std::string>());
+           if (!body.is_object()) throw HttpError(400, "the body must be a JSON object");
+           const auto field = [&](const char* key) {
+             return NameFromJson(body.contains(key) ? body[key] : json(), "session", key, 200);
+           };
+           const std::string name = field("name");
+           const std::string mission =
+               body.contains("mission") ? field("mission") : p.active_mission.name;
+           const SessionRecord s = OpenOperatorSession(p.store, mission, name);
            SendJson(res, 201, {{"id", s.id}, {"name", s.name}, {"mission", s.mission_id}});
          }));
   s.Get(R"(/api/sessions/(\d+)/timeline)", Wrap([p](const auto& req, auto& res) {

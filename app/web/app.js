@@ -45,6 +45,7 @@ const S = {
   view: 'live',
   three: null,          // 3D view handles
   lastPick: 'candidate',  // what Override sends: 'candidate' or 'custom'
+  reconcileDue: false,  // a decision's answer was not seen: ask the server whether it is stored
 };
 
 // ------------------------------------------------------------------ API --
@@ -55,12 +56,17 @@ function authHeaders() {
 
 const NEEDS_TOKEN = 'open the URL `oanbv serve` printed (http://…/?token=…): the page needs its token';
 
+// `options.timeoutMs`: give up waiting for the answer after that long (the
+// error then has no status, as for a dropped connection).
 async function api(path, options = {}) {
   const headers = Object.assign(authHeaders(), options.headers || {});
+  const { timeoutMs, ...rest } = options;
+  options = rest;
   if (options.body !== undefined && typeof options.body !== 'string') {
     options = Object.assign({}, options, { body: JSON.stringify(options.body) });
     headers['Content-Type'] = 'application/json';
   }
+  if (timeoutMs) options = Object.assign({}, options, { signal: AbortSignal.timeout(timeoutMs) });
   const res = await fetch(path, Object.assign({}, options, { headers }));
   let body = null;
   try { body = await res.json(); } catch (e) { body = null; }
@@ -129,6 +135,8 @@ function say(text, kind = '') {
   const m = $('message');
   m.textContent = text;
   m.className = kind;
+  delete m.dataset.decision;
+  $('resend').hidden = true;
 }
 
 // -------------------------------------------------------------- ranking --
@@ -322,6 +330,13 @@ function renderState() {
       b.addEventListener('click', () => loadPlan(S.currentRow));
       banner.append(b);
     }
+  } else if (S.plan && (st === 'rejected' || st === 'replan')) {
+    // The latest decision withdrew the goal: the robot has nowhere to go.
+    banner.hidden = false;
+    const list = S.plan.decision_list || [];
+    const d = list[list.length - 1];
+    banner.textContent = `${st === 'rejected' ? 'REJECTED' : 'REPLAN'} by ${d ? d.operator : '?'}` +
+      (d && d.reason ? `: “${d.reason}”` : '') + '. The robot has no goal for this plan.';
   } else if (S.plan && S.plan.goal) {
     banner.hidden = false;
     banner.className = 'decided';
@@ -348,9 +363,10 @@ function renderDecisions() {
     const p = document.createElement('div');
     p.className = 'decision';
     p.dataset.action = d.action;
+    p.dataset.id = d.id;
     const what = d.candidate_id !== null ? `candidate ${d.candidate_id}`
       : (d.custom ? `custom cell (${d.custom.cell.join(', ')}), pitch ${fmt(d.custom.pitch, 2)}` : '');
-    p.textContent = `${new Date(d.time * 1000).toLocaleTimeString()} · ${d.operator} · ${d.action}` +
+    p.textContent = `#${d.id} · ${new Date(d.time * 1000).toLocaleTimeString()} · ${d.operator} · ${d.action}` +
       (what ? ` · ${what}` : '') + (d.reason ? ` · “${d.reason}”` : '') + ` · ${who(d)}`;
     div.appendChild(p);
   }
@@ -427,8 +443,10 @@ async function poll() {
     S.currentRow = st.current_plan;
     if (S.planRow === null && st.current_plan) await loadPlan(st.current_plan);
     else if (changed) await refreshPlan();
+    if (S.reconcileDue) await reconcile();
   } catch (e) {
     $('where').textContent = `server unreachable: ${e.message}`;
+    if (pendingDecision()) S.reconcileDue = true;  // ask again once it answers
   }
   setTimeout(poll, POLL_MS);
 }
@@ -444,6 +462,41 @@ function operatorName() {
   }
   localStorage.setItem('oanbv.operator', name);
   return name;
+}
+
+// Every decision carries a request_id, new for each operator action: the
+// server stores it once however often it is sent (docs/API.md, "Stored
+// once"). Until its answer is seen the decision is kept for this tab, so
+// that after a dropped connection, a timeout or a reload the page can say
+// whether it was stored, by finding its request_id in the plan's decisions.
+const PENDING_KEY = 'oanbv.pendingDecision';
+const DECISION_TIMEOUT_MS = 20000;
+
+function newRequestId() {
+  const bytes = crypto.getRandomValues(new Uint8Array(12));  // also on plain http (not randomUUID)
+  return 'page-' + Array.from(bytes, (b) => b.toString(16).padStart(2, '0')).join('');
+}
+
+function pendingDecision() {
+  try { return JSON.parse(sessionStorage.getItem(PENDING_KEY)); } catch (e) { return null; }
+}
+
+function setPendingDecision(p) {
+  if (p) sessionStorage.setItem(PENDING_KEY, JSON.stringify(p));
+  else sessionStorage.removeItem(PENDING_KEY);
+}
+
+// "approve of candidate 12", "override with the custom viewpoint at cell (3, 4)", "reject".
+function describe(p) {
+  const b = p.body;
+  if (b.custom) return `${b.action} with the custom viewpoint at cell (${b.custom.cell.join(', ')})`;
+  if (b.candidate_id !== undefined) return `${b.action} of candidate ${b.candidate_id}`;
+  return b.action;
+}
+
+function acknowledged(text, id) {
+  say(text, 'ok');
+  $('message').dataset.decision = id;
 }
 
 async function decide(action, extra = {}) {
@@ -462,16 +515,65 @@ async function decide(action, extra = {}) {
   } else if ($('reason').value.trim()) {
     body.reason = $('reason').value.trim();
   }
+  body.request_id = newRequestId();
+  await sendDecision({ plan: S.planRow, body });
+}
+
+async function sendDecision(p) {
+  setPendingDecision(p);
+  say(`Sending your ${describe(p)}…`);
+  let out;
   try {
-    const out = await api(`/api/plans/${S.planRow}/decisions`, { method: 'POST', body });
-    say(`Stored: ${action}` + (out.goal ? (out.goal.custom ? ' (custom viewpoint)' : ` candidate ${out.goal.candidate_id}`) : '') +
-        (out.job ? `; replanning (job ${out.job})` : '') + '.', 'ok');
-    $('reason').value = '';
-    await refreshPlan();
+    out = await api(`/api/plans/${p.plan}/decisions`, { method: 'POST', body: p.body, timeoutMs: DECISION_TIMEOUT_MS });
   } catch (e) {
-    say(`Refused (${e.status}): ${e.message}`, 'error');
-    if (e.status === 409) await poll_once();
+    if (e.status && e.status < 500) {
+      // The server answered and refused it: nothing was stored.
+      setPendingDecision(null);
+      say(`Your ${describe(p)} was NOT stored: refused (${e.status}): ${e.message}`, 'error');
+      if (e.status === 409) await poll_once();
+      return;
+    }
+    // No answer, or a server error: it may or may not be stored.
+    say(`No answer to your ${describe(p)} (${e.message}); checking whether it was stored…`, 'error');
+    await reconcile();
+    return;
   }
+  setPendingDecision(null);
+  const d = out.decision;
+  acknowledged(`${out.already_stored ? 'Already stored' : 'Stored'} as decision ${d.id}: ${describe(p)}` +
+               (out.job ? `; replanning (job ${out.job})` : '') + '.', d.id);
+  $('reason').value = '';
+  if (p.plan === S.planRow) await refreshPlan();
+}
+
+// Says whether the decision whose answer was not seen is stored.
+async function reconcile() {
+  S.reconcileDue = false;
+  const p = pendingDecision();
+  if (!p) return;
+  let plan;
+  try {
+    plan = await api(`/api/plans/${p.plan}`);
+  } catch (e) {
+    S.reconcileDue = e.status === undefined || e.status >= 500;
+    say(`Not known yet whether your ${describe(p)} was stored (${e.message}); ` +
+        'the page asks again when the server answers.', 'error');
+    return;
+  }
+  const d = (plan.decision_list || []).find((x) => x.request_id === p.body.request_id);
+  if (d) {
+    setPendingDecision(null);
+    acknowledged(`Your ${describe(p)} was stored as decision ${d.id}.`, d.id);
+    if (p.plan === S.planRow) { S.plan = plan; renderState(); }
+    return;
+  }
+  say(`Your ${describe(p)} was NOT stored — send again (it cannot be stored twice).`, 'error');
+  $('resend').hidden = false;
+}
+
+function resend() {
+  const p = pendingDecision();
+  if (p) sendDecision(p);
 }
 
 async function poll_once() {
@@ -1052,6 +1154,7 @@ function init() {
   $('override-custom').addEventListener('click', overrideCustom);
   $('reject').addEventListener('click', () => decide('reject'));
   $('replan').addEventListener('click', () => decide('replan'));
+  $('resend').addEventListener('click', resend);
   $('map').addEventListener('click', onMapClick);
   $('custom-pitch').addEventListener('input', () => {
     $('custom-pitch-value').textContent = Number($('custom-pitch').value).toFixed(2);
@@ -1067,6 +1170,7 @@ function init() {
   drawMap();
   updateButtons();
   if (!TOKEN) say(`No token: ${NEEDS_TOKEN} (unless the server runs with --no-token).`, 'error');
+  S.reconcileDue = !!pendingDecision();  // a decision sent before a reload
   poll();
 }
 

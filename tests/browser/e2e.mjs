@@ -8,7 +8,11 @@
 // URL (the page takes the token out of the address bar), see the
 // recommendation and the plan's weights, move a weight slider and see the list become the server's
 // ranking for the new weights (a late answer to an older request is
-// dropped), approve, override with a custom map cell, re-observe from the
+// dropped), approve with the answer lost on the way back (the page finds
+// its request_id among the stored decisions and says "was stored as
+// decision N"), override with a custom map cell whose request never reaches
+// the server (the page says it was NOT stored; Send again stores it once and
+// shows the stored decision id), re-observe from the
 // approved goal (after-move capture), see the old plan superseded, and find
 // both decisions in the review view with the credential they were made with;
 // a reload keeps working (the token stays in the tab's sessionStorage).
@@ -91,14 +95,18 @@ function makeCapture(dir) {
 
 async function main() {
   step = 'capture';
-  const captureA = path.join(work, 'capture_a');
+  // Under --captures, the one folder a server reads capture directories from
+  // without --allow-dir.
+  const captures = path.join(work, 'captures');
+  fs.mkdirSync(captures, { recursive: true });
+  const captureA = path.join(captures, 'capture_a');
   const source = makeCapture(captureA);
   log(`capture A from ${source}: ${captureA}`);
 
   step = 'server';
   const portFile = path.join(work, 'port');
   server = spawn(oanbv, ['serve', '--port', '0', '--port-file', portFile, '--db', path.join(work, 'sessions.db'),
-                         '--captures', path.join(work, 'captures'), '--positions', '30', '--pitches', '6',
+                         '--captures', captures, '--positions', '30', '--pitches', '6',
                          '--mission', 'e2e', '--session', 'browser'],
                  { stdio: ['ignore', 'pipe', 'pipe'] });
   const serverLog = fs.createWriteStream(path.join(out, 'server.log'));
@@ -141,7 +149,14 @@ async function main() {
   const page = await context.newPage();
   const pageErrors = [];
   page.on('pageerror', (e) => pageErrors.push(e.message));
-  page.on('console', (m) => { if (m.type() === 'error') pageErrors.push('console: ' + m.text()); });
+  // While a step cuts the decision request off on purpose, the browser logs
+  // that failed request; only that one error is expected.
+  let cutting = false;
+  page.on('console', (m) => {
+    if (m.type() !== 'error') return;
+    if (cutting && /Failed to load resource: net::ERR_CONNECTION_(RESET|REFUSED)/.test(m.text())) return;
+    pageErrors.push('console: ' + m.text());
+  });
   const shot = async (name) => {
     await page.screenshot({ path: path.join(out, name), fullPage: true });
     log(`screenshot ${path.join(out, name)}`);
@@ -232,12 +247,32 @@ async function main() {
   log(`ranking ${before.slice(0, 5)} -> ${after.slice(0, 5)}; top now ${top}`);
   await shot('02-reweighted.png');
 
-  step = 'approve';
+  step = 'approve, answer lost';
+  const DECISIONS = '**/api/plans/*/decisions';
+  const message = () => page.textContent('#message');
+  // The server stores the approval, and the page never sees its answer.
+  let reached = 0;
+  cutting = true;
+  await page.route(DECISIONS, async (route) => {
+    ++reached;
+    await route.fetch();
+    await route.abort('connectionreset');
+  });
   await page.keyboard.press('a');
+  await page.waitForFunction(() => /was stored as decision \d+/.test(document.getElementById('message').textContent),
+                             null, { timeout: 15000 }).catch(async () => fail(`the page says: ${await message()}`));
+  await page.unroute(DECISIONS);
+  cutting = false;
+  check(reached === 1, `the page sent the approval ${reached} times`);
   await page.waitForFunction(() => document.getElementById('state').textContent.trim() === 'approved', null,
                              { timeout: 15000 });
   const planAfterApprove = await api(`/api/plans/${planA}`);
-  const approve = planAfterApprove.decision_list.find((d) => d.action === 'approve');
+  const approvals = planAfterApprove.decision_list.filter((d) => d.action === 'approve');
+  check(approvals.length === 1, `${approvals.length} approvals stored`);
+  const approve = approvals[0];
+  const ackedApprove = Number((await message()).match(/decision (\d+)/)[1]);
+  check(ackedApprove === approve.id, `the page says decision ${ackedApprove}, the store has ${approve.id}`);
+  check(/^page-[0-9a-f]{24}$/.test(approve.request_id || ''), `request_id ${approve.request_id}`);
   check(approve && approve.candidate_id === top, `stored approval ${JSON.stringify(approve)} is not candidate ${top}`);
   check(approve.operator === 'e2e-operator', 'operator name not stored');
   check(Math.abs(approve.goal.weights.w_v + approve.goal.weights.w_a - 1) < 0.01 || approve.goal.weights.w_v > 0.99 ||
@@ -258,16 +293,32 @@ async function main() {
   }
   const info = await page.textContent('#custom-info');
   check(/S_total/.test(info), `custom viewpoint not scored: ${info}`);
+  // The request never reaches the server: the page must say it is not stored.
+  cutting = true;
+  await page.route(DECISIONS, (route) => route.abort('connectionrefused'));
   await page.click('#override-custom');
+  await page.waitForFunction(() => /NOT stored/.test(document.getElementById('message').textContent), null,
+                             { timeout: 15000 }).catch(async () => fail(`the page says: ${await message()}`));
+  await page.unroute(DECISIONS);
+  cutting = false;
+  check((await api(`/api/plans/${planA}`)).decision_list.length === 1, 'the lost override was stored');
+  check(await page.isVisible('#resend'), 'no Send again button');
+  await page.click('#resend');
   await page.waitForFunction(() => document.getElementById('state').textContent.trim() === 'overridden', null,
                              { timeout: 15000 });
   const goal = await api(`/api/plans/${planA}/goal`);
   check(goal.custom === true && goal.cell[0] === cell.cell[0] && goal.cell[1] === cell.cell[1],
         `goal is not the custom cell: ${JSON.stringify(goal)}`);
+  const acked = await message();
+  check(new RegExp(`^Stored as decision ${goal.decision}\\b`).test(acked),
+        `the page does not show the stored decision ${goal.decision}: ${acked}`);
+  check(await page.getAttribute('#message', 'data-decision') === String(goal.decision), 'data-decision');
+  check(await page.locator(`#decisions .decision[data-id="${goal.decision}"]`).count() === 1,
+        'the decision list does not show the stored decision id');
   await shot('04-overridden.png');
 
   step = 'after move';
-  const captureB = path.join(work, 'capture_b');
+  const captureB = path.join(captures, 'capture_b');
   const g = goal.base_pose_in_world;
   let moved = false;
   if (source === 'simulate') {

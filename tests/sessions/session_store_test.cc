@@ -223,20 +223,139 @@ INSERT INTO decisions(id, plan, operator, time, action, candidate_id, goal)
     EXPECT_EQ(ds[0].operator_name, "old-operator");
     EXPECT_EQ(ds[0].credential, "unknown");
     EXPECT_EQ(ds[0].remote_addr, "unknown");
+    EXPECT_EQ(ds[0].request_id, "");
+    DecisionRecord d;
+    d.plan = 1;
+    d.operator_name = "new-operator";
+    d.action = DecisionAction::kReject;
+    d.reason = "r";
+    d.credential = "terminal";
+    d.request_id = "after-migration";
+    d.request = "{}";
     if (open == 0) {
-      DecisionRecord d;
-      d.plan = 1;
-      d.operator_name = "new-operator";
-      d.action = DecisionAction::kReject;
-      d.reason = "r";
-      d.credential = "terminal";
       ASSERT_TRUE(store->Decide(d).stored);
     } else {
       ASSERT_EQ(ds.size(), 2u);
       EXPECT_EQ(ds[1].credential, "terminal");
       EXPECT_EQ(ds[1].remote_addr, "");
+      EXPECT_EQ(ds[1].request_id, "after-migration");
+      EXPECT_TRUE(store->Decide(d).already_stored) << "the request_id is found after a reopen";
     }
   }
+}
+
+DecisionRecord Withdraw(int64_t plan, DecisionAction action, const std::string& reason) {
+  DecisionRecord d;
+  d.plan = plan;
+  d.operator_name = "medic-2";
+  d.action = action;
+  d.reason = reason;
+  return d;
+}
+
+// The goal is the latest decision when it moves the robot: a reject or
+// replan withdraws it, a later approve or override makes a new one.
+TEST(SessionStore, ARejectOrReplanWithdrawsTheGoal) {
+  auto store = OpenSqliteSessionStore(test::TempDir("goal") + "/s.db");
+  const auto s = store->CreateSession(store->CreateMission("m").id, "s");
+  const auto p = store->AddPlan(s.id, MakePlan("c1", "[0]"));
+  EXPECT_FALSE(store->GoalDecision(p.id));
+  const auto approved = store->Decide(Approve(p.id, 4));
+  ASSERT_TRUE(approved.stored);
+  EXPECT_EQ(store->GoalDecision(p.id)->id, approved.record.id);
+  DecisionRecord override = Approve(p.id, 6);
+  override.action = DecisionAction::kOverride;
+  const auto overridden = store->Decide(override);
+  ASSERT_TRUE(overridden.stored);
+  EXPECT_EQ(store->GoalDecision(p.id)->id, overridden.record.id);
+  ASSERT_TRUE(store->Decide(Withdraw(p.id, DecisionAction::kReject, "wrong person")).stored);
+  EXPECT_FALSE(store->GoalDecision(p.id)) << "a rejected plan still has a goal";
+  EXPECT_FALSE(GoalOf(store->Decisions(p.id)));
+  const auto again = store->Decide(Approve(p.id, 4));
+  ASSERT_TRUE(again.stored);
+  EXPECT_FALSE(again.already_stored) << "an approval after a reject is a new decision";
+  EXPECT_EQ(store->GoalDecision(p.id)->id, again.record.id);
+  ASSERT_TRUE(store->Decide(Withdraw(p.id, DecisionAction::kReplan, "robot slipped")).stored);
+  EXPECT_FALSE(store->GoalDecision(p.id));
+  EXPECT_EQ(store->Decisions(p.id).size(), 5u);
+}
+
+TEST(SessionStore, GoalOfIsTheLatestDecisionWhenItMovesTheRobot) {
+  EXPECT_FALSE(GoalOf({}));
+  const DecisionRecord a = Approve(1, 2);
+  const DecisionRecord r = Withdraw(1, DecisionAction::kReject, "no");
+  EXPECT_EQ(GoalOf({a})->candidate_id, 2);
+  EXPECT_FALSE(GoalOf({a, r}));
+  EXPECT_EQ(GoalOf({r, a})->candidate_id, 2);
+  EXPECT_TRUE(MovesRobot(DecisionAction::kOverride));
+  EXPECT_FALSE(MovesRobot(DecisionAction::kReplan));
+}
+
+TEST(SessionStore, ARequestIdIsStoredOnce) {
+  auto store = OpenSqliteSessionStore(test::TempDir("rid") + "/s.db");
+  const auto s = store->CreateSession(store->CreateMission("m").id, "s");
+  const auto p = store->AddPlan(s.id, MakePlan("c1", "[0]"));
+  DecisionRecord d = Approve(p.id, 3);
+  d.request_id = "page-1";
+  d.request = R"({"action":"approve","candidate_id":3})";
+  const auto first = store->Decide(d);
+  ASSERT_TRUE(first.stored) << first.refusal;
+  EXPECT_FALSE(first.already_stored);
+  const size_t audit = store->Audit(1000).size();
+  const auto again = store->Decide(d);
+  ASSERT_TRUE(again.stored);
+  EXPECT_TRUE(again.already_stored);
+  EXPECT_EQ(again.record.id, first.record.id);
+  EXPECT_EQ(again.record.request_id, "page-1");
+  const auto replayed = store->Replayed(d);
+  ASSERT_TRUE(replayed);
+  EXPECT_TRUE(replayed->already_stored);
+  EXPECT_EQ(replayed->record.id, first.record.id);
+  // The same id with another request is refused, whatever else it says.
+  DecisionRecord other = d;
+  other.request = R"({"action":"approve","candidate_id":4})";
+  other.candidate_id = 4;
+  const auto refused = store->Decide(other);
+  EXPECT_FALSE(refused.stored);
+  EXPECT_EQ(refused.refused, DecisionOutcome::Refusal::kRequestIdReused);
+  EXPECT_NE(refused.refusal.find("page-1"), std::string::npos) << refused.refusal;
+  // A re-send after the plan was superseded is still the stored decision.
+  store->AddPlan(s.id, MakePlan("c2", "[1]"));
+  const auto late = store->Decide(d);
+  EXPECT_TRUE(late.already_stored) << late.refusal;
+  EXPECT_EQ(late.record.id, first.record.id);
+  DecisionRecord fresh = Approve(p.id, 3);
+  fresh.request_id = "page-2";
+  EXPECT_EQ(store->Decide(fresh).refused, DecisionOutcome::Refusal::kNotCurrent);
+  EXPECT_EQ(store->Decisions(p.id).size(), 1u);
+  EXPECT_FALSE(store->Replayed(fresh)) << "a refused request stores no request_id";
+  EXPECT_EQ(store->Audit(1000).size(), audit + 1) << "only the new plan was written";
+}
+
+TEST(SessionStore, AnIdenticalApprovalWithoutARequestIdIsNotStoredTwice) {
+  auto store = OpenSqliteSessionStore(test::TempDir("same") + "/s.db");
+  const auto s = store->CreateSession(store->CreateMission("m").id, "s");
+  const auto p = store->AddPlan(s.id, MakePlan("c1", "[0]"));
+  const auto first = store->Decide(Approve(p.id, 3));
+  const auto second = store->Decide(Approve(p.id, 3));
+  ASSERT_TRUE(second.stored);
+  EXPECT_TRUE(second.already_stored);
+  EXPECT_EQ(second.record.id, first.record.id);
+  EXPECT_EQ(store->Decisions(p.id).size(), 1u);
+  DecisionRecord other_operator = Approve(p.id, 3);
+  other_operator.operator_name = "medic-2";
+  EXPECT_FALSE(store->Decide(other_operator).already_stored);
+  EXPECT_FALSE(store->Decide(Approve(p.id, 5)).already_stored);
+  ASSERT_TRUE(store->Decide(Withdraw(p.id, DecisionAction::kReject, "no")).stored);
+  EXPECT_FALSE(store->Decide(Approve(p.id, 5)).already_stored) << "the latest is the reject";
+  // A client that names its action (request_id) is never merged with another.
+  DecisionRecord named = Approve(p.id, 5);
+  named.request_id = "n-1";
+  EXPECT_FALSE(store->Decide(named).already_stored);
+  // Rejects are records of what was said, each stored.
+  EXPECT_FALSE(store->Decide(Withdraw(p.id, DecisionAction::kReject, "no")).already_stored);
+  EXPECT_FALSE(store->Decide(Withdraw(p.id, DecisionAction::kReject, "no")).already_stored);
+  EXPECT_EQ(store->Decisions(p.id).size(), 8u);
 }
 
 TEST(HtmlReport, Base64AndEscaping) {

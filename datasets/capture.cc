@@ -148,6 +148,8 @@ Rigid3d ParseTransform(const Fields& f, const json& v, const std::string& path) 
   return t;
 }
 
+constexpr const char* kJsonLimitName = "max_json_bytes, --max-json-bytes";
+
 // A file name from the manifest must stay inside the capture directory.
 void CheckRelative(const std::string& file, const std::string& field, const std::string& rel) {
   const fs::path p(rel);
@@ -156,6 +158,44 @@ void CheckRelative(const std::string& file, const std::string& field, const std:
   for (const auto& part : p)
     if (part == "..")
       throw InputError(file, field, "must not leave the capture directory (got '" + rel + "')");
+}
+
+// True when `p` is `root` or below it; both canonical.
+bool IsWithin(const fs::path& root, const fs::path& p) {
+  auto q = p.begin();
+  for (const auto& part : root) {
+    if (q == p.end() || *q != part) return false;
+    ++q;
+  }
+  return true;
+}
+
+// Refuses `rel` (relative, without "..": CheckRelative) when a symbolic link
+// on its way down from `root` (the canonical capture directory) leads
+// outside root or dangles, unless options.allow_outside_links. The message
+// is the same for a link to an existing file and to nothing, and never
+// names the target, so an error tells nothing about the rest of the
+// machine. A path that does not exist is left to the caller's own "does not
+// exist".
+void CheckInside(const fs::path& root, const std::string& rel, const std::string& file,
+                 const std::string& field, const CaptureReadOptions& options) {
+  if (options.allow_outside_links) return;
+  fs::path at = root;
+  for (const auto& part : fs::path(rel)) {
+    if (part.empty() || part == ".") continue;
+    at /= part;
+    std::error_code ec;
+    const fs::file_status st = fs::symlink_status(at, ec);
+    if (ec || !fs::exists(st)) return;
+    if (!fs::is_symlink(st)) continue;
+    const fs::path real = fs::canonical(at, ec);
+    if (ec || !IsWithin(root, real))
+      throw InputError(file, field,
+                       "is a symbolic link that leads outside the capture directory (or to "
+                       "nothing); a capture's files must lie inside it (`oanbv` commands follow "
+                       "such links with --allow-outside-links, the server never does)");
+    at = real;
+  }
 }
 
 uint32_t BigEndian32(const std::string& b, size_t pos) {
@@ -175,7 +215,8 @@ cv::Mat LoadPng(const fs::path& p, const std::string& field, const CaptureReadOp
   if (file_size > options.max_pixels * 8 + (64 << 20))
     throw InputError(p.string(), field,
                      "file has " + std::to_string(file_size) + " bytes, more than an image of " +
-                         std::to_string(options.max_pixels) + " pixels (max_pixels) can need");
+                         std::to_string(options.max_pixels) +
+                         " pixels (max_pixels, --max-pixels) can need");
   const std::string b = ReadFileBytes(p);
   static const unsigned char kSig[8] = {0x89, 'P', 'N', 'G', 0x0D, 0x0A, 0x1A, 0x0A};
   if (b.size() < 8 || std::memcmp(b.data(), kSig, 8) != 0)
@@ -188,7 +229,7 @@ cv::Mat LoadPng(const fs::path& p, const std::string& field, const CaptureReadOp
     throw InputError(p.string(), field,
                      "PNG IHDR declares " + std::to_string(w) + "x" + std::to_string(h) + " = " +
                          std::to_string(w * h) + " pixels, more than the limit of " +
-                         std::to_string(options.max_pixels) + " (max_pixels)");
+                         std::to_string(options.max_pixels) + " (max_pixels, --max-pixels)");
   // PNG ends with an IEND chunk; a file cut short lacks it even when libpng
   // would decode the rows it has.
   if (b.size() < 12 || b.compare(b.size() - 8, 4, "IEND") != 0)
@@ -230,6 +271,27 @@ void CheckMeshFile(const fs::path& p, const std::string& where, const MeshReadOp
 }
 
 }  // namespace
+
+// ------------------------------------------------------------- read options --
+
+bool CaptureReadOptions::IsValid(std::string* error) const {
+  const std::pair<const char*, uint64_t> limits[] = {
+      {"max_manifest_bytes (--max-manifest-bytes)", max_manifest_bytes},
+      {"max_json_bytes (--max-json-bytes)", max_json_bytes},
+      {"max_pixels (--max-pixels)", max_pixels},
+      {"cloud.max_points (--max-points)", cloud.max_points},
+      {"mesh.max_vertices (--max-mesh-vertices)", mesh.max_vertices},
+      {"mesh.max_faces (--max-mesh-faces)", mesh.max_faces},
+      {"mesh.max_file_bytes (--max-mesh-bytes)", mesh.max_file_bytes}};
+  for (const auto& [name, value] : limits)
+    if (value < 1 || value > kMaxReadLimit) {
+      if (error)
+        *error = std::string(name) + " must be in [1, " + std::to_string(kMaxReadLimit) +
+                 "] (got " + std::to_string(value) + ")";
+      return false;
+    }
+  return true;
+}
 
 // ------------------------------------------------------------- robot params --
 
@@ -446,13 +508,20 @@ void CheckCapture(const Capture& c, const std::string& where) {
 // ------------------------------------------------------------------ read --
 
 Capture ReadCapture(const std::string& dir_str, const CaptureReadOptions& options) {
+  std::string err;
+  if (!options.IsValid(&err)) throw InputError("CaptureReadOptions", "", err);
   const fs::path dir(dir_str);
   if (!fs::is_directory(dir)) throw InputError(dir_str, "", "capture directory does not exist");
+  std::error_code ec;
+  const fs::path root = fs::canonical(dir, ec);
+  if (ec) throw InputError(dir_str, "", "capture directory cannot be read: " + ec.message());
   const fs::path manifest_path = dir / kManifestName;
   const std::string mf = manifest_path.string();
+  CheckInside(root, kManifestName, mf, "", options);
   if (!fs::is_regular_file(manifest_path))
     throw InputError(mf, "", "missing manifest (a capture directory needs capture.json)");
-  const json m = ParseJsonFile(manifest_path, options.max_manifest_bytes, "max_manifest_bytes");
+  const json m = ParseJsonFile(manifest_path, options.max_manifest_bytes,
+                               "max_manifest_bytes, --max-manifest-bytes");
   Capture c;
   c.directory = dir_str;
   Fields f{mf, &c.warnings};
@@ -479,12 +548,11 @@ Capture ReadCapture(const std::string& dir_str, const CaptureReadOptions& option
     throw InputError(mf, "camera.width",
                      "camera declares " + SizeStr(width, height) +
                          " pixels, more than the limit of " + std::to_string(options.max_pixels) +
-                         " (max_pixels)");
+                         " (max_pixels, --max-pixels)");
   const auto K = f.Array<9>(f.Require(cam, "K", "camera.K"), "camera.K");
   if (K[1] != 0 || K[3] != 0 || K[6] != 0 || K[7] != 0 || K[8] != 1)
     throw InputError(mf, "camera.K", "must be [fx, 0, cx, 0, fy, cy, 0, 0, 1] (no skew)");
   c.camera = PinholeCamera::FromK(width, height, K);
-  std::string err;
   if (!c.camera.IsValid(&err)) throw InputError(mf, "camera.K", err);
 
   const json& frames = f.Object(m, "frames", "frames");
@@ -520,6 +588,7 @@ Capture ReadCapture(const std::string& dir_str, const CaptureReadOptions& option
     if (!v->is_string()) throw InputError(mf, std::string("files.") + key, "must be a file name");
     *out = v->get<std::string>();
     CheckRelative(mf, std::string("files.") + key, *out);
+    CheckInside(root, *out, (dir / *out).string(), std::string("files.") + key, options);
     return true;
   };
   if (!file_name("rgb", &c.files.rgb))
@@ -574,15 +643,16 @@ Capture ReadCapture(const std::string& dir_str, const CaptureReadOptions& option
   }
   if (has_elev) {
     const fs::path p = dir / c.files.elevation;
-    c.elevation = ParseElevationJson(ParseJsonFile(p, options.max_json_bytes, "max_json_bytes"),
+    c.elevation = ParseElevationJson(ParseJsonFile(p, options.max_json_bytes, kJsonLimitName),
                                      p.string(), &c.warnings);
   }
   if (has_human) {
     const fs::path p = dir / c.files.human;
-    c.human = ParseHumanJson(ParseJsonFile(p, options.max_json_bytes, "max_json_bytes"), p.string(),
+    c.human = ParseHumanJson(ParseJsonFile(p, options.max_json_bytes, kJsonLimitName), p.string(),
                              &c.warnings);
     if (c.human->mesh_file) {
       const fs::path mp = dir / *c.human->mesh_file;
+      CheckInside(root, *c.human->mesh_file, mp.string(), "human.mesh", options);
       CheckMeshFile(mp, p.string(), options.mesh);
       c.extra_files[*c.human->mesh_file] = ReadFileBytes(mp);
     }
@@ -591,10 +661,21 @@ Capture ReadCapture(const std::string& dir_str, const CaptureReadOptions& option
     if (!t->is_string()) throw InputError(mf, "truth", "must be a directory name");
     c.truth = t->get<std::string>();
     CheckRelative(mf, "truth", *c.truth);
+    CheckInside(root, *c.truth, mf, "truth", options);
     if (!fs::is_directory(dir / *c.truth))
       throw InputError(mf, "truth", "directory '" + *c.truth + "' does not exist");
   }
   return c;
+}
+
+void CheckCaptureLink(const std::string& dir, const std::string& rel, const std::string& field,
+                      const CaptureReadOptions& options) {
+  if (options.allow_outside_links) return;
+  CheckRelative(dir, field, rel);
+  std::error_code ec;
+  const fs::path root = fs::canonical(dir, ec);
+  if (ec) throw InputError(dir, "", "capture directory cannot be read: " + ec.message());
+  CheckInside(root, rel, (fs::path(dir) / rel).string(), field, options);
 }
 
 ValidationReport ValidateCapture(const std::string& dir, const CaptureReadOptions& options) {

@@ -87,18 +87,45 @@ struct Capture {
 // Every size a file states (JSON bytes, PNG width x height, cloud points,
 // mesh vertices and faces) is checked against these and against the file's
 // own size first, so a hostile header costs an error, not gigabytes.
+// Each limit's error message names the option and the `oanbv` flag that
+// sets it (docs/CAPTURE_FORMAT.md, "Limits").
 struct CaptureReadOptions {
-  uint64_t max_manifest_bytes = 1 << 20;  // capture.json (real ones are ~2 KB)
-  uint64_t max_json_bytes = 64 << 20;  // elevation.json, human.json (a 1000 x 1000 map is ~10 MB)
-  uint64_t max_pixels = 50'000'000;    // per image: camera and PNG width x height (8K is 33 M)
-  CloudReadOptions cloud;              // files.cloud: max_points
-  MeshReadOptions mesh;                // human.json's mesh: vertices, faces, bytes
+  uint64_t max_manifest_bytes =
+      1 << 20;                         // capture.json (real ones are ~2 KB); --max-manifest-bytes
+  uint64_t max_json_bytes = 64 << 20;  // elevation.json, human.json (a 1000 x 1000 map is
+                                       // ~10 MB); --max-json-bytes
+  uint64_t max_pixels = 50'000'000;    // per image: camera and PNG width x height (8K is 33 M);
+                                       // --max-pixels
+  CloudReadOptions cloud;              // files.cloud: max_points (--max-points)
+  MeshReadOptions mesh;                // human.json's mesh: vertices, faces, bytes (--max-mesh-*)
+  // Every path the reader opens (capture.json, each file the manifest
+  // names, the human mesh) and the truth/ directory must resolve, symbolic
+  // links followed, inside the capture directory: a link that leads out
+  // (or dangles) is refused naming the field, so a capture cannot make its
+  // reader read, or a server serve, a file from elsewhere on the machine.
+  // true follows such links (the CLI's --allow-outside-links; the server
+  // never sets it).
+  bool allow_outside_links = false;
+  // Every limit in [1, kMaxReadLimit]; else false with *error naming it.
+  bool IsValid(std::string* error) const;
 };
+
+// The largest value any reader limit may take (10^12): far above any real
+// file, and small enough that the readers' size arithmetic cannot overflow.
+inline constexpr uint64_t kMaxReadLimit = 1'000'000'000'000;
 
 // Reads and validates a capture directory. Throws InputError (file + field +
 // what was expected) on any violation of the contract or of `options`.
 Capture ReadCapture(const std::string& dir,
                     const CaptureReadOptions& options = CaptureReadOptions());
+
+// Throws InputError naming (dir / rel) and `field` when `rel`, a path inside
+// the capture directory `dir`, passes through a symbolic link that leads
+// outside `dir` or to nothing, unless options.allow_outside_links.
+// ReadCapture applies it to every path it opens; a caller that opens other
+// files of a capture (truth/ meshes) applies it too.
+void CheckCaptureLink(const std::string& dir, const std::string& rel, const std::string& field,
+                      const CaptureReadOptions& options);
 
 struct ValidationReport {
   bool ok = false;

@@ -122,7 +122,7 @@ void CheckPcdHeader(const std::string& path, const std::string& field, uint64_t 
         throw bad(key, "must be one non-negative integer (got '" + line + "')");
       if (x > options.max_points)
         throw bad(key, "declares " + N(x) + " points, more than the limit of " +
-                           N(options.max_points) + " (max_points)");
+                           N(options.max_points) + " (max_points, --max-points)");
       (key == "WIDTH" ? width : key == "HEIGHT" ? height : points) = x;
       (key == "WIDTH" ? has_width : key == "HEIGHT" ? has_height : has_points) = true;
     } else if (key == "DATA") {
@@ -143,7 +143,7 @@ void CheckPcdHeader(const std::string& path, const std::string& field, uint64_t 
   const uint64_t wh = width * height;
   if (wh > options.max_points)
     throw bad("WIDTH x HEIGHT", "declares " + N(wh) + " points, more than the limit of " +
-                                    N(options.max_points) + " (max_points)");
+                                    N(options.max_points) + " (max_points, --max-points)");
   // PCL sizes the data by one and reads by the other: they must agree.
   if (!has_points) throw InputError(path, field, "PCD header has no POINTS line");
   if (points != wh) throw bad("POINTS", N(points) + " != WIDTH x HEIGHT = " + N(wh));
@@ -351,7 +351,7 @@ Cloud::Ptr LoadCloudFile(const std::string& path, const std::string& field, size
         throw InputError(path, field, "PCD file is truncated (fewer points than its header says)");
     } else if (ext == ".ply") {
       const PlyCounts ply = CheckPlyHeader(path, field, options.max_points, options.max_points,
-                                           "max_points", "max_points");
+                                           "max_points, --max-points", "max_points, --max-points");
       CheckPlyColours(path, field, ply.vertex_properties);
       pcl::PLYReader reader;
       rc = reader.read(path, blob);

@@ -104,10 +104,12 @@ void CheckMeshFileLimits(const std::string& path, const std::string& field,
   if (size > options.max_file_bytes)
     throw InputError(path, field,
                      "mesh file has " + std::to_string(size) + " bytes, more than the limit of " +
-                         std::to_string(options.max_file_bytes) + " (max_file_bytes)");
+                         std::to_string(options.max_file_bytes) +
+                         " (max_file_bytes, --max-mesh-bytes)");
   // assimp's PLY reader reserves what `element vertex/face N` declares.
   if (Extension(path) == ".ply")
-    CheckPlyHeader(path, field, options.max_vertices, options.max_faces);
+    CheckPlyHeader(path, field, options.max_vertices, options.max_faces,
+                   "max_vertices, --max-mesh-vertices", "max_faces, --max-mesh-faces");
 }
 
 MeshData LoadMesh(const std::string& path, const std::string& field,
@@ -142,15 +144,15 @@ MeshData LoadMesh(const std::string& path, const std::string& field,
     all_colored = all_colored && in->HasVertexColors(0);
   }
   if (total_vertices > options.max_vertices)
-    throw InputError(path, field,
-                     "mesh has " + std::to_string(total_vertices) +
-                         " vertices, more than the limit of " +
-                         std::to_string(options.max_vertices) + " (max_vertices)");
+    throw InputError(
+        path, field,
+        "mesh has " + std::to_string(total_vertices) + " vertices, more than the limit of " +
+            std::to_string(options.max_vertices) + " (max_vertices, --max-mesh-vertices)");
   if (total_faces > options.max_faces)
     throw InputError(path, field,
                      "mesh has " + std::to_string(total_faces) +
                          " triangles, more than the limit of " + std::to_string(options.max_faces) +
-                         " (max_faces)");
+                         " (max_faces, --max-mesh-faces)");
   if (total_faces == 0) throw InputError(path, field, "the file holds no triangles");
 
   MeshData mesh;

@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app/cli/command.h"
+#include "app/cli/plan_flags.h"
 #include "core/body/body_model.h"
 #include "core/body/body_presets.h"
 #include "core/body/body_template.h"
@@ -27,6 +28,7 @@ struct BodyArgs {
   std::string color = "none";
   bool no_ground = false;
   bool json = false;
+  ReaderFlags readers;  // --max-body-model-bytes
 };
 
 std::string PoseNames() {
@@ -104,7 +106,7 @@ int RunExport(const BodyArgs& a) {
     throw InputError("--frame", "", "'" + a.frame + "' is not one of smpl, world");
   if (a.color != "none" && a.color != "parts")
     throw InputError("--color", "", "'" + a.color + "' is not one of none, parts");
-  const BodyModel model = SelectBodyModel(a.body_model);
+  const BodyModel model = SelectBodyModel(a.body_model, BodyModelReadOptionsFrom(a.readers));
   BodyParams params = ParamsFor(a);
   const PosedBody posed = a.no_ground ? PoseBody(model, params) : PlaceOnGround(model, &params);
 
@@ -196,7 +198,7 @@ nlohmann::json InfoJson(const BodyModel& model) {
 }
 
 int RunInfo(const BodyArgs& a) {
-  const BodyModel model = SelectBodyModel(a.body_model);
+  const BodyModel model = SelectBodyModel(a.body_model, BodyModelReadOptionsFrom(a.readers));
   const nlohmann::json j = InfoJson(model);
   if (a.json) {
     std::cout << j.dump(2) << "\n";
@@ -251,12 +253,14 @@ void SetupBody(CLI::App& parent, Action* action) {
                   "SMPL .npz (keys v_template, shapedirs, posedirs, "
                   "J_regressor, weights, kintree_table, f)");
   exp->add_flag("--json", args->json, "Print a JSON summary");
+  AddBodyModelLimitFlag(exp, &args->readers);
   exp->callback([args, action] { *action = [args] { return RunExport(*args); }; });
 
   auto* info =
       cmd->add_subcommand("info", "Vertex/face counts, joints, parts, keypoints of the model");
   info->add_option("--body-model", args->body_model, "SMPL .npz instead of the open model");
   info->add_flag("--json", args->json, "Print as JSON");
+  AddBodyModelLimitFlag(info, &args->readers);
   info->callback([args, action] { *action = [args] { return RunInfo(*args); }; });
 }
 

@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app/cli/command.h"
+#include "app/cli/plan_flags.h"
 #include "core/geometry/error.h"
 #include "datasets/capture.h"
 
@@ -14,10 +15,11 @@ namespace {
 struct CaptureArgs {
   std::string dir;
   bool json = false;
+  ReaderFlags readers;
 };
 
 int RunValidate(const CaptureArgs& a) {
-  const ValidationReport r = ValidateCapture(a.dir);
+  const ValidationReport r = ValidateCapture(a.dir, CaptureReadOptionsFrom(a.readers));
   if (a.json) {
     nlohmann::json j{{"capture", a.dir}, {"ok", r.ok}, {"warnings", r.warnings}};
     if (!r.ok) j["error"] = r.error;
@@ -33,7 +35,7 @@ int RunValidate(const CaptureArgs& a) {
 }
 
 int RunInfo(const CaptureArgs& a) {
-  const Capture c = ReadCapture(a.dir);
+  const Capture c = ReadCapture(a.dir, CaptureReadOptionsFrom(a.readers));
   if (a.json)
     std::cout << CaptureInfoJson(c).dump(2) << "\n";
   else
@@ -51,11 +53,15 @@ void Setup(CLI::App& parent, Action* action) {
       "Check every field of a capture against the v1 contract (exit 0 valid, 2 invalid)");
   validate->add_option("dir", args->dir, "Capture directory")->required();
   validate->add_flag("--json", args->json, "Print the result as JSON");
+  AddCaptureLimitFlags(validate, &args->readers);
+  AddOutsideLinksFlag(validate, &args->readers);
   validate->callback([args, action] { *action = [args] { return RunValidate(*args); }; });
   auto* info =
       cmd->add_subcommand("info", "Print a human summary of a capture (--json for machines)");
   info->add_option("dir", args->dir, "Capture directory")->required();
   info->add_flag("--json", args->json, "Print the summary as JSON");
+  AddCaptureLimitFlags(info, &args->readers);
+  AddOutsideLinksFlag(info, &args->readers);
   info->callback([args, action] { *action = [args] { return RunInfo(*args); }; });
 }
 

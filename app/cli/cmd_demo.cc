@@ -11,6 +11,7 @@
 #include <memory>
 
 #include "app/cli/command.h"
+#include "app/cli/plan_flags.h"
 #include "app/pipeline/app_util.h"
 #include "app/pipeline/plan_outputs.h"
 #include "app/pipeline/plan_path.h"
@@ -31,9 +32,12 @@ struct DemoArgs {
   uint32_t seed = 7;
   std::string body_model;
   int port = 8080;
+  ReaderFlags readers;  // reader limits for the captures read and served
 };
 
 int RunDemo(const DemoArgs& a) {
+  const CaptureReadOptions read_options = CaptureReadOptionsFrom(a.readers);
+  const NpzReadOptions model_options = BodyModelReadOptionsFrom(a.readers);
   fs::create_directories(a.out);
   const std::string capture_dir = (fs::path(a.out) / "capture").string();
   const std::string plan_dir = (fs::path(a.out) / "plan").string();
@@ -58,8 +62,8 @@ int RunDemo(const DemoArgs& a) {
 
   // 2. Plan.
   std::cout << "[2/4] planning the next best view\n";
-  const Capture capture = ReadCapture(capture_dir);
-  const BodyModel model = SelectBodyModel(a.body_model);
+  const Capture capture = ReadCapture(capture_dir, read_options);
+  const BodyModel model = SelectBodyModel(a.body_model, model_options);
   const PlanRun run = PlanCapture(capture, CaptureHash(capture_dir), model, PipelineOptions());
   PlanOutputOptions po;
   po.title =
@@ -111,7 +115,11 @@ int RunDemo(const DemoArgs& a) {
   so.captures_dir = (fs::path(a.out) / "uploads").string();
   so.mission = "demo";
   so.plan_at_start = {capture_dir};
+  // The operator may submit the demo's other captures (e.g. after/) too.
+  so.allowed_dirs = {a.out};
+  so.capture_read = read_options;
   so.body_model = a.body_model;
+  so.body_model_read = model_options;
   std::cout << "[5/5] serving the operator page: open the URL below (approve, override or "
                "reject the plan; Ctrl-C stops)\n";
   return RunServerUntilSignal(so);
@@ -132,6 +140,8 @@ void Setup(CLI::App& parent, Action* action) {
   cmd->add_flag("--headless", args->headless,
                 "Write the reports only; do not start the operator page");
   cmd->add_option("--port", args->port, "Operator page port (127.0.0.1)")->capture_default_str();
+  AddCaptureLimitFlags(cmd, &args->readers);
+  AddBodyModelLimitFlag(cmd, &args->readers);
   cmd->callback([args, action] { *action = [args] { return RunDemo(*args); }; });
 }
 

@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app/cli/command.h"
+#include "app/cli/plan_flags.h"
 #include "app/pipeline/app_util.h"
 #include "app/pipeline/plan_path.h"
 #include "core/geometry/error.h"
@@ -24,6 +25,7 @@ struct ExtractArgs {
   std::string capture, out, segmentation = "auto", alignment = "part", body_model;
   std::string initial_guess = "ray-depth", icp_dof = "translation";
   bool json = false;
+  ReaderFlags readers;
 };
 
 nlohmann::json ResultJson(const ExtractionResult& r) {
@@ -73,8 +75,8 @@ int RunExtract(const ExtractArgs& a) {
     throw InputError("--initial-guess", "", "must be ray-depth, centroid or none");
   if (!IcpDofFromString(a.icp_dof, &o.extraction.alignment.dof))
     throw InputError("--icp-dof", "", "must be translation or rigid");
-  const Capture c = ReadCapture(a.capture);
-  const BodyModel model = SelectBodyModel(a.body_model);
+  const Capture c = ReadCapture(a.capture, CaptureReadOptionsFrom(a.readers));
+  const BodyModel model = SelectBodyModel(a.body_model, BodyModelReadOptionsFrom(a.readers));
   const ExtractionInput in = ExtractionInputFromCapture(c, model);
   const ExtractionResult r = ExtractTarget(in, o.extraction);
   nlohmann::json j = ResultJson(r);
@@ -135,6 +137,9 @@ void Setup(CLI::App& parent, Action* action) {
       ->capture_default_str();
   cmd->add_option("--body-model", a->body_model,
                   "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
+  AddCaptureLimitFlags(cmd, &a->readers);
+  AddOutsideLinksFlag(cmd, &a->readers);
+  AddBodyModelLimitFlag(cmd, &a->readers);
   cmd->callback([a, action] { *action = [a] { return RunExtract(*a); }; });
 }
 

@@ -29,6 +29,7 @@ struct PlanArgs {
   std::string segmentation = "auto";
   std::string alignment = "part";
   std::string body_model;
+  ReaderFlags readers;  // reader limits, --allow-outside-links, --max-body-model-bytes
   int rows = 10;
   // --ask: terminal decision mode (the same session store as `oanbv serve`).
   bool ask = false;
@@ -192,9 +193,9 @@ int RunPlan(const PlanArgs& a) {
   // server and `oanbv report` find it from any working directory.
   const std::string capture_dir =
       a.ask ? std::filesystem::weakly_canonical(a.capture).string() : a.capture;
-  Capture capture = ReadCapture(capture_dir);
+  Capture capture = ReadCapture(capture_dir, CaptureReadOptionsFrom(a.readers));
   for (const auto& w : capture.warnings) std::cerr << "warning: " << w << "\n";
-  const BodyModel model = SelectBodyModel(a.body_model);
+  const BodyModel model = SelectBodyModel(a.body_model, BodyModelReadOptionsFrom(a.readers));
   PlanRun run = PlanCapture(capture, CaptureHash(capture_dir), model, options);
   PlanOutputs outputs;
   if (!a.out.empty()) {
@@ -253,6 +254,9 @@ void Setup(CLI::App& parent, Action* action) {
   cmd->add_option("--alignment", a->alignment, "part, full or none")->capture_default_str();
   cmd->add_option("--body-model", a->body_model,
                   "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
+  AddCaptureLimitFlags(cmd, &a->readers);
+  AddOutsideLinksFlag(cmd, &a->readers);
+  AddBodyModelLimitFlag(cmd, &a->readers);
   cmd->add_option("--rows", a->rows, "rows of the ranked table printed")->capture_default_str();
   cmd->add_flag("--ask", a->ask,
                 "Terminal decision mode: store the plan in the session database and read approve / "

@@ -20,6 +20,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "app/cli/command.h"
+#include "app/cli/plan_flags.h"
 #include "app/pipeline/app_util.h"
 #include "app/pipeline/plan_path.h"
 #include "core/body/body_model.h"
@@ -48,6 +49,7 @@ struct RenderArgs {
   std::string body_model;
   std::optional<double> point_radius;  // m
   bool no_truth = false;
+  ReaderFlags readers;
 };
 
 // 16 numbers, either a bare JSON array or {"world_from_camera": [...]}.
@@ -105,7 +107,8 @@ int RunRender(const RenderArgs& a) {
     throw InputError("--camera-pose", "", "give either --camera-pose or --base-pose, not both");
   if (a.pitch && a.base_pose.empty())
     throw InputError("--pitch", "", "--pitch needs --base-pose x,y,yaw");
-  const Capture c = ReadCapture(a.capture);
+  const CaptureReadOptions read_options = CaptureReadOptionsFrom(a.readers);
+  const Capture c = ReadCapture(a.capture, read_options);
   std::vector<std::string> warnings = c.warnings;
 
   // 1. Camera and pose.
@@ -155,7 +158,7 @@ int RunRender(const RenderArgs& a) {
   std::optional<render::TriangleMesh> estimate_in_world;
   if (c.human) {
     try {
-      const BodyModel model = SelectBodyModel(a.body_model);
+      const BodyModel model = SelectBodyModel(a.body_model, BodyModelReadOptionsFrom(a.readers));
       const EstimatedMesh est = EstimateFromCapture(c, model);
       estimate_in_world =
           CameraToWorld(ToRenderMesh(est.vertices_in_camera, est.faces), c.world_from_camera());
@@ -195,7 +198,9 @@ int RunRender(const RenderArgs& a) {
     std::sort(files.begin(), files.end());
 #ifdef OANBV_RENDER_HAVE_MESH_IO
     for (const auto& path : files) {
-      const MeshData mesh = LoadMesh(path.string(), "truth");
+      CheckCaptureLink(c.directory, path.lexically_relative(c.directory).string(), "truth",
+                       read_options);
+      const MeshData mesh = LoadMesh(path.string(), "truth", read_options.mesh);
       render::TriangleMesh render_mesh = ToRenderMesh(mesh.vertices, mesh.faces);
       if (mesh.colors.rows() == mesh.vertices.rows())
         for (Eigen::Index i = 0; i < mesh.colors.rows(); ++i) {
@@ -312,6 +317,9 @@ void SetupRender(CLI::App& parent, Action* action) {
                   "Scene point radius (m) for splat size; default 0.008, or 1-px points from the "
                   "capture's own camera at its own size");
   cmd->add_flag("--no-truth", args->no_truth, "Do not render truth/ meshes");
+  AddCaptureLimitFlags(cmd, &args->readers);
+  AddOutsideLinksFlag(cmd, &args->readers);
+  AddBodyModelLimitFlag(cmd, &args->readers);
   cmd->callback([args, action] { *action = [args] { return RunRender(*args); }; });
 }
 

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app/cli/command.h"
+#include "app/cli/plan_flags.h"
 #include "app/pipeline/app_util.h"
 #include "app/pipeline/operator.h"
 #include "core/geometry/error.h"
@@ -141,6 +142,7 @@ struct ReportArgs {
   std::string db = "oanbv-sessions.db";
   std::string out;
   std::string body_model;
+  ReaderFlags readers;  // --max-body-model-bytes
   int preview_width = 320;
 };
 
@@ -151,6 +153,7 @@ std::string Img(const std::string& title, const std::string& png, const std::str
 }
 
 int RunReport(const ReportArgs& a) {
+  const NpzReadOptions model_options = BodyModelReadOptionsFrom(a.readers);
   auto store = OpenExisting(a.db);
   const auto session = store->Session(a.session);
   if (!session)
@@ -159,7 +162,7 @@ int RunReport(const ReportArgs& a) {
   for (const auto& m : store->Missions())
     if (m.id == session->mission_id) mission_name = m.name;
   const auto plans = store->Plans(session->id);
-  const BodyModel model = SelectBodyModel(a.body_model);
+  const BodyModel model = SelectBodyModel(a.body_model, model_options);
   StagedDir staged(a.out);
   std::filesystem::create_directories(staged.Path("images"));
   int n_images = 0;
@@ -293,6 +296,7 @@ void SetupReport(CLI::App& parent, Action* action) {
   cmd->add_option("--body-model", a->body_model,
                   "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
   cmd->add_option("--preview-width", a->preview_width, "Preview width, px")->capture_default_str();
+  AddBodyModelLimitFlag(cmd, &a->readers);
   cmd->callback([a, action] { *action = [a] { return RunReport(*a); }; });
 }
 

@@ -14,7 +14,8 @@ namespace {
 
 struct ServeArgs {
   ServerOptions server;
-  PlanFlags planning;  // for submitted captures
+  PlanFlags planning;   // for submitted captures
+  ReaderFlags readers;  // reader limits for submitted captures, --max-body-model-bytes
   double max_upload_mb = 256;
 };
 
@@ -23,6 +24,8 @@ int RunServe(ServeArgs a) {
   if (o.token.empty() && !o.no_token)
     if (const char* env = std::getenv("OANBV_TOKEN")) o.token = env;
   ApplyPlanFlags(a.planning, &o.pipeline.plan);
+  o.capture_read = CaptureReadOptionsFrom(a.readers);
+  o.body_model_read = BodyModelReadOptionsFrom(a.readers);
   if (!(a.max_upload_mb >= 0.01 && a.max_upload_mb <= 65536))
     throw InputError("--max-upload-mb", "", "must be in [0.01, 65536] MiB");
   o.max_upload_bytes = static_cast<size_t>(a.max_upload_mb * 1024 * 1024);
@@ -62,12 +65,17 @@ void Setup(CLI::App& parent, Action* action) {
       ->capture_default_str();
   cmd->add_option("--session", o.session, "Active session name (default: today's date, UTC)");
   cmd->add_option("--plan", o.plan_at_start, "Capture directory to plan at start (repeatable)");
+  cmd->add_option("--allow-dir", o.allowed_dirs,
+                  "Also let POST /api/captures name capture directories under DIR by "
+                  "capture_dir (besides --captures and the --plan directories); repeatable");
   cmd->add_option("--port-file", o.port_file, "Write the bound port to this file once listening");
   cmd->add_option("--vendor-dir", o.vendor_dir,
                   "node_modules directory holding three/ (default: searched)");
   cmd->add_option("--body-model", o.body_model,
                   "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
   AddPlanFlags(cmd, &a->planning, "Candidate sampling seed for submitted captures");
+  AddCaptureLimitFlags(cmd, &a->readers);
+  AddBodyModelLimitFlag(cmd, &a->readers);
   cmd->add_option("--threads", o.threads, "HTTP worker threads")->capture_default_str();
   cmd->add_option("--max-wait", o.max_wait_seconds, "Longest long-poll wait, s")
       ->capture_default_str();

@@ -107,4 +107,111 @@ void ApplyPlanFlags(const PlanFlags& f, PlanOptions* o) {
   o->max_unmapped = f.paper ? 0.0 : share(f.max_unmapped, "--max-unmapped");
 }
 
+namespace {
+
+// 20000000 -> "20M", 536870912 -> "512MiB": a default as a flag takes it.
+std::string LimitText(uint64_t v) {
+  const std::pair<uint64_t, const char*> units[] = {
+      {uint64_t{1} << 30, "GiB"}, {uint64_t{1} << 20, "MiB"}, {uint64_t{1} << 10, "KiB"},
+      {1'000'000'000, "G"},       {1'000'000, "M"},           {1'000, "k"}};
+  for (const auto& [scale, name] : units)
+    if (v >= scale && v % scale == 0) return std::to_string(v / scale) + name;
+  return std::to_string(v);
+}
+
+uint64_t LimitOr(const std::optional<std::string>& text, const char* flag, uint64_t fallback) {
+  return text ? ParseReaderLimit(*text, flag) : fallback;
+}
+
+}  // namespace
+
+uint64_t ParseReaderLimit(const std::string& text, const std::string& flag) {
+  size_t digits = 0;
+  while (digits < text.size() && text[digits] >= '0' && text[digits] <= '9') ++digits;
+  const std::string suffix = text.substr(digits);
+  const std::pair<const char*, uint64_t> scales[] = {{"", 1},
+                                                     {"k", 1'000},
+                                                     {"K", 1'000},
+                                                     {"M", 1'000'000},
+                                                     {"G", 1'000'000'000},
+                                                     {"KiB", uint64_t{1} << 10},
+                                                     {"MiB", uint64_t{1} << 20},
+                                                     {"GiB", uint64_t{1} << 30}};
+  uint64_t scale = 0;
+  for (const auto& [name, value] : scales)
+    if (suffix == name) scale = value;
+  // 13 digits hold every value up to 10^12 and cannot overflow below.
+  if (digits > 0 && digits <= 13 && scale > 0) {
+    const uint64_t v = std::stoull(text.substr(0, digits));
+    if (v >= 1 && v <= kMaxReadLimit / scale) return v * scale;
+  }
+  throw InputError(flag, "",
+                   "must be a whole number from 1 to 10^12, optionally with a suffix k, M, G "
+                   "(x 1000^n) or KiB, MiB, GiB (x 1024^n) (got '" +
+                       text.substr(0, 40) + "')");
+}
+
+void AddCaptureLimitFlags(CLI::App* cmd, ReaderFlags* f) {
+  const CaptureReadOptions d;
+  const std::string group = "Reader limits (docs/CAPTURE_FORMAT.md)";
+  cmd->add_option("--max-points", f->max_points,
+                  "Largest point count a cloud file may declare (default " +
+                      LimitText(d.cloud.max_points) + ")")
+      ->group(group);
+  cmd->add_option("--max-pixels", f->max_pixels,
+                  "Largest width x height of the camera and of each PNG (default " +
+                      LimitText(d.max_pixels) + ")")
+      ->group(group);
+  cmd->add_option("--max-manifest-bytes", f->max_manifest_bytes,
+                  "Largest capture.json (default " + LimitText(d.max_manifest_bytes) + ")")
+      ->group(group);
+  cmd->add_option(
+         "--max-json-bytes", f->max_json_bytes,
+         "Largest elevation.json and human.json (default " + LimitText(d.max_json_bytes) + ")")
+      ->group(group);
+  cmd->add_option("--max-mesh-vertices", f->max_mesh_vertices,
+                  "Most vertices in a mesh file (default " + LimitText(d.mesh.max_vertices) + ")")
+      ->group(group);
+  cmd->add_option("--max-mesh-faces", f->max_mesh_faces,
+                  "Most triangles in a mesh file (default " + LimitText(d.mesh.max_faces) + ")")
+      ->group(group);
+  cmd->add_option("--max-mesh-bytes", f->max_mesh_bytes,
+                  "Largest mesh file (default " + LimitText(d.mesh.max_file_bytes) + ")")
+      ->group(group);
+}
+
+void AddOutsideLinksFlag(CLI::App* cmd, ReaderFlags* f) {
+  cmd->add_flag("--allow-outside-links", f->allow_outside_links,
+                "Follow symbolic links that lead out of the capture directory (refused by "
+                "default: a capture's files must lie inside it)")
+      ->group("Reader limits (docs/CAPTURE_FORMAT.md)");
+}
+
+void AddBodyModelLimitFlag(CLI::App* cmd, ReaderFlags* f) {
+  cmd->add_option("--max-body-model-bytes", f->max_body_model_bytes,
+                  "Largest --body-model .npz file (default " +
+                      LimitText(NpzReadOptions().max_file_bytes) + ")")
+      ->group("Reader limits (docs/CAPTURE_FORMAT.md)");
+}
+
+CaptureReadOptions CaptureReadOptionsFrom(const ReaderFlags& f) {
+  CaptureReadOptions o;
+  o.cloud.max_points = LimitOr(f.max_points, "--max-points", o.cloud.max_points);
+  o.max_pixels = LimitOr(f.max_pixels, "--max-pixels", o.max_pixels);
+  o.max_manifest_bytes =
+      LimitOr(f.max_manifest_bytes, "--max-manifest-bytes", o.max_manifest_bytes);
+  o.max_json_bytes = LimitOr(f.max_json_bytes, "--max-json-bytes", o.max_json_bytes);
+  o.mesh.max_vertices = LimitOr(f.max_mesh_vertices, "--max-mesh-vertices", o.mesh.max_vertices);
+  o.mesh.max_faces = LimitOr(f.max_mesh_faces, "--max-mesh-faces", o.mesh.max_faces);
+  o.mesh.max_file_bytes = LimitOr(f.max_mesh_bytes, "--max-mesh-bytes", o.mesh.max_file_bytes);
+  o.allow_outside_links = f.allow_outside_links;
+  return o;
+}
+
+NpzReadOptions BodyModelReadOptionsFrom(const ReaderFlags& f) {
+  NpzReadOptions o;
+  o.max_file_bytes = LimitOr(f.max_body_model_bytes, "--max-body-model-bytes", o.max_file_bytes);
+  return o;
+}
+
 }  // namespace oanbv::app

@@ -1,13 +1,18 @@
-// The planning flags `plan` and `serve` share: candidate generator (Eq. 1),
-// seed, Eq. 2 weights and the occlusion test (docs/EVALUATOR.md).
+// The flags commands share: the planning flags of `plan` and `serve`
+// (candidate generator (Eq. 1), seed, Eq. 2 weights, the occlusion test;
+// docs/EVALUATOR.md) and the reader limits of every command that reads
+// captures, meshes or body models (docs/CAPTURE_FORMAT.md, "Limits").
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 
 #include <CLI/CLI.hpp>
 
+#include "core/body/npz.h"
 #include "core/planning/plan.h"
+#include "datasets/capture.h"
 
 namespace oanbv::app {
 
@@ -45,5 +50,38 @@ void ApplyPlanFlags(const PlanFlags& flags, PlanOptions* o);
 void AddOcclusionFlags(CLI::App* cmd, std::string* occlusion_eye, std::string* occluders);
 void ApplyOcclusionFlags(const std::string& occlusion_eye, const std::string& occluders,
                          EvaluatorOptions* o);
+
+// What the readers may accept, as typed (unset = the reader's default). A
+// value is a whole number in [1, 10^12], optionally with a suffix: k, M, G
+// (x 1000^n) or KiB, MiB, GiB (x 1024^n), e.g. 20M, 512MiB.
+struct ReaderFlags {
+  std::optional<std::string> max_points;            // CloudReadOptions::max_points
+  std::optional<std::string> max_pixels;            // CaptureReadOptions::max_pixels
+  std::optional<std::string> max_manifest_bytes;    // CaptureReadOptions::max_manifest_bytes
+  std::optional<std::string> max_json_bytes;        // CaptureReadOptions::max_json_bytes
+  std::optional<std::string> max_mesh_vertices;     // MeshReadOptions::max_vertices
+  std::optional<std::string> max_mesh_faces;        // MeshReadOptions::max_faces
+  std::optional<std::string> max_mesh_bytes;        // MeshReadOptions::max_file_bytes
+  std::optional<std::string> max_body_model_bytes;  // NpzReadOptions::max_file_bytes
+  bool allow_outside_links = false;                 // CaptureReadOptions::allow_outside_links
+};
+
+// --max-points, --max-pixels, --max-manifest-bytes, --max-json-bytes,
+// --max-mesh-vertices, --max-mesh-faces, --max-mesh-bytes (help text
+// gives each default).
+void AddCaptureLimitFlags(CLI::App* cmd, ReaderFlags* flags);
+// --allow-outside-links: follow symbolic links that leave the capture
+// directory (refused by default; the server has no such flag).
+void AddOutsideLinksFlag(CLI::App* cmd, ReaderFlags* flags);
+// --max-body-model-bytes: the largest SMPL .npz file (--body-model).
+void AddBodyModelLimitFlag(CLI::App* cmd, ReaderFlags* flags);
+
+// The options the flags give; throws InputError naming the flag for a
+// value that is not a whole number in [1, 10^12] (0, negative, text).
+CaptureReadOptions CaptureReadOptionsFrom(const ReaderFlags& flags);
+NpzReadOptions BodyModelReadOptionsFrom(const ReaderFlags& flags);
+
+// One reader limit: `text` as above; else InputError naming `flag`.
+uint64_t ParseReaderLimit(const std::string& text, const std::string& flag);
 
 }  // namespace oanbv::app

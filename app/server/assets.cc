@@ -96,8 +96,8 @@ void PageAssets::ServeVendor(const std::string& rel, httplib::Response& res) con
   const fs::path root = fs::path(vendor_dir_) / "three";
   std::error_code ec;
   const fs::path p = fs::weakly_canonical(root / rel, ec);
-  const std::string root_s = fs::weakly_canonical(root, ec).string() + "/";
-  if (ec || p.string().rfind(root_s, 0) != 0)
+  const fs::path real_root = fs::weakly_canonical(root, ec);
+  if (ec || p == real_root || !IsWithin(real_root, p))
     throw HttpError(400, "refusing asset path '" + rel + "' (outside three/)");
   if (!fs::is_regular_file(p, ec)) throw HttpError(404, "no such asset: three/" + rel);
   res.set_header("Cache-Control", "max-age=3600");

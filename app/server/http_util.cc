@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <charconv>
 #include <cmath>
 #include <fstream>
 #include <iterator>
@@ -59,14 +60,21 @@ std::string StatusText(int status) {
 }
 
 int64_t ParseId(const std::string& s, const char* what) {
-  try {
-    size_t used = 0;
-    const long long v = std::stoll(s, &used);
-    if (used != s.size() || v <= 0) throw std::invalid_argument(s);
-    return v;
-  } catch (const std::exception&) {
-    throw HttpError(400, std::string(what) + " must be a positive integer (got '" + s + "')");
-  }
+  int64_t v = 0;
+  const bool digits =
+      !s.empty() && std::all_of(s.begin(), s.end(), [](char c) { return c >= '0' && c <= '9'; });
+  const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (!digits || ec != std::errc() || end != s.data() + s.size() || v <= 0)
+    throw HttpError(400, std::string(what) + " must be a positive integer id below 2^63 (got '" +
+                             Clip(s) + "')");
+  return v;
+}
+
+std::optional<int> ParseInt(const std::string& s) {
+  int v = 0;
+  const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (s.empty() || ec != std::errc() || end != s.data() + s.size()) return std::nullopt;
+  return v;
 }
 
 double ParamNumber(const httplib::Request& req, const char* name, double fallback) {
@@ -78,9 +86,22 @@ double ParamNumber(const httplib::Request& req, const char* name, double fallbac
     if (used != s.size() || !std::isfinite(v)) throw std::invalid_argument(s);
     return v;
   } catch (const std::exception&) {
-    throw HttpError(
-        400, std::string("query parameter '") + name + "' must be a number (got '" + s + "')");
+    throw HttpError(400, std::string("query parameter '") + name +
+                             "' must be a finite number (got '" + Clip(s) + "')");
   }
+}
+
+int64_t ParamInteger(const httplib::Request& req, const char* name, int64_t fallback, int64_t lo,
+                     int64_t hi) {
+  if (!req.has_param(name)) return fallback;
+  const double v = ParamNumber(req, name, 0);
+  // Compared as doubles before the cast: a cast of a value outside int64's
+  // range is undefined.
+  if (!(v >= static_cast<double>(lo) && v <= static_cast<double>(hi)) || v != std::floor(v))
+    throw HttpError(400, std::string("query parameter '") + name + "' must be a whole number in [" +
+                             std::to_string(lo) + ", " + std::to_string(hi) + "] (got '" +
+                             Clip(req.get_param_value(name)) + "')");
+  return static_cast<int64_t>(v);
 }
 
 bool ParamBool(const httplib::Request& req, const char* name, bool fallback) {
@@ -117,6 +138,20 @@ bool IsSafeRelativePath(const std::string& path, size_t max_depth) {
     start = end + 1;
   }
   return true;
+}
+
+bool IsWithin(const std::filesystem::path& root, const std::filesystem::path& path) {
+  auto p = path.begin();
+  for (const auto& part : root) {
+    if (part.empty()) continue;  // a trailing "/" of root
+    if (p == path.end() || *p != part) return false;
+    ++p;
+  }
+  return true;
+}
+
+std::string Clip(const std::string& text, size_t max_chars) {
+  return text.size() <= max_chars ? text : text.substr(0, max_chars) + "...";
 }
 
 std::string MimeOf(const std::string& name) {

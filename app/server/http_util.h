@@ -10,6 +10,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
+#include <optional>
 #include <stdexcept>
 #include <string>
 
@@ -40,11 +41,20 @@ void SendPng(httplib::Response& res, const std::string& png);
 // A short reason phrase for an error status httplib raised itself.
 std::string StatusText(int status);
 
-// A positive integer id from a path segment; else 400 naming `what`.
+// A positive integer id (decimal digits only, below 2^63) from a path
+// segment or field; else 400 naming `what`.
 int64_t ParseId(const std::string& s, const char* what);
+// An int from a path segment ("-" and decimal digits), or nullopt when the
+// text is not one or lies outside int's range.
+std::optional<int> ParseInt(const std::string& s);
 // A finite number from the query (`fallback` when absent); text, NaN or an
-// infinity is a 400 naming the parameter.
+// infinity (also one by overflow, e.g. 1e400) is a 400 naming the parameter.
 double ParamNumber(const httplib::Request& req, const char* name, double fallback);
+// A whole number in [lo, hi] from the query (`fallback` when absent); what
+// ParamNumber refuses, a fraction or a value outside the range is a 400
+// naming the parameter and the range.
+int64_t ParamInteger(const httplib::Request& req, const char* name, int64_t fallback, int64_t lo,
+                     int64_t hi);
 // true / false (also 1 / 0, yes / no); else 400 naming the parameter.
 bool ParamBool(const httplib::Request& req, const char* name, bool fallback);
 // The request body as JSON: 413 over `max_bytes`, 400 when empty or malformed.
@@ -53,6 +63,11 @@ nlohmann::json JsonBody(const httplib::Request& req, size_t max_bytes);
 // A relative path inside an asset or capture directory: at most `max_depth`
 // segments of [A-Za-z0-9._-], none empty, "." or ".."; no absolute paths.
 bool IsSafeRelativePath(const std::string& path, size_t max_depth);
+// True when `path` is `root` or lies below it, compared segment by segment
+// (both canonical: symbolic links and ".." already resolved).
+bool IsWithin(const std::filesystem::path& root, const std::filesystem::path& path);
+// At most `max_chars` of client text for an error message ("..." marks a cut).
+std::string Clip(const std::string& text, size_t max_chars = 64);
 std::string MimeOf(const std::string& name);
 std::string ReadFileBytes(const std::filesystem::path& p);
 

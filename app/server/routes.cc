@@ -1,8 +1,10 @@
 #include "app/server/routes.h"
 
 #include <algorithm>
+#include <climits>
 #include <functional>
 #include <iostream>
+#include <optional>
 
 #include <nlohmann/json.hpp>
 
@@ -100,7 +102,13 @@ void RespondJob(const ServerParts& p, httplib::Response& res, int64_t id, double
 }
 
 void SubmitCapture(const ServerParts& p, const httplib::Request& req, httplib::Response& res) {
-  const CaptureSubmission s = ReadSubmission(req, p.captures_dir, p.options.max_json_bytes);
+  SubmissionPolicy policy;
+  policy.captures_dir = p.captures_dir;
+  policy.allowed_dirs = p.options.allowed_dirs;
+  policy.allowed_captures = p.options.plan_at_start;
+  policy.read = p.options.capture_read;
+  policy.max_json_bytes = p.options.max_json_bytes;
+  const CaptureSubmission s = ReadSubmission(req, policy);
   try {
     Job job;
     job.session = SessionParam(p, req, &s.body);
@@ -202,11 +210,12 @@ void AddPlanRoutes(httplib::Server& s, const ServerParts& p) {
         }));
   s.Get(R"(/api/plans/(\d+)/previews/(-?\d+)\.png)", Wrap([p](const auto& req, auto& res) {
           PlanOr404(p.store, Row(req));
-          const int id = std::stoi(req.matches[2].str());
+          // An id beyond int's range names no candidate.
+          const std::optional<int> id = ParseInt(req.matches[2].str());
           auto ctx = p.plans.Get(Row(req));
-          if (!ctx->plan().FindCandidate(id))
-            throw HttpError(404, "plan has no candidate " + std::to_string(id));
-          SendPng(res, ctx->CandidatePreviewPng(id, PreviewWidth(p, req)));
+          if (!id || !ctx->plan().FindCandidate(*id))
+            throw HttpError(404, "plan has no candidate " + Clip(req.matches[2].str(), 24));
+          SendPng(res, ctx->CandidatePreviewPng(*id, PreviewWidth(p, req)));
         }));
   s.Get(R"(/api/plans/(\d+)/scene)", Wrap([p](const auto& req, auto& res) {
           PlanOr404(p.store, Row(req));
@@ -232,8 +241,8 @@ void AddPlanRoutes(httplib::Server& s, const ServerParts& p) {
             if (!req.has_param(k))
               throw HttpError(400, std::string("query parameter '") + k + "' is required");
           CustomViewpointRequest v;
-          v.ix = static_cast<int>(ParamNumber(req, "ix", 0));
-          v.iy = static_cast<int>(ParamNumber(req, "iy", 0));
+          v.ix = static_cast<int>(ParamInteger(req, "ix", 0, INT_MIN, INT_MAX));
+          v.iy = static_cast<int>(ParamInteger(req, "iy", 0, INT_MIN, INT_MAX));
           v.pitch = ParamNumber(req, "pitch", 0);
           auto ctx = p.plans.Get(rec.id);
           const CustomViewpoint cv = ctx->EvaluateCustom(v, PlanWeights(ctx->plan()));

@@ -29,6 +29,7 @@
 #include "app/server/plan_cache.h"
 #include "app/server/ranking.h"
 #include "app/server/routes.h"
+#include "app/server/uploads.h"
 #include "core/geometry/error.h"
 #include "sessions/session_store.h"
 
@@ -56,6 +57,17 @@ bool ServerOptions::IsValid(std::string* error) const {
   if (preview_width < 32 || preview_width > 1920) return fail("preview width must be 32..1920 px");
   if (threads < 2 || threads > 256) return fail("--threads must be 2..256");
   if (cached_plans < 1) return fail("cached_plans must be >= 1");
+  for (const auto& dir : allowed_dirs) {
+    std::error_code ec;
+    if (dir.empty()) return fail("--allow-dir must not be empty");
+    if (!fs::is_directory(dir, ec)) return fail("--allow-dir " + dir + " is not a directory");
+    if (fs::canonical(dir, ec) == "/")
+      return fail("--allow-dir " + dir + " would let a request read any directory on the machine");
+  }
+  std::string read_error;
+  if (!capture_read.IsValid(&read_error)) return fail(read_error);
+  if (capture_read.allow_outside_links)
+    return fail("the server never follows links out of a capture (allow_outside_links)");
   std::string e;
   if (!pipeline.IsValid(&e)) return fail(e);
   return true;
@@ -110,7 +122,7 @@ struct OperatorServer::Impl {
   std::condition_variable stop_cv;
 
   explicit Impl(const ServerOptions& o)
-      : options(Validated(o)), model(SelectBodyModel(options.body_model)) {
+      : options(Validated(o)), model(SelectBodyModel(options.body_model, options.body_model_read)) {
     captures_dir =
         options.captures_dir.empty() ? options.db_path + ".captures" : options.captures_dir;
     std::error_code ec;
@@ -169,6 +181,7 @@ struct OperatorServer::Impl {
       }
       std::string msg = StatusText(res.status);
       if (res.status == 404) msg = "no such endpoint: " + req.method + " " + req.path;
+      if (res.status == 400 && req.is_multipart_form_data()) msg = UploadParseError(req);
       SendError(res, res.status, msg);
     });
     http.set_exception_handler(
@@ -235,7 +248,7 @@ int OperatorServer::Start() {
 }
 
 int64_t OperatorServer::EnqueueCaptureDir(const std::string& capture_dir) {
-  ReadCapture(capture_dir);  // refuse a bad capture now, with its message
+  ReadCapture(capture_dir, impl_->options.capture_read);  // refuse a bad capture now
   Job job;
   job.session = impl_->active_session.id;
   std::error_code ec;

@@ -51,7 +51,16 @@ struct ServerOptions {
   std::string mission = "default";         // active mission name (found or created)
   std::string session;                     // active session name; "" = today's date (UTC)
   std::vector<std::string> plan_at_start;  // capture directories planned when the server starts
-  std::string port_file;     // when set, the bound port is written here (tests, scripts)
+  // Directories whose captures POST /api/captures may name by capture_dir,
+  // besides captures_dir and the plan_at_start directories themselves
+  // (docs/API.md, "Which directories"); each must exist, "/" is refused.
+  std::vector<std::string> allowed_dirs;
+  // Reader limits for every capture the server reads (docs/CAPTURE_FORMAT.md,
+  // "Limits"); links out of a capture are never followed, so
+  // allow_outside_links must stay false.
+  CaptureReadOptions capture_read;
+  NpzReadOptions body_model_read;  // limits of the body_model .npz
+  std::string port_file;           // when set, the bound port is written here (tests, scripts)
   std::string token_file;    // when set, the token is written here (mode 0600) before port_file
   std::string vendor_dir;    // node_modules holding three/; "" = search (see docs/API.md)
   std::string body_model;    // SMPL .npz; "" = $OANBV_BODY_MODEL, else the open model

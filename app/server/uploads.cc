@@ -1,13 +1,16 @@
 #include "app/server/uploads.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <random>
+#include <set>
+#include <utility>
 #include <vector>
 
 #include "app/server/http_util.h"
 #include "core/geometry/error.h"
-#include "datasets/capture.h"
 
 // Last: see http_util.h.
 #include <httplib.h>
@@ -19,54 +22,208 @@ using nlohmann::json;
 
 namespace {
 
-constexpr size_t kMaxUploadFiles = 2000;
-constexpr size_t kMaxUploadDepth = 4;  // path segments of one part's name
+// The libcpp-httplib the server links refuses the part after this many;
+// the header this build compiles against states the same number.
+static_assert(kMaxUploadParts == CPPHTTPLIB_MULTIPART_FORM_DATA_FILE_MAX_COUNT,
+              "kMaxUploadParts must be the HTTP library's multipart part limit");
 
-// Writes the multipart files into a new directory under captures_dir,
-// validates it as a capture and files it by content hash.
-std::string StoreUpload(const httplib::Request& req, const std::string& captures_dir,
-                        bool* created) {
+std::string RandomName(const std::string& prefix) {
+  std::random_device rd;
+  return prefix + std::to_string(rd()) + std::to_string(rd());
+}
+
+// The server's own paths as a client may see them: each absolute path
+// (as configured, absolute and canonical) is replaced by a public name,
+// longest first, so a message names "captures/capture-1f2e/rgb.png" or
+// "upload/rgb.png", never where the server keeps them.
+class PublicNames {
+ public:
+  void Add(const fs::path& path, const std::string& shown) {
+    std::error_code ec;
+    for (const fs::path& p : {path, fs::absolute(path, ec), fs::weakly_canonical(path, ec)}) {
+      std::string s = p.lexically_normal().string();
+      while (s.size() > 1 && s.back() == '/') s.pop_back();
+      if (s.size() > 1 && s != shown) names_.emplace_back(s, shown);
+    }
+    std::sort(names_.begin(), names_.end(),
+              [](const auto& a, const auto& b) { return a.first.size() > b.first.size(); });
+  }
+
+  std::string Apply(std::string text) const {
+    for (const auto& [path, shown] : names_)
+      for (size_t at = text.find(path); at != std::string::npos;
+           at = text.find(path, at + shown.size()))
+        text.replace(at, path.size(), shown);
+    return text;
+  }
+
+ private:
+  std::vector<std::pair<std::string, std::string>> names_;
+};
+
+PublicNames NamesFor(const SubmissionPolicy& policy) {
+  PublicNames names;
+  names.Add(policy.captures_dir, "captures");
+  return names;
+}
+
+// What the server reads of a submission: the policy's limits, and never a
+// link out of the capture.
+CaptureReadOptions ReadOptions(const SubmissionPolicy& policy) {
+  CaptureReadOptions o = policy.read;
+  o.allow_outside_links = false;
+  return o;
+}
+
+// ReadCapture's verdict as an HTTP error whose message names the capture
+// by its public name.
+void Validate(const fs::path& dir, const PublicNames& names, const CaptureReadOptions& options) {
+  try {
+    ReadCapture(dir.string(), options);
+  } catch (const InputError& e) {
+    throw HttpError(400, names.Apply(e.what()));
+  } catch (const fs::filesystem_error& e) {
+    throw HttpError(400, "the capture cannot be read: " + e.code().message());
+  } catch (const std::exception& e) {
+    std::cerr << "serve: reading " << dir.string() << ": " << e.what() << "\n";
+    throw HttpError(500, "the capture could not be read: " + names.Apply(e.what()));
+  }
+}
+
+// The canonical directory `given` names when the policy allows it (a
+// relative path is taken inside the captures directory); else 400 with
+// one message for every refused path, so the answer does not tell whether
+// the path exists, is a directory or can be read.
+fs::path AllowedCaptureDir(const std::string& given, const SubmissionPolicy& policy) {
+  fs::path p(given);
+  if (p.is_relative()) p = fs::path(policy.captures_dir) / p;
+  std::error_code ec;
+  const fs::path real = fs::weakly_canonical(p, ec);
+  auto canonical = [](const std::string& dir, fs::path* out) {
+    std::error_code e;
+    *out = fs::canonical(dir, e);
+    return !e;
+  };
+  if (!ec) {
+    fs::path root;
+    if (canonical(policy.captures_dir, &root) && IsWithin(root, real)) return real;
+    for (const auto& dir : policy.allowed_dirs)
+      if (canonical(dir, &root) && IsWithin(root, real)) return real;
+    for (const auto& dir : policy.allowed_captures)
+      if (canonical(dir, &root) && root == real) return real;
+  }
+  throw HttpError(400,
+                  "field 'capture_dir' names a directory this server may not read: it must lie "
+                  "under the captures directory (--captures) or an --allow-dir directory, or be "
+                  "a --plan directory (docs/API.md)");
+}
+
+// The part names of an upload, checked before anything is written: each a
+// safe relative path, none twice, none both a file and a folder.
+std::vector<const httplib::MultipartFormData*> UploadParts(const httplib::Request& req) {
+  if (req.files.size() > kMaxUploadParts)
+    throw HttpError(400, "too many parts in one upload: " + std::to_string(req.files.size()) +
+                             " (at most " + std::to_string(kMaxUploadParts) +
+                             ", files and fields together)");
   std::vector<const httplib::MultipartFormData*> files;
+  std::set<std::string> names;
   for (const auto& [name, part] : req.files) {
-    if (name == "options" || name == "session") continue;
+    if (name == "options" || name == "session") {
+      if (req.files.count(name) > 1)
+        throw HttpError(400, "multipart field '" + name + "' is given more than once");
+      continue;
+    }
     if (part.filename.empty())
-      throw HttpError(400, "multipart field '" + name +
+      throw HttpError(400, "multipart field '" + Clip(name) +
                                "' is not a file (only options and session may be fields)");
     if (!IsSafeRelativePath(name, kMaxUploadDepth))
-      throw HttpError(400, "refusing upload path '" + name +
-                               "': use a relative path of [A-Za-z0-9._-] segments");
+      throw HttpError(400, "refusing upload path '" + Clip(name) +
+                               "': use a relative path of at most " +
+                               std::to_string(kMaxUploadDepth) + " [A-Za-z0-9._-] segments");
+    if (!names.insert(name).second)
+      throw HttpError(400, "upload part '" + name + "' is given more than once");
     files.push_back(&part);
   }
+  for (const auto& name : names)
+    for (size_t slash = name.find('/'); slash != std::string::npos;
+         slash = name.find('/', slash + 1))
+      if (names.count(name.substr(0, slash)))
+        throw HttpError(400, "upload part '" + name.substr(0, slash) + "' is a file, but part '" +
+                                 name + "' needs a folder of that name");
   if (files.empty())
     throw HttpError(400, "the upload holds no files (name each part by its path in the capture)");
-  if (files.size() > kMaxUploadFiles)
-    throw HttpError(400,
-                    "too many files in one upload (limit " + std::to_string(kMaxUploadFiles) + ")");
-  if (!req.has_file(kManifestName))
+  if (!names.count(kManifestName))
     throw HttpError(400, std::string("the upload has no ") + kManifestName);
-  std::random_device rd;
-  const fs::path staging =
-      fs::path(captures_dir) / (".upload-" + std::to_string(rd()) + std::to_string(rd()));
+  return files;
+}
+
+// True when `dir` is a directory of its own (not a link) holding a valid
+// capture whose hash is `hash`.
+bool StoredCopyIntact(const fs::path& dir, const std::string& hash,
+                      const CaptureReadOptions& options) {
+  std::error_code ec;
+  if (fs::is_symlink(fs::symlink_status(dir, ec)) || !fs::is_directory(dir, ec)) return false;
+  try {
+    ReadCapture(dir.string(), options);
+    return CaptureHash(dir.string()) == hash;
+  } catch (const std::exception&) {
+    return false;
+  }
+}
+
+// Files the validated staging directory as <captures_dir>/capture-<hash>.
+// A copy stored before is kept when it still is this capture; one that is
+// not (changed on disk, or a link planted in its place) is replaced.
+fs::path File(const fs::path& staging, const fs::path& root, const std::string& hash,
+              const CaptureReadOptions& options, bool* created) {
+  const fs::path final_dir = root / ("capture-" + hash);
+  std::error_code ec;
+  fs::rename(staging, final_dir, ec);  // fails when final_dir exists and is not empty
+  if (!ec) {
+    *created = true;
+  } else if (StoredCopyIntact(final_dir, hash, options)) {
+    fs::remove_all(staging, ec);
+    *created = false;
+  } else {
+    const fs::path old = root / RandomName(".replaced-");
+    fs::rename(final_dir, old);  // moves a link itself, never its target
+    fs::rename(staging, final_dir);
+    fs::remove_all(old, ec);
+    *created = true;
+  }
+  return fs::canonical(final_dir);
+}
+
+// Writes the multipart files into a new directory under the captures
+// directory, validates it as a capture and files it by content hash.
+std::string StoreUpload(const httplib::Request& req, const SubmissionPolicy& policy,
+                        bool* created) {
+  const auto files = UploadParts(req);
+  const fs::path root(policy.captures_dir);
+  const fs::path staging = root / RandomName(".upload-");
+  PublicNames names = NamesFor(policy);
+  names.Add(staging, "upload");
+  const CaptureReadOptions options = ReadOptions(policy);
   std::error_code ec;
   try {
+    fs::create_directory(staging);
     for (const auto* part : files) {
       const fs::path p = staging / part->name;
       fs::create_directories(p.parent_path());
       std::ofstream out(p, std::ios::binary);
       out.write(part->content.data(), static_cast<std::streamsize>(part->content.size()));
-      if (!out) throw RuntimeError("cannot write " + p.string());
+      out.close();
+      if (!out) {
+        std::cerr << "serve: cannot write " << p.string() << "\n";
+        throw HttpError(500, "cannot store upload part '" + part->name + "'");
+      }
     }
-    ReadCapture(staging.string());  // the contract: a bad capture is refused whole
-    const std::string hash = CaptureHash(staging.string());
-    const fs::path final_dir = fs::path(captures_dir) / ("capture-" + hash);
-    if (fs::exists(final_dir)) {
-      fs::remove_all(staging, ec);
-      *created = false;
-    } else {
-      fs::rename(staging, final_dir);
-      *created = true;
-    }
-    return fs::weakly_canonical(final_dir).string();
+    Validate(staging, names, options);  // the contract: a bad capture is refused whole
+    return File(staging, root, CaptureHash(staging.string()), options, created).string();
+  } catch (const fs::filesystem_error& e) {
+    fs::remove_all(staging, ec);
+    std::cerr << "serve: cannot store an upload: " << e.what() << "\n";
+    throw HttpError(500, "cannot store the upload: " + e.code().message());
   } catch (...) {
     fs::remove_all(staging, ec);
     throw;
@@ -75,13 +232,12 @@ std::string StoreUpload(const httplib::Request& req, const std::string& captures
 
 }  // namespace
 
-CaptureSubmission ReadSubmission(const httplib::Request& req, const std::string& captures_dir,
-                                 size_t max_json_bytes) {
+CaptureSubmission ReadSubmission(const httplib::Request& req, const SubmissionPolicy& policy) {
   CaptureSubmission s;
   if (req.is_multipart_form_data()) {
     if (req.has_file("options")) {
       const std::string text = req.get_file_value("options").content;
-      if (text.size() > max_json_bytes) throw HttpError(413, "options field too large");
+      if (text.size() > policy.max_json_bytes) throw HttpError(413, "options field too large");
       try {
         s.body["options"] = json::parse(text);
       } catch (const json::parse_error& e) {
@@ -90,21 +246,26 @@ CaptureSubmission ReadSubmission(const httplib::Request& req, const std::string&
     }
     if (req.has_file("session"))
       s.body["session"] = ParseId(req.get_file_value("session").content, "session");
-    s.capture_dir = StoreUpload(req, captures_dir, &s.uploaded);
+    s.capture_dir = StoreUpload(req, policy, &s.uploaded);
     return s;
   }
-  s.body = JsonBody(req, max_json_bytes);
+  s.body = JsonBody(req, policy.max_json_bytes);
   if (!s.body.is_object()) throw HttpError(400, "the body must be a JSON object");
   if (!s.body.contains("capture_dir") || !s.body["capture_dir"].is_string())
     throw HttpError(400,
                     "field 'capture_dir' (a capture directory on this machine) is required, "
                     "or upload the capture's files as multipart/form-data");
-  s.capture_dir = s.body["capture_dir"].get<std::string>();
+  const std::string given = s.body["capture_dir"].get<std::string>();
+  if (given.empty() || given.size() > 4096 || given.find('\0') != std::string::npos)
+    throw HttpError(400, "field 'capture_dir' must be a path of 1 to 4096 characters");
+  const fs::path dir = AllowedCaptureDir(given, policy);
   std::error_code ec;
-  if (s.capture_dir.empty() || !fs::is_directory(s.capture_dir, ec))
-    throw HttpError(400, "capture_dir " + s.capture_dir + " is not a directory on this machine");
-  s.capture_dir = fs::weakly_canonical(s.capture_dir, ec).string();
-  ReadCapture(s.capture_dir);  // validate now: a bad capture is a 400, nothing stored
+  if (!fs::is_directory(dir, ec))
+    throw HttpError(400, "field 'capture_dir': '" + Clip(given, 256) + "' is not a directory");
+  PublicNames names = NamesFor(policy);
+  names.Add(dir, given);
+  Validate(dir, names, ReadOptions(policy));  // now: a bad capture is a 400, nothing stored
+  s.capture_dir = dir.string();
   return s;
 }
 
@@ -112,6 +273,14 @@ void DiscardUpload(const CaptureSubmission& submission) {
   if (!submission.uploaded) return;
   std::error_code ec;
   fs::remove_all(submission.capture_dir, ec);
+}
+
+std::string UploadParseError(const httplib::Request& req) {
+  if (req.files.size() >= kMaxUploadParts)
+    return "too many parts in one upload: at most " + std::to_string(kMaxUploadParts) +
+           " (files and the options and session fields together; docs/API.md)";
+  return "malformed multipart/form-data body: every part needs a Content-Disposition header "
+         "with its name, and the body must end with the closing boundary";
 }
 
 }  // namespace oanbv::app

@@ -426,8 +426,8 @@ NpyArray ReadShaped(const NpzArchive& npz, const std::string& key,
 
 }  // namespace
 
-BodyModel LoadSmplNpz(const std::string& path) {
-  const NpzArchive npz = NpzArchive::Open(path);
+BodyModel LoadSmplNpz(const std::string& path, const NpzReadOptions& options) {
+  const NpzArchive npz = NpzArchive::Open(path, options);
   // Report every missing key at once.
   std::string missing;
   for (const char* key :
@@ -513,10 +513,10 @@ BodyModel LoadSmplNpz(const std::string& path) {
   return model;
 }
 
-BodyModel SelectBodyModel(const std::string& path) {
+BodyModel SelectBodyModel(const std::string& path, const NpzReadOptions& options) {
   if (!path.empty()) {
     try {
-      return LoadSmplNpz(path);
+      return LoadSmplNpz(path, options);
     } catch (const InputError& e) {
       throw InputError("--body-model", "", e.what());
     }
@@ -524,7 +524,7 @@ BodyModel SelectBodyModel(const std::string& path) {
   const char* env = std::getenv("OANBV_BODY_MODEL");
   if (env && *env) {
     try {
-      return LoadSmplNpz(env);
+      return LoadSmplNpz(env, options);
     } catch (const InputError& e) {
       throw InputError("OANBV_BODY_MODEL", "", e.what());
     }

@@ -26,6 +26,7 @@
 
 #include "core/body/body_parts.h"
 #include "core/body/human_estimate.h"
+#include "core/body/npz.h"
 #include "core/geometry/rigid.h"
 
 namespace oanbv {
@@ -196,12 +197,14 @@ PartSubmesh ExtractPartSubmesh(const BodyModel& model, const VertexMatrix& verti
 // Loads an .npz conversion of an official SMPL model with keys v_template
 // (N,3), shapedirs (N,3,B), posedirs (N,3,207), J_regressor (24,N), weights
 // (N,24), kintree_table (2,24) and f (F,3). Throws InputError naming the file
-// and key on a missing key, wrong shape, bad index or corrupt archive.
-BodyModel LoadSmplNpz(const std::string& path);
+// and key on a missing key, wrong shape, bad index or corrupt archive, or
+// one larger than `options` allow (checked before anything is inflated).
+BodyModel LoadSmplNpz(const std::string& path, const NpzReadOptions& options = NpzReadOptions());
 
 // The model the CLI and the simulator use: `path` if non-empty, else the
 // file named by $OANBV_BODY_MODEL if set, else the open model. Errors name
 // the flag or the environment variable.
-BodyModel SelectBodyModel(const std::string& path);
+BodyModel SelectBodyModel(const std::string& path,
+                          const NpzReadOptions& options = NpzReadOptions());
 
 }  // namespace oanbv

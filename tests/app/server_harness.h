@@ -1,6 +1,7 @@
 // The harness of the server API tests: `oanbv serve` as a child process of
 // the built binary on a free port, with its own session database, captures
-// folder and the token it made at start (read from --token-file); clients
+// folder and the token it made at start (read from --token-file), allowed
+// to read captures anywhere under the test's directory (--allow-dir); clients
 // that send the token; a raw-socket request for attacks that need exact
 // headers; and the ServerTest fixture (one server and two fixture captures
 // per test).
@@ -63,10 +64,12 @@ class ServerProcess {
     const std::string token_file = dir + "/token";
     fs::remove(port_file);
     fs::remove(token_file);
-    std::vector<std::string> args = {
-        OANBV_CLI,      "serve",    "--port",    "0", "--port-file", port_file,
-        "--token-file", token_file, "--db",      db_, "--captures",  dir + "/captures",
-        "--positions",  "8",        "--pitches", "3", "--max-wait",  "20"};
+    std::vector<std::string> args = {OANBV_CLI, "serve", "--port", "0", "--port-file", port_file,
+                                     "--token-file", token_file, "--db", db_, "--captures",
+                                     dir + "/captures", "--positions", "8", "--pitches", "3",
+                                     "--max-wait", "20",
+                                     // The tests write their captures next to the captures folder.
+                                     "--allow-dir", dir};
     args.insert(args.end(), extra.begin(), extra.end());
     std::vector<char*> argv;
     for (auto& a : args) argv.push_back(a.data());
@@ -112,6 +115,7 @@ class ServerProcess {
 
   bool running() const { return pid_ > 0 && port_ > 0; }
   int port() const { return port_; }
+  pid_t pid() const { return pid_; }
   int exit_code() const { return exit_code_; }
   const std::string& db() const { return db_; }
   const std::string& token() const { return token_; }
@@ -175,8 +179,8 @@ struct RawAnswer {
 };
 
 inline RawAnswer RawRequest(int port, const std::string& method, const std::string& path,
-                     const std::vector<std::pair<std::string, std::string>>& headers,
-                     const std::string& body = "") {
+                            const std::vector<std::pair<std::string, std::string>>& headers,
+                            const std::string& body = "") {
   RawAnswer a;
   const int fd = socket(AF_INET, SOCK_STREAM, 0);
   sockaddr_in addr{};

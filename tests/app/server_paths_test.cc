@@ -1,0 +1,400 @@
+// What a request may make `oanbv serve` read, and what its errors may say:
+// a capture_dir must lie under --captures or an --allow-dir directory (or
+// be a --plan directory), else 400 with one message whether or not the
+// path exists; no capture file may be a link out of its capture; error
+// bodies name fields and the client's own names, never the server's paths,
+// PID or working directory. Also the numeric parameters and multipart parts
+// that used to answer 500 or a bare "bad request". Nothing refused changes
+// what is stored.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "datasets/capture.h"
+#include "tests/app/server_harness.h"
+#include "tests/test_util.h"
+
+#include <httplib.h>
+
+namespace oanbv {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using namespace test;  // the server harness
+
+// Every regular file of a capture directory as multipart parts named by
+// their path inside it.
+httplib::MultipartFormDataItems UploadItems(const std::string& capture) {
+  httplib::MultipartFormDataItems items;
+  for (const auto& e : fs::recursive_directory_iterator(capture)) {
+    if (!e.is_regular_file()) continue;
+    const std::string rel = fs::relative(e.path(), capture).string();
+    items.push_back({rel, ReadText(e.path().string()), rel, "application/octet-stream"});
+  }
+  return items;
+}
+
+size_t PlanCount(httplib::Client& c) { return GetJson(c, "/api/plans")["plans"].size(); }
+
+size_t StagingDirs(const std::string& captures) {
+  size_t n = 0;
+  for (const auto& e : fs::directory_iterator(captures))
+    n += e.path().filename().string().rfind(".upload-", 0) == 0 ? 1 : 0;
+  return n;
+}
+
+class ServerPathsTest : public ServerTest {
+ protected:
+  // A valid capture outside every directory the server may read: a sibling
+  // of the test directory whose name starts with the test directory's
+  // name. Its camera image is the fixture's, inverted, so that a test can
+  // tell it from the fixture's.
+  std::string Outside() {
+    if (!outside_.empty()) return outside_;
+    outside_ = WriteFixture(TempDir("outside") + "/capture", 5);
+    const cv::Mat rgb = cv::imread(outside_ + "/rgb.png", cv::IMREAD_COLOR);
+    cv::imwrite(outside_ + "/rgb.png", cv::Scalar::all(255) - rgb);
+    return outside_;
+  }
+  // What no error body may hold: the server's own absolute paths, its
+  // working directory (the test's: the child inherits it) and its PID.
+  void ExpectNothingOfTheServer(const json& answer, const std::string& what) {
+    const std::string body = answer.dump();
+    const std::string root = fs::canonical(dir_ + "/captures").string();
+    EXPECT_EQ(body.find(root), std::string::npos) << what << ": " << body;
+    EXPECT_EQ(body.find(".upload-"), std::string::npos) << what << ": " << body;
+    const std::string cwd = fs::current_path().string();
+    if (cwd.size() > 1 && dir_.rfind(cwd, 0) != 0) {
+      EXPECT_EQ(body.find(cwd), std::string::npos) << what << ": " << body;
+    }
+    EXPECT_EQ(body.find("/proc/" + std::to_string(server_->pid())), std::string::npos)
+        << what << ": " << body;
+    EXPECT_EQ(body.find("/" + std::to_string(server_->pid()) + "/"), std::string::npos)
+        << what << ": " << body;
+  }
+  std::string outside_;
+};
+
+TEST_F(ServerPathsTest, ACaptureDirOutsideTheAllowedDirsIs400WhetherOrNotItExists) {
+  auto c = server_->Client();
+  const size_t audit = AuditCount(c), plans = PlanCount(c);
+  fs::create_directory_symlink(fs::path(Outside()).parent_path(), dir_ + "/link_out");
+  const std::string rel_escape =
+      fs::relative(Outside(), dir_ + "/captures").string();  // "../../<test>.outside/capture"
+  ASSERT_NE(rel_escape.find(".."), std::string::npos);
+  const std::vector<std::string> refused = {
+      "/etc",
+      "/etc/no-such-dir",
+      "/proc/self",
+      "/proc/self/cwd",
+      Outside(),               // a valid capture elsewhere
+      Outside() + "-missing",  // the same, not there
+      dir_ + "/../" + fs::path(dir_).filename().string() + ".outside/capture",  // via ..
+      dir_ + "/capture_a/../../" + fs::path(Outside()).parent_path().filename().string() +
+          "/capture",
+      dir_ + "/link_out/capture",  // a link inside the allowed dir that leads out
+      dir_ + "/link_out/missing",
+      rel_escape,  // relative: taken inside --captures, then .. out
+      "../../../../../../etc",
+  };
+  std::string message;
+  for (const auto& path : refused) {
+    const json r = PostJson(c, "/api/captures", {{"capture_dir", path}});
+    EXPECT_EQ(r["_status"], 400) << path << " -> " << r.dump();
+    ASSERT_TRUE(r["error"].is_string()) << r.dump();
+    if (message.empty()) message = r["error"];
+    EXPECT_EQ(r["error"], message) << path << ": one message for every refused path";
+    EXPECT_EQ(r["error"].get<std::string>().find(path), std::string::npos) << r.dump();
+    ExpectNothingOfTheServer(r, path);
+  }
+  EXPECT_NE(message.find("capture_dir"), std::string::npos) << message;
+  EXPECT_NE(message.find("--allow-dir"), std::string::npos) << message;
+  EXPECT_EQ(AuditCount(c), audit);
+  EXPECT_EQ(PlanCount(c), plans);
+
+  // Inside: an absolute path under --allow-dir, a path relative to
+  // --captures, and a link that stays inside are planned.
+  fs::create_directory_symlink(capture_b_, dir_ + "/link_in");
+  EXPECT_GT(Submit(dir_ + "/link_in"), 0);
+  fs::copy(capture_a_, dir_ + "/captures/mine", fs::copy_options::recursive);
+  const json rel = PostJson(c, "/api/captures", {{"capture_dir", "mine"}});
+  EXPECT_EQ(rel["_status"], 201) << rel.dump();
+  const json missing = PostJson(c, "/api/captures", {{"capture_dir", "not-there"}});
+  EXPECT_EQ(missing["_status"], 400) << missing.dump();
+  EXPECT_NE(missing["error"].get<std::string>().find("'not-there' is not a directory"),
+            std::string::npos)
+      << missing.dump();
+  ExpectNothingOfTheServer(missing, "not-there");
+}
+
+TEST_F(ServerPathsTest, AFileLinkedOutOfItsCaptureIsRefused) {
+  auto c = server_->Client();
+  const size_t audit = AuditCount(c), plans = PlanCount(c);
+  // By capture_dir: a capture inside the allowed dir whose rgb.png (or
+  // human.json) is a link to a file outside.
+  for (const std::string& rel : std::vector<std::string>{"rgb.png", "human.json", "capture.json"}) {
+    const std::string linked = WriteFixture(dir_ + "/linked", 1);
+    fs::remove(linked + "/" + rel);
+    fs::create_symlink(Outside() + "/" + rel, linked + "/" + rel);
+    const json r = PostJson(c, "/api/captures", {{"capture_dir", linked}});
+    EXPECT_EQ(r["_status"], 400) << rel << " -> " << r.dump();
+    const std::string error = r.value("error", "");
+    EXPECT_NE(error.find("symbolic link"), std::string::npos) << error;
+    EXPECT_NE(error.find(rel), std::string::npos) << error;
+    EXPECT_EQ(error.find(Outside()), std::string::npos) << "names the target: " << error;
+    ExpectNothingOfTheServer(r, rel);
+  }
+  EXPECT_EQ(AuditCount(c), audit);
+  EXPECT_EQ(PlanCount(c), plans);
+
+  // By upload: a copy planted in the captures folder under the upload's
+  // own name, its rgb.png a link to another image, is not what the upload
+  // is filed as: the upload replaces it, and camera.png is the uploaded one.
+  const std::string planted = dir_ + "/captures/capture-" + CaptureHash(capture_a_);
+  fs::copy(capture_a_, planted, fs::copy_options::recursive);
+  fs::remove(planted + "/rgb.png");
+  fs::create_symlink(Outside() + "/rgb.png", planted + "/rgb.png");
+  auto r = c.Post("/api/captures", UploadItems(capture_a_));
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->status, 201) << r->body;
+  const json j = json::parse(r->body);
+  EXPECT_FALSE(fs::is_symlink(planted + "/rgb.png"));
+  auto png =
+      c.Get("/api/plans/" + std::to_string(j["plan"]["plan"].get<int64_t>()) + "/camera.png");
+  ASSERT_TRUE(png);
+  ASSERT_EQ(png->status, 200);
+  const std::vector<uchar> bytes(png->body.begin(), png->body.end());
+  const cv::Mat served = cv::imdecode(bytes, cv::IMREAD_COLOR);
+  const cv::Mat uploaded = cv::imread(capture_a_ + "/rgb.png", cv::IMREAD_COLOR);
+  const cv::Mat other = cv::imread(Outside() + "/rgb.png", cv::IMREAD_COLOR);
+  ASSERT_EQ(served.size(), uploaded.size());
+  EXPECT_EQ(cv::norm(served, uploaded, cv::NORM_INF), 0.0);
+  EXPECT_GT(cv::norm(served, other, cv::NORM_INF), 0.0) << "served the linked image";
+}
+
+TEST_F(ServerPathsTest, AFilePlannedAtStartMustNotLinkOutEither) {
+  const std::string dir = TempDir("start");
+  const std::string linked = WriteFixture(dir + "/capture", 1);
+  fs::remove(linked + "/rgb.png");
+  fs::create_symlink(Outside() + "/rgb.png", linked + "/rgb.png");
+  ServerProcess s(dir, {"--plan", linked});
+  // The server checks its --plan directories once listening (the port file
+  // may already be written), then stops with the reader's message.
+  for (int i = 0; i < 200 && s.Log().find("symbolic link") == std::string::npos; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  EXPECT_NE(s.Log().find("field 'files.rgb': is a symbolic link"), std::string::npos) << s.Log();
+  EXPECT_EQ(s.Log().find("serve: plan "), std::string::npos) << s.Log();
+}
+
+TEST_F(ServerPathsTest, APlanDirectoryIsAllowedByItselfAndNothingBesideIt) {
+  // --plan names a capture outside --captures and --allow-dir: that capture
+  // may be submitted again, its neighbours may not.
+  const std::string dir = TempDir("plan");
+  const std::string planned = Outside();
+  const std::string neighbour =
+      WriteFixture(fs::path(planned).parent_path().string() + "/other", 6);
+  std::vector<std::string> args = {OANBV_CLI,     "serve",       "--port",       "0",
+                                   "--port-file", dir + "/port", "--token-file", dir + "/token",
+                                   "--db",        dir + "/s.db", "--captures",   dir + "/captures",
+                                   "--positions", "8",           "--pitches",    "3",
+                                   "--plan",      planned};
+  // Not ServerProcess: it allows its whole directory.
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  pid_t pid = -1;
+  ASSERT_EQ(posix_spawn(&pid, argv[0], nullptr, nullptr, argv.data(), environ), 0);
+  for (int i = 0; i < 400 && !fs::exists(dir + "/port"); ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  ASSERT_TRUE(fs::exists(dir + "/port"));
+  std::string token = ReadText(dir + "/token");
+  while (!token.empty() && token.back() == '\n') token.pop_back();
+  httplib::Client c("127.0.0.1", std::stoi(ReadText(dir + "/port")));
+  c.set_read_timeout(60, 0);
+  c.set_bearer_token_auth(token.c_str());
+  EXPECT_EQ(PostJson(c, "/api/captures", {{"capture_dir", planned}})["_status"], 201);
+  EXPECT_EQ(PostJson(c, "/api/captures", {{"capture_dir", neighbour}})["_status"], 400);
+  EXPECT_EQ(PostJson(c, "/api/captures", {{"capture_dir", capture_a_}})["_status"], 400)
+      << "the test directory is not allowed without --allow-dir";
+  kill(pid, SIGTERM);
+  int status = 0;
+  waitpid(pid, &status, 0);
+}
+
+TEST_F(ServerPathsTest, ErrorBodiesNameFieldsNotTheServersPaths) {
+  auto c = server_->Client();
+  const size_t audit = AuditCount(c);
+  // A broken capture inside --captures, by capture_dir: named as given.
+  fs::copy(capture_a_, dir_ + "/captures/broken", fs::copy_options::recursive);
+  test::WriteText(dir_ + "/captures/broken/capture.json", "{\"format\": 1}");
+  json r = PostJson(c, "/api/captures", {{"capture_dir", "broken"}});
+  EXPECT_EQ(r["_status"], 400) << r.dump();
+  EXPECT_NE(r["error"].get<std::string>().find("broken/capture.json"), std::string::npos) << r;
+  ExpectNothingOfTheServer(r, "broken by name");
+  r = PostJson(c, "/api/captures",
+               {{"capture_dir", fs::canonical(dir_ + "/captures/broken").string()}});
+  EXPECT_EQ(r["_status"], 400) << r.dump();
+  ExpectNothingOfTheServer(r, "broken by absolute path");
+  EXPECT_NE(r["error"].get<std::string>().find("captures/broken/capture.json"), std::string::npos)
+      << r;
+
+  // Uploads: named "upload/...", never by the staging directory.
+  const auto good = UploadItems(capture_a_);
+  auto with = [&](const std::string& name, const std::string& content) {
+    httplib::MultipartFormDataItems items;
+    for (const auto& it : good)
+      if (it.name != name) items.push_back(it);
+    items.push_back({name, content, name, "application/octet-stream"});
+    auto res = c.Post("/api/captures", items);
+    json j = res ? json::parse(res->body, nullptr, false) : json();
+    j["_status"] = res ? res->status : -1;
+    return j;
+  };
+  for (const auto& [name, content, needle] :
+       std::vector<std::tuple<std::string, std::string, std::string>>{
+           {"capture.json", "{", "upload/capture.json"},
+           {"rgb.png", "not a png", "upload/rgb.png"},
+           {"human.json", "[1]", "upload/human.json"},
+           {"cloud.pcd", "# .PCD\nVERSION 0.7\n", "upload/cloud.pcd"}}) {
+    const json u = with(name, content);
+    EXPECT_EQ(u["_status"], 400) << name << " -> " << u.dump();
+    EXPECT_NE(u.value("error", "").find(needle), std::string::npos) << u.dump();
+    ExpectNothingOfTheServer(u, name);
+  }
+  EXPECT_EQ(StagingDirs(dir_ + "/captures"), 0u);
+  EXPECT_EQ(AuditCount(c), audit);
+}
+
+TEST_F(ServerPathsTest, NumbersOutOfRangeInPathsAndQueriesAre4xx) {
+  const int64_t row = Submit(capture_a_);
+  ASSERT_GT(row, 0);
+  auto c = server_->Client();
+  const size_t audit = AuditCount(c);
+  const std::string P = "/api/plans/" + std::to_string(row);
+  const std::string C = std::to_string(
+      GetJson(c, P)["plan_json"]["candidates"][0]["id"].get<int>());  // a candidate of the plan
+  const auto preview = c.Get(P + "/previews/" + C + ".png");
+  ASSERT_TRUE(preview && preview->status == 200) << "candidate " << C << " has a preview";
+  const std::string huge = "99999999999999999999";
+  const std::vector<std::pair<std::string, int>> cases = {
+      {P + "/previews/" + huge + ".png", 404},
+      {P + "/previews/-" + huge + ".png", 404},
+      {P + "/previews/2147483648.png", 404},
+      {P + "/previews/" + C + ".png?width=nan", 400},
+      {P + "/previews/" + C + ".png?width=1e400", 400},
+      {P + "/previews/" + C + ".png?width=-320", 400},
+      {"/api/plans/" + huge, 400},
+      {"/api/plans/" + huge + "/previews/" + C + ".png", 400},
+      {"/api/plans/" + huge + "/decision", 400},
+      {"/api/jobs/" + huge, 400},
+      {"/api/sessions/" + huge + "/timeline", 400},
+      {"/api/plans?session=" + huge, 400},
+      {"/api/plans?session=-1", 400},
+      {P + "/decision?wait=1e400", 400},
+      {P + "/decision?wait=nan", 400},
+      {"/api/jobs/1?wait=inf", 400},
+      {P + "/viewpoint.png?ix=1e300&iy=0&pitch=0", 400},
+      {P + "/viewpoint.png?ix=0&iy=-1e300&pitch=0", 400},
+      {P + "/viewpoint.png?ix=0.5&iy=0&pitch=0", 400},
+      {P + "/viewpoint.png?ix=0&iy=0&pitch=nan", 400},
+      {P + "/ranking?w_v=1e400&w_a=0&w_o=0", 400},
+      {"/api/audit?limit=1e400", 400},
+  };
+  for (const auto& [path, status] : cases) {
+    const json j = GetJson(c, path);
+    EXPECT_EQ(j["_status"], status) << path << " -> " << j.dump();
+    EXPECT_TRUE(j["error"].is_string() && !j["error"].get<std::string>().empty()) << path;
+  }
+  const json pv = GetJson(c, P + "/previews/" + huge + ".png");
+  EXPECT_NE(pv["error"].get<std::string>().find("no candidate"), std::string::npos) << pv;
+  EXPECT_EQ(AuditCount(c), audit);
+  EXPECT_EQ(GetJson(c, "/api/health")["ok"], true);
+}
+
+TEST_F(ServerPathsTest, UploadPartsThatCollideOrExceedTheLimitAre400NamingWhy) {
+  auto c = server_->Client();
+  const size_t audit = AuditCount(c), plans = PlanCount(c);
+  const auto good = UploadItems(capture_a_);
+  auto post = [&](const httplib::MultipartFormDataItems& items) {
+    auto res = c.Post("/api/captures", items);
+    json j = res ? json::parse(res->body, nullptr, false) : json();
+    j["_status"] = res ? res->status : -1;
+    return j;
+  };
+  // A file and a folder of the same name.
+  auto items = good;
+  items.push_back({"zz", "file", "zz", "text/plain"});
+  items.push_back({"zz/sub", "file below", "zz/sub", "text/plain"});
+  json r = post(items);
+  EXPECT_EQ(r["_status"], 400) << r.dump();
+  EXPECT_NE(r.value("error", "").find("'zz' is a file, but part 'zz/sub'"), std::string::npos)
+      << r.dump();
+  ExpectNothingOfTheServer(r, "zz");
+  // The same part twice.
+  items = good;
+  items.push_back({"rgb.png", "again", "rgb.png", "image/png"});
+  r = post(items);
+  EXPECT_EQ(r["_status"], 400) << r.dump();
+  EXPECT_NE(r.value("error", "").find("'rgb.png' is given more than once"), std::string::npos)
+      << r.dump();
+  // 1,025 parts: refused by the HTTP library, with the limit in the message.
+  items = good;
+  for (size_t i = items.size(); i < 1025; ++i) {
+    const std::string name = "extra/f" + std::to_string(i);
+    items.push_back({name, "x", name, "text/plain"});
+  }
+  r = post(items);
+  EXPECT_EQ(r["_status"], 400) << r.dump().substr(0, 300);
+  EXPECT_NE(r.value("error", "").find("at most 1024"), std::string::npos) << r.dump();
+  EXPECT_EQ(StagingDirs(dir_ + "/captures"), 0u);
+  EXPECT_EQ(AuditCount(c), audit);
+  EXPECT_EQ(PlanCount(c), plans);
+  // 1,024 parts is within the limit (the docs' number).
+  items.pop_back();
+  ASSERT_EQ(items.size(), 1024u);
+  r = post(items);
+  EXPECT_EQ(r["_status"], 201) << r.dump().substr(0, 300);
+}
+
+TEST(ServerPathsOptions, AllowDirMustBeADirectoryAndNotTheRoot) {
+  const std::string dir = TempDir();
+  for (const std::string& bad : std::vector<std::string>{dir + "/missing", std::string("/"),
+                                                         dir + "/../../../../../../.."}) {
+    ServerProcess s(TempDir("s"), {"--allow-dir", bad});
+    EXPECT_FALSE(s.running()) << bad;
+    EXPECT_EQ(s.exit_code(), 2) << bad << s.Log();
+    EXPECT_NE(s.Log().find("--allow-dir"), std::string::npos) << s.Log();
+  }
+  ServerProcess limits(TempDir("s"), {"--max-points", "0"});
+  EXPECT_FALSE(limits.running());
+  EXPECT_EQ(limits.exit_code(), 2);
+  EXPECT_NE(limits.Log().find("--max-points"), std::string::npos) << limits.Log();
+}
+
+TEST(ServerPathsOptions, TheServerReadsSubmittedCapturesWithItsLimitFlags) {
+  const std::string dir = TempDir();
+  const std::string capture = WriteFixture(dir + "/capture", 1);
+  ServerProcess s(dir, {"--max-points", "1000"});
+  ASSERT_TRUE(s.running()) << s.Log();
+  auto c = s.Client();
+  const json r = PostJson(c, "/api/captures", {{"capture_dir", capture}});
+  EXPECT_EQ(r["_status"], 400) << r.dump();
+  const std::string error = r.value("error", "");
+  EXPECT_NE(error.find("limit of 1000 (max_points, --max-points)"), std::string::npos) << error;
+  EXPECT_NE(error.find("files.cloud"), std::string::npos) << error;
+  auto up = c.Post("/api/captures", UploadItems(capture));
+  ASSERT_TRUE(up);
+  EXPECT_EQ(up->status, 400) << up->body;
+  EXPECT_NE(up->body.find("upload/cloud.pcd"), std::string::npos) << up->body;
+  EXPECT_EQ(GetJson(c, "/api/plans")["plans"].size(), 0u);
+}
+
+}  // namespace
+}  // namespace oanbv

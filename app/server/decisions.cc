@@ -1,8 +1,12 @@
 #include "app/server/decisions.h"
 
 #include <chrono>
+#include <climits>
+#include <cmath>
 #include <cstdio>
+#include <functional>
 #include <iostream>
+#include <optional>
 #include <string>
 #include <utility>
 
@@ -65,6 +69,66 @@ std::string ForLog(const std::string& s) {
   return out;
 }
 
+// "candidate 823", "custom cell (81, 107), pitch -0.3", with the yaw when given.
+std::string ViewName(std::optional<int> candidate, const std::optional<CustomViewpointRequest>& c) {
+  if (c)
+    return "custom cell (" + std::to_string(c->ix) + ", " + std::to_string(c->iy) + "), pitch " +
+           json(c->pitch).dump() + (c->yaw ? ", yaw " + json(*c->yaw).dump() : "");
+  if (candidate) return "candidate " + std::to_string(*candidate);
+  return "no viewpoint";
+}
+
+// What the client says it showed the operator when the decision was made
+// (docs/API.md, "What the operator saw"): {"plan"?, "candidate_id"? |
+// "custom"?}. An approve or override must send exactly that view, so a
+// page whose selection moved under the operator's eyes cannot send a view
+// nobody looked at: 409 naming both. Requests without "shown" (robots,
+// scripts) are not checked. `recommended` resolves an approve that names
+// no candidate.
+void CheckShown(const json& body, int64_t row, const DecisionRequest& request,
+                const std::function<int()>& recommended) {
+  if (!body.is_object() || !body.contains("shown") || !MovesRobot(request.action)) return;
+  const json& shown = body["shown"];
+  if (!shown.is_object()) throw InputError("decision", "shown", "must be an object");
+  if (shown.contains("plan") && !shown["plan"].is_null()) {
+    if (!shown["plan"].is_number_integer())
+      throw InputError("decision", "shown.plan", "must be a plan id");
+    if (shown["plan"].get<int64_t>() != row)
+      throw HttpError(409, "the page showed plan " + shown["plan"].dump() +
+                               ", the decision was sent for plan " + std::to_string(row) +
+                               "; nothing was stored");
+  }
+  std::optional<int> shown_candidate;
+  std::optional<CustomViewpointRequest> shown_custom;
+  if (shown.contains("custom") && !shown["custom"].is_null())
+    shown_custom = CustomViewpointFromJson(shown["custom"], "decision: shown");
+  else if (shown.contains("candidate_id") && !shown["candidate_id"].is_null()) {
+    if (!shown["candidate_id"].is_number_integer() || shown["candidate_id"].get<int64_t>() < 0 ||
+        shown["candidate_id"].get<int64_t>() > INT_MAX)
+      throw InputError("decision", "shown.candidate_id", "must be an integer >= 0");
+    shown_candidate = shown["candidate_id"].get<int>();
+  }
+  std::optional<int> sent_candidate = request.candidate_id;
+  if (!sent_candidate && !request.custom && request.action == DecisionAction::kApprove) {
+    const int id = recommended();
+    if (id >= 0) sent_candidate = id;
+  }
+  bool same = false;
+  if (shown_custom && request.custom) {
+    const auto& a = *shown_custom;
+    const auto& b = *request.custom;
+    same = a.ix == b.ix && a.iy == b.iy && std::abs(a.pitch - b.pitch) <= 1e-9 &&
+           a.yaw.has_value() == b.yaw.has_value() && (!a.yaw || std::abs(*a.yaw - *b.yaw) <= 1e-9);
+  } else if (shown_candidate && !request.custom) {
+    same = sent_candidate == shown_candidate;
+  }
+  if (!same)
+    throw HttpError(409, "the page showed " + ViewName(shown_candidate, shown_custom) +
+                             " but the " + ToString(request.action) + " sends " +
+                             ViewName(sent_candidate, request.custom) +
+                             "; nothing was stored: look at the view again and send what you see");
+}
+
 }  // namespace
 
 DecisionAnswer Decisions::Decide(int64_t row, const json& body, const Requester& who) {
@@ -73,6 +137,7 @@ DecisionAnswer Decisions::Decide(int64_t row, const json& body, const Requester&
   request.remote_addr = who.remote_addr;
   const PlanRecord rec = PlanOr404(store_, row);
   const bool moves = MovesRobot(request.action);
+  CheckShown(body, row, request, [&] { return plans_.Get(row)->plan().recommended_id; });
   DecisionOutcome out;
   // A request re-sent with its request_id is answered from the store first:
   // it was accepted when it was first sent, even if the plan was superseded

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <climits>
+#include <cmath>
 #include <functional>
 #include <iostream>
 #include <optional>
@@ -252,6 +253,79 @@ void AddPlanRoutes(httplib::Server& s, const ServerParts& p) {
         }));
 }
 
+// A number cut to `decimals` places: the compact plan is for drawing and
+// reading, and full doubles triple its size.
+double Cut(double v, double scale) { return std::round(v * scale) / scale; }
+
+// The compact plan (docs/API.md, "Compact plan"): what the page needs for
+// its first screen, the ranked list first and each candidate as one row of
+// numbers; the details of a candidate come from /candidates/C when it is
+// selected.
+json CompactPlan(const ServerParts& p, const PlanRecord& rec) {
+  const auto decisions = p.store.Decisions(rec.id);
+  json j = PlanSummary(rec, decisions, CurrentRow(p.store, rec.session_id));
+  json plan = json::parse(rec.plan_json);
+  const json candidates = plan.contains("candidates") ? plan["candidates"] : json::array();
+  plan.erase("candidates");
+  j["plan_json"] = plan;
+  j["ranking"] = p.rankings.Ranking(rec.id, WeightsFromJson(plan["options"]["weights"], "plan"));
+  json rows = json::array();
+  for (const json& c : candidates) {
+    json m = json::array();
+    const json& wfc = c["world_from_camera"];
+    for (size_t i = 0; i < 12 && i < wfc.size(); ++i) m.push_back(Cut(wfc[i].get<double>(), 1e4));
+    const auto num = [&](const char* k, double scale) {
+      return c.contains(k) && c[k].is_number() ? json(Cut(c[k].get<double>(), scale))
+                                               : json(nullptr);
+    };
+    const json& b = c["base"];
+    rows.push_back({c["id"], c["rank"], c["position_index"], c["reachable"],
+                    Cut(b["x"].get<double>(), 1e4), Cut(b["y"].get<double>(), 1e4),
+                    Cut(b["z"].get<double>(), 1e4), Cut(b["yaw"].get<double>(), 1e4),
+                    num("pitch", 1e4), num("S_v", 1e6), num("S_a", 1e6), num("S_o", 1e6),
+                    num("S_total", 1e6), c["n_in"], c["n_occ"], num("unmapped_share", 1e4), m});
+  }
+  j["candidates"] = {
+      {"columns",
+       {"id", "rank", "position_index", "reachable", "x", "y", "z", "yaw", "pitch", "S_v", "S_a",
+        "S_o", "S_total", "n_in", "n_occ", "unmapped_share", "world_from_camera"}},
+      {"rows", rows}};
+  json ds = json::array();
+  for (const auto& d : decisions) ds.push_back(DecisionJson(d));
+  j["decision_list"] = ds;
+  const auto goal = GoalOf(decisions);
+  j["goal"] = goal ? GoalJson(rec, *goal) : json(nullptr);
+  return j;
+}
+
+void AddCompactPlanRoutes(httplib::Server& s, const ServerParts& p) {
+  s.Get(R"(/api/plans/(\d+)/compact)", Wrap([p](const auto& req, auto& res) {
+          SendJson(res, 200, CompactPlan(p, PlanOr404(p.store, Row(req))));
+        }));
+  s.Get(R"(/api/plans/(\d+)/candidates/(-?\d+))", Wrap([p](const auto& req, auto& res) {
+          const PlanRecord rec = PlanOr404(p.store, Row(req));
+          const std::optional<int> id = ParseInt(req.matches[2].str());
+          const json plan = json::parse(rec.plan_json);
+          if (id)
+            for (const json& c : plan["candidates"])
+              if (c["id"] == *id) return SendJson(res, 200, c);
+          throw HttpError(404, "plan has no candidate " + Clip(req.matches[2].str(), 24));
+        }));
+  // The plan's state as the page shows it, in one answer: state, whether
+  // it is current and which plan is (the banner names it), its decisions
+  // and its goal.
+  s.Get(R"(/api/plans/(\d+)/decisions)", Wrap([p](const auto& req, auto& res) {
+          const PlanRecord rec = PlanOr404(p.store, Row(req));
+          json j = p.decisions.State(rec);
+          const int64_t cur = CurrentRow(p.store, rec.session_id);
+          j["current_plan"] = cur ? json(cur) : json(nullptr);
+          json ds = json::array();
+          for (const auto& d : p.store.Decisions(rec.id)) ds.push_back(DecisionJson(d));
+          j["decision_list"] = ds;
+          SendJson(res, 200, j);
+        }));
+}
+
 void AddDecisionRoutes(httplib::Server& s, const ServerParts& p) {
   s.Post(R"(/api/plans/(\d+)/decisions)", Wrap([p](const auto& req, auto& res) {
            const int64_t row = Row(req);
@@ -309,6 +383,7 @@ void AddRoutes(httplib::Server& http, const ServerParts& parts) {
   AddStateRoutes(http, parts);
   AddPlanningRoutes(http, parts);
   AddPlanRoutes(http, parts);
+  AddCompactPlanRoutes(http, parts);
   AddDecisionRoutes(http, parts);
   AddReviewRoutes(http, parts);
 }

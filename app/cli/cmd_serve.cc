@@ -76,10 +76,34 @@ void Setup(CLI::App& parent, Action* action) {
   AddPlanFlags(cmd, &a->planning, "Candidate sampling seed for submitted captures");
   AddCaptureLimitFlags(cmd, &a->readers);
   AddBodyModelLimitFlag(cmd, &a->readers);
-  cmd->add_option("--threads", o.threads, "HTTP worker threads")->capture_default_str();
+  // Limits (docs/API.md, "Limits").
+  cmd->add_option("--threads", o.threads,
+                  "HTTP worker threads: requests served at once (slow clients wait without one)")
+      ->capture_default_str();
   cmd->add_option("--max-wait", o.max_wait_seconds, "Longest long-poll wait, s")
       ->capture_default_str();
+  cmd->add_option("--max-waits", o.max_waits,
+                  "Requests that may wait at once (long-polls, synchronous submits); beyond, a "
+                  "wait answers at once with timed_out; at most --threads / 2")
+      ->capture_default_str();
   cmd->add_option("--max-upload-mb", a->max_upload_mb, "Largest capture upload, MiB")
+      ->capture_default_str();
+  cmd->add_option("--request-timeout", o.request_timeout_seconds,
+                  "A request's headers must arrive within this many s of its first byte, its body "
+                  "within this plus 1 s per --min-body-rate bytes (else 408)")
+      ->capture_default_str();
+  cmd->add_option("--min-body-rate", o.min_body_rate,
+                  "Bytes per s a request body must keep up (see --request-timeout)")
+      ->capture_default_str();
+  cmd->add_option("--max-connections", o.max_connections,
+                  "Connections open at once; beyond, the oldest waiting one is closed")
+      ->capture_default_str();
+  cmd->add_option("--max-candidates", o.max_candidates,
+                  "Most candidates (positions x pitches) a submitted capture's options may ask for")
+      ->capture_default_str();
+  cmd->add_option("--job-budget", o.job_budget_seconds,
+                  "Longest a planning job may run, s; past it the job fails and the next one "
+                  "plans (robot captures before replans)")
       ->capture_default_str();
   cmd->add_flag("--log-requests", o.verbose, "Log every request to stderr");
   cmd->callback([a, action] { *action = [a] { return RunServe(*a); }; });

@@ -99,7 +99,8 @@ ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& mo
 }
 
 TargetExtraction ExtractFromCapture(const Capture& c, const BodyModel& model,
-                                    const ExtractionOptions& options, Cloud::ConstPtr scene_cloud) {
+                                    const ExtractionOptions& options, Cloud::ConstPtr scene_cloud,
+                                    const CancelToken* cancel) {
   const auto t0 = std::chrono::steady_clock::now();
   TargetExtraction t;
   // The cloud is lifted from depth at most once per step (when the capture
@@ -107,7 +108,8 @@ TargetExtraction ExtractFromCapture(const Capture& c, const BodyModel& model,
   const ExtractionInput in = ExtractionInputFromCapture(c, model, &t.cloud_source, scene_cloud);
   t.scene_cloud = in.cloud_in_world;
   t.estimate_source = in.estimate.source;
-  t.extraction = ExtractTarget(in, options);
+  ThrowIfCancelled(cancel);
+  t.extraction = ExtractTarget(in, options, cancel);
   t.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return t;
 }
@@ -130,7 +132,7 @@ Cloud::Ptr WithGreyPoints(const Cloud& cloud, const std::vector<Eigen::Vector3f>
 }  // namespace
 
 PlanRun PlanOnTarget(const Capture& c, const std::string& capture_hash, TargetExtraction target,
-                     const PipelineOptions& options) {
+                     const PipelineOptions& options, const CancelToken* cancel) {
   std::string err;
   if (!options.IsValid(&err)) throw InputError("options", "", err);
   PlanRun run;
@@ -177,7 +179,7 @@ PlanRun PlanOnTarget(const Capture& c, const std::string& capture_hash, TargetEx
     map_line = !c.elevation        ? "no elevation map in the capture"
                : !map_note.empty() ? "elevation map not used (too many obstacle faces)"
                                    : "elevation map not used (--no-map-occluders)";
-  run.plan = MakePlan(run.extraction.state, c.camera, gi, popt, capture_hash);
+  run.plan = MakePlan(run.extraction.state, c.camera, gi, popt, capture_hash, cancel);
   if (!map_note.empty()) run.plan.notes.push_back(map_note);
   run.plan.extraction_options = ExtractionOptionsToJson(options.extraction);
   run.plan.capture_dir = c.directory;
@@ -213,10 +215,12 @@ PlanRun PlanOnTarget(const Capture& c, const std::string& capture_hash, TargetEx
 }
 
 PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const BodyModel& model,
-                    const PipelineOptions& options) {
+                    const PipelineOptions& options, const CancelToken* cancel) {
   std::string err;
   if (!options.IsValid(&err)) throw InputError("options", "", err);
-  return PlanOnTarget(c, capture_hash, ExtractFromCapture(c, model, options.extraction), options);
+  return PlanOnTarget(c, capture_hash,
+                      ExtractFromCapture(c, model, options.extraction, nullptr, cancel), options,
+                      cancel);
 }
 
 PipelineOptions PipelineOptionsOf(const Plan& plan) {

@@ -16,6 +16,7 @@
 #include <string>
 
 #include "core/body/body_model.h"
+#include "core/geometry/cancel.h"
 #include "core/perception/extraction.h"
 #include "core/planning/plan.h"
 #include "core/planning/robot.h"
@@ -59,10 +60,12 @@ struct TargetExtraction {
 };
 
 // Step 1. `scene_cloud` as for ExtractionInputFromCapture. Throws
-// InputError as ExtractionInputFromCapture and ExtractTarget do.
+// InputError as ExtractionInputFromCapture and ExtractTarget do, and
+// Cancelled when `cancel` is (core/geometry/cancel.h).
 TargetExtraction ExtractFromCapture(const Capture& capture, const BodyModel& model,
                                     const ExtractionOptions& options,
-                                    Cloud::ConstPtr scene_cloud = nullptr);
+                                    Cloud::ConstPtr scene_cloud = nullptr,
+                                    const CancelToken* cancel = nullptr);
 
 struct PlanRun {
   ExtractionResult extraction;
@@ -82,12 +85,17 @@ struct PlanRun {
 // capture of the same scene. `capture_hash` identifies the capture on disk
 // (CaptureHash(dir); "" for an in-memory capture).
 PlanRun PlanOnTarget(const Capture& capture, const std::string& capture_hash,
-                     TargetExtraction target, const PipelineOptions& options);
+                     TargetExtraction target, const PipelineOptions& options,
+                     const CancelToken* cancel = nullptr);
 
 // Steps 1-3. The plan records the capture hash, the options (plan and
-// extraction) and the providers of its inputs.
+// extraction) and the providers of its inputs. `cancel` stops a plan that
+// has taken too long or is no longer wanted (a server's job budget, a
+// shutdown): every long loop of the steps polls it at bounded intervals and
+// the run throws Cancelled with its reason. It is not an option of the
+// plan: a plan that finishes is the same with or without it.
 PlanRun PlanCapture(const Capture& capture, const std::string& capture_hash, const BodyModel& model,
-                    const PipelineOptions& options);
+                    const PipelineOptions& options, const CancelToken* cancel = nullptr);
 
 // The options a stored plan was made with: its PlanOptions and recorded
 // extraction options (defaults for what older plans did not record).

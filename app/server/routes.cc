@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app/pipeline/operator.h"
+#include "app/server/connections.h"
 #include "app/server/http_util.h"
 #include "app/server/review.h"
 #include "app/server/uploads.h"
@@ -115,17 +116,75 @@ void SubmitCapture(const ServerParts& p, const httplib::Request& req, httplib::R
     job.session = SessionParam(p, req, &s.body);
     job.capture_dir = s.capture_dir;
     job.remove_dir_on_failure = s.uploaded;
-    job.options = OptionsFromJson(s.body.value("options", json()), p.options.pipeline);
+    job.options = OptionsFromJson(s.body.value("options", json()), p.options.pipeline,
+                                  p.options.max_candidates);
     bool wait = ParamBool(req, "wait", true);
     if (s.body.contains("wait")) wait = s.body["wait"].is_boolean() && s.body["wait"].get<bool>();
     const double timeout = std::min(ParamNumber(req, "timeout", p.options.max_wait_seconds),
                                     p.options.max_wait_seconds);
     const int64_t id = p.jobs.Enqueue(job);
-    RespondJob(p, res, id, wait ? timeout : 0.0);
+    const Events::Waiter waiter = p.events.Admit(wait ? timeout : 0.0);
+    RespondJob(p, res, id, waiter.seconds());
   } catch (...) {
     DiscardUpload(s);
     throw;
   }
+}
+
+// POST /api/captures reads its own body and counts the bytes as httplib
+// decodes them (chunked, gzip, deflate, br), so an upload stops at
+// max_upload_bytes and a JSON body at max_json_bytes however it is sent:
+// the limit holds while the body streams, not after it was read into
+// memory. Fills `out` (a copy of the request) with the body, or answers the
+// request and closes its connection.
+bool ReadSubmissionBody(const ServerParts& p, const httplib::Request& req,
+                        const httplib::ContentReader& reader, httplib::Request* out,
+                        httplib::Response& res) {
+  const bool upload = req.is_multipart_form_data();
+  const size_t limit = upload ? p.options.max_upload_bytes : p.options.max_json_bytes;
+  size_t total = 0;
+  bool over = false;
+  auto count = [&](size_t n) {
+    total += n;
+    over = total > limit;
+    return !over;
+  };
+  bool ok = false;
+  if (upload) {
+    httplib::MultipartFormDataMap::iterator part;
+    ok = reader(
+        [&](const httplib::MultipartFormData& head) {
+          if (out->files.size() >= kMaxUploadParts) return false;  // UploadParseError says so
+          part = out->files.emplace(head.name, head);
+          return true;
+        },
+        [&](const char* data, size_t n) {
+          if (!count(n)) return false;
+          part->second.content.append(data, n);
+          return true;
+        });
+  } else {
+    ok = reader([&](const char* data, size_t n) {
+      if (!count(n)) return false;
+      out->body.append(data, n);
+      return true;
+    });
+  }
+  if (ok) return true;
+  const char* what = upload ? "upload" : "JSON body";
+  if (RequestBodyFailure() != BodyReadFailure::kNone)
+    SendError(res, RequestBodyFailure() == BodyReadFailure::kTooLarge ? 413 : 408,
+              RequestBodyFailureMessage());
+  else if (over)
+    SendError(res, 413,
+              std::string(what) + " exceeds the limit of " + std::to_string(limit) + " bytes");
+  else
+    SendError(res, 400,
+              upload ? UploadParseError(*out)
+                     : "the request body could not be read (malformed chunked framing or "
+                       "compressed data)");
+  CloseAfterAnswer(res);
+  return false;
 }
 
 void AddPageRoutes(httplib::Server& s, const ServerParts& p) {
@@ -169,12 +228,17 @@ void AddStateRoutes(httplib::Server& s, const ServerParts& p) {
 }
 
 void AddPlanningRoutes(httplib::Server& s, const ServerParts& p) {
-  s.Post("/api/captures", Wrap([p](const auto& req, auto& res) { SubmitCapture(p, req, res); }));
+  const Handler submit = Wrap([p](const auto& req, auto& res) { SubmitCapture(p, req, res); });
+  s.Post("/api/captures", [p, submit](const httplib::Request& req, httplib::Response& res,
+                                      const httplib::ContentReader& reader) {
+    httplib::Request read = req;
+    if (ReadSubmissionBody(p, req, reader, &read, res)) submit(read, res);
+  });
   s.Get(R"(/api/jobs/(\d+))", Wrap([p](const auto& req, auto& res) {
           const int64_t id = ParseId(req.matches[1], "job");
-          const double wait =
-              std::clamp(ParamNumber(req, "wait", 0.0), 0.0, p.options.max_wait_seconds);
-          SendJson(res, 200, p.jobs.Wait(id, wait).ToJson());
+          const Events::Waiter waiter = p.events.Admit(
+              std::clamp(ParamNumber(req, "wait", 0.0), 0.0, p.options.max_wait_seconds));
+          SendJson(res, 200, p.jobs.Wait(id, waiter.seconds()).ToJson());
         }));
 }
 
@@ -341,7 +405,8 @@ void AddDecisionRoutes(httplib::Server& s, const ServerParts& p) {
           const std::string since_text =
               req.has_param("since") ? req.get_param_value("since") : "0";
           const int64_t since = since_text == "0" ? 0 : ParseId(since_text, "since");
-          SendJson(res, 200, p.decisions.Wait(row, wait, since));
+          const Events::Waiter waiter = p.events.Admit(wait);  // beyond max_waits: at once
+          SendJson(res, 200, p.decisions.Wait(row, waiter.seconds(), since));
         }));
   s.Get(R"(/api/plans/(\d+)/goal)", Wrap([p](const auto& req, auto& res) {
           const DecisionAnswer a = p.decisions.Goal(Row(req));

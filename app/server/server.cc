@@ -4,6 +4,7 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <cctype>
 #include <cerrno>
 #include <cstring>
 
@@ -22,6 +23,7 @@
 #include "app/pipeline/operator.h"
 #include "app/server/assets.h"
 #include "app/server/auth.h"
+#include "app/server/connections.h"
 #include "app/server/decisions.h"
 #include "app/server/events.h"
 #include "app/server/http_util.h"
@@ -41,6 +43,21 @@ namespace oanbv::app {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
+namespace {
+
+// The security headers ride on the connections' own answers (408, 431) too.
+ConnectionOptions ConnectionOptionsOf(const ServerOptions& o) {
+  ConnectionOptions c;
+  c.threads = o.threads;
+  c.max_connections = o.max_connections;
+  c.request_timeout = o.request_timeout_seconds;
+  c.min_body_rate = o.min_body_rate;
+  c.extra_headers = "X-Content-Type-Options: nosniff\r\nReferrer-Policy: no-referrer\r\n";
+  return c;
+}
+
+}  // namespace
+
 bool ServerOptions::IsValid(std::string* error) const {
   auto fail = [&](const std::string& e) {
     if (error) *error = e;
@@ -55,7 +72,19 @@ bool ServerOptions::IsValid(std::string* error) const {
   if (!(max_wait_seconds > 0 && max_wait_seconds <= 3600))
     return fail("max_wait_seconds must be in (0, 3600]");
   if (preview_width < 32 || preview_width > 1920) return fail("preview width must be 32..1920 px");
-  if (threads < 2 || threads > 256) return fail("--threads must be 2..256");
+  std::string net_error;
+  if (!ConnectionOptionsOf(*this).IsValid(&net_error)) return fail(net_error);
+  if (max_waits < 1 || max_waits > threads / 2)
+    return fail("--max-waits must be 1.." + std::to_string(threads / 2) +
+                " (half of --threads: a waiting request holds a worker thread)");
+  if (!(job_budget_seconds >= 0.1 && job_budget_seconds <= 86400))
+    return fail("--job-budget must be in [0.1, 86400] s");
+  if (max_candidates < 1 || max_candidates > 1000000)
+    return fail("--max-candidates must be 1..1000000");
+  if (CandidateCount(pipeline.plan.generator) > max_candidates)
+    return fail("the default --positions x --pitches (" +
+                std::to_string(CandidateCount(pipeline.plan.generator)) +
+                " candidates) exceeds --max-candidates (" + std::to_string(max_candidates) + ")");
   if (cached_plans < 1) return fail("cached_plans must be >= 1");
   for (const auto& dir : allowed_dirs) {
     std::error_code ec;
@@ -74,6 +103,63 @@ bool ServerOptions::IsValid(std::string* error) const {
 }
 
 namespace {
+
+// The limit a request's body is held to (docs/API.md, "Limits"), known from
+// its headers before any of it is read. Only POST /api/captures reads its
+// body through a route that counts decompressed bytes, so only it may be
+// compressed: httplib inflates a body into memory while it reads.
+struct BodyRule {
+  size_t limit;
+  const char* what;
+  bool compressed_ok;
+};
+
+BodyRule BodyRuleFor(const ServerOptions& o, const httplib::Request& req) {
+  const bool submit = req.method == "POST" && req.path == "/api/captures";
+  if (submit && req.is_multipart_form_data()) return {o.max_upload_bytes, "upload", true};
+  return {o.max_json_bytes, "JSON body", submit};
+}
+
+std::string Lowercase(std::string s) {
+  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+// The refusal of a body by its headers ("" when it may be read), with
+// `status`; else limits the read (LimitRequestBody).
+std::string CheckBody(const ServerOptions& o, const httplib::Request& req, int* status) {
+  const BodyRule rule = BodyRuleFor(o, req);
+  const std::string encoding = Lowercase(req.get_header_value("Content-Encoding"));
+  if (!encoding.empty() && encoding != "identity") {
+    *status = 415;
+    if (!rule.compressed_ok)
+      return "Content-Encoding " + Clip(encoding) +
+             " is accepted only by POST /api/captures; send this body uncompressed";
+    if (encoding != "gzip" && encoding != "deflate" && encoding != "br")
+      return "Content-Encoding " + Clip(encoding) + " is not supported (gzip, deflate or br)";
+  }
+  const std::string transfer = Lowercase(req.get_header_value("Transfer-Encoding"));
+  const bool chunked = transfer == "chunked";
+  if (!transfer.empty() && !chunked) {
+    *status = 400;
+    return "Transfer-Encoding " + Clip(transfer) + " is not supported (only chunked)";
+  }
+  if (!chunked) {
+    if (!req.has_header("Content-Length")) {
+      *status = 411;
+      return "a request body needs Content-Length (or Transfer-Encoding: chunked)";
+    }
+    const uint64_t length = req.get_header_value<uint64_t>("Content-Length");
+    if (length > rule.limit) {
+      *status = 413;
+      return std::string(rule.what) + " of " + std::to_string(length) +
+             " bytes exceeds the limit of " + std::to_string(rule.limit) + " bytes";
+    }
+  }
+  // Chunk framing and compression headers add a little to what is sent.
+  LimitRequestBody(rule.limit + rule.limit / 8 + 4096, rule.limit, rule.what);
+  return "";
+}
 
 // Written whole (temp file + rename) and readable by the owner only: the
 // token lets its reader move the robot.
@@ -98,7 +184,7 @@ ServerOptions Validated(ServerOptions o) {
 }  // namespace
 
 // The parts in construction order (each may refer to those above it); the
-// HTTP server last, so it is torn down first.
+// HTTP server and its connections last, so they are torn down first.
 struct OperatorServer::Impl {
   ServerOptions options;
   BodyModel model;
@@ -113,7 +199,8 @@ struct OperatorServer::Impl {
   std::unique_ptr<PlanRankings> rankings;
   std::unique_ptr<Decisions> decisions;
   std::unique_ptr<AccessPolicy> access;  // made once the port is bound
-  httplib::Server http;
+  Connections net;
+  httplib::Server& http;
   int port = 0;
   std::thread http_thread;
   bool stopping = false;  // guarded by stop_mu
@@ -122,7 +209,11 @@ struct OperatorServer::Impl {
   std::condition_variable stop_cv;
 
   explicit Impl(const ServerOptions& o)
-      : options(Validated(o)), model(SelectBodyModel(options.body_model, options.body_model_read)) {
+      : options(Validated(o)),
+        model(SelectBodyModel(options.body_model, options.body_model_read)),
+        events(options.max_waits),
+        net(ConnectionOptionsOf(options)),
+        http(net.http()) {
     captures_dir =
         options.captures_dir.empty() ? options.db_path + ".captures" : options.captures_dir;
     std::error_code ec;
@@ -139,20 +230,22 @@ struct OperatorServer::Impl {
                        options.vendor_dir + " holds no three/build/three.module.js");
     assets = std::make_unique<PageAssets>(vendor_dir);
     plans = std::make_unique<PlanCache>(*store, model, options.cached_plans);
-    jobs = std::make_unique<JobQueue>(*store, model, *plans, events);
+    JobQueueOptions queue;
+    queue.budget_seconds = options.job_budget_seconds;
+    queue.normal_candidates = CandidateCount(options.pipeline.plan.generator);
+    // Next to the database, as the captures are: ids stay unique across
+    // restarts of a server on this database.
+    queue.id_file = options.db_path + ".jobs";
+    jobs = std::make_unique<JobQueue>(*store, model, *plans, events, queue);
     rankings = std::make_unique<PlanRankings>(*store, options.cached_plans);
     decisions = std::make_unique<Decisions>(*store, *plans, *jobs, events, options.pipeline);
   }
 
   void Configure() {
-    const int threads = options.threads;
-    http.new_task_queue = [threads] {
-      return new httplib::ThreadPool(static_cast<size_t>(threads));
-    };
+    // Timeouts, keep-alive and the worker threads are the connections'
+    // (app/server/connections.h). CheckBody refuses a declared length over
+    // the limit before httplib would skip through it.
     http.set_payload_max_length(options.max_upload_bytes);
-    http.set_read_timeout(30, 0);
-    http.set_write_timeout(30, 0);
-    http.set_keep_alive_timeout(10);
     // Answers go out at once: with Nagle's algorithm a response written in
     // two parts waits for the client's delayed ACK (40 ms on Linux) on a
     // kept-alive connection, longer than a frame of the page.
@@ -160,17 +253,41 @@ struct OperatorServer::Impl {
     http.set_default_headers(
         {{"X-Content-Type-Options", "nosniff"}, {"Referrer-Policy", "no-referrer"}});
     http.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
-      if (access->Admit(req, res)) return httplib::Server::HandlerResponse::Unhandled;
-      // A refused request's body must still be read: left on a kept-alive
-      // connection it would be parsed as the next request, so a refused
-      // text/plain POST could smuggle an admitted one. Routing reads it; the
-      // answer is already set, so no handler runs (see Wrap, routes.cc).
-      const bool has_body = req.method == "POST" || req.method == "PUT" || req.method == "PATCH" ||
-                            (req.method == "DELETE" && req.has_header("Content-Length"));
-      return has_body ? httplib::Server::HandlerResponse::Unhandled
-                      : httplib::Server::HandlerResponse::Handled;
+      using R = httplib::Server::HandlerResponse;
+      // What httplib reads as the body (it skips a DELETE's without a
+      // length), and whether the request sends one at all.
+      const bool read = req.method == "POST" || req.method == "PUT" || req.method == "PATCH" ||
+                        (req.method == "DELETE" && req.has_header("Content-Length"));
+      const bool sends = req.has_header("Transfer-Encoding") ||
+                         req.get_header_value<uint64_t>("Content-Length") > 0;
+      // A body that is not read must not stay on a kept-alive connection:
+      // it would be parsed as the next request, so a refused text/plain
+      // POST could smuggle an admitted one. The connection closes after
+      // the answer instead (connections.h), and the body is never read.
+      if (!access->Admit(req, res)) {
+        if (read || sends) CloseAfterAnswer(res);
+        return R::Handled;
+      }
+      if (!read) {
+        if (sends) CloseAfterAnswer(res);
+        return R::Unhandled;
+      }
+      int status = 0;
+      const std::string refusal = CheckBody(options, req, &status);
+      if (refusal.empty()) return R::Unhandled;
+      SendError(res, status, refusal);
+      CloseAfterAnswer(res);
+      return R::Handled;
     });
     http.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
+      // A body over its limit or past its deadline (connections.h): httplib
+      // only saw a failed read.
+      if (RequestBodyFailure() != BodyReadFailure::kNone) {
+        SendError(res, RequestBodyFailure() == BodyReadFailure::kTooLarge ? 413 : 408,
+                  RequestBodyFailureMessage());
+        CloseAfterAnswer(res);
+        return;
+      }
       if (!res.body.empty()) {
         // A refused request whose body httplib could then not read (e.g. a
         // malformed multipart body) keeps the status of its refusal.
@@ -223,6 +340,7 @@ int OperatorServer::Start() {
                          " (in use? another `oanbv serve` running?)");
     m.port = m.options.port;
   }
+  m.net.RaiseBacklog();
   // The Host rule needs the bound port; no request is read before listen.
   m.access = std::make_unique<AccessPolicy>(m.options.host, m.port, m.options.token,
                                             m.options.allowed_hosts);
@@ -274,6 +392,7 @@ void OperatorServer::Stop() {
   m.events.Stop();
   m.http.stop();
   if (m.http_thread.joinable()) m.http_thread.join();
+  m.net.Close();
   m.jobs->Join();
   {
     std::lock_guard<std::mutex> lock(m.stop_mu);

@@ -17,12 +17,14 @@
 // is a 500 with a message, never a crash.
 //
 // One file per concern: http_util (errors, parameters, MIME, safe paths),
-// auth (token, Host, Origin and content-type rules), assets (the page's
-// files), events (the change counter long-polls wait on), jobs (the
-// planning queue and its worker), plan_cache (plan contexts), ranking (re-ranking for other
-// weights), uploads (capture submissions), decisions, review (plan and
-// session views), routes (the route table); this file and server.cc hold
-// the options and the server's lifecycle.
+// auth (token, Host, Origin and content-type rules), connections (which
+// thread reads which connection when, and the request deadlines), assets
+// (the page's files), events (the change counter long-polls wait on, and
+// their cap), jobs (the planning queue and its worker), plan_cache (plan
+// contexts), ranking (re-ranking for other weights), uploads (capture
+// submissions), decisions, review (plan and session views), routes (the
+// route table); this file and server.cc hold the options, the body rules
+// and the server's lifecycle.
 #pragma once
 
 #include <cstddef>
@@ -65,15 +67,35 @@ struct ServerOptions {
   std::string vendor_dir;    // node_modules holding three/; "" = search (see docs/API.md)
   std::string body_model;    // SMPL .npz; "" = $OANBV_BODY_MODEL, else the open model
   PipelineOptions pipeline;  // defaults for submitted captures (seed, M, P, weights, ...)
+  // Limits (docs/API.md, "Limits"). Bodies are limited while they stream
+  // (chunked and compressed ones too), not after they were read.
   size_t max_upload_bytes = size_t{256} << 20;  // multipart capture uploads
   size_t max_json_bytes = size_t{1} << 20;      // every JSON request body
   double max_wait_seconds = 60;                 // longest long-poll / synchronous-submit wait, s
-  int preview_width = 320;                      // default preview width, px
-  size_t scene_max_points = 25000;              // cloud points sent to the 3D view
+  // Requests that wait at once (long-polls, synchronous submits, job
+  // waits; each holds a worker thread): 1..threads / 2. Beyond, a wait
+  // answers at once with what it has (as a timed-out one would).
+  int max_waits = 8;
+  // A request's headers must arrive within this many seconds of its first
+  // byte; its body within this plus 1 s per min_body_rate bytes.
+  double request_timeout_seconds = 10;
+  size_t min_body_rate = 16384;  // bytes per s
+  size_t max_connections = 256;  // open at once; beyond, the oldest waiting one is closed
+  // Candidates (positions x pitches) a request's options may ask for;
+  // at least the server's own (pipeline) defaults.
+  int64_t max_candidates = 10000;
+  // A planning job's longest run, s; past it the job fails (its plan is
+  // cancelled). The queue plans robot captures before replans.
+  double job_budget_seconds = 120;
+  int preview_width = 320;          // default preview width, px
+  size_t scene_max_points = 25000;  // cloud points sent to the 3D view
   // Plan contexts (capture + extraction + renders) kept in memory; as many
   // parsed plans are kept for re-ranking.
   size_t cached_plans = 6;
-  int threads = 32;      // HTTP worker threads (long-polls hold one each)
+  // HTTP worker threads (4..256): requests being served at once. Slow
+  // clients wait without one (app/server/connections.h); a long-poll holds
+  // one, hence max_waits.
+  int threads = 32;
   bool verbose = false;  // log every request to stderr
   bool IsValid(std::string* error) const;
 };

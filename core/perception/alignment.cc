@@ -276,7 +276,8 @@ std::optional<double> DepthResidualMedian(const MeshVertices& v_world,
 
 }  // namespace
 
-AlignmentResult AlignMesh(const AlignmentInput& in, const AlignmentOptions& opt) {
+AlignmentResult AlignMesh(const AlignmentInput& in, const AlignmentOptions& opt,
+                          const CancelToken* cancel) {
   std::string err;
   if (!opt.IsValid(&err)) throw InputError("alignment options", "", err);
   const Eigen::Index n = in.vertices_in_world.rows();
@@ -343,6 +344,7 @@ AlignmentResult AlignMesh(const AlignmentInput& in, const AlignmentOptions& opt)
     MeshVertices current = in.vertices_in_world;
     bool any = false;
     for (int it = 0; it < opt.ray_iterations; ++it) {
+      ThrowIfCancelled(cancel);
       int matched = 0;
       double mad = 0;
       const auto dz = DepthResidualMedian(current, camera_from_world, *in.camera, cell, target_cam,
@@ -447,6 +449,7 @@ AlignmentResult AlignMesh(const AlignmentInput& in, const AlignmentOptions& opt)
         std::max(1, opt.max_iterations / static_cast<int>(opt.correspondence_schedule.size()));
     bool converged = true;
     for (double dist : opt.correspondence_schedule) {
+      ThrowIfCancelled(cancel);
       CountingIcp icp;
       icp.setUseSymmetricObjective(false);  // point-to-plane on the mesh normals
       if (opt.dof == IcpDof::kTranslation)

@@ -47,6 +47,7 @@
 #include <string>
 #include <vector>
 
+#include "core/geometry/cancel.h"
 #include "core/geometry/rigid.h"
 
 namespace oanbv {
@@ -127,7 +128,10 @@ struct AlignmentResult {
 // Throws InputError on invalid options, empty mesh, non-finite vertices or
 // part indices out of range. Too few target points is data (ran = false,
 // aligned = the estimate unchanged).
-AlignmentResult AlignMesh(const AlignmentInput& input, const AlignmentOptions& options);
+// Polls `cancel` between ICP stages and ray-depth passes, and throws
+// Cancelled (core/geometry/cancel.h).
+AlignmentResult AlignMesh(const AlignmentInput& input, const AlignmentOptions& options,
+                          const CancelToken* cancel = nullptr);
 
 // Mean per-vertex position error: mean_i |a_i - b_i| (m). Throws InputError
 // on different vertex counts or empty meshes.

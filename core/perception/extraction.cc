@@ -85,7 +85,8 @@ bool ExtractionOptions::IsValid(std::string* error) const {
   return true;
 }
 
-ExtractionResult ExtractTarget(const ExtractionInput& in, const ExtractionOptions& opt) {
+ExtractionResult ExtractTarget(const ExtractionInput& in, const ExtractionOptions& opt,
+                               const CancelToken* cancel) {
   std::string err;
   if (!opt.IsValid(&err)) throw InputError("extraction options", "", err);
   if (!in.cloud_in_world || in.cloud_in_world->empty())
@@ -132,6 +133,7 @@ ExtractionResult ExtractTarget(const ExtractionInput& in, const ExtractionOption
     seg_in.silhouette =
         ProjectSilhouette(in.estimate.vertices_in_camera, in.estimate.faces, in.camera);
   r.segmentation = Segment(seg_in, opt.segmentation);
+  ThrowIfCancelled(cancel);
 
   // Step 3: lifting.
   const Rigid3d camera_from_world = in.world_from_camera.inverse();
@@ -158,7 +160,8 @@ ExtractionResult ExtractTarget(const ExtractionInput& in, const ExtractionOption
   al.camera_in_world = in.world_from_camera.translation();
   al.camera = in.camera;
   al.world_from_camera = in.world_from_camera;
-  r.alignment = AlignMesh(al, opt.alignment);
+  ThrowIfCancelled(cancel);
+  r.alignment = AlignMesh(al, opt.alignment, cancel);
   if (!r.alignment.ran && !lift.empty())
     r.fallbacks.push_back("too few target points for ICP: " + r.alignment.message);
   if (r.alignment.kept_initial)

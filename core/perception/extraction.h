@@ -27,6 +27,7 @@
 #include "core/body/body_model.h"
 #include "core/body/human_estimate.h"
 #include "core/geometry/camera.h"
+#include "core/geometry/cancel.h"
 #include "core/geometry/point_cloud.h"
 #include "core/perception/alignment.h"
 #include "core/perception/mask_lifting.h"
@@ -109,7 +110,10 @@ struct ExtractionResult {
 };
 
 // Runs Algorithm 1. Throws InputError on missing required inputs (no
-// cloud, empty mesh, unknown part name, invalid options).
-ExtractionResult ExtractTarget(const ExtractionInput& input, const ExtractionOptions& options);
+// cloud, empty mesh, unknown part name, invalid options). Polls `cancel`
+// between the steps and the ICP stages, and throws Cancelled
+// (core/geometry/cancel.h).
+ExtractionResult ExtractTarget(const ExtractionInput& input, const ExtractionOptions& options,
+                               const CancelToken* cancel = nullptr);
 
 }  // namespace oanbv

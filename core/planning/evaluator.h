@@ -35,6 +35,7 @@
 #include <vector>
 
 #include "core/geometry/camera.h"
+#include "core/geometry/cancel.h"
 #include "core/perception/target_state.h"
 #include "core/planning/candidates.h"
 
@@ -147,7 +148,10 @@ class OaNbvScorer {
   OaNbvScorer(OaNbvScorer&&) noexcept;
   OaNbvScorer& operator=(OaNbvScorer&&) noexcept;
 
-  EvaluationResult Score(const std::vector<Candidate>& candidates) const;
+  // Polls `cancel` (core/geometry/cancel.h) after each base position's
+  // candidates and throws Cancelled.
+  EvaluationResult Score(const std::vector<Candidate>& candidates,
+                         const CancelToken* cancel = nullptr) const;
   // One flag per mesh vertex: 1 iff the vertex is counted in n_occ for this
   // candidate (inside the image and occluded). Sum of flags == n_occ.
   std::vector<std::uint8_t> OccludedFlags(const Candidate& candidate) const;
@@ -156,13 +160,15 @@ class OaNbvScorer {
   struct Impl;
   std::unique_ptr<Impl> impl_;
   friend EvaluationResult ScoreCandidates(const TargetState&, const std::vector<Candidate>&,
-                                          const PinholeCamera&, const EvaluatorOptions&);
+                                          const PinholeCamera&, const EvaluatorOptions&,
+                                          const CancelToken*);
 };
 
-// OaNbvScorer(state, camera, options).Score(candidates), the same result;
-// with 2 or more threads the mesh projection overlaps the index build.
+// OaNbvScorer(state, camera, options).Score(candidates, cancel), the same
+// result; with 2 or more threads the mesh projection overlaps the index build.
 EvaluationResult ScoreCandidates(const TargetState& state, const std::vector<Candidate>& candidates,
-                                 const PinholeCamera& camera, const EvaluatorOptions& options);
+                                 const PinholeCamera& camera, const EvaluatorOptions& options,
+                                 const CancelToken* cancel = nullptr);
 
 // OaNbvScorer(state, camera, options).OccludedFlags(candidate), e.g. to
 // colour the occluded vertices in a preview.

@@ -1813,7 +1813,8 @@ int ThreadCount(const EvaluatorOptions& o, size_t n_clusters) {
 
 }  // namespace
 
-EvaluationResult OaNbvScorer::Score(const std::vector<Candidate>& candidates) const {
+EvaluationResult OaNbvScorer::Score(const std::vector<Candidate>& candidates,
+                                    const CancelToken* cancel) const {
   ValidateCandidates(candidates);
   const Impl& m = *impl_;
   const Impl::Clusters cl = m.MakeClusters(candidates);
@@ -1822,7 +1823,7 @@ EvaluationResult OaNbvScorer::Score(const std::vector<Candidate>& candidates) co
   std::atomic<size_t> next{0};
   auto worker = [&]() {
     Impl::Scratch scratch;
-    for (size_t c; (c = next.fetch_add(1)) < cl.list.size();)
+    for (size_t c; !IsCancelled(cancel) && (c = next.fetch_add(1)) < cl.list.size();)
       m.ScoreCluster(candidates, cl.list[c], &scratch, &r.scores, nullptr);
   };
   const int n_threads = ThreadCount(m.options, cl.list.size());
@@ -1830,6 +1831,7 @@ EvaluationResult OaNbvScorer::Score(const std::vector<Candidate>& candidates) co
   for (int t = 1; t < n_threads; ++t) threads.emplace_back(worker);
   worker();
   for (auto& t : threads) t.join();
+  ThrowIfCancelled(cancel);
   Finalize(candidates, m.options.min_in_frame, &r);
   return r;
 }
@@ -1854,11 +1856,12 @@ std::vector<std::uint8_t> OaNbvScorer::OccludedFlags(const Candidate& candidate)
 // half of the index's last pass, then scores clusters as usual. The flags computed ahead are kept
 // as bits (candidates x n_m / 8 bytes); very large candidate lists take the plain path.
 EvaluationResult ScoreCandidates(const TargetState& state, const std::vector<Candidate>& candidates,
-                                 const PinholeCamera& camera, const EvaluatorOptions& options) {
+                                 const PinholeCamera& camera, const EvaluatorOptions& options,
+                                 const CancelToken* cancel) {
   constexpr double kMaxAheadBytes = 8.0 * 64 * 1024 * 1024;  // in bits: 64 MiB
   if (options.num_threads < 2 || candidates.empty() ||
       double(candidates.size()) * double(state.mesh_vertices_in_world.size()) > kMaxAheadBytes)
-    return OaNbvScorer(state, camera, options).Score(candidates);
+    return OaNbvScorer(state, camera, options).Score(candidates, cancel);
   ValidateState(state, camera, options);
   ValidateCandidates(candidates);
   using Impl = OaNbvScorer::Impl;
@@ -1878,8 +1881,12 @@ EvaluationResult ScoreCandidates(const TargetState& state, const std::vector<Can
   std::atomic<size_t> next{0};
   auto score_clusters = [&]() {
     Impl::Scratch scratch;
-    for (size_t c; (c = next.fetch_add(1)) < cl.list.size();) {
-      while (projected.load(std::memory_order_acquire) <= c) std::this_thread::yield();
+    // A cancelled projection stops short: its waiters leave with it.
+    for (size_t c; !IsCancelled(cancel) && (c = next.fetch_add(1)) < cl.list.size();) {
+      while (projected.load(std::memory_order_acquire) <= c) {
+        if (IsCancelled(cancel)) return;
+        std::this_thread::yield();
+      }
       m.ScoreCluster(candidates, cl.list[c], &scratch, &r.scores, nullptr, &pr, cl.first_row[c]);
     }
   };
@@ -1887,7 +1894,7 @@ EvaluationResult ScoreCandidates(const TargetState& state, const std::vector<Can
   std::thread ahead([&]() {
     m.BuildMesh(state.mesh_vertices_in_world);
     std::vector<std::uint8_t> row(nm + 16);
-    for (size_t c = 0; c < cl.list.size(); ++c) {
+    for (size_t c = 0; c < cl.list.size() && !IsCancelled(cancel); ++c) {
       offload.TryRun();  // the index's work first: it is the longer path
       m.ProjectCluster(candidates, cl, c, row.data(), &pr);
       projected.store(c + 1, std::memory_order_release);
@@ -1912,6 +1919,7 @@ EvaluationResult ScoreCandidates(const TargetState& state, const std::vector<Can
   score_clusters();
   ahead.join();
   for (auto& t : more) t.join();
+  ThrowIfCancelled(cancel);
   Finalize(candidates, options.min_in_frame, &r);
   return r;
 }

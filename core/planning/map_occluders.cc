@@ -194,7 +194,8 @@ double UnmappedLineOfSightShare(const ElevationMap& map, const Eigen::Vector3d& 
 
 std::vector<double> UnmappedShares(const ElevationMap& map,
                                    const std::vector<Eigen::Vector3d>& eyes,
-                                   const std::vector<Eigen::Vector3f>& mesh, size_t n_samples) {
+                                   const std::vector<Eigen::Vector3f>& mesh, size_t n_samples,
+                                   const CancelToken* cancel) {
   std::vector<Eigen::Vector3f> sample;
   const size_t stride = std::max<size_t>(1, mesh.size() / std::max<size_t>(1, n_samples));
   for (size_t i = 0; i < mesh.size() && sample.size() < n_samples; i += stride)
@@ -209,8 +210,10 @@ std::vector<double> UnmappedShares(const ElevationMap& map,
   // thread (each share is computed alone, so the result does not depend on it).
   std::vector<double> out(eyes.size());
   auto run = [&](size_t lo, size_t hi) {
-    for (size_t i = lo; i < hi; ++i)
+    for (size_t i = lo; i < hi; ++i) {
+      if (i % 64 == 0 && IsCancelled(cancel)) return;
       out[i] = UnmappedShareChecked(map, eyes[i], sample, kMinUnmappedLength);
+    }
   };
   const size_t half = eyes.size() / 2;
   if (eyes.size() < 64) {
@@ -220,6 +223,7 @@ std::vector<double> UnmappedShares(const ElevationMap& map,
     run(0, half);
     second.join();
   }
+  ThrowIfCancelled(cancel);
   return out;
 }
 

@@ -37,6 +37,7 @@
 #include <string>
 #include <vector>
 
+#include "core/geometry/cancel.h"
 #include "core/perception/target_state.h"
 #include "core/planning/elevation_map.h"
 
@@ -99,8 +100,12 @@ inline constexpr double kUnmappedWarnShare = 0.25;
 
 // UnmappedLineOfSightShare of every candidate's camera centre over
 // `n_samples` mesh vertices spread over the body (every size / n_samples-th).
+// Polls `cancel` every 64 eyes (core/geometry/cancel.h).
+inline constexpr size_t kUnmappedSamples = 64;
 std::vector<double> UnmappedShares(const ElevationMap& map,
                                    const std::vector<Eigen::Vector3d>& eyes,
-                                   const std::vector<Eigen::Vector3f>& mesh, size_t n_samples = 64);
+                                   const std::vector<Eigen::Vector3f>& mesh,
+                                   size_t n_samples = kUnmappedSamples,
+                                   const CancelToken* cancel = nullptr);
 
 }  // namespace oanbv

@@ -170,7 +170,8 @@ double Secs(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::
 }  // namespace
 
 Plan MakePlan(const TargetState& state, const PinholeCamera& camera, const GeneratorInput& input,
-              const PlanOptions& options, const std::string& capture_hash) {
+              const PlanOptions& options, const std::string& capture_hash,
+              const CancelToken* cancel) {
   std::string err;
   if (!options.IsValid(&err)) throw InputError("plan options", "", err);
   if (state.mesh_vertices_in_world.empty())
@@ -181,8 +182,10 @@ Plan MakePlan(const TargetState& state, const PinholeCamera& camera, const Gener
   p.world_from_base = input.world_from_base;
   const auto t0 = std::chrono::steady_clock::now();
   CandidateSet set = GenerateCandidates(input, options.generator);
+  ThrowIfCancelled(cancel);
   const auto t1 = std::chrono::steady_clock::now();
-  const EvaluationResult ev = ScoreCandidates(state, set.candidates, camera, options.evaluator);
+  const EvaluationResult ev =
+      ScoreCandidates(state, set.candidates, camera, options.evaluator, cancel);
   const auto t2 = std::chrono::steady_clock::now();
   p.seconds_generate = Secs(t0, t1);
   p.seconds_score = Secs(t1, t2);
@@ -195,8 +198,8 @@ Plan MakePlan(const TargetState& state, const PinholeCamera& camera, const Gener
     // ranked by (max_unmapped), not scored.
     std::vector<Eigen::Vector3d> eyes;
     for (const auto& r : p.ranked) eyes.push_back(r.candidate.world_from_camera.translation());
-    const std::vector<double> shares =
-        UnmappedShares(*input.elevation, eyes, state.mesh_vertices_in_world);
+    const std::vector<double> shares = UnmappedShares(
+        *input.elevation, eyes, state.mesh_vertices_in_world, kUnmappedSamples, cancel);
     for (size_t i = 0; i < shares.size(); ++i) p.ranked[i].unmapped_share = shares[i];
   }
   RankPlan(&p);

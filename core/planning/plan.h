@@ -122,9 +122,10 @@ int BestPreferringMappedViews(const std::vector<Candidate>& candidates,
 
 // Generates, scores and ranks. Throws InputError for invalid options or an
 // empty target mesh; "no reachable candidate" is data (recommended_id = -1,
-// a note says why).
+// a note says why). Throws Cancelled when `cancel` is (core/geometry/cancel.h).
 Plan MakePlan(const TargetState& state, const PinholeCamera& camera, const GeneratorInput& input,
-              const PlanOptions& options, const std::string& capture_hash);
+              const PlanOptions& options, const std::string& capture_hash,
+              const CancelToken* cancel = nullptr);
 
 // Re-weights an existing plan's scores (Eq. 2) without re-evaluating: the
 // components S_v, S_a, S_o do not depend on the weights.

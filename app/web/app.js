@@ -18,16 +18,20 @@ const TOKEN = (() => {
 const HAS_THREE = document.querySelector('meta[name="oanbv-three"]')?.content === 'true';
 const RANKED_SHOWN = 24;      // list rows (previews) shown
 const FRUSTUM_DEPTH = 0.35;   // m, drawn frustum length
-const POLL_MS = 1500;
-const RANK_DEBOUNCE_MS = 60;  // slider moves within this are one ranking request
+const STATE_POLL_MS = 2000;   // /api/state (jobs, newest plan) between long-polls
+const LONG_POLL_S = 20;       // GET /api/plans/P/decision?wait=
+const RANK_DEBOUNCE_MS = 30;  // slider moves within this are one ranking request
+const CUSTOM_DEBOUNCE_MS = 120;  // map cell moves by keyboard within this are one evaluation
 
 const $ = (id) => document.getElementById(id);
 
 const S = {
   planRow: null,        // store id of the plan on screen
-  plan: null,           // GET /api/plans/:id response
-  candidates: [],       // plan_json.candidates
-  byId: new Map(),      // candidate id -> plan_json candidate
+  plan: null,           // GET /api/plans/P/compact: the plan without its candidates
+  ps: null,             // the plan's state as the server said it (GET /api/plans/P/decisions)
+  candidates: [],       // every candidate of the plan (the compact rows as objects)
+  byId: new Map(),      // candidate id -> candidate
+  details: new Map(),   // candidate id -> Promise of its full JSON (GET /candidates/C)
   weights: null,        // the sliders: the plan's weights (plan_json.options.weights), then the operator's
   planWeights: null,
   ranked: [],           // the server's ranking: candidates in rank order with liveRank, total, eligible
@@ -36,15 +40,19 @@ const S = {
   rankShown: 0,         // the request whose answer S.ranked is
   rankDue: false,       // a debounced ranking request is waiting to be sent
   topId: null,          // recommendation under S.rankWeights
-  selected: null,       // selected candidate id (null = follow the recommendation)
-  custom: null,         // POST viewpoint result
-  customCell: null,     // [ix, iy]
+  // The one view Approve / Override act on, highlighted everywhere (list,
+  // preview, map, 3D) and named on the buttons:
+  //   {kind: 'candidate', id, follow}  follow: it is the recommendation and
+  //                                    follows it when the weights re-rank
+  //   {kind: 'custom', cell, pitch, result}  result: the server's evaluation
+  //                                    of exactly this cell and pitch, or null
+  pick: { kind: 'none' },
   scene: null,
-  currentRow: null,     // the session's current plan (from /api/state)
-  version: -1,
+  currentRow: null,     // the session's newest plan
   view: 'live',
+  viz: 'map',           // 'map' or '3d'
   three: null,          // 3D view handles
-  lastPick: 'candidate',  // what Override sends: 'candidate' or 'custom'
+  sending: false,       // a decision is on its way
   reconcileDue: false,  // a decision's answer was not seen: ask the server whether it is stored
 };
 
@@ -131,12 +139,20 @@ function setImageLazy(img, path) {
   lazyImages.observe(img);
 }
 
-function say(text, kind = '') {
+// Messages belong to the plan they were said about: loading another plan
+// clears them (a "Stored: reject." of plan 1 must not stand under plan 2).
+function say(text, kind = '', plan = S.planRow) {
   const m = $('message');
   m.textContent = text;
   m.className = kind;
+  m.dataset.plan = plan === null ? '' : String(plan);
   delete m.dataset.decision;
   $('resend').hidden = true;
+}
+
+function clearMessagesOf(otherThan) {
+  const m = $('message');
+  if (m.dataset.plan && m.dataset.plan !== String(otherThan)) say('', '', otherThan);
 }
 
 // -------------------------------------------------------------- ranking --
@@ -150,8 +166,11 @@ let rankTimer = null;
 function scheduleRanking() {
   clearTimeout(rankTimer);
   S.rankDue = true;
+  updateButtons();
   rankTimer = setTimeout(requestRanking, RANK_DEBOUNCE_MS);
 }
+
+function rankingSettled() { return !S.rankDue && S.rankShown === S.rankSeq; }
 
 async function requestRanking() {
   clearTimeout(rankTimer);
@@ -163,22 +182,38 @@ async function requestRanking() {
   try {
     const r = await api(`/api/plans/${row}/ranking?${query}`);
     if (seq !== S.rankSeq || row !== S.planRow) return;  // a newer request was sent
-    S.ranked = r.candidates.map(([id, rank, total], i) =>
-      Object.assign({}, S.byId.get(id), { liveRank: rank, total, eligible: i < r.n_eligible }));
-    S.rankWeights = r.weights;
-    S.topId = r.recommended_id >= 0 ? r.recommended_id : null;
-    S.rankShown = seq;
-    renderRanked();
-    renderSelection();
-    updateFrusta();
-    drawMap();
+    applyRanking(r, seq);
   } catch (e) {
     if (seq === S.rankSeq) say(`cannot re-rank the candidates: ${e.message}`, 'error');
   }
 }
 
-function selectedId() { return S.selected !== null ? S.selected : S.topId; }
-function findRanked(id) { return S.ranked.find((c) => c.id === id); }
+function applyRanking(r, seq) {
+  const oldTop = S.topId;
+  S.ranked = r.candidates.map(([id, rank, total], i) =>
+    Object.assign({}, S.byId.get(id), { liveRank: rank, total, eligible: i < r.n_eligible }));
+  S.rankIndex = new Map(S.ranked.map((c) => [c.id, c]));
+  S.rankWeights = r.weights;
+  S.topId = r.recommended_id >= 0 ? r.recommended_id : null;
+  S.rankShown = seq;
+  // Re-ranking never leaves a hidden selection: a pick that followed the
+  // recommendation follows the new one (and says so); another candidate
+  // stays picked and shown (named on the buttons, first in the list).
+  if (S.pick.kind === 'candidate' && S.pick.follow && S.pick.id !== S.topId) {
+    if (S.topId !== null) {
+      S.pick = { kind: 'candidate', id: S.topId, follow: true };
+      if (oldTop !== null) say(`Re-ranked: the selection follows the new recommendation, candidate ${S.topId}.`);
+    } else {
+      S.pick = { kind: 'none' };
+    }
+  } else if (S.pick.kind === 'none' && S.topId !== null) {
+    S.pick = { kind: 'candidate', id: S.topId, follow: true };
+  }
+  renderAll();
+}
+
+function findRanked(id) { return id === null || id === undefined ? undefined : (S.rankIndex || new Map()).get(id); }
+function pickedId() { return S.pick.kind === 'candidate' ? S.pick.id : null; }
 
 // -------------------------------------------------------------- weights --
 
@@ -211,58 +246,69 @@ function setWeight(key, value) {
 // ------------------------------------------------------------- rendering --
 
 function fmt(v, d) { return (v === undefined || v === null) ? '–' : Number(v).toFixed(d); }
+// A signed number as the operator reads it: "−0.30" with a real minus sign.
+function signed(v, d) { return fmt(v, d).replace('-', '−'); }
+
+// One request answer, one repaint: list, selection, buttons, map, 3D.
+function renderAll() {
+  renderRanked();
+  renderPick();
+  drawMap();
+  updateFrusta();
+}
+
+const rowNodes = new Map();  // candidate id -> its <li>, kept while the plan is on screen
+
+function rowNode(c) {
+  let li = rowNodes.get(c.id);
+  if (li) return li;
+  li = document.createElement('li');
+  li.dataset.id = c.id;
+  const img = document.createElement('img');
+  img.alt = `preview of candidate ${c.id}`;
+  setImageLazy(img, `/api/plans/${S.planRow}/previews/${c.id}.png?width=240`);
+  const info = document.createElement('div');
+  info.innerHTML = '<div class="title"></div><div class="scores"></div><div class="small muted pose"></div><div class="bar"></div>';
+  const pose = info.querySelector('.pose');
+  pose.textContent = `base (${fmt(c.x, 2)}, ${fmt(c.y, 2)}) m, yaw ${fmt(c.yaw, 2)}, ` +
+    `pitch ${fmt(c.pitch, 2)} rad · n_in ${c.n_in}, n_occ ${c.n_occ}` + (c.reachable ? '' : ' · unreachable') +
+    (typeof c.unmapped_share === 'number' && c.unmapped_share >= 0.25
+      ? ` · looks across unmapped ground (${Math.round(100 * c.unmapped_share)} % of the body)` : '');
+  li.append(img, info);
+  li.addEventListener('click', () => select(c.id));
+  rowNodes.set(c.id, li);
+  return li;
+}
 
 function renderRanked() {
   const ol = $('ranked');
-  ol.textContent = '';
   const rows = S.ranked.slice(0, RANKED_SHOWN);
-  const sel = selectedId();
-  // Keep the selected candidate visible even when it ranks lower.
+  const sel = pickedId();
+  // The picked candidate is always in the list, first when it ranks below
+  // the rows shown, so the operator sees what Approve sends.
   if (sel !== null && !rows.some((c) => c.id === sel)) {
     const c = findRanked(sel);
-    if (c) rows.push(c);
+    if (c) rows.unshift(c);
   }
-  const best = rows.length ? Math.max(1e-9, rows[0].total) : 1;
+  const best = S.ranked.length ? Math.max(1e-9, S.ranked[0].total) : 1;
+  const frag = document.createDocumentFragment();
   for (const c of rows) {
-    const li = document.createElement('li');
-    li.dataset.id = c.id;
+    const li = rowNode(c);
     li.dataset.rank = c.liveRank;
-    if (c.id === sel) li.classList.add('selected');
-    if (c.id === S.topId) li.classList.add('recommended');
-    if (!c.eligible) li.classList.add('ineligible');
-    const img = document.createElement('img');
-    img.alt = `preview of candidate ${c.id}`;
-    setImageLazy(img, `/api/plans/${S.planRow}/previews/${c.id}.png?width=240`);
-    const info = document.createElement('div');
-    const title = document.createElement('div');
-    title.className = 'title';
+    li.classList.toggle('selected', c.id === sel);
+    li.classList.toggle('recommended', c.id === S.topId);
+    li.classList.toggle('ineligible', !c.eligible);
+    const title = li.querySelector('.title');
     title.textContent = `#${c.liveRank}  candidate ${c.id}`;
-    if (c.id === S.topId) {
-      const tag = document.createElement('span');
-      tag.className = 'rec-tag';
-      tag.textContent = 'RECOMMENDED';
-      title.appendChild(tag);
-    }
-    const scores = document.createElement('div');
-    scores.className = 'scores';
-    scores.innerHTML =
+    if (c.id === S.topId) title.insertAdjacentHTML('beforeend', '<span class="rec-tag">RECOMMENDED</span>');
+    if (c.id === sel) title.insertAdjacentHTML('beforeend', '<span class="sel-tag">TO SEND</span>');
+    li.querySelector('.scores').innerHTML =
       `S<sub>total</sub> <b class="total">${fmt(c.total, 4)}</b> · S<sub>v</sub> ${fmt(c.S_v, 3)} · ` +
       `S<sub>a</sub> ${fmt(c.S_a, 4)} · S<sub>o</sub> ${fmt(c.S_o, 3)}`;
-    const pose = document.createElement('div');
-    pose.className = 'small muted';
-    pose.textContent = `base (${fmt(c.base.x, 2)}, ${fmt(c.base.y, 2)}) m, yaw ${fmt(c.base.yaw, 2)}, ` +
-      `pitch ${fmt(c.pitch, 2)} rad · n_in ${c.n_in}, n_occ ${c.n_occ}` +
-      (c.reason ? ` · ${c.reason}` : '') + (c.reachable ? '' : ` · unreachable: ${c.reachability_note}`) +
-      (typeof c.unmapped_share === 'number' && c.unmapped_share >= 0.25
-        ? ` · looks across unmapped ground (${Math.round(100 * c.unmapped_share)} % of the body)` : '');
-    const bar = document.createElement('div');
-    bar.className = 'bar';
-    bar.style.width = `${Math.max(0, Math.min(100, 100 * c.total / best))}%`;
-    info.append(title, scores, pose, bar);
-    li.append(img, info);
-    li.addEventListener('click', () => select(c.id));
-    ol.appendChild(li);
+    li.querySelector('.bar').style.width = `${Math.max(0, Math.min(100, 100 * c.total / best))}%`;
+    frag.appendChild(li);
   }
+  ol.replaceChildren(frag);
   const changed = S.planWeights && S.rankWeights &&
     KEYS.some((k) => Math.abs(S.rankWeights[k] - S.planWeights[k]) > 5e-4);
   $('rank-note').textContent = `${S.candidates.length} candidates` +
@@ -270,87 +316,214 @@ function renderRanked() {
 }
 
 function select(id) {
-  S.selected = id;
-  S.lastPick = 'candidate';
-  renderRanked();
-  renderSelection();
-  updateFrusta();
-  drawMap();
+  if (id === null || id === undefined) return;
+  S.pick = { kind: 'candidate', id, follow: id === S.topId };
+  renderAll();
   const li = document.querySelector(`#ranked li[data-id="${id}"]`);
   if (li) li.scrollIntoView({ block: 'nearest' });
 }
 
 function moveSelection(step) {
   if (!S.ranked.length) return;
-  const cur = selectedId();
+  const cur = pickedId() !== null ? pickedId() : S.topId;
   let i = S.ranked.findIndex((c) => c.id === cur);
   i = Math.max(0, Math.min(S.ranked.length - 1, (i < 0 ? 0 : i + step)));
   select(S.ranked[i].id);
+  S.pick.follow = false;  // chosen by the operator: stays when the weights change
 }
 
-function renderSelection() {
-  const c = findRanked(selectedId());
-  $('selection').textContent = c
-    ? `Selected: candidate ${c.id} (rank ${c.liveRank}${c.id === S.topId ? ', the recommendation' : ''}), ` +
-      `S_total ${fmt(c.total, 4)}`
-    : 'No candidate sees the target: override with a custom viewpoint or replan.';
+function customName(cell, pitch) { return `cell (${cell.join(', ')}), pitch ${signed(pitch, 2)}`; }
+
+// Whether the custom pick's evaluation is the one of the cell and pitch on screen.
+function customReady() {
+  const p = S.pick;
+  return p.kind === 'custom' && p.result && p.result.cell[0] === p.cell[0] && p.result.cell[1] === p.cell[1] &&
+    Math.abs(p.result.pitch - p.pitch) < 1e-9;
+}
+
+// What each button would send, or why it cannot: the one rule for the
+// buttons, their shortcuts and the line under them.
+function sendable(action) {
+  const common = () => {
+    if (!S.plan || !S.ps) return 'no plan loaded';
+    if (!S.ps.current) {
+      return `plan ${S.planRow} is superseded` +
+        (S.ps.current_plan ? `: load the current plan ${S.ps.current_plan} (L)` : '');
+    }
+    if (!$('operator').value.trim()) return 'type your operator name first (N)';
+    if (S.sending) return 'a decision is on its way';
+    if (!rankingSettled()) return 'waiting for the ranking of your weights';
+    return null;
+  };
+  const why = common();
+  const p = S.pick;
+  if (action === 'approve') {
+    if (p.kind === 'custom') return { why: why || 'a custom viewpoint is picked: Override sends it (↓/Home picks a candidate)', label: 'Approve' };
+    if (p.kind !== 'candidate') return { why: why || 'no candidate sees the target: override with a custom viewpoint or replan', label: 'Approve' };
+    const c = findRanked(p.id);
+    const label = `Approve ${p.id}`;
+    if (why) return { why, label };
+    if (!c || !c.reachable) return { why: `candidate ${p.id} is not reachable`, label };
+    if (!(c.n_in > 0)) return { why: `candidate ${p.id} does not see the target`, label };
+    return { why: null, label, body: { action: 'approve', candidate_id: p.id } };
+  }
+  // override
+  if (p.kind === 'custom') {
+    const label = `Override with ${customName(p.cell, p.pitch)}`;
+    if (why) return { why, label };
+    if (!customReady()) return { why: `evaluating ${customName(p.cell, p.pitch)}…`, label };
+    if (!p.result.reachable) return { why: `${customName(p.cell, p.pitch)} is not a valid goal: ${p.result.message || p.result.cell_state}`, label };
+    return { why: null, label, body: { action: 'override', custom: { cell: p.cell.slice(), pitch: p.pitch } } };
+  }
+  if (p.kind === 'candidate') {
+    const c = findRanked(p.id);
+    const label = `Override with ${p.id}`;
+    if (why) return { why, label };
+    if (!c || !c.reachable) return { why: `candidate ${p.id} is not reachable`, label };
+    return { why: null, label, body: { action: 'override', candidate_id: p.id } };
+  }
+  return { why: why || 'nothing picked', label: 'Override' };
+}
+
+// The view that will be sent, shown once: preview, name, scores. The
+// #pick element's data attributes are what the page says it showed (the
+// "shown" of a decision, docs/API.md).
+function renderPick() {
+  const p = S.pick;
+  const box = $('pick');
+  const img = $('pick-preview');
+  box.dataset.kind = p.kind;
+  delete box.dataset.id; delete box.dataset.cell; delete box.dataset.pitch;
+  if (p.kind === 'candidate') {
+    const c = findRanked(p.id);
+    box.dataset.id = p.id;
+    setImage(img, `/api/plans/${S.planRow}/previews/${p.id}.png?width=240`);
+    $('selection').textContent = c
+      ? `To send: candidate ${c.id}, rank ${c.liveRank}` +
+        (c.id === S.topId ? ' (the recommendation' + (p.follow ? ', followed when the weights change)' : ')') : ', not the recommendation') +
+        `. S_total ${fmt(c.total, 4)} · S_v ${fmt(c.S_v, 3)} · S_a ${fmt(c.S_a, 4)} · S_o ${fmt(c.S_o, 3)}; ` +
+        `base (${fmt(c.x, 2)}, ${fmt(c.y, 2)}) m, yaw ${fmt(c.yaw, 2)}, pitch ${fmt(c.pitch, 2)} rad.`
+      : `To send: candidate ${p.id}.`;
+    showDetails(p.id);
+  } else if (p.kind === 'custom') {
+    box.dataset.cell = p.cell.join(',');
+    box.dataset.pitch = String(p.pitch);
+    const r = customReady() ? p.result : null;
+    if (r && r.reachable) setImage(img, r.preview_url);
+    else { img.removeAttribute('src'); delete img.dataset.src; }
+    $('selection').textContent = `To send: custom viewpoint at ${customName(p.cell, p.pitch)}` +
+      (!r ? ' (evaluating…)' : r.reachable ? `, S_total ${fmt(r.score.S_total, 4)}.` : ': not reachable, cannot be sent.');
+  } else {
+    img.removeAttribute('src'); delete img.dataset.src;
+    $('selection').textContent = S.plan ? 'No candidate sees the target: override with a custom viewpoint or replan.' : '';
+  }
   updateButtons();
 }
 
-function planState() { return S.plan ? S.plan.state : 'none'; }
-function isCurrent() { return S.plan && S.currentRow === S.planRow && !S.plan.superseded; }
+// Details of the picked candidate (why it ranks where it does), fetched on
+// selection rather than with the plan.
+function showDetails(id) {
+  let d = S.details.get(id);
+  if (!d) {
+    d = api(`/api/plans/${S.planRow}/candidates/${id}`);
+    d.catch(() => S.details.delete(id));
+    S.details.set(id, d);
+  }
+  const row = S.planRow;
+  d.then((c) => {
+    if (S.planRow !== row || pickedId() !== id) return;
+    const extra = [c.reason, c.reachable ? '' : `unreachable: ${c.reachability_note}`, c.generator && `generator ${c.generator}`]
+      .filter(Boolean).join(' · ');
+    if (extra) $('selection').dataset.details = extra;
+    const sel = $('selection');
+    if (extra && !sel.textContent.includes(extra)) sel.textContent += ` ${extra}.`;
+  }, () => {});
+}
 
 function updateButtons() {
   const have = !!S.plan;
-  const current = isCurrent();
-  $('approve').disabled = !have || !current || selectedId() === null;
-  $('override').disabled = !have || !current || (selectedId() === null && !(S.custom && S.custom.reachable));
-  $('override-custom').disabled = !have || !current || !(S.custom && S.custom.reachable);
-  $('reject').disabled = !have;
-  $('replan').disabled = !have;
+  const a = sendable('approve'), o = sendable('override');
+  setButton($('approve'), a, 'A');
+  setButton($('override'), o, 'O');
+  const oc = $('override-custom');
+  if (S.pick.kind === 'custom') {
+    oc.textContent = o.label;
+    oc.disabled = !!o.why;
+  } else {
+    oc.textContent = 'Override with this viewpoint';
+    oc.disabled = true;
+  }
+  $('reject').disabled = !have || S.sending;
+  $('replan').disabled = !have || S.sending;
+  const why = [a.why && `Approve: ${a.why}`, o.why && `Override: ${o.why}`].filter(Boolean);
+  // One line: when both refuse for the same reason, say it once.
+  $('why').textContent = a.why && a.why === o.why ? `Cannot send: ${a.why}.` : why.join('. ') + (why.length ? '.' : '');
 }
 
+function setButton(b, s, key) {
+  b.textContent = `${s.label} `;
+  const k = document.createElement('kbd');
+  k.textContent = key;
+  b.appendChild(k);
+  b.disabled = !!s.why;
+  b.title = s.why ? `Cannot send: ${s.why}` : `${s.label} (${key})`;
+}
+
+// Banner, header badge and buttons all derive from S.ps, the plan state the
+// server last sent: they cannot contradict each other.
 function renderState() {
-  const st = planState();
+  const ps = S.ps;
   const badge = $('state');
-  badge.dataset.state = st;
-  badge.textContent = S.plan ? st : 'no plan';
   const banner = $('banner');
   banner.className = '';
-  if (S.plan && !isCurrent()) {
-    banner.hidden = false;
+  banner.textContent = '';
+  if (!S.plan || !ps) {
+    badge.dataset.state = 'none';
+    badge.textContent = 'no plan';
+    banner.hidden = true;
+    renderDecisions();
+    updateButtons();
+    return;
+  }
+  const st = ps.state;
+  banner.hidden = false;
+  if (!ps.current) {
+    badge.dataset.state = 'superseded';
+    badge.textContent = st === 'superseded' ? 'superseded' : `superseded · was ${st}`;
     banner.className = 'superseded';
-    const why = S.plan.superseded_reason ? ` (${S.plan.superseded_reason})` : '';
-    banner.innerHTML = '';
-    banner.append(`SUPERSEDED: plan ${S.planRow} is no longer current${why}; approving it would be refused. `);
-    if (S.currentRow) {
+    const why = ps.superseded_reason ? ` (${ps.superseded_reason})` : '';
+    banner.append(`SUPERSEDED: plan ${S.planRow} is no longer current${why}; approving it would be refused.` +
+      (st !== 'superseded' && st !== 'pending' ? ` Its state: ${st}.` : ''));
+    if (ps.current_plan && ps.current_plan !== S.planRow) {
       const b = document.createElement('button');
       b.id = 'load-current';
-      b.textContent = `Load the current plan ${S.currentRow} (L)`;
-      b.addEventListener('click', () => loadPlan(S.currentRow));
+      b.dataset.plan = ps.current_plan;
+      b.textContent = `Load the current plan ${ps.current_plan} (L)`;
+      b.addEventListener('click', () => loadPlan(ps.current_plan));
       banner.append(b);
     }
-  } else if (S.plan && (st === 'rejected' || st === 'replan')) {
-    // The latest decision withdrew the goal: the robot has nowhere to go.
-    banner.hidden = false;
-    const list = S.plan.decision_list || [];
-    const d = list[list.length - 1];
-    banner.textContent = `${st === 'rejected' ? 'REJECTED' : 'REPLAN'} by ${d ? d.operator : '?'}` +
-      (d && d.reason ? `: “${d.reason}”` : '') + '. The robot has no goal for this plan.';
-  } else if (S.plan && S.plan.goal) {
-    banner.hidden = false;
-    banner.className = 'decided';
-    const g = S.plan.goal;
-    const what = g.custom ? `custom viewpoint at cell (${g.cell.join(', ')})` : `candidate ${g.candidate_id}`;
-    banner.textContent = `${st.toUpperCase()}: ${what} by ${g.operator}; the robot's goal is base ` +
-      `(${fmt(g.base_pose_in_world.x, 2)}, ${fmt(g.base_pose_in_world.y, 2)}) m, yaw ` +
-      `${fmt(g.base_pose_in_world.yaw, 2)}, pitch ${fmt(g.camera_pitch, 2)} rad.`;
-  } else if (S.plan) {
-    banner.hidden = false;
-    banner.textContent = 'PENDING: the robot waits for your decision.';
   } else {
-    banner.hidden = true;
+    badge.dataset.state = st;
+    badge.textContent = st;
+    if (st === 'rejected' || st === 'replan') {
+      // The latest decision withdrew the goal: the robot has nowhere to go.
+      const list = ps.decision_list || [];
+      const d = list[list.length - 1];
+      banner.textContent = `${st === 'rejected' ? 'REJECTED' : 'REPLAN'} by ${d ? d.operator : '?'}` +
+        (d && d.reason ? `: “${d.reason}”` : '') + '. The robot has no goal for this plan.';
+    } else if (ps.goal) {
+      banner.className = 'decided';
+      const g = ps.goal;
+      const what = g.custom ? `custom viewpoint at cell (${g.cell.join(', ')})` : `candidate ${g.candidate_id}`;
+      banner.textContent = `${st.toUpperCase()}: ${what} by ${g.operator}; the robot's goal is base ` +
+        `(${fmt(g.base_pose_in_world.x, 2)}, ${fmt(g.base_pose_in_world.y, 2)}) m, yaw ` +
+        `${fmt(g.base_pose_in_world.yaw, 2)}, pitch ${fmt(g.camera_pitch, 2)} rad.`;
+    } else {
+      banner.textContent = 'PENDING: the robot waits for your decision.';
+    }
   }
+  banner.dataset.plan = S.planRow;
+  banner.dataset.current = ps.current;
   renderDecisions();
   updateButtons();
 }
@@ -358,8 +531,8 @@ function renderState() {
 function renderDecisions() {
   const div = $('decisions');
   div.textContent = '';
-  const list = (S.plan && S.plan.decision_list) || [];
-  for (const d of list) {
+  const list = (S.ps && S.ps.decision_list) || [];
+  for (const d of list.slice().reverse()) {
     const p = document.createElement('div');
     p.className = 'decision';
     p.dataset.action = d.action;
@@ -391,64 +564,125 @@ function renderPlanFacts() {
 
 // ------------------------------------------------------------- plan load --
 
+// The compact rows (docs/API.md, "Compact plan") as candidate objects.
+function candidatesOf(table) {
+  const cols = table.columns;
+  return table.rows.map((r) => {
+    const c = {};
+    cols.forEach((k, i) => { c[k] = r[i]; });
+    return c;
+  });
+}
+
 async function loadPlan(row) {
   try {
-    const plan = await api(`/api/plans/${row}`);
+    const plan = await api(`/api/plans/${row}/compact`);
     const fresh = row !== S.planRow;
     S.plan = plan;
     S.planRow = row;
-    S.candidates = plan.plan_json.candidates || [];
-    S.byId = new Map(S.candidates.map((c) => [c.id, c]));
+    S.ps = {
+      plan: row, state: plan.state, current: plan.current && !plan.superseded,
+      superseded_reason: plan.superseded_reason, decision_list: plan.decision_list, goal: plan.goal,
+      current_plan: S.currentRow && S.currentRow > row ? S.currentRow : (plan.current ? row : S.currentRow),
+    };
     if (fresh) {
+      clearMessagesOf(row);
+      S.candidates = candidatesOf(plan.candidates);
+      S.byId = new Map(S.candidates.map((c) => [c.id, c]));
+      S.details = new Map();
+      rowNodes.clear();
       const w = plan.plan_json.options.weights;
       S.planWeights = { w_v: w.w_v, w_a: w.w_a, w_o: w.w_o };
       S.weights = Object.assign({}, S.planWeights);
-      S.selected = null;
-      S.custom = null;
-      S.customCell = null;
-      $('custom-info').textContent = 'No custom viewpoint yet.';
-      $('custom-preview').hidden = true;
+      S.pick = { kind: 'none' };
+      S.scene = null;
+      S.mapBase = null;
+      // A new plan starts from its own defaults, not the last plan's.
+      const pitch = $('custom-pitch');
+      pitch.value = 0;
+      $('custom-pitch-value').textContent = Number(pitch.value).toFixed(2);
+      $('custom-info').textContent = 'No custom viewpoint yet: click a cell on the map, or press C.';
+      delete $('custom-info').dataset.reachable;
       S.ranked = [];
+      S.rankIndex = new Map();
       S.rankWeights = null;
       S.topId = null;
+      clearTimeout(rankTimer);
+      S.rankDue = false;
       showWeights();
       renderPlanFacts();
+      // The ranking at the plan's weights came with the plan: the list shows
+      // without another round trip.
+      applyRanking(plan.ranking, ++S.rankSeq);
     }
     renderState();
-    await requestRanking();
     if (fresh) loadScene(row);
   } catch (e) {
     say(`cannot load plan ${row}: ${e.message}`, 'error');
   }
 }
 
-async function refreshPlan() {
+// The plan's state from the server (one answer: state, current, newest
+// plan, decisions, goal).
+async function refreshState() {
   if (S.planRow === null) return;
+  const row = S.planRow;
   try {
-    const plan = await api(`/api/plans/${S.planRow}`);
-    S.plan = plan;
+    const ps = await api(`/api/plans/${row}/decisions`);
+    if (row !== S.planRow) return;
+    if (ps.current_plan) S.currentRow = ps.current_plan;
+    S.ps = ps;
     renderState();
   } catch (e) {
-    say(`cannot refresh plan: ${e.message}`, 'error');
+    say(`cannot refresh the plan's state: ${e.message}`, 'error');
   }
 }
 
-async function poll() {
-  try {
-    const st = await api('/api/state');
-    $('where').textContent = `mission ${st.mission.name} · session ${st.session}`;
-    $('busy').textContent = st.jobs.length ? `planning ${st.jobs.length} capture(s)…` : '';
-    const changed = st.version !== S.version || st.current_plan !== S.currentRow;
-    S.version = st.version;
-    S.currentRow = st.current_plan;
-    if (S.planRow === null && st.current_plan) await loadPlan(st.current_plan);
-    else if (changed) await refreshPlan();
-    if (S.reconcileDue) await reconcile();
-  } catch (e) {
-    $('where').textContent = `server unreachable: ${e.message}`;
-    if (pendingDecision()) S.reconcileDue = true;  // ask again once it answers
+// /api/state: the session's newest plan and the planning jobs.
+async function pollState() {
+  const st = await api('/api/state');
+  $('where').textContent = `mission ${st.mission.name} · session ${st.session}`;
+  $('busy').textContent = st.jobs.length ? `planning ${st.jobs.length} capture(s)…` : '';
+  const newer = st.current_plan !== S.currentRow;
+  S.currentRow = st.current_plan;
+  return newer;
+}
+
+function sleep(ms) { return new Promise((r) => setTimeout(r, ms)); }
+
+// The server pushes plan changes through the long-poll on the session's
+// newest plan (GET /api/plans/P/decision?wait=): it answers when that plan
+// gets a decision or is superseded by a newer one; then the page asks for
+// the state of the plan on screen. Between answers /api/state is asked
+// every few seconds for planning jobs only.
+async function watch() {
+  for (;;) {
+    try {
+      const newer = await pollState();
+      if (S.planRow === null && S.currentRow) await loadPlan(S.currentRow);
+      else if (newer) await refreshState();
+      if (S.reconcileDue) await reconcile();
+      if (!S.currentRow) { await sleep(STATE_POLL_MS); continue; }
+      const target = S.currentRow;
+      const list = (S.planRow === target && S.ps && S.ps.decision_list) || null;
+      const since = list && list.length ? list[list.length - 1].id : 0;
+      const t0 = performance.now();
+      const r = await api(`/api/plans/${target}/decision?wait=${LONG_POLL_S}&since=${since}`,
+                          { timeoutMs: (LONG_POLL_S + 10) * 1000 });
+      const changed = !r.timed_out || !r.current;
+      if (changed) {
+        if (!r.current) await pollState();  // which plan is newest now
+        await refreshState();
+      }
+      // A long-poll the server answered at once (its waiting slots taken,
+      // or the plan already superseded) must not spin.
+      if (performance.now() - t0 < 500) await sleep(STATE_POLL_MS);
+    } catch (e) {
+      $('where').textContent = `server unreachable: ${e.message}`;
+      if (pendingDecision()) S.reconcileDue = true;  // ask again once it answers
+      await sleep(STATE_POLL_MS);
+    }
   }
-  setTimeout(poll, POLL_MS);
 }
 
 // ------------------------------------------------------------- decisions --
@@ -456,8 +690,7 @@ async function poll() {
 function operatorName() {
   const name = $('operator').value.trim();
   if (!name) {
-    say('Type your operator name first (top right).', 'error');
-    $('operator').focus();
+    say('Type your operator name first (top right, or press N).', 'error');
     return null;
   }
   localStorage.setItem('oanbv.operator', name);
@@ -494,56 +727,85 @@ function describe(p) {
   return b.action;
 }
 
-function acknowledged(text, id) {
-  say(text, 'ok');
+function acknowledged(text, id, plan) {
+  say(text, 'ok', plan);
   $('message').dataset.decision = id;
 }
 
-async function decide(action, extra = {}) {
+// What the page shows as the view to send, read back from the screen
+// (#pick), for the server to compare with the request (docs/API.md, "What
+// the operator saw").
+function shownView() {
+  const box = $('pick');
+  const shown = { plan: S.planRow };
+  if (box.dataset.kind === 'candidate') shown.candidate_id = Number(box.dataset.id);
+  if (box.dataset.kind === 'custom') {
+    shown.custom = { cell: box.dataset.cell.split(',').map(Number), pitch: Number(box.dataset.pitch) };
+  }
+  return shown;
+}
+
+async function decide(action) {
   if (!S.plan) return;
-  const operator = operatorName();
-  if (!operator) return;
-  const body = Object.assign({ operator, action, weights: S.weights }, extra);
-  if (action === 'reject' || action === 'replan') {
+  let body;
+  if (action === 'approve' || action === 'override') {
+    const s = sendable(action);
+    if (s.why) { say(`${s.label}: cannot send: ${s.why}.`, 'error'); return; }
+    body = Object.assign({}, s.body, { shown: shownView() });
+  } else {
+    body = { action };
     const reason = $('reason').value.trim();
     if (!reason) {
-      say(`${action} needs a reason: type it in the reason box, then press ${action === 'reject' ? 'R' : 'P'} again.`, 'error');
-      $('reason').focus();
+      say(`${action} needs a reason: type it in the reason box (E), then press ${action === 'reject' ? 'R' : 'P'}.`, 'error');
       return;
     }
-    body.reason = reason;
-  } else if ($('reason').value.trim()) {
-    body.reason = $('reason').value.trim();
   }
+  const operator = operatorName();
+  if (!operator) return;
+  body = Object.assign({ operator, weights: S.weights }, body);
+  if ($('reason').value.trim()) body.reason = $('reason').value.trim();
   body.request_id = newRequestId();
   await sendDecision({ plan: S.planRow, body });
 }
 
 async function sendDecision(p) {
   setPendingDecision(p);
-  say(`Sending your ${describe(p)}…`);
+  S.sending = true;
+  updateButtons();
+  say(`Sending your ${describe(p)}…`, '', p.plan);
   let out;
   try {
     out = await api(`/api/plans/${p.plan}/decisions`, { method: 'POST', body: p.body, timeoutMs: DECISION_TIMEOUT_MS });
   } catch (e) {
+    S.sending = false;
     if (e.status && e.status < 500) {
       // The server answered and refused it: nothing was stored.
       setPendingDecision(null);
-      say(`Your ${describe(p)} was NOT stored: refused (${e.status}): ${e.message}`, 'error');
-      if (e.status === 409) await poll_once();
+      say(`Your ${describe(p)} was NOT stored: refused (${e.status}): ${e.message}`, 'error', p.plan);
+      if (e.status === 409) { await pollState().catch(() => {}); await refreshState(); }
+      updateButtons();
       return;
     }
     // No answer, or a server error: it may or may not be stored.
-    say(`No answer to your ${describe(p)} (${e.message}); checking whether it was stored…`, 'error');
+    say(`No answer to your ${describe(p)} (${e.message}); checking whether it was stored…`, 'error', p.plan);
     await reconcile();
+    updateButtons();
     return;
   }
+  S.sending = false;
   setPendingDecision(null);
   const d = out.decision;
+  // Shown from the answer itself, without another round trip.
+  if (p.plan === S.planRow && S.ps) {
+    const list = (S.ps.decision_list || []).filter((x) => x.id !== d.id);
+    list.push(d);
+    S.ps = Object.assign({}, S.ps, { state: out.state, goal: out.goal, decision: d, decision_list: list });
+    renderState();
+  }
   acknowledged(`${out.already_stored ? 'Already stored' : 'Stored'} as decision ${d.id}: ${describe(p)}` +
-               (out.job ? `; replanning (job ${out.job})` : '') + '.', d.id);
+               (out.job ? `; replanning (job ${out.job})` : '') + '.', d.id, p.plan);
   $('reason').value = '';
-  if (p.plan === S.planRow) await refreshPlan();
+  updateButtons();
 }
 
 // Says whether the decision whose answer was not seen is stored.
@@ -551,23 +813,23 @@ async function reconcile() {
   S.reconcileDue = false;
   const p = pendingDecision();
   if (!p) return;
-  let plan;
+  let ps;
   try {
-    plan = await api(`/api/plans/${p.plan}`);
+    ps = await api(`/api/plans/${p.plan}/decisions`);
   } catch (e) {
     S.reconcileDue = e.status === undefined || e.status >= 500;
     say(`Not known yet whether your ${describe(p)} was stored (${e.message}); ` +
-        'the page asks again when the server answers.', 'error');
+        'the page asks again when the server answers.', 'error', p.plan);
     return;
   }
-  const d = (plan.decision_list || []).find((x) => x.request_id === p.body.request_id);
+  const d = (ps.decision_list || []).find((x) => x.request_id === p.body.request_id);
   if (d) {
     setPendingDecision(null);
-    acknowledged(`Your ${describe(p)} was stored as decision ${d.id}.`, d.id);
-    if (p.plan === S.planRow) { S.plan = plan; renderState(); }
+    acknowledged(`Your ${describe(p)} was stored as decision ${d.id}.`, d.id, p.plan);
+    if (p.plan === S.planRow) { S.ps = ps; renderState(); }
     return;
   }
-  say(`Your ${describe(p)} was NOT stored — send again (it cannot be stored twice).`, 'error');
+  say(`Your ${describe(p)} was NOT stored — send again (it cannot be stored twice).`, 'error', p.plan);
   $('resend').hidden = false;
 }
 
@@ -576,71 +838,59 @@ function resend() {
   if (p) sendDecision(p);
 }
 
-async function poll_once() {
-  try {
-    const st = await api('/api/state');
-    S.currentRow = st.current_plan;
-    await refreshPlan();
-  } catch (e) { /* the poll loop reports it */ }
-}
-
-function approve() {
-  const id = selectedId();
-  if (id === null) { say('Nothing to approve: no candidate sees the target.', 'error'); return; }
-  decide('approve', { candidate_id: id });
-}
-
-// Override sends whatever the operator picked last: the custom viewpoint
-// (map click) or a listed candidate.
-function override() {
-  const id = selectedId();
-  if (S.custom && S.custom.reachable && S.lastPick === 'custom') {
-    decide('override', { custom: { cell: S.customCell, pitch: S.custom.pitch } });
-  } else if (id !== null) {
-    decide('override', { candidate_id: id });
-  }
-}
-
-function overrideCustom() {
-  if (!(S.custom && S.custom.reachable)) return;
-  decide('override', { custom: { cell: S.customCell, pitch: S.custom.pitch } });
-}
-
 // ----------------------------------------------------- custom viewpoint --
 
-async function evaluateCustom() {
-  if (!S.customCell || !S.plan) return;
+let customTimer = null;
+
+// Picks the custom viewpoint at `cell` with the pitch slider's value: it is
+// what Override sends from now on, and it is evaluated (after `delay` ms,
+// so that arrow-key moves coalesce).
+function pickCustom(cell, delay = 0) {
   const pitch = Number($('custom-pitch').value);
-  try {
-    const v = await api(`/api/plans/${S.planRow}/viewpoint`, {
-      method: 'POST', body: { cell: S.customCell, pitch, weights: S.weights } });
-    S.custom = v;
-    const sc = v.score;
-    $('custom-info').innerHTML = '';
-    $('custom-info').append(
-      `Cell (${v.cell.join(', ')}) · ${v.cell_state} · base (${fmt(v.base_pose_in_world.x, 2)}, ` +
-      `${fmt(v.base_pose_in_world.y, 2)}) m, yaw ${fmt(v.base_pose_in_world.yaw, 2)}, pitch ${fmt(v.pitch, 2)}. ` +
-      `S_total ${fmt(sc.S_total, 4)} · S_v ${fmt(sc.S_v, 3)} · S_a ${fmt(sc.S_a, 4)} · S_o ${fmt(sc.S_o, 3)}. ${v.message}` +
-      (typeof v.unmapped_share === 'number' && v.unmapped_share >= 0.25
-        ? ` Looks across unmapped ground (${Math.round(100 * v.unmapped_share)} % of the body).` : ''));
-    $('custom-info').dataset.reachable = v.reachable;
-    const img = $('custom-preview');
-    img.hidden = !v.reachable;
-    if (v.reachable) setImage(img, v.preview_url);
-    if (v.reachable) S.lastPick = 'custom';
-    updateFrusta();
-    updateButtons();
-    drawMap();
-  } catch (e) {
-    S.custom = null;
-    $('custom-info').textContent = `Not a valid viewpoint: ${e.message}`;
-    $('custom-info').dataset.reachable = 'false';
-    $('custom-preview').hidden = true;
-    updateButtons();
-    drawMap();
-  }
+  const prev = S.pick.kind === 'custom' ? S.pick.result : null;
+  S.pick = { kind: 'custom', cell, pitch, result: prev };
+  $('custom-info').textContent = `Cell (${cell.join(', ')}), pitch ${signed(pitch, 2)}: evaluating…`;
+  delete $('custom-info').dataset.reachable;
+  renderAll();
+  clearTimeout(customTimer);
+  customTimer = setTimeout(evaluateCustom, delay);
 }
 
+async function evaluateCustom() {
+  clearTimeout(customTimer);
+  const p = S.pick;
+  if (p.kind !== 'custom' || !S.plan) return;
+  const row = S.planRow, cell = p.cell.slice(), pitch = p.pitch;
+  const stillPicked = () => row === S.planRow && S.pick.kind === 'custom' && S.pick.cell[0] === cell[0] &&
+    S.pick.cell[1] === cell[1] && S.pick.pitch === pitch;
+  try {
+    const v = await api(`/api/plans/${row}/viewpoint`, {
+      method: 'POST', body: { cell, pitch, weights: S.weights } });
+    if (!stillPicked()) return;
+    S.pick.result = v;
+    const sc = v.score;
+    const info = $('custom-info');
+    if (v.reachable) {
+      info.textContent =
+        `Cell (${v.cell.join(', ')}) · ${v.cell_state} · base (${fmt(v.base_pose_in_world.x, 2)}, ` +
+        `${fmt(v.base_pose_in_world.y, 2)}) m, yaw ${fmt(v.base_pose_in_world.yaw, 2)}, pitch ${fmt(v.pitch, 2)}. ` +
+        `S_total ${fmt(sc.S_total, 4)} · S_v ${fmt(sc.S_v, 3)} · S_a ${fmt(sc.S_a, 4)} · S_o ${fmt(sc.S_o, 3)}. ${v.message}` +
+        (typeof v.unmapped_share === 'number' && v.unmapped_share >= 0.25
+          ? ` Looks across unmapped ground (${Math.round(100 * v.unmapped_share)} % of the body).` : '');
+    } else {
+      // No score for a cell the robot cannot stand on: it is not a goal.
+      info.textContent = `Cell (${v.cell.join(', ')}) · ${v.cell_state}: NOT reachable, cannot be sent. ${v.message}`;
+    }
+    info.dataset.reachable = v.reachable;
+    renderAll();
+  } catch (e) {
+    if (!stillPicked()) return;
+    S.pick.result = { cell, pitch, reachable: false, message: e.message, cell_state: 'invalid' };
+    $('custom-info').textContent = `Not a valid viewpoint: ${e.message}`;
+    $('custom-info').dataset.reachable = 'false';
+    renderAll();
+  }
+}
 // ------------------------------------------------------------------ map --
 
 const CELL_COLORS = ['#111418', '#d0453a', '#e09a3a', '#6b7a99', '#3fbf5f'];  // CellState 0..4
@@ -664,49 +914,62 @@ function worldToCanvas(x, y) {
   return { x: (fx + 0.5) * g.px, y: g.h - (fy + 0.5) * g.px };
 }
 
-function drawMap() {
-  const g = mapGeometry();
-  const canvas = $('map');
-  const ctx = canvas.getContext('2d');
-  ctx.fillStyle = '#0b0d10';
-  ctx.fillRect(0, 0, canvas.width, canvas.height);
-  if (!g) {
-    ctx.fillStyle = '#8d98a8';
-    ctx.fillText(S.scene ? 'this capture has no elevation map' : 'loading…', 10, 20);
-    return;
-  }
+// The terrain layer changes only with the plan: drawn once into an
+// offscreen canvas, then copied under the markers on every repaint.
+function mapBase(g) {
+  if (S.mapBase) return S.mapBase;
   const { e, px } = g;
+  const c = document.createElement('canvas');
+  c.width = $('map').width; c.height = $('map').height;
+  const ctx = c.getContext('2d');
+  ctx.fillStyle = '#0b0d10';
+  ctx.fillRect(0, 0, c.width, c.height);
   let lo = Infinity, hi = -Infinity;
   for (const h of e.heights) if (h !== null) { lo = Math.min(lo, h); hi = Math.max(hi, h); }
   for (let iy = 0; iy < e.height; ++iy) {
     for (let ix = 0; ix < e.width; ++ix) {
       const i = iy * e.width + ix;
-      const st = e.state[i];
-      ctx.fillStyle = CELL_COLORS[st] || '#000';
+      ctx.fillStyle = CELL_COLORS[e.state[i]] || '#000';
       ctx.globalAlpha = e.heights[i] === null ? 1 : 0.55 + 0.45 * ((e.heights[i] - lo) / Math.max(1e-6, hi - lo));
       ctx.fillRect(ix * px, g.h - (iy + 1) * px, px, px);
     }
   }
+  S.mapBase = c;
+  return c;
+}
+
+function drawMap() {
+  const g = mapGeometry();
+  const canvas = $('map');
+  const ctx = canvas.getContext('2d');
   ctx.globalAlpha = 1;
+  if (!g) {
+    ctx.fillStyle = '#0b0d10';
+    ctx.fillRect(0, 0, canvas.width, canvas.height);
+    ctx.fillStyle = '#8d98a8';
+    ctx.fillText(S.scene ? 'this capture has no elevation map' : 'loading…', 10, 20);
+    return;
+  }
+  ctx.drawImage(mapBase(g), 0, 0);
   // Candidates by base position (the best pitch of each position shown).
   const best = new Map();
   for (const c of S.ranked) if (!best.has(c.position_index)) best.set(c.position_index, c);
   const top = S.ranked.length ? Math.max(1e-9, S.ranked[0].total) : 1;
   for (const c of best.values()) {
-    const p = worldToCanvas(c.base.x, c.base.y);
+    const p = worldToCanvas(c.x, c.y);
     ctx.fillStyle = c.eligible ? scoreCss(c.total / top) : '#555';
     ctx.fillRect(p.x - 2, p.y - 2, 4, 4);
   }
   const mark = (c, color, r) => {
     if (!c) return;
-    const p = worldToCanvas(c.base.x, c.base.y);
+    const p = worldToCanvas(c.x, c.y);
     ctx.strokeStyle = color; ctx.lineWidth = 2;
     ctx.beginPath(); ctx.arc(p.x, p.y, r, 0, 2 * Math.PI); ctx.stroke();
     ctx.beginPath(); ctx.moveTo(p.x, p.y);
-    ctx.lineTo(p.x + 2 * r * Math.cos(c.base.yaw), p.y - 2 * r * Math.sin(c.base.yaw)); ctx.stroke();
+    ctx.lineTo(p.x + 2 * r * Math.cos(c.yaw), p.y - 2 * r * Math.sin(c.yaw)); ctx.stroke();
   };
   mark(findRanked(S.topId), '#ff3df5', 6);
-  if (selectedId() !== S.topId) mark(findRanked(selectedId()), '#ffffff', 6);
+  if (pickedId() !== null && pickedId() !== S.topId) mark(findRanked(pickedId()), '#ffffff', 7);
   // Robot and target.
   const r = S.scene.robot.world_from_base;
   const rp = worldToCanvas(r[3], r[7]);
@@ -717,17 +980,50 @@ function drawMap() {
   ctx.lineTo(rp.x + 6 * Math.cos(yaw + 2.5), rp.y - 6 * Math.sin(yaw + 2.5));
   ctx.lineTo(rp.x + 6 * Math.cos(yaw - 2.5), rp.y - 6 * Math.sin(yaw - 2.5));
   ctx.fill();
+  drawPerson(ctx, g);
+  if (S.pick.kind === 'custom') {
+    const p = cellToCanvas(S.pick.cell[0], S.pick.cell[1]);
+    const ok = customReady() && S.pick.result.reachable;
+    ctx.strokeStyle = ok ? '#00e5ff' : '#ff5555';
+    ctx.lineWidth = 2;
+    const h = Math.max(4, g.px);
+    ctx.strokeRect(p.x - h, p.y - h, 2 * h, 2 * h);
+    if (customReady() && !S.pick.result.reachable) {
+      ctx.beginPath(); ctx.moveTo(p.x - h, p.y - h); ctx.lineTo(p.x + h, p.y + h);
+      ctx.moveTo(p.x + h, p.y - h); ctx.lineTo(p.x - h, p.y + h); ctx.stroke();
+    }
+  }
+  canvas.dataset.person = S.personOnMap ? 'on-map' : 'off-map';
+}
+
+// The person as a magenta ×, or, when the target lies beyond the map, an
+// arrow at the map's edge pointing to it with its distance.
+function drawPerson(ctx, g) {
   const t = S.scene.target_centroid_in_world;
   const tp = worldToCanvas(t[0], t[1]);
-  ctx.strokeStyle = '#ff3df5'; ctx.lineWidth = 2;
-  ctx.beginPath(); ctx.moveTo(tp.x - 5, tp.y - 5); ctx.lineTo(tp.x + 5, tp.y + 5);
-  ctx.moveTo(tp.x + 5, tp.y - 5); ctx.lineTo(tp.x - 5, tp.y + 5); ctx.stroke();
-  if (S.customCell) {
-    const p = cellToCanvas(S.customCell[0], S.customCell[1]);
-    ctx.strokeStyle = S.custom && S.custom.reachable ? '#00e5ff' : '#ff5555';
-    ctx.lineWidth = 2;
-    ctx.strokeRect(p.x - Math.max(4, px), p.y - Math.max(4, px), 2 * Math.max(4, px), 2 * Math.max(4, px));
+  ctx.strokeStyle = '#ff3df5'; ctx.fillStyle = '#ff3df5'; ctx.lineWidth = 2;
+  const inside = tp.x >= 0 && tp.y >= 0 && tp.x <= g.w && tp.y <= g.h;
+  S.personOnMap = inside;
+  if (inside) {
+    ctx.beginPath(); ctx.moveTo(tp.x - 5, tp.y - 5); ctx.lineTo(tp.x + 5, tp.y + 5);
+    ctx.moveTo(tp.x + 5, tp.y - 5); ctx.lineTo(tp.x - 5, tp.y + 5); ctx.stroke();
+    return;
   }
+  const cx = g.w / 2, cy = g.h / 2;
+  const dx = tp.x - cx, dy = tp.y - cy;
+  const s = Math.min((g.w / 2 - 10) / Math.max(1e-9, Math.abs(dx)), (g.h / 2 - 10) / Math.max(1e-9, Math.abs(dy)));
+  const ex = cx + dx * s, ey = cy + dy * s, a = Math.atan2(dy, dx);
+  ctx.beginPath();
+  ctx.moveTo(ex + 9 * Math.cos(a), ey + 9 * Math.sin(a));
+  ctx.lineTo(ex + 7 * Math.cos(a + 2.4), ey + 7 * Math.sin(a + 2.4));
+  ctx.lineTo(ex + 7 * Math.cos(a - 2.4), ey + 7 * Math.sin(a - 2.4));
+  ctx.fill();
+  const r = S.scene.robot.world_from_base;
+  const dist = Math.hypot(t[0] - r[3], t[1] - r[7]);
+  ctx.font = '11px system-ui, sans-serif';
+  const label = `person ${dist.toFixed(1)} m (off map)`;
+  const w = ctx.measureText(label).width;
+  ctx.fillText(label, Math.min(Math.max(4, ex - w / 2), g.w - w - 4), Math.min(Math.max(12, ey + (dy > 0 ? -12 : 20)), g.h - 4));
 }
 
 function canvasToCell(x, y) {
@@ -745,8 +1041,7 @@ function onMapClick(ev) {
   const y = (ev.clientY - rect.top) * canvas.height / rect.height;
   const cell = canvasToCell(x, y);
   if (!cell) return;
-  S.customCell = cell;
-  evaluateCustom();
+  pickCustom(cell);
 }
 
 // Test and tooling hook: canvas coordinates (CSS px, relative to the map) of
@@ -766,11 +1061,17 @@ window.oanbv = {
       if (d < bestD) { bestD = d; bestCell = [ix, iy]; }
     }
     if (!bestCell) return null;
-    const p = cellToCanvas(bestCell[0], bestCell[1]);
+    return this.cellOnScreen(bestCell);
+  },
+  // CSS px of a cell's centre, relative to the map.
+  cellOnScreen(cell) {
+    const p = cellToCanvas(cell[0], cell[1]);
     const canvas = $('map');
     const rect = canvas.getBoundingClientRect();
-    return { cell: bestCell, x: p.x * rect.width / canvas.width, y: p.y * rect.height / canvas.height };
+    return { cell, x: p.x * rect.width / canvas.width, y: p.y * rect.height / canvas.height };
   },
+  // Frames the 3D view has drawn (it draws on demand, not every frame).
+  frames() { return S.three ? S.three.frames() : 0; },
 };
 
 // ------------------------------------------------------------------- 3D --
@@ -785,22 +1086,6 @@ function scoreRgb(f) {
 function scoreCss(f) {
   const [r, g, b] = scoreRgb(f);
   return `rgb(${Math.round(255 * r)},${Math.round(255 * g)},${Math.round(255 * b)})`;
-}
-
-async function loadScene(row) {
-  try {
-    const scene = await api(`/api/plans/${row}/scene`);
-    if (row !== S.planRow) return;
-    S.scene = scene;
-    const pr = scene.robot.pitch_range;
-    const pitch = $('custom-pitch');
-    pitch.min = pr[0]; pitch.max = pr[1];
-    drawMap();
-    await build3d();
-  } catch (e) {
-    $('view3d-note').textContent = `3D data unavailable: ${e.message}`;
-    drawMap();
-  }
 }
 
 function frustumSegments(c, K, w, h, depth) {
@@ -847,7 +1132,7 @@ async function build3d() {
     return;
   }
   note.textContent = '';
-  const width = host.clientWidth || 600, height = host.clientHeight || 360;
+  const width = host.clientWidth || 600, height = host.clientHeight || 360;  // hidden: resized when shown
   renderer.setSize(width, height);
   renderer.setPixelRatio(Math.min(2, window.devicePixelRatio || 1));
   host.querySelectorAll('canvas').forEach((c) => c.remove());
@@ -930,25 +1215,33 @@ async function build3d() {
   controls.target.set(t[0], t[1], t[2]);
   controls.update();
 
-  let frame = 0;
-  const animate = () => {
-    frame = requestAnimationFrame(animate);
-    controls.update();
+  // Drawn on demand (an orbit, a new colour, a resize), at most once per
+  // animation frame: a laptop without a GPU renders in software, and a
+  // frame every 16 ms kept a core busy while nothing moved.
+  let frame = 0, frames = 0;
+  const draw = () => {
+    frame = 0;
+    ++frames;
     renderer.render(scene, camera);
   };
-  animate();
+  const requestDraw = () => { if (!frame) frame = requestAnimationFrame(draw); };
+  controls.addEventListener('change', requestDraw);
   const onResize = () => {
     const W = host.clientWidth || width, H = host.clientHeight || height;
     camera.aspect = W / H;
     camera.updateProjectionMatrix();
     renderer.setSize(W, H);
+    requestDraw();
   };
-  window.addEventListener('resize', onResize);
+  const resizer = new ResizeObserver(onResize);
+  resizer.observe(host);
   S.three = {
-    THREE, scene, frusta, highlight, K, w, h,
+    THREE, scene, frusta, highlight, K, w, h, requestDraw,
+    frames: () => frames,
     dispose() {
-      cancelAnimationFrame(frame);
-      window.removeEventListener('resize', onResize);
+      if (frame) cancelAnimationFrame(frame);
+      resizer.disconnect();
+      controls.dispose();
       renderer.dispose();
       renderer.domElement.remove();
     },
@@ -961,7 +1254,7 @@ function updateFrusta() {
   if (!T) return;
   const { THREE } = T;
   const colors = T.frusta.geometry.getAttribute('color');
-  const byId = new Map(S.ranked.map((c) => [c.id, c]));
+  const byId = S.rankIndex || new Map();
   const top = S.ranked.length ? Math.max(1e-9, S.ranked[0].total) : 1;
   S.candidates.forEach((c0, i) => {
     const c = byId.get(c0.id);
@@ -969,24 +1262,20 @@ function updateFrusta() {
     for (let k = 0; k < 16; ++k) colors.setXYZ(i * 16 + k, rgb[0], rgb[1], rgb[2]);
   });
   colors.needsUpdate = true;
-  // Recommendation and selection drawn larger, on top.
+  // Recommendation and the view to send drawn larger, on top.
+  for (const child of T.highlight.children) child.geometry.dispose();
   T.highlight.clear();
-  const add = (id, color, depth) => {
-    const c = byId.get(id);
+  const add = (c, color) => {
     if (!c) return;
-    const pts = frustumSegments(c, T.K, T.w, T.h, depth).flat();
+    const pts = frustumSegments(c, T.K, T.w, T.h, FRUSTUM_DEPTH * 2.2).flat();
     const g = new THREE.BufferGeometry();
     g.setAttribute('position', new THREE.Float32BufferAttribute(pts, 3));
     T.highlight.add(new THREE.LineSegments(g, new THREE.LineBasicMaterial({ color, depthTest: false })));
   };
-  add(S.topId, 0xff3df5, FRUSTUM_DEPTH * 2.2);
-  if (selectedId() !== S.topId) add(selectedId(), 0xffffff, FRUSTUM_DEPTH * 2.2);
-  if (S.custom && S.custom.reachable) {
-    const pts = frustumSegments(S.custom, T.K, T.w, T.h, FRUSTUM_DEPTH * 2.2).flat();
-    const g = new THREE.BufferGeometry();
-    g.setAttribute('position', new THREE.Float32BufferAttribute(pts, 3));
-    T.highlight.add(new THREE.LineSegments(g, new THREE.LineBasicMaterial({ color: 0x00e5ff, depthTest: false })));
-  }
+  add(byId.get(S.topId), 0xff3df5);
+  if (pickedId() !== null && pickedId() !== S.topId) add(byId.get(pickedId()), 0xffffff);
+  if (customReady() && S.pick.result.reachable) add(S.pick.result, 0x00e5ff);
+  T.requestDraw();
 }
 
 // --------------------------------------------------------------- review --
@@ -1080,50 +1369,107 @@ async function loadTimeline(session) {
   }
 }
 
+async function loadScene(row) {
+  try {
+    const scene = await api(`/api/plans/${row}/scene`);
+    if (row !== S.planRow) return;
+    S.scene = scene;
+    S.mapBase = null;
+    const pr = scene.robot.pitch_range;
+    const pitch = $('custom-pitch');
+    pitch.min = pr[0]; pitch.max = pr[1];
+    pitch.value = Math.min(pr[1], Math.max(pr[0], 0));
+    $('custom-pitch-value').textContent = Number(pitch.value).toFixed(2);
+    drawMap();
+    if (S.three) { S.three.dispose(); S.three = null; }
+    if (S.viz === '3d') await build3d();
+  } catch (e) {
+    $('view3d-note').textContent = `3D data unavailable: ${e.message}`;
+    drawMap();
+  }
+}
+
+// Map or 3D view in the same place (one screen on a laptop). The 3D view
+// is built the first time it is shown for a plan.
+async function showViz(which) {
+  S.viz = which;
+  $('map').hidden = which !== 'map';
+  $('view3d').hidden = which !== '3d';
+  $('show-map').classList.toggle('active', which === 'map');
+  $('show-3d').classList.toggle('active', which === '3d');
+  $('viz-help').textContent = which === 'map'
+    ? 'click a cell to propose a custom viewpoint (C focuses the map)'
+    : 'drag to orbit, wheel to zoom';
+  if (which === '3d' && S.scene && !S.three) await build3d();
+  else if (which === '3d' && S.three) S.three.requestDraw();
+}
+
 // ------------------------------------------------------------- keyboard --
 
-function typing(el) {
-  return el && (el.tagName === 'INPUT' && el.type !== 'range' || el.tagName === 'TEXTAREA' || el.tagName === 'SELECT');
+// A control that takes keys itself: shortcuts are off while it has the
+// focus (typing "r" in a name is a letter, ↑ on a slider moves the slider).
+function takesKeys(el) {
+  return !!el && (el.tagName === 'INPUT' || el.tagName === 'TEXTAREA' || el.tagName === 'SELECT' ||
+                  el.isContentEditable);
 }
+
+const MAP_STEPS = { ArrowUp: [0, 1], ArrowDown: [0, -1], ArrowLeft: [-1, 0], ArrowRight: [1, 0] };
+
+function focusMapCell() {
+  $('map').focus();
+  if (S.pick.kind !== 'custom' && S.scene && S.scene.elevation) {
+    const c = window.oanbv.reachableCellOnMap(0.5);
+    if (c) pickCustom(c.cell);
+  }
+}
+
+const ACTIONS = {
+  ArrowDown: () => moveSelection(1), j: () => moveSelection(1),
+  ArrowUp: () => moveSelection(-1), k: () => moveSelection(-1),
+  Home: () => select(S.topId),
+  a: () => decide('approve'), o: () => decide('override'),
+  r: () => decide('reject'), p: () => decide('replan'),
+  e: () => $('reason').focus(), n: () => $('operator').focus(),
+  c: () => { if (S.viz !== 'map') showViz('map'); focusMapCell(); },
+  '[': () => nudgePitch(-1), ']': () => nudgePitch(1),
+  m: () => showViz(S.viz === 'map' ? '3d' : 'map'),
+  l: () => { const n = S.ps && S.ps.current_plan; if (n && n !== S.planRow) loadPlan(n); },
+  v: () => showView(S.view === 'live' ? 'review' : 'live'),
+  '?': () => $('help').showModal(),
+};
 
 function onKey(ev) {
   if (ev.ctrlKey || ev.metaKey || ev.altKey) return;
-  if (typing(document.activeElement)) {
-    if (ev.key === 'Escape') document.activeElement.blur();
-    if (ev.key === 'Enter' && document.activeElement === $('reason')) document.activeElement.blur();
+  if ($('help').open) return;  // the dialog has the keys (Esc closes it)
+  const el = document.activeElement;
+  if (takesKeys(el)) {
+    // Enter or Esc leaves the field; every other key is the field's.
+    if (ev.key === 'Escape' || ev.key === 'Enter') {
+      if (el === $('operator')) saveOperator();
+      el.blur();
+      ev.preventDefault();
+    }
     return;
   }
   const k = ev.key;
-  if (document.activeElement === $('map') && S.customCell &&
-      ['ArrowUp', 'ArrowDown', 'ArrowLeft', 'ArrowRight', 'Enter'].includes(k)) {
-    const [ix, iy] = S.customCell;
-    const d = { ArrowUp: [0, 1], ArrowDown: [0, -1], ArrowLeft: [-1, 0], ArrowRight: [1, 0], Enter: [0, 0] }[k];
-    S.customCell = [ix + d[0], iy + d[1]];
-    drawMap();
-    if (k === 'Enter') evaluateCustom();
-    ev.preventDefault();
-    return;
-  }
-  const actions = {
-    'ArrowDown': () => moveSelection(1), 'j': () => moveSelection(1),
-    'ArrowUp': () => moveSelection(-1), 'k': () => moveSelection(-1),
-    'Home': () => select(S.topId),
-    'a': approve, 'o': override,
-    'r': () => decide('reject'), 'p': () => decide('replan'),
-    'c': () => {
-      $('map').focus();
-      if (!S.customCell && S.scene && S.scene.elevation) {
-        const c = window.oanbv.reachableCellOnMap(0.5);
-        if (c) S.customCell = c.cell;
-        drawMap();
+  if (el === $('map')) {
+    if (MAP_STEPS[k]) {
+      const d = MAP_STEPS[k];
+      const base = S.pick.kind === 'custom' ? S.pick.cell : (window.oanbv.reachableCellOnMap(0.5) || {}).cell;
+      if (base) {
+        const g = mapGeometry();
+        const cell = [Math.max(0, Math.min(g.e.width - 1, base[0] + d[0])),
+                      Math.max(0, Math.min(g.e.height - 1, base[1] + d[1]))];
+        pickCustom(cell, CUSTOM_DEBOUNCE_MS);
       }
-    },
-    '[': () => nudgePitch(-1), ']': () => nudgePitch(1),
-    'l': () => { if (S.currentRow) loadPlan(S.currentRow); },
-    'v': () => showView(S.view === 'live' ? 'review' : 'live'),
-    '?': () => $('help').showModal(),
-  };
-  const fn = actions[k] || actions[k.toLowerCase()];
+      ev.preventDefault();
+      return;
+    }
+    if (k === 'Enter') { evaluateCustom(); ev.preventDefault(); return; }
+    if (k === 'Escape') { $('map').blur(); ev.preventDefault(); return; }
+  }
+  if (k === 'Enter' || k === ' ') return;  // a focused button's own keys
+  const fn = ACTIONS[k] || ACTIONS[k.toLowerCase()];
   if (fn) {
     ev.preventDefault();
     fn();
@@ -1133,15 +1479,26 @@ function onKey(ev) {
 function nudgePitch(dir) {
   const p = $('custom-pitch');
   p.value = Number(p.value) + dir * Number(p.step);
-  $('custom-pitch-value').textContent = Number(p.value).toFixed(2);
-  if (S.customCell) evaluateCustom();
+  pitchChanged();
+}
+
+// The pitch belongs to the custom viewpoint: a change re-picks it.
+function pitchChanged() {
+  $('custom-pitch-value').textContent = Number($('custom-pitch').value).toFixed(2);
+  if (S.pick.kind === 'custom') pickCustom(S.pick.cell, CUSTOM_DEBOUNCE_MS);
+}
+
+function saveOperator() {
+  localStorage.setItem('oanbv.operator', $('operator').value.trim());
+  updateButtons();
 }
 
 // ----------------------------------------------------------------- wiring --
 
 function init() {
   $('operator').value = localStorage.getItem('oanbv.operator') || '';
-  $('operator').addEventListener('change', () => localStorage.setItem('oanbv.operator', $('operator').value.trim()));
+  $('operator').addEventListener('change', saveOperator);
+  $('operator').addEventListener('input', updateButtons);
   for (const k of KEYS) $(k).addEventListener('input', () => setWeight(k, Number($(k).value) / 1000));
   $('reset-weights').addEventListener('click', () => {
     if (!S.planWeights) return;
@@ -1149,9 +1506,9 @@ function init() {
     showWeights();
     scheduleRanking();
   });
-  $('approve').addEventListener('click', approve);
-  $('override').addEventListener('click', override);
-  $('override-custom').addEventListener('click', overrideCustom);
+  $('approve').addEventListener('click', () => decide('approve'));
+  $('override').addEventListener('click', () => decide('override'));
+  $('override-custom').addEventListener('click', () => { if (S.pick.kind === 'custom') decide('override'); });
   $('reject').addEventListener('click', () => decide('reject'));
   $('replan').addEventListener('click', () => decide('replan'));
   $('resend').addEventListener('click', resend);
@@ -1159,7 +1516,9 @@ function init() {
   $('custom-pitch').addEventListener('input', () => {
     $('custom-pitch-value').textContent = Number($('custom-pitch').value).toFixed(2);
   });
-  $('custom-pitch').addEventListener('change', () => { if (S.customCell) evaluateCustom(); });
+  $('custom-pitch').addEventListener('change', pitchChanged);
+  $('show-map').addEventListener('click', () => showViz('map'));
+  $('show-3d').addEventListener('click', () => showViz('3d'));
   $('tab-live').addEventListener('click', () => showView('live'));
   $('tab-review').addEventListener('click', () => showView('review'));
   $('help-button').addEventListener('click', () => $('help').showModal());
@@ -1168,10 +1527,10 @@ function init() {
   document.addEventListener('keydown', onKey);
   showWeights();
   drawMap();
-  updateButtons();
-  if (!TOKEN) say(`No token: ${NEEDS_TOKEN} (unless the server runs with --no-token).`, 'error');
+  renderState();
+  if (!TOKEN) say(`No token: ${NEEDS_TOKEN} (unless the server runs with --no-token).`, 'error', null);
   S.reconcileDue = !!pendingDecision();  // a decision sent before a reload
-  poll();
+  watch();
 }
 
 init();

@@ -254,10 +254,12 @@ async function main() {
   let reached = 0;
   cutting = true;
   await page.route(DECISIONS, async (route) => {
+    if (route.request().method() !== 'POST') return route.continue();  // the plan state (GET) still answers
     ++reached;
     await route.fetch();
     await route.abort('connectionreset');
   });
+  await page.keyboard.press('Escape');  // leave the slider: shortcuts are off while it has the focus
   await page.keyboard.press('a');
   await page.waitForFunction(() => /was stored as decision \d+/.test(document.getElementById('message').textContent),
                              null, { timeout: 15000 }).catch(async () => fail(`the page says: ${await message()}`));
@@ -295,7 +297,8 @@ async function main() {
   check(/S_total/.test(info), `custom viewpoint not scored: ${info}`);
   // The request never reaches the server: the page must say it is not stored.
   cutting = true;
-  await page.route(DECISIONS, (route) => route.abort('connectionrefused'));
+  await page.route(DECISIONS, (route) => (route.request().method() === 'POST'
+    ? route.abort('connectionrefused') : route.continue()));
   await page.click('#override-custom');
   await page.waitForFunction(() => /NOT stored/.test(document.getElementById('message').textContent), null,
                              { timeout: 15000 }).catch(async () => fail(`the page says: ${await message()}`));

@@ -19,7 +19,7 @@ const HAS_THREE = document.querySelector('meta[name="oanbv-three"]')?.content ==
 const RANKED_SHOWN = 24;      // list rows (previews) shown
 const FRUSTUM_DEPTH = 0.35;   // m, drawn frustum length
 const STATE_POLL_MS = 2000;   // /api/state (jobs, newest plan) between long-polls
-const LONG_POLL_S = 20;       // GET /api/plans/P/decision?wait=
+const LONG_POLL_S = 10;       // GET /api/plans/P/decision?wait= (holds a server worker meanwhile)
 const RANK_DEBOUNCE_MS = 30;  // slider moves within this are one ranking request
 const CUSTOM_DEBOUNCE_MS = 120;  // map cell moves by keyboard within this are one evaluation
 
@@ -1437,6 +1437,7 @@ const ACTIONS = {
   v: () => showView(S.view === 'live' ? 'review' : 'live'),
   '?': () => $('help').showModal(),
 };
+window.oanbv.shortcuts = Object.keys(ACTIONS);
 
 function onKey(ev) {
   if (ev.ctrlKey || ev.metaKey || ev.altKey) return;

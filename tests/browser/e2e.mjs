@@ -16,120 +16,41 @@
 // approved goal (after-move capture), see the old plan superseded, and find
 // both decisions in the review view with the credential they were made with;
 // a reload keeps working (the token stays in the tab's sessionStorage).
-// Screenshots go to --out (default build/test-output/browser). When
-// /usr/bin/chromium or playwright-core is missing it prints SKIPPED and
-// exits 0, except under CI (CI=true), where it fails saying what is missing.
-import { spawn, execFile, execFileSync } from 'node:child_process';
+// Then the operator-page suite of issue #24 (tests/browser/operator.mjs).
+// Screenshots go to --out (default build/test-output/browser); `--only e2e`
+// or `--only operator` runs one of the two. When /usr/bin/chromium or
+// playwright-core is missing it prints SKIPPED and exits 0, except under CI
+// (CI=true), where it fails saying what is missing.
+import { execFile } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
-import { fileURLToPath } from 'node:url';
 import { promisify } from 'node:util';
+import { check, fail, launch, step as setStep, loadChromium, log, makeCapture, newPage, only, oanbv, outRoot, startServer,
+         waitFor } from './harness.mjs';
+import { runOperatorSuite } from './operator.mjs';
 
-const here = path.dirname(fileURLToPath(import.meta.url));
-const root = path.resolve(here, '../..');
-const arg = (name, fallback) => {
-  const i = process.argv.indexOf(name);
-  return i > 0 && i + 1 < process.argv.length ? process.argv[i + 1] : fallback;
-};
-const oanbv = path.resolve(arg('--oanbv', path.join(root, 'build/bin/oanbv')));
-const out = path.resolve(arg('--out', path.join(root, 'build/test-output/browser')));
-const CHROMIUM = '/usr/bin/chromium';
-const PLAYWRIGHT = path.join(root, 'node_modules/playwright-core/index.mjs');
-
-const missing = [CHROMIUM, PLAYWRIGHT].filter((p) => !fs.existsSync(p));
-if (missing.length) {
-  const needs = `browser e2e needs ${CHROMIUM} (Debian package chromium) and ` +
-                `node_modules/playwright-core (npm install at the repo root); missing: ${missing.join(', ')}`;
-  if (/^(true|1)$/i.test(process.env.CI || '')) {
-    // Not the skip word: CTest's SKIP_REGULAR_EXPRESSION must not match a CI failure.
-    console.error(`FAILED: under CI the browser test must run; ${needs}`);
-    process.exit(1);
-  }
-  console.log(`SKIPPED: ${needs}`);
-  process.exit(0);
-}
-if (!fs.existsSync(oanbv)) {
-  console.error(`FAILED: no oanbv binary at ${oanbv}`);
-  process.exit(1);
-}
-const { chromium } = await import(PLAYWRIGHT);
-
-fs.rmSync(out, { recursive: true, force: true });
-fs.mkdirSync(out, { recursive: true });
-const work = path.join(out, 'work');
-fs.mkdirSync(work, { recursive: true });
-
-const log = (...a) => console.log('e2e:', ...a);
+const chromium = await loadChromium();
 const KEYS = ['w_v', 'w_a', 'w_o'];
-let server = null, browser = null, step = 'start';
-
-function fail(message) {
-  throw new Error(`${step}: ${message}`);
-}
-function check(cond, message) { if (!cond) fail(message); }
-
-async function waitFor(fn, what, ms = 30000) {
-  const t0 = Date.now();
-  for (;;) {
-    const v = await fn();
-    if (v) return v;
-    if (Date.now() - t0 > ms) fail(`timed out waiting for ${what}`);
-    await new Promise((r) => setTimeout(r, 100));
-  }
-}
-
-// A capture: the simulator's occluded-person scene, else the analytic fixture.
-function makeCapture(dir) {
-  try {
-    execFileSync(oanbv, ['simulate', '--out', dir, '--width', '320', '--height', '240', '--seed', '3',
-                         '--quiet', '--overwrite'], { stdio: 'pipe' });
-    return 'simulate';
-  } catch (e) {
-    log(`simulate failed (${String(e.stderr || e.message).trim().split('\n').pop()}); using the demo fixture`);
-    const demo = path.join(work, 'demo');
-    execFileSync(oanbv, ['demo', '--out', demo, '--headless'], { stdio: 'pipe' });
-    fs.cpSync(path.join(demo, 'capture'), dir, { recursive: true });
-    return 'fixture';
-  }
-}
+const servers = [], browsers = [];
 
 async function main() {
-  step = 'capture';
+  const out = path.join(outRoot, 'e2e');
+  fs.rmSync(out, { recursive: true, force: true });
+  const work = path.join(out, 'work');
+  fs.mkdirSync(work, { recursive: true });
+  setStep('capture');
   // Under --captures, the one folder a server reads capture directories from
   // without --allow-dir.
   const captures = path.join(work, 'captures');
   fs.mkdirSync(captures, { recursive: true });
   const captureA = path.join(captures, 'capture_a');
-  const source = makeCapture(captureA);
+  const source = makeCapture(captureA, work);
   log(`capture A from ${source}: ${captureA}`);
 
-  step = 'server';
-  const portFile = path.join(work, 'port');
-  server = spawn(oanbv, ['serve', '--port', '0', '--port-file', portFile, '--db', path.join(work, 'sessions.db'),
-                         '--captures', captures, '--positions', '30', '--pitches', '6',
-                         '--mission', 'e2e', '--session', 'browser'],
-                 { stdio: ['ignore', 'pipe', 'pipe'] });
-  const serverLog = fs.createWriteStream(path.join(out, 'server.log'));
-  server.stdout.pipe(serverLog);
-  server.stderr.pipe(serverLog);
-  // The URL the operator opens, as `oanbv serve` prints it.
-  let printed = '';
-  server.stdout.on('data', (d) => { printed += d; });
-  const pageUrl = await waitFor(() => (printed.match(/operator page at (http:\/\/\S+)/) || [])[1],
-                                'the URL printed by oanbv serve', 20000);
-  const url = new URL(pageUrl);
-  const token = url.searchParams.get('token');
-  check(/^[0-9a-f]{32,}$/.test(token || ''), `the printed URL carries no token: ${pageUrl}`);
-  const base = url.origin;
-  const auth = { Authorization: `Bearer ${token}` };
-  const api = async (p, body) => {
-    const r = await fetch(base + p, body ? { method: 'POST', body: JSON.stringify(body),
-                                             headers: { 'Content-Type': 'application/json', ...auth } }
-                                         : { headers: auth });
-    const j = await r.json();
-    if (!r.ok) fail(`${p} -> ${r.status}: ${j.error}`);
-    return j;
-  };
+  setStep('server');
+  const srv = await startServer(work, out);
+  servers.push(srv);
+  const { pageUrl, token, base, auth, api } = srv;
   const anonymous = await fetch(`${base}/api/plans`);
   check(anonymous.status === 401, `the API answered ${anonymous.status} without the token`);
   const sub = await api('/api/captures', { capture_dir: captureA });
@@ -138,31 +59,19 @@ async function main() {
   log(`plan ${planA}, recommended candidate ${recommended}`);
   check(recommended >= 0, 'the plan has no recommendation');
 
-  step = 'browser';
-  browser = await chromium.launch({
-    executablePath: CHROMIUM,
-    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
-           '--disable-background-networking', '--disable-component-update', '--disable-sync',
-           '--enable-unsafe-swiftshader', '--use-angle=swiftshader'],
-  });
-  const context = await browser.newContext({ viewport: { width: 1400, height: 1000 } });
-  const page = await context.newPage();
-  const pageErrors = [];
-  page.on('pageerror', (e) => pageErrors.push(e.message));
+  setStep('browser');
+  const browser = await launch(chromium);
+  browsers.push(browser);
+  const { page, errors: pageErrors, allow } = await newPage(browser, { width: 1400, height: 1000 });
   // While a step cuts the decision request off on purpose, the browser logs
   // that failed request; only that one error is expected.
-  let cutting = false;
-  page.on('console', (m) => {
-    if (m.type() !== 'error') return;
-    if (cutting && /Failed to load resource: net::ERR_CONNECTION_(RESET|REFUSED)/.test(m.text())) return;
-    pageErrors.push('console: ' + m.text());
-  });
+  const CUT = /Failed to load resource: net::ERR_CONNECTION_(RESET|REFUSED)/;
   const shot = async (name) => {
     await page.screenshot({ path: path.join(out, name), fullPage: true });
     log(`screenshot ${path.join(out, name)}`);
   };
 
-  step = 'recommendation';
+  setStep('recommendation');
   await page.goto(pageUrl);
   await page.fill('#operator', 'e2e-operator');
   await page.waitForFunction(() => !location.search.includes('token='), null, { timeout: 5000 });
@@ -181,7 +90,7 @@ async function main() {
   await page.waitForTimeout(1500);  // previews and the 3D view settle
   await shot('01-recommendation.png');
 
-  step = 'weights';
+  setStep('weights');
   // The page has the server's answer to its last ranking request on screen.
   const settled = () => page.waitForFunction(() => {
     const st = window.oanbv.state;
@@ -222,7 +131,7 @@ async function main() {
     (s, k) => s + Number(document.getElementById(k + '-value').textContent), 0));
   check(Math.abs(sum - 1) < 0.002, `the weights sum to ${sum}, not 1`);
 
-  step = 'stale ranking answers';
+  setStep('stale ranking answers');
   // The answer to an older request arrives after the newer one's: it must be dropped.
   let held = null, routed = 0;
   await page.route('**/ranking?*', (route) => {
@@ -247,12 +156,12 @@ async function main() {
   log(`ranking ${before.slice(0, 5)} -> ${after.slice(0, 5)}; top now ${top}`);
   await shot('02-reweighted.png');
 
-  step = 'approve, answer lost';
+  setStep('approve, answer lost');
   const DECISIONS = '**/api/plans/*/decisions';
   const message = () => page.textContent('#message');
   // The server stores the approval, and the page never sees its answer.
   let reached = 0;
-  cutting = true;
+  allow(CUT);
   await page.route(DECISIONS, async (route) => {
     if (route.request().method() !== 'POST') return route.continue();  // the plan state (GET) still answers
     ++reached;
@@ -264,7 +173,7 @@ async function main() {
   await page.waitForFunction(() => /was stored as decision \d+/.test(document.getElementById('message').textContent),
                              null, { timeout: 15000 }).catch(async () => fail(`the page says: ${await message()}`));
   await page.unroute(DECISIONS);
-  cutting = false;
+  allow(null);
   check(reached === 1, `the page sent the approval ${reached} times`);
   await page.waitForFunction(() => document.getElementById('state').textContent.trim() === 'approved', null,
                              { timeout: 15000 });
@@ -281,7 +190,7 @@ async function main() {
         approve.goal.weights.w_a > 0.99, 'the operator weights were not stored with the goal');
   await shot('03-approved.png');
 
-  step = 'override custom cell';
+  setStep('override custom cell');
   const cell = await page.evaluate(() => window.oanbv.reachableCellOnMap(0.4));
   check(cell, 'no reachable cell on the map');
   await page.locator('#map').scrollIntoViewIfNeeded();
@@ -296,14 +205,14 @@ async function main() {
   const info = await page.textContent('#custom-info');
   check(/S_total/.test(info), `custom viewpoint not scored: ${info}`);
   // The request never reaches the server: the page must say it is not stored.
-  cutting = true;
+  allow(CUT);
   await page.route(DECISIONS, (route) => (route.request().method() === 'POST'
     ? route.abort('connectionrefused') : route.continue()));
   await page.click('#override-custom');
   await page.waitForFunction(() => /NOT stored/.test(document.getElementById('message').textContent), null,
                              { timeout: 15000 }).catch(async () => fail(`the page says: ${await message()}`));
   await page.unroute(DECISIONS);
-  cutting = false;
+  allow(null);
   check((await api(`/api/plans/${planA}`)).decision_list.length === 1, 'the lost override was stored');
   check(await page.isVisible('#resend'), 'no Send again button');
   await page.click('#resend');
@@ -320,7 +229,7 @@ async function main() {
         'the decision list does not show the stored decision id');
   await shot('04-overridden.png');
 
-  step = 'after move';
+  setStep('after move');
   const captureB = path.join(captures, 'capture_b');
   const g = goal.base_pose_in_world;
   let moved = false;
@@ -351,7 +260,7 @@ async function main() {
   await page.waitForFunction((row) => window.oanbv.state.planRow === row &&
     document.getElementById('state').textContent.trim() === 'pending', planB, { timeout: 15000 });
 
-  step = 'review';
+  setStep('review');
   await page.keyboard.press('v');
   await page.waitForSelector(`.entry[data-plan="${planA}"]`, { timeout: 15000 });
   const entry = page.locator(`.entry[data-plan="${planA}"]`);
@@ -364,7 +273,7 @@ async function main() {
   await page.waitForTimeout(1500);
   await shot('06-review.png');
 
-  step = 'reload';
+  setStep('reload');
   // The token is gone from the URL but kept for this tab: a reload still works.
   await page.reload({ waitUntil: 'domcontentloaded' });
   await page.waitForFunction((row) => window.oanbv.state.planRow === row, planB, { timeout: 15000 });
@@ -377,15 +286,15 @@ async function main() {
 
 let code = 0;
 try {
-  await main();
+  if (!only || only === 'e2e') await main();
+  if (!only || only === 'operator') await runOperatorSuite(chromium, path.join(outRoot, 'operator'));
+  log('ALL PASSED');
 } catch (e) {
   console.error(`e2e: FAILED at ${e.message}${e.cause ? ` (${e.cause.message || e.cause})` : ''}`);
+  if (!(e instanceof Error) || !/^[^:]+: /.test(e.message)) console.error(e.stack);
   code = 1;
 } finally {
-  if (browser) await browser.close().catch(() => {});
-  if (server) {
-    server.kill('SIGTERM');
-    await new Promise((r) => { server.once('exit', r); setTimeout(r, 3000); });
-  }
+  for (const b of browsers) await b.close().catch(() => {});
+  for (const s of servers) await s.stop();
 }
 process.exit(code);

@@ -1,12 +1,14 @@
 #include "app/server/connections.h"
 
 #include <fcntl.h>
+#include <linux/sockios.h>
 #include <netdb.h>
 #include <netinet/in.h>
 #include <netinet/tcp.h>
 #include <poll.h>
 #include <sys/epoll.h>
 #include <sys/eventfd.h>
+#include <sys/ioctl.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
@@ -201,12 +203,31 @@ class ConnStream final : public httplib::Stream {
     return static_cast<ssize_t>(n);
   }
 
+  // The answer has a deadline too, counted from its first byte:
+  // request_timeout plus 1 s per min_body_rate bytes the client has taken
+  // (acknowledged, not merely queued in the kernel), so a client that
+  // reads a large answer a trickle at a time frees its worker.
   ssize_t write(const char* ptr, size_t size) override {
+    if (written_ == 0) answer_since_ = Clock::now();
     for (;;) {
       const ssize_t n = ::send(c_.fd, ptr, size, MSG_NOSIGNAL | MSG_DONTWAIT);
-      if (n >= 0) return n;
+      if (n >= 0) {
+        written_ += static_cast<size_t>(n);
+        return n;
+      }
       if (errno == EINTR) continue;
-      if ((errno != EAGAIN && errno != EWOULDBLOCK) || !is_writable()) return -1;
+      if (errno != EAGAIN && errno != EWOULDBLOCK) return -1;
+      int queued = 0;
+      const size_t taken =
+          ::ioctl(c_.fd, SIOCOUTQ, &queued) == 0 && static_cast<size_t>(queued) <= written_
+              ? written_ - static_cast<size_t>(queued)
+              : 0;
+      const Clock::time_point deadline =
+          answer_since_ + Dur(o_.request_timeout + double(taken) / double(o_.min_body_rate));
+      if (Clock::now() >= deadline || stopping_.load(std::memory_order_acquire)) return -1;
+      pollfd p{c_.fd, POLLOUT, 0};
+      if (::poll(&p, 1, PollMs(deadline)) < 0 && errno != EINTR) return -1;
+      if (p.revents & (POLLERR | POLLHUP)) return -1;
     }
   }
 
@@ -289,6 +310,8 @@ class ConnStream final : public httplib::Stream {
   const ConnectionOptions& o_;
   const std::atomic<bool>& stopping_;
   size_t consumed_ = 0;  // bytes httplib has read of this request
+  size_t written_ = 0;   // bytes of the answer sent
+  Clock::time_point answer_since_;
   size_t body_start_ = kNone, wire_limit_ = kNone, limit_ = 0;
   std::string what_ = "request body";
   bool close_after_ = false, read_failed_ = false;

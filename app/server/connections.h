@@ -18,7 +18,9 @@
 //    extend it (one byte per second buys 1/min_body_rate s per second); the
 //    request is answered 408. At most a quarter of the workers read bodies
 //    from the socket at once, so uploads and slow bodies never take every
-//    worker.
+//    worker. An answer has the same deadline from its first byte, counting
+//    the bytes the client has acknowledged: a client that reads a large
+//    answer a trickle at a time is cut off and frees its worker.
 //  * LimitRequestBody (called by the pre-routing handler) bounds the bytes
 //    a request's body may send, chunked framing included: a read beyond
 //    fails, and the answer is 413. (A compressed body is bounded by its

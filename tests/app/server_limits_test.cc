@@ -414,6 +414,68 @@ TEST_F(ServerLimitsTest, ATrickleCannotExtendItsRequestPastTheDeadline) {
   EXPECT_GT(HealthSeconds(port()), 0);
 }
 
+// An answer has a deadline too: clients that read a large answer (a
+// 10,000-candidate plan, 6.8 MB) a trickle at a time are cut off after
+// --request-timeout (plus 1 s per --min-body-rate bytes they took) instead
+// of each holding a worker until they have read it all. More of them than
+// there are workers would otherwise stop /api/health.
+TEST_F(ServerLimitsTest, ClientsReadingATrickleFreeTheirWorkers) {
+  Start({"--request-timeout", "2"});
+  auto c = server_->Client();
+  const json plan =
+      PostJson(c, "/api/captures?timeout=60",
+               {{"capture_dir", capture_a_}, {"options", {{"positions", 100}, {"pitches", 100}}}});
+  ASSERT_EQ(plan["_status"], 201) << plan.dump();
+  const std::string get =
+      head("GET", "/api/plans/" + std::to_string(plan["plan"]["plan"].get<int64_t>()), {});
+  std::vector<int> slow;
+  for (int i = 0; i < 34; ++i) {
+    const int fd = socket(AF_INET, SOCK_STREAM, 0);
+    const int small = 4096;  // set before connect: the window the server sees
+    setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &small, sizeof small);
+    sockaddr_in addr{};
+    addr.sin_family = AF_INET;
+    addr.sin_port = htons(static_cast<uint16_t>(port()));
+    addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ASSERT_EQ(connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr), 0);
+    send(fd, get.data(), get.size(), MSG_NOSIGNAL);
+    slow.push_back(fd);
+  }
+  std::atomic<bool> done{false};
+  std::atomic<size_t> answering{0};  // clients whose answer has begun
+  std::thread read([&] {
+    std::vector<bool> begun(slow.size(), false);
+    char buf[64];
+    while (!done) {
+      for (size_t i = 0; i < slow.size(); ++i)
+        if (recv(slow[i], buf, sizeof buf, MSG_DONTWAIT) > 0 && !begun[i]) {
+          begun[i] = true;
+          ++answering;
+        }
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+  });
+  // Every answer is made (0.4 s of CPU each) and being sent; then the
+  // 2 s deadline passes.
+  for (const auto t0 = Clock::now(); answering < slow.size() && Since(t0) < 120;)
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  ASSERT_EQ(answering.load(), slow.size());
+  std::this_thread::sleep_for(std::chrono::seconds(4));
+  double worst = 0;
+  for (int i = 0; i < 8; ++i) {
+    const double s = HealthSeconds(port());
+    EXPECT_GE(s, 0) << "health did not answer";
+    worst = std::max(worst, s);
+    std::this_thread::sleep_for(std::chrono::milliseconds(250));
+  }
+  std::cout << "[ measure ] 34 clients reading a 6.8 MB answer at 640 B/s: slowest /api/health "
+            << worst * 1000 << " ms\n";
+  EXPECT_LT(worst, 1.0);
+  done = true;
+  read.join();
+  for (int fd : slow) close(fd);
+}
+
 // Long-polls hold a worker each, so at most --max-waits wait; the others
 // answer at once with their state and timed_out. Health answers meanwhile.
 TEST_F(ServerLimitsTest, LongPollsBeyondTheCapAnswerAtOnce) {

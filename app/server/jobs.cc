@@ -146,17 +146,18 @@ namespace {
 
 // The id file: one decimal number, the first id not yet reserved. Read
 // and rewritten under an exclusive lock, so two servers on one database
-// reserve different blocks.
+// reserve different blocks; always 19 digits, so it is rewritten in place
+// by one small write and never left empty by a crash.
 int64_t ReserveIds(const std::string& path, int64_t at_least, int64_t block) {
   const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0)
-    throw InputError(path, "", std::string("cannot open the job id file: ") + std::strerror(errno));
+    throw RuntimeError("cannot open the job id file " + path + ": " + std::strerror(errno));
   struct Closer {
     int fd;
     ~Closer() { ::close(fd); }
   } closer{fd};
   if (::flock(fd, LOCK_EX) != 0)
-    throw InputError(path, "", std::string("cannot lock the job id file: ") + std::strerror(errno));
+    throw RuntimeError("cannot lock the job id file " + path + ": " + std::strerror(errno));
   char buf[32] = {0};
   const ssize_t n = ::pread(fd, buf, sizeof buf - 1, 0);
   int64_t next = 1;
@@ -170,12 +171,11 @@ int64_t ReserveIds(const std::string& path, int64_t at_least, int64_t block) {
     next = v;
   }
   next = std::max(next, at_least);
-  const std::string text = std::to_string(next + block) + "\n";
-  if (::ftruncate(fd, 0) != 0 ||
-      ::pwrite(fd, text.data(), text.size(), 0) != static_cast<ssize_t>(text.size()) ||
-      ::fsync(fd) != 0)
-    throw InputError(path, "",
-                     std::string("cannot write the job id file: ") + std::strerror(errno));
+  char text[24];
+  const int len =
+      std::snprintf(text, sizeof text, "%019lld\n", static_cast<long long>(next + block));
+  if (::pwrite(fd, text, static_cast<size_t>(len), 0) != len || ::fsync(fd) != 0)
+    throw RuntimeError("cannot write the job id file " + path + ": " + std::strerror(errno));
   return next;
 }
 

@@ -80,7 +80,8 @@ struct JobQueueOptions {
 
 class JobQueue {
  public:
-  // Reads the id file (creating it); throws InputError when it cannot.
+  // Reads the id file (creating it); throws InputError when it holds no
+  // id, RuntimeError when it cannot be read or written.
   JobQueue(SessionStore& store, const BodyModel& model, PlanCache& plans, Events& events,
            JobQueueOptions options);
   ~JobQueue();  // RequestStop() and Join()

@@ -102,12 +102,24 @@ class ServerProcess {
   }
   ~ServerProcess() { Stop(SIGTERM); }
 
-  // Sends `sig` and reaps the child; returns its exit status.
+  // Sends `sig` and reaps the child; returns its exit status. A server that
+  // does not stop within 20 s is killed and the test fails, rather than the
+  // test hanging until CTest's timeout.
   int Stop(int sig) {
     if (pid_ <= 0) return exit_code_;
     kill(pid_, sig);
     int status = 0;
-    waitpid(pid_, &status, 0);
+    bool reaped = false;
+    for (int i = 0; i < 2000 && !reaped; ++i) {
+      reaped = waitpid(pid_, &status, WNOHANG) == pid_;
+      if (!reaped) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    if (!reaped) {
+      ADD_FAILURE() << "oanbv serve (pid " << pid_ << ") did not stop within 20 s of signal " << sig
+                    << "; killed";
+      kill(pid_, SIGKILL);
+      waitpid(pid_, &status, 0);
+    }
     pid_ = -1;
     exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
     return exit_code_;

@@ -363,6 +363,12 @@ json CompactPlan(const ServerParts& p, const PlanRecord& rec) {
 }
 
 void AddCompactPlanRoutes(httplib::Server& s, const ServerParts& p) {
+  s.Get("/api/plans/current/compact", Wrap([p](const auto& req, auto& res) {
+          const int64_t session = SessionParam(p, req, nullptr);
+          const auto cur = p.store.CurrentPlan(session);
+          if (!cur) throw HttpError(404, "session " + std::to_string(session) + " has no plan yet");
+          SendJson(res, 200, CompactPlan(p, *cur));
+        }));
   s.Get(R"(/api/plans/(\d+)/compact)", Wrap([p](const auto& req, auto& res) {
           SendJson(res, 200, CompactPlan(p, PlanOr404(p.store, Row(req))));
         }));

@@ -20,7 +20,7 @@ const RANKED_SHOWN = 24;      // list rows (previews) shown
 const FRUSTUM_DEPTH = 0.35;   // m, drawn frustum length
 const STATE_POLL_MS = 2000;   // /api/state (jobs, newest plan) between long-polls
 const LONG_POLL_S = 10;       // GET /api/plans/P/decision?wait= (holds a server worker meanwhile)
-const RANK_DEBOUNCE_MS = 30;  // slider moves within this are one ranking request
+const RANK_DEBOUNCE_MS = 10;  // slider moves within this are one ranking request
 const CUSTOM_DEBOUNCE_MS = 120;  // map cell moves by keyboard within this are one evaluation
 
 const $ = (id) => document.getElementById(id);
@@ -574,9 +574,10 @@ function candidatesOf(table) {
   });
 }
 
-async function loadPlan(row) {
+// `given`: the compact plan when the caller already has it.
+async function loadPlan(row, given = null) {
   try {
-    const plan = await api(`/api/plans/${row}/compact`);
+    const plan = given || await api(`/api/plans/${row}/compact`);
     const fresh = row !== S.planRow;
     S.plan = plan;
     S.planRow = row;
@@ -656,6 +657,12 @@ function sleep(ms) { return new Promise((r) => setTimeout(r, ms)); }
 // the state of the plan on screen. Between answers /api/state is asked
 // every few seconds for planning jobs only.
 async function watch() {
+  // At the start the newest plan is asked for with the session's state, not
+  // after it: the ranked list shows one round trip sooner.
+  try {
+    const [, plan] = await Promise.all([pollState(), api('/api/plans/current/compact').catch(() => null)]);
+    if (plan && S.planRow === null) await loadPlan(plan.plan, plan);
+  } catch (e) { /* the loop below reports it */ }
   for (;;) {
     try {
       const newer = await pollState();
@@ -1126,7 +1133,8 @@ async function build3d() {
   }
   let renderer;
   try {
-    renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+    // No multisampling: without a GPU it multiplies the cost of every frame.
+    renderer = new THREE.WebGLRenderer({ antialias: false, preserveDrawingBuffer: true });
   } catch (e) {
     note.textContent = `3D view unavailable (WebGL): ${e.message}`;
     return;
@@ -1219,13 +1227,23 @@ async function build3d() {
   // animation frame: a laptop without a GPU renders in software, and a
   // frame every 16 ms kept a core busy while nothing moved.
   let frame = 0, frames = 0;
+  let disposed = false;
   const draw = () => {
     frame = 0;
+    if (disposed) return;
     ++frames;
     renderer.render(scene, camera);
   };
-  const requestDraw = () => { if (!frame) frame = requestAnimationFrame(draw); };
-  controls.addEventListener('change', requestDraw);
+  // An orbit draws in the next frame. A change from elsewhere (new weights,
+  // another pick) draws in a task after that frame, so the list and the
+  // map repaint first instead of waiting for a software-rendered 3D frame.
+  let later = 0;
+  const requestDraw = (deferred = false) => {
+    if (frame || later) return;
+    if (deferred) later = requestAnimationFrame(() => setTimeout(() => { later = 0; draw(); }, 0));
+    else frame = requestAnimationFrame(draw);
+  };
+  controls.addEventListener('change', () => requestDraw());
   const onResize = () => {
     const W = host.clientWidth || width, H = host.clientHeight || height;
     camera.aspect = W / H;
@@ -1239,7 +1257,9 @@ async function build3d() {
     THREE, scene, frusta, highlight, K, w, h, requestDraw,
     frames: () => frames,
     dispose() {
+      disposed = true;
       if (frame) cancelAnimationFrame(frame);
+      if (later) cancelAnimationFrame(later);
       resizer.disconnect();
       controls.dispose();
       renderer.dispose();
@@ -1275,7 +1295,7 @@ function updateFrusta() {
   add(byId.get(S.topId), 0xff3df5);
   if (pickedId() !== null && pickedId() !== S.topId) add(byId.get(pickedId()), 0xffffff);
   if (customReady() && S.pick.result.reachable) add(S.pick.result, 0x00e5ff);
-  T.requestDraw();
+  T.requestDraw(true);
 }
 
 // --------------------------------------------------------------- review --

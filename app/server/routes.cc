@@ -335,9 +335,6 @@ json CompactPlan(const ServerParts& p, const PlanRecord& rec) {
   j["ranking"] = p.rankings.Ranking(rec.id, WeightsFromJson(plan["options"]["weights"], "plan"));
   json rows = json::array();
   for (const json& c : candidates) {
-    json m = json::array();
-    const json& wfc = c["world_from_camera"];
-    for (size_t i = 0; i < 12 && i < wfc.size(); ++i) m.push_back(Cut(wfc[i].get<double>(), 1e4));
     const auto num = [&](const char* k, double scale) {
       return c.contains(k) && c[k].is_number() ? json(Cut(c[k].get<double>(), scale))
                                                : json(nullptr);
@@ -347,13 +344,12 @@ json CompactPlan(const ServerParts& p, const PlanRecord& rec) {
                     Cut(b["x"].get<double>(), 1e4), Cut(b["y"].get<double>(), 1e4),
                     Cut(b["z"].get<double>(), 1e4), Cut(b["yaw"].get<double>(), 1e4),
                     num("pitch", 1e4), num("S_v", 1e6), num("S_a", 1e6), num("S_o", 1e6),
-                    num("S_total", 1e6), c["n_in"], c["n_occ"], num("unmapped_share", 1e4), m});
+                    num("S_total", 1e6), c["n_in"], c["n_occ"], num("unmapped_share", 1e4)});
   }
-  j["candidates"] = {
-      {"columns",
-       {"id", "rank", "position_index", "reachable", "x", "y", "z", "yaw", "pitch", "S_v", "S_a",
-        "S_o", "S_total", "n_in", "n_occ", "unmapped_share", "world_from_camera"}},
-      {"rows", rows}};
+  j["candidates"] = {{"columns",
+                      {"id", "rank", "position_index", "reachable", "x", "y", "z", "yaw", "pitch",
+                       "S_v", "S_a", "S_o", "S_total", "n_in", "n_occ", "unmapped_share"}},
+                     {"rows", rows}};
   json ds = json::array();
   for (const auto& d : decisions) ds.push_back(DecisionJson(d));
   j["decision_list"] = ds;
@@ -371,6 +367,21 @@ void AddCompactPlanRoutes(httplib::Server& s, const ServerParts& p) {
         }));
   s.Get(R"(/api/plans/(\d+)/compact)", Wrap([p](const auto& req, auto& res) {
           SendJson(res, 200, CompactPlan(p, PlanOr404(p.store, Row(req))));
+        }));
+  // The candidates' camera poses, for the 3D view's frusta only: asked for
+  // when the 3D view is first shown, not with the list.
+  s.Get(R"(/api/plans/(\d+)/frusta)", Wrap([p](const auto& req, auto& res) {
+          const PlanRecord rec = PlanOr404(p.store, Row(req));
+          const json plan = json::parse(rec.plan_json);
+          json rows = json::array();
+          for (const json& c : plan["candidates"]) {
+            json m = json::array();
+            const json& wfc = c["world_from_camera"];
+            for (size_t i = 0; i < 12 && i < wfc.size(); ++i)
+              m.push_back(Cut(wfc[i].get<double>(), 1e4));
+            rows.push_back({c["id"], m});
+          }
+          SendJson(res, 200, {{"columns", {"id", "world_from_camera"}}, {"rows", rows}});
         }));
   s.Get(R"(/api/plans/(\d+)/candidates/(-?\d+))", Wrap([p](const auto& req, auto& res) {
           const PlanRecord rec = PlanOr404(p.store, Row(req));

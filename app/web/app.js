@@ -1112,6 +1112,21 @@ function frustumSegments(c, K, w, h, depth) {
   return seg;  // 16 points
 }
 
+// The candidates' camera poses (GET /api/plans/P/frusta), needed only by
+// the 3D view: fetched the first time it is shown for a plan.
+async function loadFrusta() {
+  const row = S.planRow;
+  if (S.frustaRow === row) return;
+  const f = await api(`/api/plans/${row}/frusta`);
+  if (row !== S.planRow) throw new Error('another plan was loaded');
+  for (const [id, m] of f.rows) {
+    const c = S.byId.get(id);
+    if (c) c.world_from_camera = m;
+  }
+  for (const c of S.ranked) c.world_from_camera = S.byId.get(c.id).world_from_camera;
+  S.frustaRow = row;
+}
+
 async function build3d() {
   const note = $('view3d-note');
   if (!HAS_THREE) {
@@ -1206,6 +1221,14 @@ async function build3d() {
   }
   // Candidate frusta (colours updated by updateFrusta when the weights move).
   const K = sc.camera.K, w = sc.camera.width, h = sc.camera.height;
+  try {
+    await loadFrusta();
+  } catch (e) {
+    renderer.dispose();
+    renderer.domElement.remove();
+    note.textContent = `3D view unavailable: ${e.message}`;
+    return;
+  }
   const pos = [];
   for (const c of S.candidates) for (const p of frustumSegments(c, K, w, h, FRUSTUM_DEPTH)) pos.push(...p);
   const fg = new THREE.BufferGeometry();

@@ -63,10 +63,9 @@ TEST_F(ServerShown, AnApprovalOfAnotherCandidateThanTheOneShownIsRefusedAndNotSt
   EXPECT_EQ(Stored(c, row), 0u);
 
   // The recommendation stands for an approve without candidate_id.
-  const json implicit = PostJson(c, Decisions(row),
-                                 {{"operator", "ana"},
-                                  {"action", "approve"},
-                                  {"shown", {{"candidate_id", second}}}});
+  const json implicit =
+      PostJson(c, Decisions(row),
+               {{"operator", "ana"}, {"action", "approve"}, {"shown", {{"candidate_id", second}}}});
   EXPECT_EQ(implicit["_status"], 409) << implicit.dump();
   EXPECT_EQ(Stored(c, row), 0u);
 
@@ -134,14 +133,12 @@ TEST_F(ServerShown, RequestsWithoutShownStayAcceptedAndAMalformedShownIs400) {
   auto c = server_->Client();
   const auto [first, second] = TwoEligible(c, row);
   ASSERT_GE(second, 0);
-  for (const json& bad : {json("candidate 3"), json({{"candidate_id", "3"}}),
-                          json({{"candidate_id", -1}}), json({{"plan", "one"}}),
-                          json({{"custom", {{"cell", {1}}, {"pitch", 0}}}})}) {
-    const json r = PostJson(c, Decisions(row),
-                            {{"operator", "ana"},
-                             {"action", "approve"},
-                             {"candidate_id", first},
-                             {"shown", bad}});
+  for (const json& bad :
+       {json("candidate 3"), json({{"candidate_id", "3"}}), json({{"candidate_id", -1}}),
+        json({{"plan", "one"}}), json({{"custom", {{"cell", {1}}, {"pitch", 0}}}})}) {
+    const json r = PostJson(
+        c, Decisions(row),
+        {{"operator", "ana"}, {"action", "approve"}, {"candidate_id", first}, {"shown", bad}});
     EXPECT_EQ(r["_status"], 400) << bad.dump() << ": " << r.dump();
     EXPECT_NE(ErrorOf(r).find("shown"), std::string::npos) << ErrorOf(r);
   }
@@ -188,7 +185,17 @@ TEST_F(ServerShown, TheCompactPlanHasTheRankedListAndEveryCandidateInFewerBytes)
     EXPECT_EQ(rows[i][col("id")], f["id"]);
     EXPECT_NEAR(rows[i][col("S_total")].get<double>(), f["S_total"].get<double>(), 1e-6);
     EXPECT_NEAR(rows[i][col("yaw")].get<double>(), f["base"]["yaw"].get<double>(), 1e-4);
-    EXPECT_EQ(rows[i][col("world_from_camera")].size(), 12u);
+  }
+  // The camera poses for the 3D view come on their own.
+  const json frusta = GetJson(c, Plan(row) + "/frusta");
+  ASSERT_EQ(frusta["rows"].size(), rows.size());
+  for (size_t i = 0; i < rows.size(); ++i) {
+    const json& f = full["plan_json"]["candidates"][i];
+    EXPECT_EQ(frusta["rows"][i][0], f["id"]);
+    ASSERT_EQ(frusta["rows"][i][1].size(), 12u);
+    for (size_t k = 0; k < 12; ++k)
+      EXPECT_NEAR(frusta["rows"][i][1][k].get<double>(), f["world_from_camera"][k].get<double>(),
+                  1e-4);
   }
   // The ranked list at the plan's weights, as /ranking answers it.
   const json w = compact["plan_json"]["options"]["weights"];
@@ -219,8 +226,7 @@ TEST_F(ServerShown, ThePlanStateNamesTheNewestPlanOnceItIsSuperseded) {
   EXPECT_EQ(st["current"], true);
   EXPECT_EQ(st["current_plan"], a);
   EXPECT_EQ(st["decision_list"].size(), 0u);
-  const json approved =
-      PostJson(c, Decisions(a), {{"operator", "ana"}, {"action", "approve"}});
+  const json approved = PostJson(c, Decisions(a), {{"operator", "ana"}, {"action", "approve"}});
   ASSERT_EQ(approved["_status"], 201) << approved.dump();
   const int64_t b = Submit(capture_b_);
   ASSERT_GT(b, a);

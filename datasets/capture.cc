@@ -524,6 +524,7 @@ Capture ReadCapture(const std::string& dir_str, const CaptureReadOptions& option
                                "max_manifest_bytes, --max-manifest-bytes");
   Capture c;
   c.directory = dir_str;
+  c.mesh_limits = options.mesh;
   Fields f{mf, &c.warnings};
   if (!m.is_object()) throw InputError(mf, "", "manifest must be a JSON object");
   f.WarnUnknown(m, kTopKeys, "");
@@ -777,13 +778,13 @@ void WriteCapture(const Capture& c, const std::string& dir_str, const WriteOptio
 
 // ------------------------------------------------------------------ hash --
 
-std::string CaptureHash(const std::string& dir_str) {
+std::string CaptureHash(const std::string& dir_str, const CaptureReadOptions& options) {
   const fs::path dir(dir_str);
   Fnv1a h;
   auto feed = [&](const std::string& bytes) { h.Feed(bytes); };
   const fs::path manifest = dir / kManifestName;
-  const json m =
-      ParseJsonFile(manifest, CaptureReadOptions().max_manifest_bytes, "max_manifest_bytes");
+  const json m = ParseJsonFile(manifest, options.max_manifest_bytes,
+                               "max_manifest_bytes, --max-manifest-bytes");
   feed(ReadFileBytes(manifest));
   if (m.contains("files") && m["files"].is_object()) {
     for (auto it = m["files"].begin(); it != m["files"].end(); ++it) {

@@ -75,7 +75,10 @@ struct Capture {
   std::map<std::string, std::string> extra_files;
 
   // Filled by the reader.
-  std::string directory;              // where it was read from
+  std::string directory;  // where it was read from
+  // The limits it was read with; what reads its files later (the human
+  // mesh, by the plan path) applies the same ones.
+  MeshReadOptions mesh_limits;
   std::vector<std::string> warnings;  // unknown keys, dropped non-finite points
 
   Rigid3d world_from_camera() const { return world_from_base * base_from_camera; }
@@ -149,8 +152,11 @@ void WriteCapture(const Capture& capture, const std::string& dir,
 void CheckCapture(const Capture& capture, const std::string& where = "capture");
 
 // A stable 64-bit FNV-1a hash (hex) of the manifest and every file it names:
-// identifies "the same capture" for plans and sessions.
-std::string CaptureHash(const std::string& dir);
+// identifies "the same capture" for plans and sessions. The manifest is
+// read under `options.max_manifest_bytes`, the limit the capture was read
+// with (ReadCapture has checked the other files).
+std::string CaptureHash(const std::string& dir,
+                        const CaptureReadOptions& options = CaptureReadOptions());
 
 // Summaries for `oanbv capture info`.
 nlohmann::json CaptureInfoJson(const Capture& capture);

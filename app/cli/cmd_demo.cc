@@ -64,7 +64,8 @@ int RunDemo(const DemoArgs& a) {
   std::cout << "[2/4] planning the next best view\n";
   const Capture capture = ReadCapture(capture_dir, read_options);
   const BodyModel model = SelectBodyModel(a.body_model, model_options);
-  const PlanRun run = PlanCapture(capture, CaptureHash(capture_dir), model, PipelineOptions());
+  const PlanRun run =
+      PlanCapture(capture, CaptureHash(capture_dir, read_options), model, PipelineOptions());
   PlanOutputOptions po;
   po.title =
       "OA-NBV demo plan (" + a.family + " " + a.env + ", seed " + std::to_string(a.seed) + ")";

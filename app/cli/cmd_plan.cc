@@ -193,10 +193,11 @@ int RunPlan(const PlanArgs& a) {
   // server and `oanbv report` find it from any working directory.
   const std::string capture_dir =
       a.ask ? std::filesystem::weakly_canonical(a.capture).string() : a.capture;
-  Capture capture = ReadCapture(capture_dir, CaptureReadOptionsFrom(a.readers));
+  const CaptureReadOptions read = CaptureReadOptionsFrom(a.readers);
+  Capture capture = ReadCapture(capture_dir, read);
   for (const auto& w : capture.warnings) std::cerr << "warning: " << w << "\n";
   const BodyModel model = SelectBodyModel(a.body_model, BodyModelReadOptionsFrom(a.readers));
-  PlanRun run = PlanCapture(capture, CaptureHash(capture_dir), model, options);
+  PlanRun run = PlanCapture(capture, CaptureHash(capture_dir, read), model, options);
   PlanOutputs outputs;
   if (!a.out.empty()) {
     PlanOutputOptions po;

@@ -456,10 +456,11 @@ json PlanContext::SceneJson(size_t max_points) {
   return j;
 }
 
-std::shared_ptr<PlanContext> LoadPlanContext(const PlanRecord& record, const BodyModel& model) {
+std::shared_ptr<PlanContext> LoadPlanContext(const PlanRecord& record, const BodyModel& model,
+                                             const CaptureReadOptions& read) {
   const std::string where = "plan " + std::to_string(record.id);
-  Capture capture = ReadCapture(record.capture_dir);
-  if (CaptureHash(record.capture_dir) != record.capture_hash)
+  Capture capture = ReadCapture(record.capture_dir, read);
+  if (CaptureHash(record.capture_dir, read) != record.capture_hash)
     throw InputError(
         where, "capture_dir",
         "the capture at " + record.capture_dir + " changed on disk since the plan was made");

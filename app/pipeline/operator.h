@@ -139,7 +139,8 @@ class PlanContext {
 // custom viewpoints and preview marks use the same P_bg as the ranked list
 // the operator saw. Throws InputError when the capture is gone or changed,
 // or when this build does not reproduce the stored plan.
-std::shared_ptr<PlanContext> LoadPlanContext(const PlanRecord& record, const BodyModel& model);
+std::shared_ptr<PlanContext> LoadPlanContext(const PlanRecord& record, const BodyModel& model,
+                                             const CaptureReadOptions& read = CaptureReadOptions());
 
 // What an operator asked for, as parsed from the page, the API or --ask.
 struct DecisionRequest {

@@ -53,7 +53,7 @@ EstimatedMesh EstimateFromCapture(const Capture& c, const BodyModel& model) {
     return MeshFromSmpl(model, *h.smpl, h.frame, camera_from_world, c.camera, h.hmr_camera_K);
 #ifdef OANBV_HAVE_MESH_IO
   const std::string path = (fs::path(c.directory) / *h.mesh_file).string();
-  const MeshData mesh = LoadMesh(path);
+  const MeshData mesh = LoadMesh(path, "human.mesh", c.mesh_limits);
   EstimatedMesh m;
   m.vertices_in_camera = mesh.vertices;
   m.faces = mesh.faces;

@@ -173,4 +173,24 @@ std::string ReadFileBytes(const std::filesystem::path& p) {
   return std::string(std::istreambuf_iterator<char>(in), {});
 }
 
+void PublicNames::Add(const std::filesystem::path& path, const std::string& shown) {
+  std::error_code ec;
+  for (const std::filesystem::path& p :
+       {path, std::filesystem::absolute(path, ec), std::filesystem::weakly_canonical(path, ec)}) {
+    std::string s = p.lexically_normal().string();
+    while (s.size() > 1 && s.back() == '/') s.pop_back();
+    if (s.size() > 1 && s != shown) names_.emplace_back(s, shown);
+  }
+  std::sort(names_.begin(), names_.end(),
+            [](const auto& a, const auto& b) { return a.first.size() > b.first.size(); });
+}
+
+std::string PublicNames::Apply(std::string text) const {
+  for (const auto& [path, shown] : names_)
+    for (size_t at = text.find(path); at != std::string::npos;
+         at = text.find(path, at + shown.size()))
+      text.replace(at, path.size(), shown);
+  return text;
+}
+
 }  // namespace oanbv::app

@@ -13,6 +13,8 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -70,5 +72,18 @@ bool IsWithin(const std::filesystem::path& root, const std::filesystem::path& pa
 std::string Clip(const std::string& text, size_t max_chars = 64);
 std::string MimeOf(const std::string& name);
 std::string ReadFileBytes(const std::filesystem::path& p);
+
+// The server's own paths as a client may see them: each absolute path
+// added (as configured, absolute and canonical) is replaced by a public
+// name, longest first, so a message names "captures/capture-1f2e/rgb.png"
+// or "upload/rgb.png", never where the server keeps them.
+class PublicNames {
+ public:
+  void Add(const std::filesystem::path& path, const std::string& shown);
+  std::string Apply(std::string text) const;
+
+ private:
+  std::vector<std::pair<std::string, std::string>> names_;
+};
 
 }  // namespace oanbv::app

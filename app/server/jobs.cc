@@ -193,6 +193,7 @@ std::string BudgetMessage(double seconds) {
 JobQueue::JobQueue(SessionStore& store, const BodyModel& model, PlanCache& plans, Events& events,
                    JobQueueOptions options)
     : store_(store), model_(model), plans_(plans), events_(events), options_(std::move(options)) {
+  if (!options_.captures_root.empty()) public_names_.Add(options_.captures_root, "captures");
   if (!options_.id_file.empty()) {
     next_id_ = ReserveIds(options_.id_file, 1, kIdBlock);
     reserved_ = next_id_ + kIdBlock;
@@ -310,8 +311,8 @@ void JobQueue::WorkerLoop() {
     int status = 0;
     int64_t plan_row = 0;
     try {
-      Capture capture = ReadCapture(job.capture_dir);
-      const std::string hash = CaptureHash(job.capture_dir);
+      Capture capture = ReadCapture(job.capture_dir, options_.read);
+      const std::string hash = CaptureHash(job.capture_dir, options_.read);
       cancel.ThrowIfCancelled();
       PlanRun run = PlanCapture(capture, hash, model_, job.options, &cancel);
       cancel.ThrowIfCancelled();  // a plan finished past its budget is not stored either
@@ -345,6 +346,8 @@ void JobQueue::WorkerLoop() {
     }
     if (!error.empty()) {
       std::cerr << "serve: job " << id << ": " << error << "\n";
+      // The log keeps the server's paths; the client sees public names.
+      error = public_names_.Apply(error);
       if (job.remove_dir_on_failure) {
         std::error_code ec;
         fs::remove_all(job.capture_dir, ec);

@@ -34,6 +34,7 @@
 
 #include "app/pipeline/plan_path.h"
 #include "app/server/events.h"
+#include "app/server/http_util.h"
 #include "app/server/plan_cache.h"
 #include "core/geometry/cancel.h"
 #include "sessions/session_store.h"
@@ -76,6 +77,10 @@ struct JobQueueOptions {
   int64_t normal_candidates = 1000;
   // Where the next job id is kept ("" = ids from 1, not kept).
   std::string id_file;
+  CaptureReadOptions read;  // the server's reader limits (--max-points, ...)
+  // The captures root as clients may name it: a job's error says
+  // "captures/capture-1f2e/..." rather than where the server keeps it.
+  std::string captures_root;
 };
 
 class JobQueue {
@@ -107,6 +112,7 @@ class JobQueue {
   PlanCache& plans_;
   Events& events_;
   const JobQueueOptions options_;
+  PublicNames public_names_;  // options_.captures_root as "captures"
   std::thread worker_;
   std::mutex mu_;
   std::condition_variable cv_;

@@ -5,11 +5,15 @@
 #include <utility>
 
 #include "app/server/http_util.h"
+#include "core/geometry/error.h"
 
 namespace oanbv::app {
 
-PlanCache::PlanCache(SessionStore& store, const BodyModel& model, size_t capacity)
-    : store_(store), model_(model), capacity_(capacity < 1 ? 1 : capacity) {}
+PlanCache::PlanCache(SessionStore& store, const BodyModel& model, size_t capacity,
+                     CaptureReadOptions read, const std::string& captures_root)
+    : store_(store), model_(model), capacity_(capacity < 1 ? 1 : capacity), read_(std::move(read)) {
+  if (!captures_root.empty()) public_names_.Add(captures_root, "captures");
+}
 
 std::shared_ptr<PlanContext> PlanCache::Get(int64_t row) {
   std::promise<std::shared_ptr<PlanContext>> promise;
@@ -32,7 +36,11 @@ std::shared_ptr<PlanContext> PlanCache::Get(int64_t row) {
     try {
       const auto record = store_.GetPlan(row);
       if (!record) throw HttpError(404, "unknown plan " + std::to_string(row));
-      promise.set_value(LoadPlanContext(*record, model_));
+      try {
+        promise.set_value(LoadPlanContext(*record, model_, read_));
+      } catch (const InputError& e) {
+        throw InputError("", "", public_names_.Apply(e.what()));
+      }
     } catch (...) {
       promise.set_exception(std::current_exception());
       std::lock_guard<std::mutex> lock(mu_);

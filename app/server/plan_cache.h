@@ -15,14 +15,18 @@
 #include <mutex>
 
 #include "app/pipeline/operator.h"
+#include "app/server/http_util.h"
 #include "sessions/session_store.h"
 
 namespace oanbv::app {
 
 class PlanCache {
  public:
-  // Keeps at most `capacity` (>= 1) contexts.
-  PlanCache(SessionStore& store, const BodyModel& model, size_t capacity);
+  // Keeps at most `capacity` (>= 1) contexts; captures are re-read with
+  // `read` (the server's limits), and a failed reload's message names the
+  // captures root as "captures", not by its path on the server.
+  PlanCache(SessionStore& store, const BodyModel& model, size_t capacity,
+            CaptureReadOptions read = CaptureReadOptions(), const std::string& captures_root = "");
 
   // The context of store row `row`. Throws HttpError 404 for an unknown
   // plan and InputError when its capture is gone or changed; a failed load
@@ -38,6 +42,8 @@ class PlanCache {
   SessionStore& store_;
   const BodyModel& model_;
   const size_t capacity_;
+  const CaptureReadOptions read_;
+  PublicNames public_names_;
   std::mutex mu_;
   std::map<int64_t, ContextFuture> contexts_;
   std::list<int64_t> lru_;  // most recent first

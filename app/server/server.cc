@@ -229,13 +229,18 @@ struct OperatorServer::Impl {
       throw InputError("--vendor-dir", "",
                        options.vendor_dir + " holds no three/build/three.module.js");
     assets = std::make_unique<PageAssets>(vendor_dir);
-    plans = std::make_unique<PlanCache>(*store, model, options.cached_plans);
+    CaptureReadOptions read = options.capture_read;
+    read.allow_outside_links = false;
+    plans = std::make_unique<PlanCache>(*store, model, options.cached_plans, read, captures_dir);
     JobQueueOptions queue;
     queue.budget_seconds = options.job_budget_seconds;
     queue.normal_candidates = CandidateCount(options.pipeline.plan.generator);
     // Next to the database, as the captures are: ids stay unique across
     // restarts of a server on this database.
     queue.id_file = options.db_path + ".jobs";
+    queue.read = options.capture_read;
+    queue.read.allow_outside_links = false;
+    queue.captures_root = captures_dir;
     jobs = std::make_unique<JobQueue>(*store, model, *plans, events, queue);
     rankings = std::make_unique<PlanRankings>(*store, options.cached_plans);
     decisions = std::make_unique<Decisions>(*store, *plans, *jobs, events, options.pipeline);

@@ -32,35 +32,6 @@ std::string RandomName(const std::string& prefix) {
   return prefix + std::to_string(rd()) + std::to_string(rd());
 }
 
-// The server's own paths as a client may see them: each absolute path
-// (as configured, absolute and canonical) is replaced by a public name,
-// longest first, so a message names "captures/capture-1f2e/rgb.png" or
-// "upload/rgb.png", never where the server keeps them.
-class PublicNames {
- public:
-  void Add(const fs::path& path, const std::string& shown) {
-    std::error_code ec;
-    for (const fs::path& p : {path, fs::absolute(path, ec), fs::weakly_canonical(path, ec)}) {
-      std::string s = p.lexically_normal().string();
-      while (s.size() > 1 && s.back() == '/') s.pop_back();
-      if (s.size() > 1 && s != shown) names_.emplace_back(s, shown);
-    }
-    std::sort(names_.begin(), names_.end(),
-              [](const auto& a, const auto& b) { return a.first.size() > b.first.size(); });
-  }
-
-  std::string Apply(std::string text) const {
-    for (const auto& [path, shown] : names_)
-      for (size_t at = text.find(path); at != std::string::npos;
-           at = text.find(path, at + shown.size()))
-        text.replace(at, path.size(), shown);
-    return text;
-  }
-
- private:
-  std::vector<std::pair<std::string, std::string>> names_;
-};
-
 PublicNames NamesFor(const SubmissionPolicy& policy) {
   PublicNames names;
   names.Add(policy.captures_dir, "captures");
@@ -165,7 +136,7 @@ bool StoredCopyIntact(const fs::path& dir, const std::string& hash,
   if (fs::is_symlink(fs::symlink_status(dir, ec)) || !fs::is_directory(dir, ec)) return false;
   try {
     ReadCapture(dir.string(), options);
-    return CaptureHash(dir.string()) == hash;
+    return CaptureHash(dir.string(), options) == hash;
   } catch (const std::exception&) {
     return false;
   }
@@ -219,7 +190,7 @@ std::string StoreUpload(const httplib::Request& req, const SubmissionPolicy& pol
       }
     }
     Validate(staging, names, options);  // the contract: a bad capture is refused whole
-    return File(staging, root, CaptureHash(staging.string()), options, created).string();
+    return File(staging, root, CaptureHash(staging.string(), options), options, created).string();
   } catch (const fs::filesystem_error& e) {
     fs::remove_all(staging, ec);
     std::cerr << "serve: cannot store an upload: " << e.what() << "\n";

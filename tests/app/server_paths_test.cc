@@ -396,5 +396,61 @@ TEST(ServerPathsOptions, TheServerReadsSubmittedCapturesWithItsLimitFlags) {
   EXPECT_EQ(GetJson(c, "/api/plans")["plans"].size(), 0u);
 }
 
+// The limits given to serve hold for every read of a capture, not only the
+// check at submission: the planning job and the reload of a plan after a
+// restart read it with the same --max-manifest-bytes.
+TEST(ServerPathsOptions, ARaisedLimitHoldsForPlanningAndForTheReloadAfterARestart) {
+  const std::string dir = TempDir();
+  const std::string capture = WriteFixture(dir + "/capture", 1);
+  json manifest = json::parse(ReadText(capture + "/capture.json"));
+  manifest["padding"] = std::string(3u << 19, ' ');  // 1.5 MiB: over the 1 MiB default
+  WriteText(capture + "/capture.json", manifest.dump());
+  int64_t row = 0;
+  {
+    ServerProcess s(dir, {"--max-manifest-bytes", "4MiB"});
+    ASSERT_TRUE(s.running()) << s.Log();
+    auto c = s.Client();
+    const json r = PostJson(c, "/api/captures", {{"capture_dir", capture}});
+    ASSERT_EQ(r["_status"], 201) << r.dump();
+    row = r["plan"]["plan"].get<int64_t>();
+  }
+  ServerProcess s(dir, {"--max-manifest-bytes", "4MiB"});
+  ASSERT_TRUE(s.running()) << s.Log();
+  auto c = s.Client();
+  auto overlay = c.Get("/api/plans/" + std::to_string(row) + "/overlay.png");
+  ASSERT_TRUE(overlay);
+  EXPECT_EQ(overlay->status, 200) << overlay->body;
+  // With the default limit the same capture is refused, naming the limit.
+  ServerProcess strict(TempDir("strict"), {"--allow-dir", dir});
+  ASSERT_TRUE(strict.running()) << strict.Log();
+  auto sc = strict.Client();
+  const json refused = PostJson(sc, "/api/captures", {{"capture_dir", capture}});
+  EXPECT_GE(refused["_status"].get<int>(), 400) << refused.dump();
+  EXPECT_NE(refused.value("error", "").find("--max-manifest-bytes"), std::string::npos)
+      << refused.dump();
+}
+
+// A capture that is read but cannot be planned (no human estimate) fails
+// its job with a message that names the capture under "captures/", not
+// where the server keeps it.
+TEST(ServerPathsOptions, AFailedJobNamesTheCaptureByItsPublicName) {
+  const std::string dir = TempDir();
+  const std::string capture = WriteFixture(dir + "/captures/nobody", 1);
+  json manifest = json::parse(ReadText(capture + "/capture.json"));
+  manifest["files"].erase("human");
+  WriteText(capture + "/capture.json", manifest.dump());
+  fs::remove(capture + "/human.json");
+  ServerProcess s(dir);
+  ASSERT_TRUE(s.running()) << s.Log();
+  auto c = s.Client();
+  const json r = PostJson(c, "/api/captures", {{"capture_dir", capture}});
+  EXPECT_EQ(r["_status"], 422) << r.dump();
+  const std::string error = r.value("error", "");
+  EXPECT_NE(error.find("no human estimate"), std::string::npos) << error;
+  EXPECT_NE(error.find("captures/nobody"), std::string::npos) << error;
+  EXPECT_EQ(error.find(fs::canonical(dir).string()), std::string::npos) << error;
+  EXPECT_EQ(error.find(dir), std::string::npos) << error;
+}
+
 }  // namespace
 }  // namespace oanbv

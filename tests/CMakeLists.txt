@@ -37,9 +37,16 @@ endif()
 find_program(OANBV_NODE node)
 if(OANBV_NODE)
   add_test(NAME browser_e2e
-           COMMAND ${OANBV_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/e2e.mjs
+           COMMAND ${OANBV_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/e2e.mjs --only e2e
                    --oanbv $<TARGET_FILE:oanbv> --out ${CMAKE_BINARY_DIR}/test-output/browser)
   set_tests_properties(browser_e2e PROPERTIES TIMEOUT 300 SKIP_REGULAR_EXPRESSION "SKIPPED")
+  # The operator page's issue #24 suite (tests/browser/operator.mjs), with
+  # its speed measurements: alone, so other tests do not load the cores.
+  add_test(NAME browser_operator
+           COMMAND ${OANBV_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/e2e.mjs --only operator
+                   --oanbv $<TARGET_FILE:oanbv> --out ${CMAKE_BINARY_DIR}/test-output/browser)
+  set_tests_properties(browser_operator PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE
+                       SKIP_REGULAR_EXPRESSION "SKIPPED")
 endif()
 
 # libFuzzer targets of the readers (cmake/OanbvSanitizers.cmake, scripts/fuzz.sh).

@@ -656,6 +656,8 @@ function sleep(ms) { return new Promise((r) => setTimeout(r, ms)); }
 // gets a decision or is superseded by a newer one; then the page asks for
 // the state of the plan on screen. Between answers /api/state is asked
 // every few seconds for planning jobs only.
+const seenDecision = new Map();  // plan row -> the newest decision id its long-poll answered with
+
 async function watch() {
   // At the start the newest plan is asked for with the session's state, not
   // after it: the ranked list shows one round trip sooner.
@@ -672,10 +674,11 @@ async function watch() {
       if (!S.currentRow) { await sleep(STATE_POLL_MS); continue; }
       const target = S.currentRow;
       const list = (S.planRow === target && S.ps && S.ps.decision_list) || null;
-      const since = list && list.length ? list[list.length - 1].id : 0;
+      const since = Math.max(list && list.length ? list[list.length - 1].id : 0, seenDecision.get(target) || 0);
       const t0 = performance.now();
       const r = await api(`/api/plans/${target}/decision?wait=${LONG_POLL_S}&since=${since}`,
                           { timeoutMs: (LONG_POLL_S + 10) * 1000 });
+      if (r.decision) seenDecision.set(target, r.decision.id);
       const changed = !r.timed_out || !r.current;
       if (changed) {
         if (!r.current) await pollState();  // which plan is newest now

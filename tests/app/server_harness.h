@@ -190,10 +190,8 @@ struct RawAnswer {
   }
 };
 
-inline RawAnswer RawRequest(int port, const std::string& method, const std::string& path,
-                            const std::vector<std::pair<std::string, std::string>>& headers,
-                            const std::string& body = "") {
-  RawAnswer a;
+// A TCP connection to 127.0.0.1:port; -1 when it cannot be made.
+inline int ConnectLoopback(int port) {
   const int fd = socket(AF_INET, SOCK_STREAM, 0);
   sockaddr_in addr{};
   addr.sin_family = AF_INET;
@@ -201,8 +199,17 @@ inline RawAnswer RawRequest(int port, const std::string& method, const std::stri
   addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
   if (connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) {
     close(fd);
-    return a;
+    return -1;
   }
+  return fd;
+}
+
+inline RawAnswer RawRequest(int port, const std::string& method, const std::string& path,
+                            const std::vector<std::pair<std::string, std::string>>& headers,
+                            const std::string& body = "") {
+  RawAnswer a;
+  const int fd = ConnectLoopback(port);
+  if (fd < 0) return a;
   std::string req = method + " " + path + " HTTP/1.1\r\nConnection: close\r\n";
   for (const auto& [k, v] : headers) req += k + ": " + v + "\r\n";
   if (!body.empty() || method != "GET")

@@ -13,6 +13,10 @@ pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
 find_package(CGAL REQUIRED)
 find_package(octomap REQUIRED)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+# ROS 2 bags: MCAP chunk codecs and rosbag2's metadata.yaml (datasets/bag/).
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
+pkg_check_modules(LZ4 REQUIRED IMPORTED_TARGET liblz4)
+pkg_check_modules(YAML REQUIRED IMPORTED_TARGET yaml-0.1)
 
 if(OANBV_BUILD_TESTS)
   find_package(GTest REQUIRED)

@@ -16,6 +16,8 @@ APT_PACKAGES=(
   libosmesa6-dev libgl-dev libcgal-dev liboctomap-dev libsqlite3-dev
   libcpp-httplib-dev nlohmann-json3-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev zlib1g-dev
+  # ROS 2 bag readers (MCAP chunk compression, rosbag2 metadata.yaml)
+  libzstd-dev liblz4-dev libyaml-dev
   # clang and its runtimes (ASan, UBSan, TSan, libFuzzer): scripts/sanitize.sh, scripts/fuzz.sh
   clang libclang-rt-14-dev
   chromium

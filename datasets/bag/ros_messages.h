@@ -94,12 +94,25 @@ struct RosTfMessage {
   std::vector<RosTransform> transforms;
 };
 
-// grid_map_msgs/msg/GridMap (ROS 2): layers stored column-major in
-// std_msgs/Float32MultiArray, index (0, 0) at the map's +x, +y corner,
-// circular buffer starts outer_start_index / inner_start_index.
+// grid_map_msgs/msg/GridMap (ROS 2), as grid_map_ros writes it:
+// * The map is rows x cols cells: rows along the map frame's x, cols along
+//   its y; length_x = rows * resolution, length_y = cols * resolution;
+//   info.pose.position is the map's centre (its z is not used).
+// * Each layer is a Float32MultiArray holding Eigen's column-major storage:
+//   dim[0] = {"column_index", cols, rows * cols}, dim[1] = {"row_index",
+//   rows, rows}, so buffer cell (row, col) is data[data_offset + col * rows
+//   + row]. (A row-major layer labels dim[0] "row_index"; both are read.)
+// * Index (0, 0) is the cell at the map's +x, +y corner; the row index grows
+//   towards -x, the column index towards -y.
+// * The storage is a circular buffer: the cell at unwrapped index (r, c)
+//   (r = 0 at the +x edge) is stored at buffer cell
+//   ((r + outer_start_index) mod rows, (c + inner_start_index) mod cols);
+//   outer_start_index is the row start, inner_start_index the column start.
+// * So unwrapped (r, c) is centred at position.xy + (length_x, length_y) / 2
+//   - resolution * (r + 0.5, c + 0.5).
 struct RosGridMap {
   RosHeader header;
-  double resolution = 0, length_x = 0, length_y = 0;  // info
+  double resolution = 0, length_x = 0, length_y = 0;   // info
   Eigen::Vector3d position = Eigen::Vector3d::Zero();  // info.pose.position: map centre
   Eigen::Quaterniond orientation = Eigen::Quaterniond::Identity();
   std::vector<std::string> layers, basic_layers;
@@ -131,6 +144,11 @@ struct RosDetection2D {
   struct Hypothesis {
     std::string class_id;
     double score = 0;
+    // pose (geometry_msgs/PoseWithCovariance): the object's 3D pose when the
+    // detector estimates one, in header.frame_id; covariance row-major 6x6.
+    Eigen::Vector3d position = Eigen::Vector3d::Zero();
+    Eigen::Quaterniond orientation = Eigen::Quaterniond::Identity();
+    std::array<double, 36> covariance{};
   };
   std::vector<Hypothesis> results;
   double center_x = 0, center_y = 0, theta = 0, size_x = 0, size_y = 0;  // pixels, rad
@@ -155,36 +173,61 @@ RosDetection2DArray DecodeDetection2DArray(const uint8_t* data, size_t size,
                                            const std::string& where);
 
 // ---- conversions into the capture's types --------------------------------
-// rgb8 / bgr8 -> CV_8UC3 BGR; mono8 -> CV_8UC1; 16UC1 (mm) -> CV_16UC1;
-// 32FC1 (m) -> CV_32FC1. Big-endian data is swapped. Refuses other
-// encodings and a step < width * bytes per pixel or data < height * step.
+// rgb8 / bgr8 -> CV_8UC3 BGR; mono8, 8UC1 -> CV_8UC1; 16UC1 (mm), mono16
+// -> CV_16UC1; 32FC1 (m) -> CV_32FC1. Big-endian data is swapped. Rows
+// padded beyond width (step > width * bytes per pixel) are read. Refuses
+// other encodings, an empty image, a side > 65536, a step < width * bytes
+// per pixel and data < height * step.
 cv::Mat ImageToMat(const RosImage& image, const std::string& where);
-// jpeg / png -> CV_8UC3 BGR (or CV_8UC1 when the PNG is grey);
-// "...compressedDepth png" -> CV_16UC1 mm (its 12-byte config header
-// skipped; a 32FC1 compressedDepth is refused).
+// jpeg / png (compressed_image_transport: format names jpeg or png) ->
+// CV_8UC3 BGR, CV_8UC1 when grey, CV_16UC1 for a 16-bit grey PNG (an alpha
+// channel is dropped); "16UC1; compressedDepth[ png]" -> CV_16UC1 mm (the
+// 12-byte ConfigHeader {int32 format; float32 depthParam[2]} before the PNG
+// skipped). Refused: a 32FC1 compressedDepth (quantised inverse depth), rvl
+// compressedDepth, other formats, data OpenCV cannot decode.
 cv::Mat CompressedImageToMat(const RosCompressedImage& image, const std::string& where);
 // Depth as the capture stores it: 16UC1 as is, 32FC1 metres -> mm (NaN,
 // <= 0 and > 65.535 m -> 0).
 cv::Mat DepthToMillimetres(const cv::Mat& depth, const std::string& where);
-// K with the image size. Throws when any distortion coefficient is
-// non-zero (the capture contract has no distortion; the message says to
-// record the rectified topic) or K is not a valid pinhole.
+// K with the image size (width, height). Throws when any distortion
+// coefficient is non-zero (the capture contract has no distortion; the
+// message says to record the rectified topic, e.g. image_rect_raw or
+// aligned_depth_to_color), K is not [fx 0 cx; 0 fy cy; 0 0 1] with a valid
+// pinhole (PinholeCamera::IsValid), or binning > 1 or a sub-image ROI
+// (both change what K means).
 PinholeCamera CameraFromInfo(const RosCameraInfo& info, const std::string& where);
-// Finite x, y, z (float32 fields named x, y, z, count 1) of every point,
-// in header.frame_id; throws when the fields are missing or not float32,
-// or data is shorter than row_step * height.
+// Finite x, y, z (float32 fields named x, y, z, count 1 or 0 as some
+// drivers write it) of every point, organised (height > 1) or not, row by
+// row, either endianness, in header.frame_id; points with a non-finite
+// coordinate are skipped. Throws when a field is missing or not float32,
+// does not fit in point_step, row_step < width * point_step, or data is
+// shorter than row_step * height.
 std::vector<Eigen::Vector3f> PointCloudXyz(const RosPointCloud2& cloud, const std::string& where);
-// The layer `layer` (default "elevation") as a grid in the map's frame
-// (header.frame_id), axis-aligned (a rotated map is refused): NaN cells
-// have no data.
+// The layer `layer` (grid_map's usual name is "elevation") as a grid in
+// the map's frame (header.frame_id): ElevationMap cell (ix, iy) is the
+// unwrapped GridMap cell (rows - 1 - ix, cols - 1 - iy) (see RosGridMap),
+// so ix grows along +x, iy along +y, width = rows, height = cols, and
+// origin = position.xy - (length_x, length_y) / 2 + resolution / 2. Heights
+// are the layer's values as stored (metres in the map frame); non-finite
+// values have no data (NaN). Refused: a rotated map (info.pose.orientation
+// not the identity), a missing layer, labels other than grid_map's,
+// lengths that do not match the cell counts, too few values, a start index
+// outside the map.
 ElevationMap ElevationFromGridMap(const RosGridMap& map, const std::string& layer,
                                   const std::string& where);
-// The map in its frame_id: cell (ix, iy) centred at origin + (ix + 0.5,
-// iy + 0.5) * resolution; cells that are non-finite or whose magnitude is
-// >= 1e6 (Unitree marks unknown cells with a large value) have no data.
+// The map in its frame_id (the Go2 publishes it in "odom"): data[iy * width
+// + ix] is the height (m) of the cell spanning origin + [ix, ix + 1) *
+// resolution along x and origin + [iy, iy + 1) * resolution along y, so
+// origin is the map's lower (-x, -y) corner and the ElevationMap's origin
+// (cell (0, 0)'s centre) is origin + resolution / 2. Cells that are
+// non-finite or whose magnitude is >= 1e6 (Unitree marks unknown cells with
+// a large value such as 1e9) have no data (NaN). Refused: resolution <= 0,
+// an empty map, data.size() != width * height.
 ElevationMap ElevationFromHeightMap(const RosHeightMap& map, const std::string& where);
 
 // ---- encoders (little-endian CDR), for simulated bags --------------------
+// Byte for byte what rmw / Fast DDS writes (no trailing padding). Throw
+// std::invalid_argument for a header stamp outside int32 seconds.
 std::vector<uint8_t> EncodeImage(const RosImage& m);
 std::vector<uint8_t> EncodeCompressedImage(const RosCompressedImage& m);
 std::vector<uint8_t> EncodeCameraInfo(const RosCameraInfo& m);
@@ -194,14 +237,20 @@ std::vector<uint8_t> EncodeGridMap(const RosGridMap& m);
 std::vector<uint8_t> EncodeHeightMap(const RosHeightMap& m);
 std::vector<uint8_t> EncodeString(const std::string& s);
 std::vector<uint8_t> EncodeDetection2DArray(const RosDetection2DArray& m);
-// A mat as an Image message (CV_8UC3 BGR -> "bgr8" unless rgb8 is asked,
-// CV_8UC1 -> mono8, CV_16UC1 -> 16UC1, CV_32FC1 -> 32FC1).
+// A mat as an Image message (CV_8UC3 BGR -> "rgb8" when as_rgb8, else
+// "bgr8"; CV_8UC1 -> mono8, CV_16UC1 -> 16UC1, CV_32FC1 -> 32FC1), rows
+// packed (step = width * bytes per pixel), in the host's byte order.
+// Throws InputError for an empty mat or another type.
 RosImage MatToImage(const cv::Mat& mat, const RosHeader& header, bool as_rgb8 = true);
 
-// The full ros2msg definition text (the type's fields, then each nested
-// type after a line of '=' and "MSG: pkg/msg/Name", as rosbag2 stores it in
-// MCAP schemas) of every type above, by name ("sensor_msgs/msg/Image").
-// Throws std::out_of_range for another type.
+// The full ros2msg definition text of every type above and of the types
+// they nest, by name ("sensor_msgs/msg/Image" or "sensor_msgs/Image"), as
+// rosbag2 stores it in MCAP schemas: the type's fields, then each
+// dependency once, depth first, sorted within a type, after a line of 80
+// '=' and "MSG: <name as the field spells it>" ("MSG: std_msgs/Header",
+// "MSG: sensor_msgs/RegionOfInterest": rosbag2 writes the field's type,
+// without "/msg/", and @foxglove/rosmsg resolves references by that name).
+// Comments are left out. Throws std::out_of_range for another type.
 const std::string& Ros2MsgDefinition(const std::string& type);
 
 }  // namespace oanbv::bag

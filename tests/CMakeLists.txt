@@ -18,7 +18,7 @@ foreach(layer core render datasets sessions app)
     target_compile_definitions(oanbv_${layer}_tests PRIVATE
       OANBV_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
       OANBV_BINARY_DIR="${CMAKE_BINARY_DIR}"
-      OANBV_CLI="$<TARGET_FILE:oanbv>")
+      OANBV_CLI="$<TARGET_FILE:oanbv>" OANBV_NODE="${OANBV_NODE}")
     if(layer STREQUAL "app" OR NOT OANBV_SANITIZE)
       add_dependencies(oanbv_${layer}_tests oanbv)
     endif()

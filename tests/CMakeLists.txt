@@ -10,6 +10,8 @@ set(OANBV_TEST_DEPS_datasets oanbv_datasets oanbv_render oanbv_core)
 set(OANBV_TEST_DEPS_sessions oanbv_sessions oanbv_core)
 set(OANBV_TEST_DEPS_app oanbv_experiments oanbv_pipeline oanbv_datasets oanbv_render oanbv_sessions
     oanbv_core)
+# node runs the browser tests and writes the bag test fixtures (tests/bag/).
+find_program(OANBV_NODE node)
 foreach(layer core render datasets sessions app)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/*_test.cc)
   if(sources)
@@ -34,7 +36,6 @@ endif()
 # from npm) driving Debian's Chromium. When /usr/bin/chromium or
 # node_modules/playwright-core is missing it fails under CI (CI=true) and
 # prints SKIPPED (a skip, not a pass) elsewhere.
-find_program(OANBV_NODE node)
 if(OANBV_NODE)
   add_test(NAME browser_e2e
            COMMAND ${OANBV_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/e2e.mjs --only e2e

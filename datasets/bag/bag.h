@@ -27,26 +27,28 @@ inline constexpr TimeNs kTimeMin = std::numeric_limits<TimeNs>::min();
 inline constexpr TimeNs kTimeMax = std::numeric_limits<TimeNs>::max();
 
 struct BagTopic {
-  std::string name;               // "/camera/color/image_raw"
-  std::string type;               // "sensor_msgs/msg/Image"
-  std::string encoding = "cdr";   // message encoding
-  std::string schema_encoding;    // "ros2msg", "ros2idl" or "" (SQLite bags)
-  std::string schema;             // the message definition text, when stored
+  std::string name;              // "/camera/color/image_raw"
+  std::string type;              // "sensor_msgs/msg/Image"
+  std::string encoding = "cdr";  // message encoding
+  std::string schema_encoding;   // "ros2msg", "ros2idl" or "" (SQLite bags)
+  std::string schema;            // the message definition text, when stored
   uint64_t message_count = 0;
 };
 
 struct BagSummary {
-  std::string path;                  // as opened
-  std::string storage;               // "mcap" | "sqlite3"
-  std::vector<BagTopic> topics;      // sorted by name
+  std::string path;              // as opened
+  std::string storage;           // "mcap" | "sqlite3"
+  std::string profile;           // MCAP Header.profile ("ros2" from rosbag2); "" for SQLite
+  std::vector<BagTopic> topics;  // sorted by name
   uint64_t message_count = 0;
-  TimeNs start_ns = 0, end_ns = 0;   // log time of the first and last message (0, 0 when empty)
-  uint64_t bytes = 0;                // size on disk (all files)
-  // MCAP: the file has a summary section with chunk indexes, so a time
-  // window is read by seeking. false: reads scan the file (and opening it
-  // counted the messages by one scan). SQLite bags are always indexed.
+  TimeNs start_ns = 0, end_ns = 0;  // log time of the first and last message (0, 0 when empty)
+  uint64_t bytes = 0;               // size on disk (all files)
+  // MCAP: the file has a summary section with chunk indexes, so opening it
+  // read only the summary and a time window is read by seeking. false:
+  // opening scanned the whole file once (counting the messages and building
+  // the same chunk index in memory). SQLite bags are always indexed.
   bool indexed = true;
-  std::vector<std::string> files;    // the files that make up the bag
+  std::vector<std::string> files;  // the files that make up the bag
   const BagTopic* FindTopic(const std::string& name) const;
 };
 
@@ -56,13 +58,16 @@ struct BagMessage {
   TimeNs log_time_ns = 0;
   TimeNs publish_time_ns = 0;  // MCAP publish_time; SQLite bags: = log time
   const uint8_t* data = nullptr;
-  size_t size = 0;             // bytes, CDR encapsulation header included
+  size_t size = 0;  // bytes, CDR encapsulation header included
 };
 
 struct ReadFilter {
-  std::set<std::string> topics;  // empty: every topic
-  TimeNs start_ns = kTimeMin;    // inclusive
-  TimeNs end_ns = kTimeMax;      // inclusive
+  // Empty: every topic whose encoding is cdr (topics in another encoding are
+  // listed in the summary but have to be asked for by name, which throws).
+  // A name the bag does not hold matches nothing.
+  std::set<std::string> topics;
+  TimeNs start_ns = kTimeMin;  // inclusive
+  TimeNs end_ns = kTimeMax;    // inclusive
 };
 
 // Return false to stop reading.
@@ -73,9 +78,9 @@ using ProgressCallback = std::function<void(uint64_t done, uint64_t total)>;
 
 struct BagReadOptions {
   bool check_crc = true;  // MCAP: verify chunk, data-section and summary CRCs when non-zero
-  uint64_t max_message_bytes = 1ull << 30;       // a record or message larger is refused
-  uint64_t max_chunk_bytes = 4ull << 30;         // a chunk's uncompressed_size larger is refused
-  ProgressCallback progress;                     // opening a bag without a summary scans it
+  uint64_t max_message_bytes = 1ull << 30;  // a record or message larger is refused
+  uint64_t max_chunk_bytes = 4ull << 30;    // a chunk's uncompressed_size larger is refused
+  ProgressCallback progress;                // opening a bag without a summary scans it
   bool IsValid(std::string* error) const;
 };
 

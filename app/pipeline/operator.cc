@@ -457,14 +457,16 @@ json PlanContext::SceneJson(size_t max_points) {
 }
 
 std::shared_ptr<PlanContext> LoadPlanContext(const PlanRecord& record, const BodyModel& model,
-                                             const CaptureReadOptions& read) {
+                                             const CaptureReadOptions& read,
+                                             const CancelToken* cancel) {
   const std::string where = "plan " + std::to_string(record.id);
   Capture capture = ReadCapture(record.capture_dir, read);
   if (CaptureHash(record.capture_dir, read) != record.capture_hash)
     throw InputError(
         where, "capture_dir",
         "the capture at " + record.capture_dir + " changed on disk since the plan was made");
-  PlanRun run = ReloadPlan(capture, Plan::FromJson(json::parse(record.plan_json)), model);
+  ThrowIfCancelled(cancel);
+  PlanRun run = ReloadPlan(capture, Plan::FromJson(json::parse(record.plan_json)), model, cancel);
   return std::make_shared<PlanContext>(std::move(capture), std::move(run));
 }
 

@@ -138,9 +138,11 @@ class PlanContext {
 // re-makes the plan from the options stored with it (ReloadPlan), so
 // custom viewpoints and preview marks use the same P_bg as the ranked list
 // the operator saw. Throws InputError when the capture is gone or changed,
-// or when this build does not reproduce the stored plan.
+// or when this build does not reproduce the stored plan; Cancelled when
+// `cancel` is (a server stopping while it reloads).
 std::shared_ptr<PlanContext> LoadPlanContext(const PlanRecord& record, const BodyModel& model,
-                                             const CaptureReadOptions& read = CaptureReadOptions());
+                                             const CaptureReadOptions& read = CaptureReadOptions(),
+                                             const CancelToken* cancel = nullptr);
 
 // What an operator asked for, as parsed from the page, the API or --ask.
 struct DecisionRequest {

@@ -230,9 +230,10 @@ PipelineOptions PipelineOptionsOf(const Plan& plan) {
   return o;
 }
 
-PlanRun ReloadPlan(const Capture& capture, const Plan& stored, const BodyModel& model) {
+PlanRun ReloadPlan(const Capture& capture, const Plan& stored, const BodyModel& model,
+                   const CancelToken* cancel) {
   const std::string where = "plan " + stored.plan_id;
-  PlanRun run = PlanCapture(capture, stored.capture_hash, model, PipelineOptionsOf(stored));
+  PlanRun run = PlanCapture(capture, stored.capture_hash, model, PipelineOptionsOf(stored), cancel);
   const Plan& again = run.plan;
   auto refuse = [&](const std::string& what) {
     throw InputError(where, "reload",

@@ -106,7 +106,9 @@ PipelineOptions PipelineOptionsOf(const Plan& plan);
 // that it is the same plan: the same plan id and, for every stored
 // candidate, the same n_in and n_occ. Returns the run holding the stored
 // plan (what the operator saw). Throws InputError naming the plan and the
-// first difference when this build cannot reproduce it.
-PlanRun ReloadPlan(const Capture& capture, const Plan& stored, const BodyModel& model);
+// first difference when this build cannot reproduce it. `cancel` as for
+// PlanCapture: a reload takes as long as the plan did.
+PlanRun ReloadPlan(const Capture& capture, const Plan& stored, const BodyModel& model,
+                   const CancelToken* cancel = nullptr);
 
 }  // namespace oanbv

@@ -37,9 +37,12 @@ std::shared_ptr<PlanContext> PlanCache::Get(int64_t row) {
       const auto record = store_.GetPlan(row);
       if (!record) throw HttpError(404, "unknown plan " + std::to_string(row));
       try {
-        promise.set_value(LoadPlanContext(*record, model_, read_));
+        promise.set_value(LoadPlanContext(*record, model_, read_, &stopping_));
       } catch (const InputError& e) {
         throw InputError("", "", public_names_.Apply(e.what()));
+      } catch (const Cancelled& e) {
+        throw HttpError(
+            503, std::string("plan ") + std::to_string(row) + " was not reloaded: " + e.what());
       }
     } catch (...) {
       promise.set_exception(std::current_exception());
@@ -58,6 +61,8 @@ void PlanCache::Put(int64_t row, std::shared_ptr<PlanContext> context) {
   contexts_[row] = p.get_future().share();
   Touch(row);
 }
+
+void PlanCache::Stop() { stopping_.Cancel("the server is stopping"); }
 
 void PlanCache::Touch(int64_t row) {
   lru_.remove(row);

@@ -16,6 +16,7 @@
 
 #include "app/pipeline/operator.h"
 #include "app/server/http_util.h"
+#include "core/geometry/cancel.h"
 #include "sessions/session_store.h"
 
 namespace oanbv::app {
@@ -34,6 +35,10 @@ class PlanCache {
   std::shared_ptr<PlanContext> Get(int64_t row);
   // Adds the context of a plan just made (no reload).
   void Put(int64_t row, std::shared_ptr<PlanContext> context);
+  // Cancels the reloads in progress and every later one (they throw
+  // HttpError 503), so a server that is stopping does not wait for a
+  // reload that takes as long as the plan did.
+  void Stop();
 
  private:
   using ContextFuture = std::shared_future<std::shared_ptr<PlanContext>>;
@@ -44,6 +49,7 @@ class PlanCache {
   const size_t capacity_;
   const CaptureReadOptions read_;
   PublicNames public_names_;
+  CancelToken stopping_;
   std::mutex mu_;
   std::map<int64_t, ContextFuture> contexts_;
   std::list<int64_t> lru_;  // most recent first

@@ -45,6 +45,28 @@ using nlohmann::json;
 
 namespace {
 
+// Removes "br" from Accept-Encoding when the client also accepts gzip
+// (see the pre-routing handler).
+void PreferGzip(httplib::Request& req) {
+  auto it = req.headers.find("Accept-Encoding");
+  if (it == req.headers.end()) return;
+  std::string& v = it->second;
+  if (v.find("gzip") == std::string::npos || v.find("br") == std::string::npos) return;
+  std::string kept;
+  size_t start = 0;
+  while (start <= v.size()) {
+    size_t comma = v.find(',', start);
+    if (comma == std::string::npos) comma = v.size();
+    std::string token = v.substr(start, comma - start);
+    const size_t b = token.find_first_not_of(' ');
+    const std::string name =
+        b == std::string::npos ? "" : token.substr(b, token.find_first_of(" ;", b) - b);
+    if (!name.empty() && name != "br") kept += (kept.empty() ? "" : ", ") + token.substr(b);
+    start = comma + 1;
+  }
+  v = kept;
+}
+
 // The security headers ride on the connections' own answers (408, 431) too.
 ConnectionOptions ConnectionOptionsOf(const ServerOptions& o) {
   ConnectionOptions c;
@@ -259,6 +281,12 @@ struct OperatorServer::Impl {
         {{"X-Content-Type-Options", "nosniff"}, {"Referrer-Policy", "no-referrer"}});
     http.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
       using R = httplib::Server::HandlerResponse;
+      // httplib answers a client that accepts "br" with Brotli at its
+      // slowest quality (82 ms of CPU for app.js and seconds for a large
+      // plan, against 4 ms with gzip), and picks it over gzip whenever
+      // both are accepted: the answer is gzip. httplib hands its own
+      // non-const Request here, and only this header changes.
+      PreferGzip(const_cast<httplib::Request&>(req));
       // What httplib reads as the body (it skips a DELETE's without a
       // length), and whether the request sends one at all.
       const bool read = req.method == "POST" || req.method == "PUT" || req.method == "PATCH" ||
@@ -394,6 +422,7 @@ void OperatorServer::Stop() {
   }
   // Wake the long-polls first: the HTTP server's stop waits for its handlers.
   m.jobs->RequestStop();
+  m.plans->Stop();
   m.events.Stop();
   m.http.stop();
   if (m.http_thread.joinable()) m.http_thread.join();

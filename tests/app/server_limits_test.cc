@@ -629,6 +629,49 @@ TEST_F(ServerLimitsTest, SigtermStopsTheServerWithinTwoSecondsWhilePlanning) {
   close(slow);
 }
 
+// After a restart the first request for a stored plan re-makes it, which
+// takes as long as the plan did; SIGTERM during that reload stops the
+// server within 2 s, and the request in flight is answered 503 or dropped,
+// never left hanging.
+TEST_F(ServerLimitsTest, SigtermStopsTheServerWithinTwoSecondsWhileItReloadsAPlan) {
+  const std::vector<std::string> flags = {"--max-candidates", "100000"};
+  Start(flags);
+  auto c = server_->Client();
+  const auto t_plan = Clock::now();
+  const json made =
+      PostJson(c, "/api/captures",
+               {{"capture_dir", capture_b_}, {"options", {{"positions", 300}, {"pitches", 40}}}});
+  ASSERT_EQ(made["_status"], 201) << made.dump();
+  const double plan_seconds = Since(t_plan);
+  std::cout << "[ measure ] the plan to reload took " << plan_seconds * 1000 << " ms\n";
+  // Else the reload could finish before the signal and this test would
+  // not test the cancel.
+  ASSERT_GT(plan_seconds, 3.0);
+  const std::string row = std::to_string(made["plan"]["plan"].get<int64_t>());
+  ASSERT_EQ(server_->Stop(SIGTERM), 0) << server_->Log();
+
+  server_ = std::make_unique<ServerProcess>(dir_, flags);
+  ASSERT_TRUE(server_->running()) << server_->Log();
+  std::atomic<int> status{0};
+  std::thread reload([&] {
+    auto rc = server_->Client();
+    rc.set_read_timeout(30, 0);
+    const auto r = rc.Get("/api/plans/" + row + "/camera.png");
+    status = r ? r->status : -1;  // -1: the connection closed without an answer
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // well into the reload
+  ASSERT_EQ(status.load(), 0) << "the reload ended before the signal";
+  const auto t0 = Clock::now();
+  const int code = server_->Stop(SIGTERM);
+  const double took = Since(t0);
+  reload.join();
+  std::cout << "[ measure ] SIGTERM while reloading a plan: exited in " << took * 1000
+            << " ms; the request in flight got " << status.load() << "\n";
+  EXPECT_EQ(code, 0) << server_->Log();
+  EXPECT_LT(took, 2.0) << server_->Log();
+  EXPECT_TRUE(status.load() == 503 || status.load() == -1) << status.load();
+}
+
 // Job ids continue after a restart, so an id a client kept never names
 // another job.
 TEST_F(ServerLimitsTest, JobIdsAreUniqueAcrossRestarts) {

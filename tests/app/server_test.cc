@@ -72,6 +72,24 @@ TEST_F(ServerTest, ServesThePageAndItsAssets) {
   }
 }
 
+// A browser accepts "gzip, deflate, br"; the answer is gzip, because
+// httplib's Brotli runs at its slowest quality (docs/BENCHMARKS.md).
+TEST_F(ServerTest, AssetsAndJsonAreGzippedForABrowserThatAlsoAcceptsBrotli) {
+  auto c = server_->Client();
+  c.set_decompress(false);
+  const httplib::Headers browser = {{"Accept-Encoding", "gzip, deflate, br"}};
+  for (const char* path : {"/assets/app.js", "/api/plans"}) {
+    auto r = c.Get(path, browser);
+    ASSERT_TRUE(r) << path;
+    EXPECT_EQ(r->status, 200) << path;
+    EXPECT_EQ(r->get_header_value("Content-Encoding"), "gzip") << path;
+  }
+  // A client that accepts only Brotli still gets it.
+  auto r = c.Get("/assets/style.css", {{"Accept-Encoding", "br"}});
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->get_header_value("Content-Encoding"), "br");
+}
+
 TEST_F(ServerTest, PathTraversalInAssetUrlsIsRefused) {
   auto c = server_->Client();
   for (const char* path :

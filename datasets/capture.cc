@@ -248,7 +248,7 @@ cv::Mat LoadPng(const fs::path& p, const std::string& field, const CaptureReadOp
 std::string SizeStr(int w, int h) { return std::to_string(w) + "x" + std::to_string(h); }
 
 const std::set<std::string> kTopKeys = {"format", "version", "stamp", "source", "camera",
-                                        "frames", "robot",   "files", "truth"};
+                                        "frames", "robot",   "files", "truth",  "provenance"};
 const std::set<std::string> kCameraKeys = {"width", "height", "K"};
 const std::set<std::string> kFrameKeys = {"world_from_base", "base_from_camera"};
 const std::set<std::string> kRobotKeys = {"standing_height", "step_height", "pitch_range",
@@ -539,6 +539,7 @@ Capture ReadCapture(const std::string& dir_str, const CaptureReadOptions& option
         "unsupported version " + std::to_string(version) + " (this build reads version 1)");
   c.stamp = f.Number(m, "stamp", "stamp");
   c.source = f.String(m, "source", "source");
+  if (m.contains("provenance")) c.provenance = f.Object(m, "provenance", "provenance");
 
   const json& cam = f.Object(m, "camera", "camera");
   f.WarnUnknown(cam, kCameraKeys, "camera.");
@@ -720,6 +721,11 @@ void WriteCapture(const Capture& c, const std::string& dir_str, const WriteOptio
                   {"step_height", c.robot.step_height},
                   {"pitch_range", c.robot.pitch_range},
                   {"footprint_radius", c.robot.footprint_radius}};
+    if (!c.provenance.is_null()) {
+      if (!c.provenance.is_object())
+        throw InputError(target.string(), "provenance", "must be a JSON object");
+      m["provenance"] = ojson::parse(c.provenance.dump());
+    }
     ojson files;
     auto write_png = [&](const std::string& name, const cv::Mat& img) {
       CheckRelative(target.string(), "files", name);
@@ -808,6 +814,7 @@ json CaptureInfoJson(const Capture& c) {
   j["version"] = kCaptureFormatVersion;
   j["stamp"] = c.stamp;
   j["source"] = c.source;
+  if (!c.provenance.is_null()) j["provenance"] = c.provenance;
   j["camera"] = {{"width", c.camera.width},
                  {"height", c.camera.height},
                  {"K", c.camera.K()},

@@ -68,6 +68,11 @@ struct Capture {
   std::optional<ElevationMap> elevation;
   std::optional<HumanEstimate> human;
   std::optional<std::string> truth;  // relative directory, e.g. "truth/"
+  // Where the inputs came from, when a producer says (a JSON object, or
+  // null): an imported capture names the bag, and each input's topic and
+  // stamp (datasets/bag/bag_import.h). Round-trips as is; never read by
+  // the planner.
+  nlohmann::json provenance;
 
   // Extra files carried with the capture, by path relative to the capture
   // directory: the human mesh file and everything under truth/. The reader

@@ -90,10 +90,13 @@ void CdrReader::Align(std::string_view field, size_t alignment) {
 void CdrReader::ReadArray(std::string_view field, void* out, size_t element_size, size_t n) {
   if (n == 0) return;
   Align(field, element_size);
-  if (n > (size_ - pos_) / element_size)
-    Fail(field, "message truncated: " + std::to_string(n) + " elements of " +
-                    std::to_string(element_size) + " bytes do not fit in the " +
-                    std::to_string(size_ - pos_) + " bytes that remain");
+  if (n > (size_ - pos_) / element_size) {
+    const std::string need =
+        n == 1 ? std::to_string(element_size) + " bytes"
+               : std::to_string(n) + " elements of " + std::to_string(element_size) + " bytes";
+    Fail(field,
+         "message truncated: " + need + " needed, " + std::to_string(size_ - pos_) + " remain");
+  }
   const size_t bytes = n * element_size;
   std::memcpy(out, data_ + pos_, bytes);
   if (endian_ != HostEndian()) SwapEach(static_cast<uint8_t*>(out), element_size, n);

@@ -666,9 +666,11 @@ cv::Mat DepthToMillimetres(const cv::Mat& depth, const std::string& where) {
     uint16_t* out = mm.ptr<uint16_t>(row);
     for (int col = 0; col < depth.cols; ++col) {
       const double metres = in[col];
-      // 0 is "no data" in the capture; NaN, non-positive and out-of-range depths are no data.
-      out[col] = (std::isfinite(metres) && metres > 0 && metres * 1000.0 <= 65535.0)
-                     ? static_cast<uint16_t>(std::lround(metres * 1000.0))
+      // 0 is "no data" in the capture: NaN, non-positive depths and depths
+      // beyond 65535 mm once rounded have none.
+      const double mm_value = metres * 1000.0;
+      out[col] = (std::isfinite(mm_value) && mm_value > 0 && mm_value < 65535.5)
+                     ? static_cast<uint16_t>(std::lround(mm_value))
                      : 0;
     }
   }
@@ -906,11 +908,15 @@ RosImage MatToImage(const cv::Mat& mat, const RosHeader& header, bool as_rgb8) {
   if (mat.empty()) throw InputError("image", "size", "image is empty");
   RosImage image;
   image.header = header;
+  // `src` must not share `mat`'s pixels: cvtColor would write into them.
   cv::Mat src = mat;
   switch (mat.type()) {
     case CV_8UC3:
       image.encoding = as_rgb8 ? "rgb8" : "bgr8";
-      if (as_rgb8) cv::cvtColor(mat, src, cv::COLOR_BGR2RGB);
+      if (as_rgb8) {
+        src = cv::Mat();
+        cv::cvtColor(mat, src, cv::COLOR_BGR2RGB);
+      }
       break;
     case CV_8UC1:
       image.encoding = "mono8";

@@ -186,8 +186,9 @@ cv::Mat ImageToMat(const RosImage& image, const std::string& where);
 // skipped). Refused: a 32FC1 compressedDepth (quantised inverse depth), rvl
 // compressedDepth, other formats, data OpenCV cannot decode.
 cv::Mat CompressedImageToMat(const RosCompressedImage& image, const std::string& where);
-// Depth as the capture stores it: 16UC1 as is, 32FC1 metres -> mm (NaN,
-// <= 0 and > 65.535 m -> 0).
+// Depth as the capture stores it: 16UC1 as is, 32FC1 metres -> mm rounded
+// to the nearest (NaN, <= 0 and beyond 65535 mm once rounded -> 0, "no
+// data"). Refuses other types.
 cv::Mat DepthToMillimetres(const cv::Mat& depth, const std::string& where);
 // K with the image size (width, height). Throws when any distortion
 // coefficient is non-zero (the capture contract has no distortion; the

@@ -9,7 +9,8 @@
 //   chunked_zstd.mcap  4 KiB zstd chunks, summary, an attachment and a metadata record
 //   chunked_lz4.mcap   4 KiB lz4 chunks, summary
 //   unchunked.mcap     messages outside chunks (summary without chunk indexes)
-//   no_summary.mcap    zstd chunks, no summary section (Footer.summary_start = 0)
+//   no_summary.mcap    zstd chunks, no summary section (Footer.summary_start = 0),
+//                      an attachment and a metadata record
 //   overlapping.mcap   uncompressed chunks written out of time order, so their
 //                      time ranges overlap
 //   messages.json      per file, every message in the order it was written:
@@ -145,7 +146,7 @@ result.files["chunked_lz4.mcap"] = await writeFile("chunked_lz4.mcap",
 result.files["unchunked.mcap"] = await writeFile("unchunked.mcap",
   { useChunks: false }, inOrder, false);
 result.files["no_summary.mcap"] = await writeFile("no_summary.mcap",
-  { chunkSize: 4096, compressChunk: compressors.zstd, ...noSummary }, inOrder, false);
+  { chunkSize: 4096, compressChunk: compressors.zstd, ...noSummary }, inOrder, true);
 result.files["overlapping.mcap"] = await writeFile("overlapping.mcap",
   { chunkSize: 4096 }, shuffled, false);
 fs.writeFileSync(path.join(outDir, "messages.json"), JSON.stringify(result));

@@ -52,7 +52,7 @@ double Gigabytes() {
   return gb > 0 ? gb : 1.0;
 }
 
-// Image-like payloads: smooth gradients with low-bit noise.
+// Image-like payloads: smooth gradients with one bit of noise per byte.
 std::vector<std::vector<uint8_t>> ImagePayloads() {
   std::vector<std::vector<uint8_t>> out(8, std::vector<uint8_t>(kImageBytes));
   uint32_t lcg = 12345;
@@ -61,7 +61,7 @@ std::vector<std::vector<uint8_t>> ImagePayloads() {
     p[0] = 0, p[1] = 1, p[2] = 0, p[3] = 0;  // CDR header
     for (size_t i = 4; i < p.size(); ++i) {
       lcg = lcg * 1664525u + 1013904223u;
-      p[i] = static_cast<uint8_t>(((i % 1920) / 8 + (i / 1920) / 4 + k * 9) + ((lcg >> 28) & 3));
+      p[i] = static_cast<uint8_t>(((i % 1920) / 8 + (i / 1920) / 4 + k * 9) + (lcg >> 31));
     }
   }
   return out;

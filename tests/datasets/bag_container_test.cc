@@ -296,7 +296,7 @@ TEST_P(BagMcapFixture, ReadsEveryMessageAndTheSummary) {
   EXPECT_EQ(ReadAll(*reader), expected);
 }
 
-INSTANTIATE_TEST_SUITE_P(Files, BagMcapFixture,
+INSTANTIATE_TEST_SUITE_P(BagFiles, BagMcapFixture,
                          ::testing::Values(FixtureCase{"chunked_zstd.mcap", true},
                                            FixtureCase{"chunked_lz4.mcap", true},
                                            FixtureCase{"unchunked.mcap", false},
@@ -417,14 +417,23 @@ TEST_F(BagMcap, ARosbag2DirectoryOfMcapFiles) {
   const std::string dir = test::TempDir() + "/bag";
   fs::create_directories(dir);
   fs::copy_file(File("chunked_zstd.mcap"), dir + "/bag_0.mcap");
+  fs::copy_file(File("no_summary.mcap"), dir + "/bag_1.mcap");
   test::WriteText(dir + "/metadata.yaml",
                   "rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n"
-                  "  relative_file_paths:\n    - bag_0.mcap\n  compression_format: \"\"\n"
-                  "  compression_mode: \"\"\n");
+                  "  relative_file_paths:\n    - bag_0.mcap\n    - bag_1.mcap\n"
+                  "  compression_format: \"\"\n  compression_mode: \"\"\n");
   auto reader = OpenBag(dir);
-  EXPECT_EQ(reader->Summary().storage, "mcap");
-  EXPECT_EQ(reader->Summary().path, dir);
-  EXPECT_EQ(ReadAll(*reader), SortedByLogTime(Written("chunked_zstd.mcap")));
+  const BagSummary& s = reader->Summary();
+  EXPECT_EQ(s.storage, "mcap");
+  EXPECT_EQ(s.path, dir);
+  EXPECT_EQ(s.files, (std::vector<std::string>{dir + "/bag_0.mcap", dir + "/bag_1.mcap"}));
+  EXPECT_FALSE(s.indexed);  // one of its files has no summary
+  EXPECT_EQ(s.message_count, 600u);
+  EXPECT_EQ(s.FindTopic("/tf")->message_count, 2 * 90u);
+  // The two files hold the same messages: merged by time, file order for ties.
+  std::vector<Msg> both = Written("chunked_zstd.mcap");
+  for (const auto& m : Written("no_summary.mcap")) both.push_back(m);
+  EXPECT_EQ(ReadAll(*reader), SortedByLogTime(both));
 }
 
 // --- bad input ----------------------------------------------------------------
@@ -855,7 +864,7 @@ TEST_P(BagMcapWriter, RoundTripsThroughOurReader) {
             }));
 }
 
-INSTANTIATE_TEST_SUITE_P(Options, BagMcapWriter,
+INSTANTIATE_TEST_SUITE_P(BagOptions, BagMcapWriter,
                          ::testing::Values(Case("zstd", "zstd", true, true),
                                            Case("lz4", "lz4", true, true),
                                            Case("uncompressed", "", true, true),

@@ -340,7 +340,9 @@ TEST_F(BagImportTest, ACaptureWrittenAsABagImportsBackTheSame) {
   const Capture& d = frames[0].capture;
   EXPECT_EQ(cv::norm(c.rgb, d.rgb, cv::NORM_INF), 0);
   ASSERT_EQ(c.has_depth(), d.has_depth());
-  if (c.has_depth()) EXPECT_EQ(cv::norm(c.depth, d.depth, cv::NORM_INF), 0);
+  if (c.has_depth()) {
+    EXPECT_EQ(cv::norm(c.depth, d.depth, cv::NORM_INF), 0);
+  }
   EXPECT_EQ(c.camera.K(), d.camera.K());
   EXPECT_TRUE(c.world_from_base.isApprox(d.world_from_base, 1e-12));
   EXPECT_TRUE(c.base_from_camera.isApprox(d.base_from_camera, 1e-12));
@@ -352,7 +354,9 @@ TEST_F(BagImportTest, ACaptureWrittenAsABagImportsBackTheSame) {
     for (size_t i = 0; i < c.elevation->data.size(); ++i) {
       const double a = c.elevation->data[i], b = d.elevation->data[i];
       ASSERT_EQ(std::isfinite(a), std::isfinite(b)) << i;
-      if (std::isfinite(a)) ASSERT_NEAR(a, b, 1e-6) << i;
+      if (std::isfinite(a)) {
+        ASSERT_NEAR(a, b, 1e-6) << i;
+      }
     }
   }
   ASSERT_EQ(c.human.has_value() && c.human->smpl, d.human.has_value());

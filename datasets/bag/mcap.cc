@@ -317,11 +317,6 @@ class McapReader : public BagReader {
     });
   }
 
-  ~McapReader() override {
-    if (zstd_) ZSTD_freeDCtx(zstd_);
-    if (lz4_) LZ4F_freeDecompressionContext(lz4_);
-  }
-
   const BagSummary& Summary() const override { return summary_; }
 
   void Read(const ReadFilter& filter, const MessageCallback& on_message,
@@ -360,8 +355,15 @@ class McapReader : public BagReader {
   std::vector<FileState> files_;
   std::vector<Block> blocks_;  // sorted by (start_ns, file, offset)
   Buffer scan_buffer_;
-  ZSTD_DCtx* zstd_ = nullptr;
-  LZ4F_dctx* lz4_ = nullptr;
+  // Owned by unique_ptrs so that a constructor that throws frees them too.
+  struct FreeZstd {
+    void operator()(ZSTD_DCtx* c) const { ZSTD_freeDCtx(c); }
+  };
+  struct FreeLz4 {
+    void operator()(LZ4F_dctx* c) const { LZ4F_freeDecompressionContext(c); }
+  };
+  std::unique_ptr<ZSTD_DCtx, FreeZstd> zstd_;
+  std::unique_ptr<LZ4F_dctx, FreeLz4> lz4_;
   std::vector<std::unique_ptr<Loaded>> pool_;
 };
 
@@ -611,10 +613,19 @@ const uint8_t* McapReader::DecodeChunk(const FileState& f, uint64_t offset, cons
   const std::string where = "chunk at offset " + std::to_string(offset);
   const uint8_t* out = h.records;
   if (h.compression == "zstd") {
-    if (!zstd_) zstd_ = ZSTD_createDCtx();
+    // A frame that states its size must state the chunk's (checked before
+    // the buffer is allocated).
+    const unsigned long long stated = ZSTD_getFrameContentSize(h.records, h.records_size);
+    if (stated == ZSTD_CONTENTSIZE_ERROR)
+      throw InputError(path, "Chunk.records", where + ": not a zstd frame");
+    if (stated != ZSTD_CONTENTSIZE_UNKNOWN && stated != h.uncompressed_size)
+      throw InputError(path, "Chunk.uncompressed_size",
+                       where + ": the zstd frame holds " + std::to_string(stated) +
+                           " bytes, the chunk declares " + std::to_string(h.uncompressed_size));
+    if (!zstd_) zstd_.reset(ZSTD_createDCtx());
     uint8_t* dst = buf->Reserve(std::max<uint64_t>(h.uncompressed_size, 1));
     const size_t n =
-        ZSTD_decompressDCtx(zstd_, dst, h.uncompressed_size, h.records, h.records_size);
+        ZSTD_decompressDCtx(zstd_.get(), dst, h.uncompressed_size, h.records, h.records_size);
     if (ZSTD_isError(n))
       throw InputError(path, "Chunk.records",
                        where + ": zstd: " + ZSTD_getErrorName(n) +
@@ -626,16 +637,20 @@ const uint8_t* McapReader::DecodeChunk(const FileState& f, uint64_t offset, cons
                            std::to_string(h.uncompressed_size));
     out = dst;
   } else if (h.compression == "lz4") {
-    if (!lz4_ && LZ4F_isError(LZ4F_createDecompressionContext(&lz4_, LZ4F_VERSION)))
-      throw RuntimeError("lz4: cannot create a decompression context");
-    LZ4F_resetDecompressionContext(lz4_);
+    if (!lz4_) {
+      LZ4F_dctx* ctx = nullptr;
+      if (LZ4F_isError(LZ4F_createDecompressionContext(&ctx, LZ4F_VERSION)))
+        throw RuntimeError("lz4: cannot create a decompression context");
+      lz4_.reset(ctx);
+    }
+    LZ4F_resetDecompressionContext(lz4_.get());
     uint8_t* dst = buf->Reserve(std::max<uint64_t>(h.uncompressed_size, 1));
     uint64_t produced = 0, consumed = 0;
     while (true) {
       size_t dst_size = h.uncompressed_size - produced;
       size_t src_size = h.records_size - consumed;
-      const size_t hint = LZ4F_decompress(lz4_, dst + produced, &dst_size, h.records + consumed,
-                                          &src_size, nullptr);
+      const size_t hint = LZ4F_decompress(lz4_.get(), dst + produced, &dst_size,
+                                          h.records + consumed, &src_size, nullptr);
       if (LZ4F_isError(hint))
         throw InputError(path, "Chunk.records",
                          where + ": lz4: " + LZ4F_getErrorName(hint) + " (a corrupt chunk)");

@@ -21,7 +21,7 @@ constexpr uint64_t kProgressStep = 64ull << 20;
 std::string FileUri(const std::string& path) {
   std::string uri = "file:";
   for (unsigned char c : path) {
-    if (c == '%' || c == '?' || c == '#' || c < 0x20 || c >= 0x7f) {
+    if (c == '%' || c == '?' || c == '#' || c <= 0x20 || c >= 0x7f) {
       char hex[4];
       std::snprintf(hex, sizeof(hex), "%%%02X", c);
       uri += hex;

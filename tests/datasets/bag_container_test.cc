@@ -579,6 +579,44 @@ TEST_F(BagMcapErrors, LimitsAreCheckedBeforeAllocating) {
   ExpectInputError([&] { OpenBag(File("chunked_zstd.mcap"), o); }, {"max_chunk_bytes must be"});
 }
 
+// Random damage (flipped bytes, truncation) is an InputError or, where the
+// damage misses everything checked, a successful read; never a crash or
+// another exception. With check_crc = false the parsers meet the damage
+// themselves.
+TEST_F(BagMcapErrors, RandomDamageIsAnInputErrorOrHarmless) {
+  uint64_t rng = 99;
+  auto next = [&] {
+    return rng = rng * 6364136223846793005ull + 1442695040888963407ull, rng >> 33;
+  };
+  int errors = 0, runs = 0;
+  for (const std::string name :
+       {"chunked_zstd.mcap", "chunked_lz4.mcap", "no_summary.mcap", "overlapping.mcap"}) {
+    const std::string original = ReadBytes(File(name));
+    const std::string path = test::TempDir() + "/" + name;
+    for (int k = 0; k < 60; ++k) {
+      std::string bytes = original;
+      if (k % 10 == 9) {
+        bytes.resize(next() % bytes.size());
+      } else {
+        for (int flips = 1 + k % 4; flips > 0; --flips)
+          bytes[next() % bytes.size()] ^= static_cast<char>(1 + next() % 255);
+      }
+      WriteBytes(path, bytes);
+      BagReadOptions o;
+      o.check_crc = k % 2 == 0;
+      o.max_chunk_bytes = 64 << 20;
+      ++runs;
+      try {
+        auto reader = OpenBag(path, o);
+        ReadAll(*reader);
+      } catch (const InputError&) {
+        ++errors;
+      }
+    }
+  }
+  EXPECT_GT(errors, runs / 4);
+}
+
 TEST(BagOpen, MissingFileAndNotABag) {
   const std::string dir = test::TempDir();
   ExpectInputError([&] { OpenBag(dir + "/missing.mcap"); },

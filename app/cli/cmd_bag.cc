@@ -3,6 +3,7 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <iomanip>
 #include <iostream>
 #include <memory>
 #include <random>
@@ -124,8 +125,9 @@ int RunImport(const BagArgs& a) {
   if (sel.mode != bag::ImportSelection::Mode::kEvery) {
     WriteCapture(frames.front().capture, a.out, wo);
     ValidateOrThrow(a.out);
-    std::cout << "imported " << a.out << " from " << a.bag << " (image at "
-              << frames.front().capture.stamp << " s; read in " << read_s << " s)\n";
+    std::cout << "imported " << a.out << " from " << a.bag << " (image at " << std::fixed
+              << std::setprecision(3) << frames.front().capture.stamp << " s; read in " << read_s
+              << " s)\n";
   } else {
     // Many captures: staged in a sibling directory, swapped in at the end.
     std::random_device rd;

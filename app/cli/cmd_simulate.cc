@@ -5,6 +5,7 @@
 //   oanbv simulate --from-capture DIR --base-pose x,y,yaw --pitch a --out DIR2
 #include <chrono>
 #include <cmath>
+#include <filesystem>
 #include <iomanip>
 #include <iostream>
 #include <memory>
@@ -14,6 +15,7 @@
 
 #include "app/cli/command.h"
 #include "core/geometry/error.h"
+#include "datasets/bag/bag_import.h"
 #include "datasets/capture.h"
 #include "datasets/simulator.h"
 
@@ -36,6 +38,7 @@ struct SimulateArgs {
   bool json = false;
   bool quiet = false;
   // Re-observation.
+  std::string bag;  // also write the capture as a ROS 2 bag (MCAP)
   std::string from_capture;
   std::string base_pose;  // "x,y,yaw"
   double pitch = 0.0;
@@ -92,9 +95,26 @@ void Progress(int done, int total, const std::string& label, double seconds) {
   if (done == total) std::cerr << "\n";
 }
 
+// The capture as a ROS 2 bag with the importer's default topics
+// (datasets/bag/bag_import.h), so `oanbv import` gives it back.
+void CheckBagTarget(const SimulateArgs& a) {
+  if (!a.bag.empty() && std::filesystem::exists(a.bag) && !a.overwrite)
+    throw InputError("--bag", "", a.bag + " already exists (pass --overwrite to replace it)");
+}
+
+void WriteBag(const Capture& capture, const SimulateArgs& a) {
+  bag::WriteCaptureBag(capture, a.bag);
+  if (!a.json)
+    std::cout << "wrote " << a.bag << " (ROS 2 bag, MCAP; `oanbv import " << a.bag
+              << " --out DIR` gives the capture back)\n";
+}
+
 int RunGenerate(const SimulateArgs& a) {
   if (a.out.empty()) throw InputError("--out", "", "is required");
   if (a.count < 1 || a.count > 100000) throw InputError("--count", "", "must be in [1, 100000]");
+  if (!a.bag.empty() && a.count != 1)
+    throw InputError("--bag", "", "writes one capture's bag: use it without --count");
+  CheckBagTarget(a);
   SimulatorOptions base = ToOptions(a);
   const WriteOptions wo{a.overwrite};
   nlohmann::ordered_json results = nlohmann::ordered_json::array();
@@ -115,6 +135,7 @@ int RunGenerate(const SimulateArgs& a) {
       results.push_back({{"capture", nullptr}, {"seed", o.scene.seed}, {"error", r.message}});
     } else {
       WriteCapture(r.observation.capture, dir, wo);
+      if (!a.bag.empty()) WriteBag(r.observation.capture, a);
       results.push_back(ObservationJson(r.observation, dir));
       if (a.count == 1 && !a.json) {
         std::cout << "wrote " << dir << "\n  " << r.message << "\n  "
@@ -155,10 +176,12 @@ int RunReobserve(const SimulateArgs& a) {
   }
   if (v.size() != 3)
     throw InputError("--base-pose", "", "must be three numbers x,y,yaw (m, m, rad)");
+  CheckBagTarget(a);
   ReobserveOptions ro;
   ro.pose = {v[0], v[1], v[2], a.pitch};
   const SimObservation ob = Reobserve(a.from_capture, ro);
   WriteCapture(ob.capture, a.out, WriteOptions{a.overwrite});
+  if (!a.bag.empty()) WriteBag(ob.capture, a);
   if (a.json)
     std::cout << ObservationJson(ob, a.out).dump(2) << "\n";
   else
@@ -193,6 +216,9 @@ void Setup(CLI::App& parent, Action* action) {
                   "SMPL .npz (default: $OANBV_BODY_MODEL or the open model)");
   cmd->add_flag("--no-scene-meshes", a->no_scene_meshes, "Do not write truth/scene.glb");
   cmd->add_flag("--overwrite", a->overwrite, "Replace existing capture directories");
+  cmd->add_option("--bag", a->bag,
+                  "Also write the capture as a ROS 2 bag (MCAP, zstd) with the default topics of "
+                  "`oanbv import` (docs/BAGS.md)");
   cmd->add_flag("--json", a->json, "Print the result as JSON");
   cmd->add_flag("--quiet", a->quiet, "No progress bar");
   cmd->add_option("--from-capture", a->from_capture,

@@ -1,6 +1,7 @@
 #include "app/server/uploads.h"
 
 #include <algorithm>
+#include <cctype>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -11,6 +12,8 @@
 
 #include "app/server/http_util.h"
 #include "core/geometry/error.h"
+#include "datasets/bag/bag.h"
+#include "datasets/bag/bag_import.h"
 
 // Last: see http_util.h.
 #include <httplib.h>
@@ -99,7 +102,7 @@ std::vector<const httplib::MultipartFormData*> UploadParts(const httplib::Reques
   std::vector<const httplib::MultipartFormData*> files;
   std::set<std::string> names;
   for (const auto& [name, part] : req.files) {
-    if (name == "options" || name == "session") {
+    if (name == "options" || name == "session" || name == "at" || name == "topics") {
       if (req.files.count(name) > 1)
         throw HttpError(400, "multipart field '" + name + "' is given more than once");
       continue;
@@ -165,10 +168,96 @@ fs::path File(const fs::path& staging, const fs::path& root, const std::string& 
   return fs::canonical(final_dir);
 }
 
+// The part's file name (else its field name), lower case.
+std::string LowerName(const httplib::MultipartFormData& part) {
+  std::string s = part.filename.empty() ? part.name : part.filename;
+  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+bool EndsWith(const std::string& s, const std::string& ext) {
+  return s.size() > ext.size() && s.compare(s.size() - ext.size(), ext.size(), ext) == 0;
+}
+
+// The one part of an upload that is a ROS 2 bag (a .mcap file or a
+// rosbag2 SQLite .db3), or null when the upload is a capture's files.
+const httplib::MultipartFormData* BagPart(const httplib::Request& req) {
+  const httplib::MultipartFormData* bag = nullptr;
+  size_t files = 0;
+  for (const auto& [name, part] : req.files) {
+    if (name == "options" || name == "session" || name == "at" || name == "topics") continue;
+    ++files;
+    const std::string lower = LowerName(part);
+    if (EndsWith(lower, ".mcap") || EndsWith(lower, ".db3")) bag = &part;
+  }
+  if (bag && files != 1)
+    throw HttpError(400, "an upload with a bag ('" + Clip(bag->name) +
+                             "') must hold only that file (and the options, session, at and "
+                             "topics fields)");
+  return bag;
+}
+
+// Imports the uploaded bag's newest colour image (or the one nearest the
+// "at" field) into a capture under the captures directory, filed by hash
+// like any upload; the bag itself is not kept.
+std::string StoreBagUpload(const httplib::Request& req, const httplib::MultipartFormData& part,
+                           const SubmissionPolicy& policy, bool* created) {
+  const fs::path root(policy.captures_dir);
+  const fs::path work = root / RandomName(".bag-");
+  const fs::path bag_file =
+      work / (EndsWith(LowerName(part), ".db3") ? "upload.db3" : "upload.mcap");
+  const fs::path staging = work / "capture";
+  PublicNames names = NamesFor(policy);
+  names.Add(staging, "upload");
+  names.Add(bag_file, "the uploaded bag");
+  const CaptureReadOptions options = ReadOptions(policy);
+  std::error_code ec;
+  try {
+    fs::create_directory(work);
+    {
+      std::ofstream out(bag_file, std::ios::binary);
+      out.write(part.content.data(), static_cast<std::streamsize>(part.content.size()));
+      out.close();
+      if (!out) throw HttpError(500, "cannot store the uploaded bag");
+    }
+    bag::ImportSelection sel;
+    if (req.has_file("at")) sel = bag::SelectionAt(Clip(req.get_file_value("at").content, 64));
+    bag::ImportTopics topics;
+    if (req.has_file("topics")) {
+      const std::string text = req.get_file_value("topics").content;
+      if (text.size() > policy.max_json_bytes) throw HttpError(413, "topics field too large");
+      const json j = json::parse(text, nullptr, false);
+      if (j.is_discarded()) throw HttpError(400, "the topics field is not valid JSON");
+      topics = bag::ImportTopics::FromJson(j, "topics");
+    }
+    std::vector<bag::ImportedFrame> frames;
+    try {
+      auto reader = bag::OpenBag(bag_file.string());
+      frames = bag::ImportFrames(*reader, topics, sel);
+    } catch (const InputError& e) {
+      throw HttpError(400, "the uploaded bag cannot be imported: " + names.Apply(e.what()));
+    }
+    WriteCapture(frames.front().capture, staging.string());
+    Validate(staging, names, options);
+    const std::string dir =
+        File(staging, root, CaptureHash(staging.string(), options), options, created).string();
+    fs::remove_all(work, ec);
+    return dir;
+  } catch (const fs::filesystem_error& e) {
+    fs::remove_all(work, ec);
+    std::cerr << "serve: cannot store a bag upload: " << e.what() << "\n";
+    throw HttpError(500, "cannot store the upload: " + e.code().message());
+  } catch (...) {
+    fs::remove_all(work, ec);
+    throw;
+  }
+}
+
 // Writes the multipart files into a new directory under the captures
 // directory, validates it as a capture and files it by content hash.
 std::string StoreUpload(const httplib::Request& req, const SubmissionPolicy& policy,
                         bool* created) {
+  if (const auto* bag = BagPart(req)) return StoreBagUpload(req, *bag, policy, created);
   const auto files = UploadParts(req);
   const fs::path root(policy.captures_dir);
   const fs::path staging = root / RandomName(".upload-");

@@ -29,6 +29,7 @@
 
 #include "app/pipeline/operator.h"
 #include "core/planning/plan.h"
+#include "datasets/bag/bag_import.h"
 #include "datasets/capture.h"
 #include "datasets/fixture_scene.h"
 #include "sessions/session_store.h"
@@ -384,6 +385,46 @@ TEST_F(ServerTest, MultipartUploadStoresTheCaptureAndRefusesBadPaths) {
   for (const auto& e : fs::directory_iterator(dir_ + "/captures"))
     staging += e.path().filename().string().rfind(".upload-", 0) == 0 ? 1 : 0;
   EXPECT_EQ(staging, 0u);
+}
+
+// A ROS 2 bag uploaded as the one file of a multipart body is imported
+// (its newest colour image, or the one nearest the "at" field) and planned
+// like the capture it was written from; a bad bag is a 400 that names the
+// problem and leaves nothing under the captures directory.
+TEST_F(ServerTest, ABagUploadIsImportedAndPlanned) {
+  auto c = server_->Client();
+  const json direct = PostJson(c, "/api/captures", {{"capture_dir", capture_a_}});
+  ASSERT_EQ(direct["_status"], 201) << direct.dump();
+  const std::string bag_path = test::TempDir("bag_upload") + "/a.mcap";
+  bag::WriteCaptureBag(ReadCapture(capture_a_), bag_path);
+  const std::string bag_bytes = test::ReadText(bag_path);
+  auto r = c.Post("/api/captures", httplib::MultipartFormDataItems{
+                                       {"bag", bag_bytes, "a.mcap", "application/octet-stream"},
+                                       {"at", "0", "", ""}});
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->status, 201) << r->body;
+  const json j = json::parse(r->body);
+  EXPECT_EQ(j["plan"]["recommended_id"], direct["plan"]["recommended_id"]) << r->body;
+  const Capture stored = ReadCapture(j["plan"]["capture_dir"].get<std::string>());
+  EXPECT_EQ(stored.source, "import");
+  EXPECT_EQ(stored.provenance["bag"], "upload.mcap");
+  // Damaged: refused, nothing left.
+  std::string broken = bag_bytes;
+  broken.resize(broken.size() / 2);
+  const size_t before = std::distance(fs::directory_iterator(dir_ + "/captures"), {});
+  r = c.Post("/api/captures", httplib::MultipartFormDataItems{
+                                  {"bag", broken, "a.mcap", "application/octet-stream"}});
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 400) << r->body;
+  EXPECT_NE(r->body.find("the uploaded bag cannot be imported"), std::string::npos) << r->body;
+  EXPECT_EQ(r->body.find(dir_), std::string::npos) << "no server path in " << r->body;
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir_ + "/captures"), {}), before);
+  // A bag with other files: which capture is meant is unclear.
+  r = c.Post("/api/captures", httplib::MultipartFormDataItems{
+                                  {"bag", bag_bytes, "a.mcap", "application/octet-stream"},
+                                  {"rgb.png", "x", "rgb.png", "image/png"}});
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 400) << r->body;
 }
 
 TEST_F(ServerTest, OversizeUploadIs413) {

@@ -8,6 +8,7 @@
 //
 // OUTDIR/go2.mcap                chunked zstd, with a summary
 // OUTDIR/go2_lz4_nosummary.mcap  chunked lz4, no summary section
+// OUTDIR/go2_plain.mcap          uncompressed chunks, with a summary
 // OUTDIR/no_tf_static.mcap       as go2.mcap without /tf_static
 // OUTDIR/bad_step.mcap           a colour image whose step is shorter than a row
 // OUTDIR/distorted.mcap          camera info with a non-zero distortion
@@ -234,7 +235,9 @@ async function writeBag(file, opts) {
     compressChunk:
       opts.compression === "zstd"
         ? (data) => ({ compression: "zstd", compressedData: zstd.compress(data, 3) })
-        : (data) => ({ compression: "lz4", compressedData: lz4.compress(data) }),
+        : opts.compression === "lz4"
+          ? (data) => ({ compression: "lz4", compressedData: lz4.compress(data) })
+          : undefined,
   });
   await w.start({ profile: "ros2", library: "write_import_fixture.mjs" });
   const channels = {};
@@ -378,6 +381,7 @@ fs.mkdirSync(out, { recursive: true });
 await zstd.isLoaded;
 await writeBag(path.join(out, "go2.mcap"), { compression: "zstd", summary: true });
 await writeBag(path.join(out, "go2_lz4_nosummary.mcap"), { compression: "lz4", summary: false });
+await writeBag(path.join(out, "go2_plain.mcap"), { compression: "", summary: true });
 await writeBag(path.join(out, "no_tf_static.mcap"), { compression: "zstd", summary: true, noTfStatic: true });
 await writeBag(path.join(out, "bad_step.mcap"), { compression: "zstd", summary: true, badStep: true });
 await writeBag(path.join(out, "distorted.mcap"), { compression: "zstd", summary: true, distorted: true });

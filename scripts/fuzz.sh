@@ -17,7 +17,7 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BUILD="${OANBV_FUZZ_BUILD:-$ROOT/build-asan}"
-TARGETS=(capture cloud npz mesh plan_json operator_json)
+TARGETS=(capture cloud npz mesh plan_json operator_json bag)
 
 if [[ "${1:-}" == "list" ]]; then
   printf '%s\n' "${TARGETS[@]}"
@@ -51,7 +51,7 @@ run_one() {
   local corpus="$BUILD/fuzz/corpus/$t" crashes="$BUILD/fuzz/crashes/$t"
   # The fixture's elevation.json seed is 70 KB; other inputs stay small.
   local max_len=65536
-  if [[ "$t" == "capture" ]]; then max_len=131072; fi
+  if [[ "$t" == "capture" || "$t" == "bag" ]]; then max_len=131072; fi
   mkdir -p "$corpus" "$crashes"
   echo "fuzz: $t for ${SECONDS_EACH}s"
   local rc=0

@@ -6,6 +6,8 @@
 // oracle). With --headless it writes the reports and exits; otherwise it
 // then serves the operator page on the same capture (127.0.0.1:8080, with
 // a new token in the URL it prints, as `oanbv serve` does).
+#include <algorithm>
+#include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <memory>
@@ -17,6 +19,8 @@
 #include "app/pipeline/plan_path.h"
 #include "app/server/server.h"
 #include "core/geometry/error.h"
+#include "datasets/bag/bag.h"
+#include "datasets/bag/bag_import.h"
 #include "datasets/capture.h"
 #include "datasets/simulator.h"
 
@@ -59,6 +63,30 @@ int RunDemo(const DemoArgs& a) {
   }
   WriteCapture(s.observation.capture, capture_dir, WriteOptions{true});
   std::cout << "      " << ObservationSummary(s.observation) << "\n";
+  // The same capture as a robot records it (a ROS 2 bag), and back.
+  const std::string bag_path = (fs::path(a.out) / "capture.mcap").string();
+  const std::string from_bag_dir = (fs::path(a.out) / "capture-from-bag").string();
+  bag::WriteCaptureBag(s.observation.capture, bag_path);
+  {
+    auto reader = bag::OpenBag(bag_path);
+    const bag::ImportedFrame frame =
+        bag::ImportFrames(*reader, bag::ImportTopics(), bag::ImportSelection()).front();
+    WriteCapture(frame.capture, from_bag_dir, WriteOptions{true});
+    const Capture& c = s.observation.capture;
+    const bool same_images = cv::norm(c.rgb, frame.capture.rgb, cv::NORM_INF) == 0 &&
+                             cv::norm(c.depth, frame.capture.depth, cv::NORM_INF) == 0;
+    const double frames_error = std::max(
+        (c.world_from_base.matrix() - frame.capture.world_from_base.matrix()).cwiseAbs().maxCoeff(),
+        (c.base_from_camera.matrix() - frame.capture.base_from_camera.matrix())
+            .cwiseAbs()
+            .maxCoeff());
+    std::printf(
+        "      ROS 2 bag %s (%.1f MB, %zu topics) imported to %s: colour and depth %s, frames "
+        "within %.0e\n",
+        bag_path.c_str(), static_cast<double>(reader->Summary().bytes) / 1e6,
+        reader->Summary().topics.size(), from_bag_dir.c_str(),
+        same_images ? "identical" : "DIFFERENT", frames_error);
+  }
 
   // 2. Plan.
   std::cout << "[2/4] planning the next best view\n";

@@ -4,7 +4,7 @@
 # sanitizers) by cmake/OanbvSanitizers.cmake; only these executables link
 # libFuzzer's main.
 add_custom_target(oanbv_fuzzers)
-set(OANBV_FUZZ_TARGETS capture cloud npz mesh plan_json operator_json)
+set(OANBV_FUZZ_TARGETS capture cloud npz mesh plan_json operator_json bag)
 foreach(name ${OANBV_FUZZ_TARGETS})
   add_executable(oanbv_fuzz_${name} fuzz_${name}.cc)
   oanbv_apply_standard(oanbv_fuzz_${name})

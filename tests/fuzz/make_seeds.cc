@@ -14,6 +14,8 @@
 #include <vector>
 
 #include "core/planning/plan.h"
+#include "datasets/bag/bag_import.h"
+#include "datasets/bag/ros_messages.h"
 #include "datasets/capture.h"
 #include "datasets/cloud_io.h"
 #include "datasets/fixture_scene.h"
@@ -122,6 +124,45 @@ std::string Base64(const std::string& in) {
     out += i + 2 < in.size() ? k[v & 63] : '=';
   }
   return out;
+}
+
+// Bags: a small capture as MCAP, uncompressed (the fuzzer sees the
+// records) and zstd; and one CDR message of each type the importer reads.
+void BagSeeds(const std::string& tmp) {
+  oanbv::FixtureOptions fo;
+  fo.width = 16;
+  fo.height = 12;
+  fo.with_truth = false;
+  oanbv::Capture c = oanbv::MakeFixtureCapture(fo);
+  c.cloud.reset();  // keeps the seed small; depth carries the scene
+  for (const char* compression : {"", "zstd"}) {
+    const std::string path = tmp + "/c" + compression + ".mcap";
+    oanbv::bag::WriteCaptureBag(c, path, compression);
+    Seed("bag", std::string("capture") + compression + ".mcap", 0, ReadBytes(path));
+  }
+  using namespace oanbv::bag;
+  const RosHeader h{1765580000LL * 1000000000LL, "camera_color_optical_frame"};
+  auto cdr = [](size_t type, const std::string& name, const std::vector<uint8_t>& bytes) {
+    Seed("bag", name, static_cast<char>(2 * type + 1), std::string(bytes.begin(), bytes.end()));
+  };
+  cdr(0, "image.cdr", EncodeImage(MatToImage(c.mask, h)));
+  RosCameraInfo info;
+  info.header = h;
+  info.width = 16;
+  info.height = 12;
+  info.k = {20, 0, 7.5, 0, 20, 5.5, 0, 0, 1};
+  cdr(2, "camera_info.cdr", EncodeCameraInfo(info));
+  RosTransform t;
+  t.header = {h.stamp_ns, "odom"};
+  t.child_frame_id = "base_link";
+  cdr(4, "tf.cdr", EncodeTfMessage({{t, t}}));
+  RosHeightMap m;
+  m.frame_id = "odom";
+  m.resolution = 0.1f;
+  m.width = m.height = 3;
+  m.data.assign(9, 0.5f);
+  cdr(6, "height_map.cdr", EncodeHeightMap(m));
+  cdr(7, "string.cdr", EncodeString("{\"frame\": \"camera\"}"));
 }
 
 void CaptureSeeds(const std::string& tmp) {
@@ -277,6 +318,7 @@ int main(int argc, char** argv) {
   const std::string tmp = g_out + "/.work";
   fs::create_directories(tmp);
   CaptureSeeds(tmp);
+  BagSeeds(tmp);
   NpzSeeds();
   MeshSeeds(tmp);
   PlanSeeds();

@@ -134,11 +134,16 @@ struct Stored {
   std::vector<uint8_t> data;
 };
 
-// Reads every message of `topics` in [start, end] (log time).
+// Reads every message of `topics` in [start, end] (log time); a topic in
+// `narrow` is kept only within its own, narrower [start, end] (depth and
+// camera info, matched to the image within the sync tolerance, need not
+// be copied over the whole window of the maps and estimates).
+using Narrow = std::map<std::string, std::pair<TimeNs, TimeNs>>;
 std::map<std::string, std::vector<Stored>> ReadWindow(BagReader& bag,
                                                       const std::set<std::string>& topics,
                                                       TimeNs start, TimeNs end,
-                                                      const ProgressCallback& progress) {
+                                                      const ProgressCallback& progress,
+                                                      const Narrow& narrow = {}) {
   std::map<std::string, std::vector<Stored>> out;
   if (topics.empty()) return out;
   ReadFilter f;
@@ -148,6 +153,10 @@ std::map<std::string, std::vector<Stored>> ReadWindow(BagReader& bag,
   bag.Read(
       f,
       [&](const BagMessage& m) {
+        const auto n = narrow.find(m.topic->name);
+        if (n != narrow.end() &&
+            (m.log_time_ns < n->second.first || m.log_time_ns > n->second.second))
+          return true;
         out[m.topic->name].push_back(
             {m.log_time_ns, std::vector<uint8_t>(m.data, m.data + m.size)});
         return true;
@@ -769,8 +778,13 @@ std::vector<ImportedFrame> ImportFrames(BagReader& bag, const ImportTopics& topi
       if (!ch.topic.empty() && ch.input != "rgb" && ch.input != "tf_static")
         wanted.insert(ch.topic);
     const TimeNs margin = kSecond;
+    Narrow narrow;
+    for (const char* input : {"camera_info", "depth"})
+      if (!Choice(choices, input).topic.empty())
+        narrow[Choice(choices, input).topic] = {image.log_time - tolerance - margin,
+                                                SaturatingAdd(image.log_time, tolerance + margin)};
     auto window = ReadWindow(bag, wanted, image.log_time - max_age - margin,
-                             SaturatingAdd(image.log_time, tolerance + margin), progress);
+                             SaturatingAdd(image.log_time, tolerance + margin), progress, narrow);
     std::vector<TimeNs> stamps;
     auto pick = [&](const std::string& input, bool nearest) -> const Stored* {
       const TopicChoice& ch = Choice(choices, input);

@@ -6,7 +6,7 @@
 #   cli          the `oanbv` binary, one cmd_*.cc per subcommand
 #   web          the operator page's assets (embedded into the server)
 oanbv_folder_library(oanbv_pipeline pipeline
-  DEPS oanbv_datasets oanbv_render oanbv_sessions oanbv_core)
+  DEPS oanbv_datasets oanbv_render oanbv_sessions oanbv_core opencv_objdetect)
 # OANBV_VERSION and OANBV_GIT_COMMIT: `oanbv --version` and the code
 # version shard records carry. The commit is read at configure time; a new
 # commit (.git/logs/HEAD changes) re-runs the configure.
@@ -22,7 +22,7 @@ endif()
 target_compile_definitions(oanbv_pipeline PRIVATE OANBV_VERSION="${PROJECT_VERSION}"
                            OANBV_GIT_COMMIT="${OANBV_GIT_COMMIT}")
 
-oanbv_folder_library(oanbv_experiments experiments DEPS oanbv_pipeline opencv_objdetect)
+oanbv_folder_library(oanbv_experiments experiments DEPS oanbv_pipeline)
 
 # The operator page (app/web/*) is embedded into the server at build time.
 file(GLOB OANBV_WEB_FILES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/web/*)

@@ -332,8 +332,13 @@ HumanEstimate ParseHumanJson(const json& j, const std::string& where,
     throw InputError(where, "frame", "must be \"camera\" or \"world\" (got \"" + frame + "\")");
   const json* smpl = f.Find(j, "smpl");
   const json* mesh = f.Find(j, "mesh");
-  if ((smpl != nullptr) == (mesh != nullptr))
-    throw InputError(where, "smpl", "exactly one of \"smpl\" and \"mesh\" must be given");
+  // Neither: a detector's box alone (the person found, no mesh estimated).
+  if (smpl != nullptr && mesh != nullptr)
+    throw InputError(where, "smpl", "at most one of \"smpl\" and \"mesh\" may be given");
+  if (smpl == nullptr && mesh == nullptr && f.Find(j, "bbox") == nullptr)
+    throw InputError(where, "smpl",
+                     "one of \"smpl\" and \"mesh\" must be given, or a \"bbox\" alone (a "
+                     "detection without a mesh)");
   if (smpl) {
     if (!smpl->is_object()) throw InputError(where, "smpl", "must be a JSON object");
     f.WarnUnknown(*smpl, kSmplKeys, "smpl.");
@@ -498,8 +503,10 @@ void CheckCapture(const Capture& c, const std::string& where) {
     throw InputError(where, "elevation." + field, err);
   if (c.human) {
     const HumanEstimate& h = *c.human;
-    if (!!h.smpl == !!h.mesh_file)
-      throw InputError(where, "human", "exactly one of smpl and mesh must be set");
+    if (h.smpl && h.mesh_file)
+      throw InputError(where, "human", "at most one of smpl and mesh may be set");
+    if (!h.smpl && !h.mesh_file && !h.bbox)
+      throw InputError(where, "human", "one of smpl and mesh, or a bbox alone, must be set");
     if (h.smpl && h.smpl->betas.size() > 10)
       throw InputError(where, "human.smpl.betas", "at most 10 shape coefficients");
   }
@@ -854,7 +861,7 @@ json CaptureInfoJson(const Capture& c) {
     json h;
     h["file"] = c.files.human;
     h["frame"] = ToString(c.human->frame);
-    h["kind"] = c.human->smpl ? "smpl" : "mesh";
+    h["kind"] = c.human->smpl ? "smpl" : c.human->mesh_file ? "mesh" : "box";
     if (c.human->mesh_file) h["mesh"] = *c.human->mesh_file;
     if (c.human->bbox) h["bbox"] = *c.human->bbox;
     if (c.human->score) h["score"] = *c.human->score;
@@ -909,7 +916,10 @@ std::string CaptureInfoText(const Capture& c) {
   else
     s << "elevation (none)\n";
   if (c.human) {
-    s << "human     " << (c.human->smpl ? "SMPL parameters" : "mesh " + *c.human->mesh_file)
+    s << "human     "
+      << (c.human->smpl        ? std::string("SMPL parameters")
+          : c.human->mesh_file ? "mesh " + *c.human->mesh_file
+                               : std::string("a box without a mesh"))
       << " in " << ToString(c.human->frame) << " frame, provider " << c.human->provider;
     if (c.human->score) s << ", score " << *c.human->score;
     s << ", " << c.human->parts.size() << " visible parts\n";

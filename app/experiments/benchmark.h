@@ -37,7 +37,7 @@
 //             confidence > 0.3";
 //             hog: OpenCV's HOG people detector on the rendered RGB matched
 //             against the ground-truth person mask's box
-//             (app/experiments/hog_detector.h has the rule);
+//             (app/pipeline/hog_detector.h has the rule);
 //             both: runs both; `model` decides success, A and R_vis (so
 //             Table I stays comparable) and HOG's verdict is recorded beside
 //             it. Every row names its deciding detector (column `detector`)
@@ -61,7 +61,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "app/experiments/hog_detector.h"
+#include "app/pipeline/hog_detector.h"
 #include "core/baselines/baselines.h"
 #include "core/perception/extraction.h"
 #include "core/planning/candidates.h"

@@ -20,7 +20,10 @@ struct SmplParams {
 struct HumanEstimate {
   enum class Frame { kCamera, kWorld };
   Frame frame = Frame::kCamera;
-  std::optional<SmplParams> smpl;                     // exactly one of smpl / mesh_file is set
+  // At most one of smpl / mesh_file; neither when a detector found the
+  // person but no mesh was estimated (bbox set): planning then fits the
+  // body model to the observed points (app/pipeline/person_finder.h).
+  std::optional<SmplParams> smpl;
   std::optional<std::string> mesh_file;               // relative to the capture directory
   std::optional<std::array<double, 4>> bbox;          // x0, y0, x1, y1 in pixels
   std::optional<double> score;                        // detector confidence in [0, 1]

@@ -1,6 +1,6 @@
-// The optional HOG people detector of `oanbv bench` (app/experiments/hog_detector.h)
+// The optional HOG people detector of `oanbv bench` (app/pipeline/hog_detector.h)
 // on real simulator renders.
-#include "app/experiments/hog_detector.h"
+#include "app/pipeline/hog_detector.h"
 
 #include <gtest/gtest.h>
 

@@ -1,4 +1,4 @@
-#include "app/experiments/hog_detector.h"
+#include "app/pipeline/hog_detector.h"
 
 #include <chrono>
 #include <cmath>

@@ -1,6 +1,8 @@
 // OpenCV's HOG people detector (Dalal & Triggs 2005; cv::HOGDescriptor with
 // getDefaultPeopleDetector(), built into OpenCV's objdetect module, no model
-// file) as an optional success metric for `oanbv bench`.
+// file): the last automatic way to find the person when the capture has no
+// estimate, mask or box (app/pipeline/person_finder.h), and an optional
+// success metric of `oanbv bench`.
 //
 // One call: DetectPersonHog(rendered BGR, ground-truth person mask, options).
 //   1. The image is upscaled by `upscale` (bilinear). The detector's window is

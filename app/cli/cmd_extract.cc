@@ -26,6 +26,7 @@ struct ExtractArgs {
   std::string initial_guess = "ray-depth", icp_dof = "translation";
   bool json = false;
   ReaderFlags readers;
+  PersonFlags person;
 };
 
 nlohmann::json ResultJson(const ExtractionResult& r) {
@@ -77,9 +78,28 @@ int RunExtract(const ExtractArgs& a) {
     throw InputError("--icp-dof", "", "must be translation or rigid");
   const Capture c = ReadCapture(a.capture, CaptureReadOptionsFrom(a.readers));
   const BodyModel model = SelectBodyModel(a.body_model, BodyModelReadOptionsFrom(a.readers));
-  const ExtractionInput in = ExtractionInputFromCapture(c, model);
+  TemplateFitReport fit;
+  const ExtractionInput in =
+      ExtractionInputFromCapture(c, model, nullptr, nullptr, PersonHintFrom(a.person), &fit);
   const ExtractionResult r = ExtractTarget(in, o.extraction);
   nlohmann::json j = ResultJson(r);
+  const bool fitted = !HasMeshEstimate(c);
+  if (fitted) {
+    nlohmann::json hyps = nlohmann::json::array();
+    for (const TemplateHypothesis& h : fit.fit.hypotheses)
+      hyps.push_back({{"preset", h.preset},
+                      {"yaw", h.yaw},
+                      {"height", h.height},
+                      {"points_cost", h.points_cost},
+                      {"free_space_cost", h.free_space_cost},
+                      {"cost", h.cost}});
+    j["template_fit"] = {{"person_provider", fit.person.provider},
+                         {"person", fit.person.message},
+                         {"tried", fit.person.tried},
+                         {"target_points", fit.target_points},
+                         {"hypotheses", hyps},
+                         {"seconds", fit.fit.seconds}};
+  }
 
   // Ground truth (metrics only; the planner never reads truth/).
   const std::optional<TruthMpvpe> mpvpe = MpvpeAgainstTruth(a.capture, c, r);
@@ -107,6 +127,9 @@ int RunExtract(const ExtractArgs& a) {
   if (a.json) {
     std::cout << j.dump(2) << "\n";
   } else {
+    if (fitted)
+      std::cout << "person          " << fit.person.provider << ": " << fit.person.message << "\n"
+                << fit.Describe() << "\n";
     std::cout << r.Summary();
     if (mpvpe)
       std::printf("MPVPE           %.1f mm aligned (%.1f mm unaligned estimate)\n",
@@ -138,6 +161,7 @@ void Setup(CLI::App& parent, Action* action) {
   cmd->add_option("--body-model", a->body_model,
                   "SMPL .npz (default: $OANBV_BODY_MODEL, else the open model)");
   AddCaptureLimitFlags(cmd, &a->readers);
+  AddPersonFlags(cmd, &a->person);
   AddOutsideLinksFlag(cmd, &a->readers);
   AddBodyModelLimitFlag(cmd, &a->readers);
   cmd->callback([a, action] { *action = [a] { return RunExtract(*a); }; });

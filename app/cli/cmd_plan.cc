@@ -25,6 +25,7 @@ struct PlanArgs {
   bool json = false;
   bool no_previews = false;
   PlanFlags planning;  // --seed, --weights, --generator, --positions, --pitches, occlusion
+  PersonFlags person;  // --person-box, --person-click
   int top_k = 12;
   std::string segmentation = "auto";
   std::string alignment = "part";
@@ -42,6 +43,7 @@ struct PlanArgs {
 PipelineOptions OptionsFrom(const PlanArgs& a) {
   PipelineOptions o;
   ApplyPlanFlags(a.planning, &o.plan);
+  o.person = PersonHintFrom(a.person);
   o.plan.top_k = a.top_k;
   if (!SegmentationProviderFromString(a.segmentation, &o.extraction.segmentation.provider))
     throw InputError("--segmentation", "", "must be auto, capture, grabcut or silhouette");
@@ -249,6 +251,7 @@ void Setup(CLI::App& parent, Action* action) {
   cmd->add_flag("--json", a->json, "Print the plan as JSON (schema: docs/PLAN_SCHEMA.md)");
   cmd->add_flag("--no-previews", a->no_previews, "Skip the preview contact sheet");
   AddPlanFlags(cmd, &a->planning, "Candidate sampling seed (same seed, same plan)");
+  AddPersonFlags(cmd, &a->person);
   cmd->add_option("--top-k", a->top_k, "previews in the contact sheet")->capture_default_str();
   cmd->add_option("--segmentation", a->segmentation, "auto, capture, grabcut or silhouette")
       ->capture_default_str();

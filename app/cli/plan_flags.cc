@@ -1,6 +1,8 @@
 #include "app/cli/plan_flags.h"
 
+#include <cmath>
 #include <cstdio>
+#include <sstream>
 #include <stdexcept>
 
 #include "app/pipeline/app_util.h"
@@ -46,6 +48,52 @@ void ApplyOcclusionFlags(const std::string& occlusion_eye, const std::string& oc
                      "must be 'camera' or 'position' (got '" + occlusion_eye + "')");
   if (!FromString(occluders, &o->occluders))
     throw InputError("--occluders", "", "must be 'background' or 'all' (got '" + occluders + "')");
+}
+
+void AddPersonFlags(CLI::App* cmd, PersonFlags* f) {
+  cmd->add_option("--person-box", f->box,
+                  "For a capture without a mesh estimate: the person's box on the camera image, "
+                  "x0,y0,x1,y1 px (else: the capture's mask or box, then the HOG detector)");
+  cmd->add_option("--person-click", f->clicks,
+                  "For a capture without a mesh estimate: a pixel u,v on the person "
+                  "(repeatable)");
+}
+
+PersonHint PersonHintFrom(const PersonFlags& f) {
+  auto numbers = [](const std::string& text, size_t n, const char* flag) {
+    std::vector<double> v;
+    std::stringstream ss(text);
+    std::string item;
+    while (std::getline(ss, item, ',')) {
+      size_t used = 0;
+      double x = 0;
+      try {
+        x = std::stod(item, &used);
+      } catch (const std::exception&) {
+        used = 0;
+      }
+      if (used == 0 || used != item.size() || !std::isfinite(x))
+        throw InputError(
+            flag, "",
+            "'" + text + "' is not " + std::to_string(n) + " comma-separated numbers (pixels)");
+      v.push_back(x);
+    }
+    if (v.size() != n)
+      throw InputError(
+          flag, "",
+          "'" + text + "' must be " + std::to_string(n) + " comma-separated numbers (pixels)");
+    return v;
+  };
+  PersonHint h;
+  if (!f.box.empty()) {
+    const auto v = numbers(f.box, 4, "--person-box");
+    h.box = std::array<double, 4>{v[0], v[1], v[2], v[3]};
+  }
+  for (const auto& c : f.clicks) {
+    const auto v = numbers(c, 2, "--person-click");
+    h.points.emplace_back(v[0], v[1]);
+  }
+  return h;
 }
 
 void AddPlanFlags(CLI::App* cmd, PlanFlags* f, const std::string& seed_help) {

@@ -7,9 +7,11 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 
+#include "app/pipeline/person_finder.h"
 #include "core/body/npz.h"
 #include "core/planning/plan.h"
 #include "datasets/capture.h"
@@ -45,6 +47,17 @@ void AddPlanFlags(CLI::App* cmd, PlanFlags* flags, const std::string& seed_help)
 
 // Writes the flags into o; throws InputError naming the flag that is wrong.
 void ApplyPlanFlags(const PlanFlags& flags, PlanOptions* o);
+
+// Where the operator marked the person, for a capture without a mesh
+// estimate: --person-box x0,y0,x1,y1 and --person-click u,v (repeatable),
+// in camera pixels (app/pipeline/person_finder.h).
+struct PersonFlags {
+  std::string box;
+  std::vector<std::string> clicks;
+};
+void AddPersonFlags(CLI::App* cmd, PersonFlags* flags);
+// Throws InputError naming the flag.
+PersonHint PersonHintFrom(const PersonFlags& flags);
 
 // --occlusion-eye and --occluders alone (for `bench`, whose other flags differ).
 void AddOcclusionFlags(CLI::App* cmd, std::string* occlusion_eye, std::string* occluders);

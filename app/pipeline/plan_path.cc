@@ -42,11 +42,24 @@ Cloud::Ptr SceneCloud(const Capture& c, std::string* source) {
   throw InputError(c.directory, "files", "the capture has neither depth nor a cloud");
 }
 
+bool HasMeshEstimate(const Capture& c) { return c.human && (c.human->smpl || c.human->mesh_file); }
+
+std::string TemplateFitReport::Describe() const {
+  char s[256];
+  if (fit.hypotheses.empty()) return "template fit: no hypothesis";
+  const TemplateHypothesis& h = fit.hypotheses.front();
+  std::snprintf(s, sizeof s,
+                "template fit of the body model to %zu points of the person (%s): %s, yaw %.2f "
+                "rad, %.2f m tall, cost %.3f m (%d hypotheses scored)",
+                target_points, person.provider.c_str(), h.preset.c_str(), h.yaw, h.height, h.cost,
+                fit.hypotheses_scored);
+  return s;
+}
+
 EstimatedMesh EstimateFromCapture(const Capture& c, const BodyModel& model) {
-  if (!c.human)
+  if (!HasMeshEstimate(c))
     throw InputError(c.directory, "files.human",
-                     "the capture has no human estimate (person not found by the mesh estimator); "
-                     "planning needs one");
+                     "the capture has no mesh estimate (person not found by the mesh estimator)");
   const HumanEstimate& h = *c.human;
   const Rigid3d camera_from_world = c.world_from_camera().inverse();
   if (h.smpl)
@@ -74,7 +87,9 @@ EstimatedMesh EstimateFromCapture(const Capture& c, const BodyModel& model) {
 }
 
 ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& model,
-                                           std::string* cloud_source, Cloud::ConstPtr scene_cloud) {
+                                           std::string* cloud_source, Cloud::ConstPtr scene_cloud,
+                                           const PersonHint& person, TemplateFitReport* fit,
+                                           const CancelToken* cancel) {
   ExtractionInput in;
   in.rgb = c.rgb;
   in.depth = c.depth;
@@ -89,23 +104,52 @@ ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& mo
   }
   in.camera = c.camera;
   in.world_from_camera = c.world_from_camera();
-  in.estimate = EstimateFromCapture(c, model);
-  if (c.human) {
+  if (HasMeshEstimate(c)) {
+    in.estimate = EstimateFromCapture(c, model);
     in.visible_parts = c.human->parts;
     in.bbox = c.human->bbox;
     in.human_provider = c.human->provider;
+    return in;
   }
+  // No mesh estimate: find the person, lift their points and fit the body
+  // model to them; the best hypothesis is m*, aligned by full-mesh ICP
+  // (no visible-part labels without an estimator).
+  TemplateFitReport report;
+  report.person = LocatePerson(c, person);
+  const LiftResult lift =
+      LiftMask(*in.cloud_in_world, c.camera, c.world_from_camera().inverse(), report.person.mask);
+  report.target_points = lift.target_in_world.size();
+  if (lift.empty())
+    throw InputError(c.directory, "person",
+                     "the person found (" + report.person.provider + ": " + report.person.message +
+                         ") covers no valid depth: no points to fit a body to (" + lift.message +
+                         ")");
+  ThrowIfCancelled(cancel);
+  report.fit = FitTemplate(model, lift.target_in_world, c.depth, c.camera, c.world_from_camera(),
+                           TemplateFitOptions(), cancel);
+  if (!report.fit.ok || report.fit.hypotheses.empty())
+    throw InputError(
+        c.directory, "person",
+        "the body model could not be fitted to the person's points: " + report.fit.message);
+  in.estimate = EstimateFromHypothesis(report.fit.hypotheses.front(), c.world_from_camera());
+  in.capture_mask = report.person.mask;
+  in.bbox = report.person.box;
+  in.human_provider = "template fit (" + report.person.provider + ")";
+  if (fit) *fit = std::move(report);
   return in;
 }
 
 TargetExtraction ExtractFromCapture(const Capture& c, const BodyModel& model,
                                     const ExtractionOptions& options, Cloud::ConstPtr scene_cloud,
-                                    const CancelToken* cancel) {
+                                    const CancelToken* cancel, const PersonHint& person) {
   const auto t0 = std::chrono::steady_clock::now();
   TargetExtraction t;
   // The cloud is lifted from depth at most once per step (when the capture
   // has no cloud file); previews reuse it through PlanRun::scene_cloud.
-  const ExtractionInput in = ExtractionInputFromCapture(c, model, &t.cloud_source, scene_cloud);
+  TemplateFitReport fit;
+  const ExtractionInput in =
+      ExtractionInputFromCapture(c, model, &t.cloud_source, scene_cloud, person, &fit, cancel);
+  if (!HasMeshEstimate(c)) t.template_fit = std::move(fit);
   t.scene_cloud = in.cloud_in_world;
   t.estimate_source = in.estimate.source;
   ThrowIfCancelled(cancel);
@@ -182,15 +226,45 @@ PlanRun PlanOnTarget(const Capture& c, const std::string& capture_hash, TargetEx
   run.plan = MakePlan(run.extraction.state, c.camera, gi, popt, capture_hash, cancel);
   if (!map_note.empty()) run.plan.notes.push_back(map_note);
   run.plan.extraction_options = ExtractionOptionsToJson(options.extraction);
+  if (!options.person.empty()) run.plan.extraction_options["person_hint"] = options.person.ToJson();
   run.plan.capture_dir = c.directory;
   run.plan.capture_stamp = c.stamp;
   run.plan.providers.push_back("human estimate: " + run.extraction.human_provider + " (" +
                                target.estimate_source + ")");
-  // Who made the stored mask: the simulator and importers name it in an
-  // optional provenance.json next to the manifest (not part of the v1
-  // contract; absent for robot captures, where it is e.g. SAM 2's output).
+  // Who made the stored mask: an imported capture names its topic in the
+  // manifest's provenance; the simulator names its provider in an optional
+  // provenance.json next to the manifest (absent for robot captures, where
+  // it is e.g. SAM 2's output).
   std::string stored_mask_by = "stored in the capture";
-  if (!c.directory.empty()) {
+  if (target.template_fit) {
+    const TemplateFitReport& f = *target.template_fit;
+    run.plan.providers.push_back("person: " + f.person.provider + " (" + f.person.message + ")");
+    run.plan.providers.push_back(f.Describe());
+    std::string others;
+    for (size_t i = 1; i < f.fit.hypotheses.size(); ++i) {
+      char h[96];
+      std::snprintf(h, sizeof h, "%s%s (yaw %.2f, cost %.3f m)", others.empty() ? "" : ", ",
+                    f.fit.hypotheses[i].preset.c_str(), f.fit.hypotheses[i].yaw,
+                    f.fit.hypotheses[i].cost);
+      others += h;
+    }
+    run.plan.notes.push_back(
+        "no mesh estimate in the capture: the target is the body model fitted to the person's "
+        "points (" +
+        f.fit.hypotheses.front().preset +
+        "); next hypotheses: " + (others.empty() ? "none" : others));
+  }
+  const nlohmann::json* mask_input = c.provenance.is_object() && c.provenance.contains("inputs") &&
+                                             c.provenance["inputs"].is_object() &&
+                                             c.provenance["inputs"].contains("mask")
+                                         ? &c.provenance["inputs"]["mask"]
+                                         : nullptr;
+  if (mask_input && mask_input->is_object() && mask_input->contains("topic") &&
+      (*mask_input)["topic"].is_string()) {
+    stored_mask_by = "stored in the capture, from topic " +
+                     (*mask_input)["topic"].get<std::string>() + " of bag " +
+                     c.provenance.value("bag", std::string("?"));
+  } else if (!c.directory.empty()) {
     const fs::path prov = fs::path(c.directory) / "provenance.json";
     std::ifstream f(prov);
     if (f) {
@@ -202,9 +276,13 @@ PlanRun PlanOnTarget(const Capture& c, const std::string& capture_hash, TargetEx
     }
   }
   const SegmentationProvider ran = run.extraction.segmentation.provider;
-  run.plan.providers.push_back(std::string("mask: ") + ToString(ran) +
-                               (ran == SegmentationProvider::kCapture ? " (" + stored_mask_by + ")"
-                                                                      : " (classical fallback)"));
+  if (target.template_fit)
+    run.plan.providers.push_back("mask: " + target.template_fit->person.provider);
+  else
+    run.plan.providers.push_back(std::string("mask: ") + ToString(ran) +
+                                 (ran == SegmentationProvider::kCapture
+                                      ? " (" + stored_mask_by + ")"
+                                      : " (classical fallback)"));
   run.plan.providers.push_back("cloud: " + run.cloud_source);
   run.plan.providers.push_back("occluders: camera cloud (" + std::to_string(n_cloud_bg) +
                                " background points); " + map_line);
@@ -218,15 +296,19 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
                     const PipelineOptions& options, const CancelToken* cancel) {
   std::string err;
   if (!options.IsValid(&err)) throw InputError("options", "", err);
-  return PlanOnTarget(c, capture_hash,
-                      ExtractFromCapture(c, model, options.extraction, nullptr, cancel), options,
-                      cancel);
+  return PlanOnTarget(
+      c, capture_hash,
+      ExtractFromCapture(c, model, options.extraction, nullptr, cancel, options.person), options,
+      cancel);
 }
 
 PipelineOptions PipelineOptionsOf(const Plan& plan) {
   PipelineOptions o;
   o.plan = plan.options;
   o.extraction = ExtractionOptionsFromJson(plan.extraction_options, "plan " + plan.plan_id);
+  if (plan.extraction_options.is_object() && plan.extraction_options.contains("person_hint"))
+    o.person = PersonHint::FromJson(plan.extraction_options["person_hint"],
+                                    "plan " + plan.plan_id + ": person_hint");
   return o;
 }
 

@@ -13,11 +13,14 @@
 // checked against what was stored, candidate by candidate.
 #pragma once
 
+#include <optional>
 #include <string>
 
+#include "app/pipeline/person_finder.h"
 #include "core/body/body_model.h"
 #include "core/geometry/cancel.h"
 #include "core/perception/extraction.h"
+#include "core/perception/template_fit.h"
 #include "core/planning/plan.h"
 #include "core/planning/robot.h"
 #include "datasets/capture.h"
@@ -27,6 +30,10 @@ namespace oanbv {
 struct PipelineOptions {
   ExtractionOptions extraction;
   PlanOptions plan;
+  // Where the operator marked the person, for a capture without a mesh
+  // estimate (person_finder.h); recorded in the plan as
+  // extraction_options.person_hint.
+  PersonHint person;
   bool IsValid(std::string* error) const;
 };
 
@@ -40,22 +47,41 @@ Cloud::Ptr SceneCloud(const Capture& capture, std::string* source);
 // m* from the capture's human block: SMPL parameters posed with `model`, or
 // the mesh file (read by assimp) in the given frame; moved to the real K
 // when the estimator assumed its own camera. Throws InputError when the
-// capture has no human estimate ("person not found" upstream).
+// capture has no mesh estimate (HasMeshEstimate).
 EstimatedMesh EstimateFromCapture(const Capture& capture, const BodyModel& model);
+bool HasMeshEstimate(const Capture& capture);
+
+// When the capture has no mesh estimate: where the person was found and
+// the body model fitted to the points there (the best hypothesis is m*).
+struct TemplateFitReport {
+  PersonLocation person;
+  size_t target_points = 0;  // P_tgt the fit saw
+  TemplateFitResult fit;
+  std::string Describe() const;  // one line for plans and reports
+};
 
 // Algorithm 1's input from a capture. `scene_cloud` (optional) is the
 // capture's SceneCloud when the caller has it already; `cloud_source`
-// (optional) receives SceneCloud's description of the cloud.
+// (optional) receives SceneCloud's description of the cloud. Without a
+// mesh estimate in the capture, the person is located (LocatePerson with
+// `person`), their points lifted, and the body model fitted to them
+// (FitTemplate); `fit` (optional) receives how. Throws InputError when no
+// one is found or the person's region holds no depth.
 ExtractionInput ExtractionInputFromCapture(const Capture& capture, const BodyModel& model,
                                            std::string* cloud_source = nullptr,
-                                           Cloud::ConstPtr scene_cloud = nullptr);
+                                           Cloud::ConstPtr scene_cloud = nullptr,
+                                           const PersonHint& person = PersonHint(),
+                                           TemplateFitReport* fit = nullptr,
+                                           const CancelToken* cancel = nullptr);
 
 // Step 1's output with its provenance.
 struct TargetExtraction {
   ExtractionResult extraction;
   std::string cloud_source;     // SceneCloud's description of the cloud
-  std::string estimate_source;  // EstimatedMesh::source ("smpl:<model>", "mesh:<file>")
+  std::string estimate_source;  // EstimatedMesh::source ("smpl:<model>", "mesh:<file>",
+                                // "template-fit:<preset>")
   Cloud::ConstPtr scene_cloud;  // the cloud the step ran on
+  std::optional<TemplateFitReport> template_fit;  // set when the capture had no mesh estimate
   double seconds = 0;
 };
 
@@ -65,7 +91,8 @@ struct TargetExtraction {
 TargetExtraction ExtractFromCapture(const Capture& capture, const BodyModel& model,
                                     const ExtractionOptions& options,
                                     Cloud::ConstPtr scene_cloud = nullptr,
-                                    const CancelToken* cancel = nullptr);
+                                    const CancelToken* cancel = nullptr,
+                                    const PersonHint& person = PersonHint());
 
 struct PlanRun {
   ExtractionResult extraction;

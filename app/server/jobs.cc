@@ -115,11 +115,15 @@ PipelineOptions OptionsFromJson(const json& j, PipelineOptions o, int64_t max_ca
     } else if (key == "generator") {
       if (!value.is_string() || !FromString(value.get<std::string>(), &o.plan.generator.kind))
         throw InputError(where, key, "must be \"elevation\" or \"shell\"");
+    } else if (key == "person") {
+      // Where the operator marked the person, for a capture without a
+      // mesh estimate (app/pipeline/person_finder.h).
+      o.person = PersonHint::FromJson(value, "options.person");
     } else {
       throw InputError(where, key,
                        "unknown option (known: weights, seed, positions, pitches, top_k, "
                        "generator, map_occluders, "
-                       "min_in_frame, max_unmapped)");
+                       "min_in_frame, max_unmapped, person)");
     }
   }
   // One planning job must not take the server's memory and time: the

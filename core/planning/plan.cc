@@ -122,13 +122,30 @@ int BestPreferringMappedViews(const std::vector<Candidate>& candidates, const Ev
 
 namespace {
 
+// Each point set enters as its count and its mean, minimum and maximum at
+// 0.1 mm, not as the points' float bits: the aligned mesh comes out of
+// ICP and nearest-neighbour searches whose last bits differ between CPUs
+// (the libraries pick vector kernels at run time), and a plan id must
+// name the same plan on the robot's computer and on the reviewer's laptop
+// (ReloadPlan compares it). Rounding a mean of thousands of points rarely
+// meets a last-bit difference; rounding each point would, often.
 std::string StateFingerprint(const TargetState& s) {
   std::string bytes;
+  auto put = [&](int64_t v) { bytes.append(reinterpret_cast<const char*>(&v), sizeof v); };
   auto add = [&](const std::vector<Eigen::Vector3f>& v) {
-    const size_t n = v.size();
-    bytes.append(reinterpret_cast<const char*>(&n), sizeof n);
-    for (const auto& p : v)
-      bytes.append(reinterpret_cast<const char*>(p.data()), 3 * sizeof(float));
+    put(static_cast<int64_t>(v.size()));
+    if (v.empty()) return;
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    Eigen::Vector3d lo = v.front().cast<double>(), hi = lo;
+    for (const auto& p : v) {
+      const Eigen::Vector3d q = p.cast<double>();
+      sum += q;
+      lo = lo.cwiseMin(q);
+      hi = hi.cwiseMax(q);
+    }
+    const Eigen::Vector3d mean = sum / static_cast<double>(v.size());
+    for (const Eigen::Vector3d& x : {mean, lo, hi})
+      for (int k = 0; k < 3; ++k) put(std::llround(x[k] * 1e4));
   };
   add(s.mesh_vertices_in_world);
   add(s.target_points_in_world);

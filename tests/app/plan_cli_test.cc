@@ -3,6 +3,8 @@
 #include <filesystem>
 
 #include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "datasets/capture.h"
 #include "datasets/fixture_scene.h"
@@ -12,11 +14,12 @@ namespace oanbv {
 namespace {
 namespace fs = std::filesystem;
 
-std::string FixtureDir(bool with_human = true) {
+std::string FixtureDir(bool with_human = true, bool with_mask = true) {
   FixtureOptions o;
   o.width = 320;
   o.height = 240;
   o.with_human = with_human;
+  o.with_mask = with_mask;
   const std::string dir = test::TempDir("fixture") + "/cap";
   WriteCapture(MakeFixtureCapture(o), dir);
   return dir;
@@ -161,10 +164,51 @@ TEST(PlanCli, BadInputExitsTwoAndWritesNothing) {
     EXPECT_FALSE(r.err.empty()) << flags;
     EXPECT_FALSE(fs::exists(out)) << flags;
   }
-  const auto no_human = test::RunCli("plan " + FixtureDir(false) + " --out " + out);
-  EXPECT_EQ(no_human.exit_code, 2);
-  EXPECT_NE(no_human.err.find("no human estimate"), std::string::npos) << no_human.err;
-  EXPECT_FALSE(fs::exists(out));
+  // Without a mesh estimate: a person box off the image, or over a region
+  // with no depth (the sky above the 6 m range), is refused.
+  const std::string no_human = FixtureDir(false, false);
+  for (const auto& [box, says] : std::vector<std::pair<std::string, std::string>>{
+           {"400,10,450,60", "lies outside the 320x240 camera image"},
+           {"0,0,60,12", "found no person"},
+           {"10,10,5,20", "x1 > x0"},
+           {"1,2,3", "must be 4 comma-separated numbers"}}) {
+    const auto r = test::RunCli("plan " + no_human + " --person-box " + box + " --out " + out);
+    EXPECT_EQ(r.exit_code, 2) << box << ": " << r.err;
+    EXPECT_NE(r.err.find(says), std::string::npos) << box << ": " << r.err;
+    EXPECT_FALSE(fs::exists(out)) << box;
+  }
+}
+
+// A capture whose estimator saw no one still plans: the person is found
+// (here: the capture's mask), the body model is fitted to their points,
+// and the plan says so.
+TEST(PlanCli, ACaptureWithoutAMeshEstimatePlansOnATemplateFit) {
+  const auto r = test::RunCli("plan " + FixtureDir(false) +
+                              " --positions 20 --pitches 4 --json --no-previews");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_GE(j["recommended_id"].get<int>(), 0);
+  std::string providers;
+  for (const auto& p : j["providers"]) providers += p.get<std::string>() + "\n";
+  EXPECT_NE(providers.find("human estimate: template fit (capture mask)"), std::string::npos)
+      << providers;
+  EXPECT_NE(providers.find("template fit of the body model to"), std::string::npos) << providers;
+  std::string notes;
+  for (const auto& n : j["notes"]) notes += n.get<std::string>() + "\n";
+  EXPECT_NE(notes.find("no mesh estimate in the capture"), std::string::npos) << notes;
+  // The operator's box is recorded with the plan (a reload re-makes it).
+  // A click on the person's middle (from the fixture's true mask).
+  const cv::Mat mask = cv::imread(FixtureDir() + "/mask.png", cv::IMREAD_GRAYSCALE);
+  const cv::Rect person = cv::boundingRect(mask);
+  const int u = person.x + person.width / 2, v = person.y + person.height / 2;
+  const auto boxed = test::RunCli("plan " + FixtureDir(false, false) +
+                                  " --positions 20 --pitches 4 --json --no-previews "
+                                  "--person-click " +
+                                  std::to_string(u) + "," + std::to_string(v));
+  ASSERT_EQ(boxed.exit_code, 0) << boxed.err;
+  const auto k = nlohmann::json::parse(boxed.out);
+  EXPECT_EQ(k["extraction_options"]["person_hint"]["points"][0][0], u) << boxed.out.substr(0, 500);
+  EXPECT_NE(k.dump().find("template fit (operator clicks)"), std::string::npos);
 }
 
 TEST(ExtractCli, JsonNamesProvidersAndAlignment) {

@@ -495,13 +495,16 @@ TEST(Pipeline, PreferringMappedViewsPicksTheBestMappedEligibleOne) {
 }
 
 TEST(Pipeline, BadInputGetsClearErrors) {
+  // No estimate, no mask, and an image in which nobody can be found.
   Capture no_human = Fixture();
   no_human.human.reset();
+  no_human.mask.release();
+  no_human.rgb.setTo(cv::Scalar(90, 90, 90));
   try {
     PlanCapture(no_human, "h", OpenBodyModel(), SmallPlan());
     FAIL();
   } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("no human estimate"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("no person found"), std::string::npos) << e.what();
   }
   Capture no_map = Fixture();
   no_map.elevation.reset();

@@ -15,6 +15,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "datasets/capture.h"
 #include "tests/app/server_harness.h"
@@ -430,26 +431,69 @@ TEST(ServerPathsOptions, ARaisedLimitHoldsForPlanningAndForTheReloadAfterARestar
       << refused.dump();
 }
 
-// A capture that is read but cannot be planned (no human estimate) fails
-// its job with a message that names the capture under "captures/", not
-// where the server keeps it.
+// A capture that is read but cannot be planned (no estimate, no mask, and
+// no one the detector can find) fails its job with a message that names
+// the capture under "captures/", not where the server keeps it.
 TEST(ServerPathsOptions, AFailedJobNamesTheCaptureByItsPublicName) {
   const std::string dir = TempDir();
   const std::string capture = WriteFixture(dir + "/captures/nobody", 1);
   json manifest = json::parse(ReadText(capture + "/capture.json"));
   manifest["files"].erase("human");
+  manifest["files"].erase("mask");
   WriteText(capture + "/capture.json", manifest.dump());
   fs::remove(capture + "/human.json");
+  fs::remove(capture + "/mask.png");
+  cv::Mat rgb = cv::imread(capture + "/rgb.png");
+  rgb.setTo(cv::Scalar(90, 90, 90));
+  cv::imwrite(capture + "/rgb.png", rgb);
   ServerProcess s(dir);
   ASSERT_TRUE(s.running()) << s.Log();
   auto c = s.Client();
   const json r = PostJson(c, "/api/captures", {{"capture_dir", capture}});
   EXPECT_EQ(r["_status"], 422) << r.dump();
   const std::string error = r.value("error", "");
-  EXPECT_NE(error.find("no human estimate"), std::string::npos) << error;
+  EXPECT_NE(error.find("no person found"), std::string::npos) << error;
   EXPECT_NE(error.find("captures/nobody"), std::string::npos) << error;
   EXPECT_EQ(error.find(fs::canonical(dir).string()), std::string::npos) << error;
   EXPECT_EQ(error.find(dir), std::string::npos) << error;
+}
+
+// A capture whose estimator saw no one plans (201, not 422): the person
+// is found (its mask, or the operator's box sent as options.person) and
+// the body model fitted to their points.
+TEST(ServerPathsOptions, ACaptureWithoutAMeshEstimatePlans) {
+  const std::string dir = TempDir();
+  const std::string capture = WriteFixture(dir + "/captures/nomesh", 1);
+  json manifest = json::parse(ReadText(capture + "/capture.json"));
+  manifest["files"].erase("human");
+  WriteText(capture + "/capture.json", manifest.dump());
+  fs::remove(capture + "/human.json");
+  const cv::Mat mask = cv::imread(capture + "/mask.png", cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(mask.empty());
+  const cv::Rect r = cv::boundingRect(mask);
+  ServerProcess s(dir);
+  ASSERT_TRUE(s.running()) << s.Log();
+  auto c = s.Client();
+  json made = PostJson(c, "/api/captures", {{"capture_dir", capture}});
+  ASSERT_EQ(made["_status"], 201) << made.dump();
+  json plan = GetJson(c, "/api/plans/" + std::to_string(made["plan"]["plan"].get<int64_t>()));
+  EXPECT_NE(plan.dump().find("template fit (capture mask)"), std::string::npos)
+      << plan.dump().substr(0, 800);
+  // Without the mask: the operator's box.
+  manifest["files"].erase("mask");
+  WriteText(capture + "/capture.json", manifest.dump());
+  fs::remove(capture + "/mask.png");
+  const json box = {{"box", {r.x, r.y, r.x + r.width, r.y + r.height}}};
+  made = PostJson(c, "/api/captures", {{"capture_dir", capture}, {"options", {{"person", box}}}});
+  ASSERT_EQ(made["_status"], 201) << made.dump();
+  plan = GetJson(c, "/api/plans/" + std::to_string(made["plan"]["plan"].get<int64_t>()));
+  EXPECT_NE(plan.dump().find("template fit (operator box)"), std::string::npos)
+      << plan.dump().substr(0, 800);
+  const json bad =
+      PostJson(c, "/api/captures",
+               {{"capture_dir", capture}, {"options", {{"person", {{"box", {1, 2, 3}}}}}}});
+  EXPECT_EQ(bad["_status"], 400) << bad.dump();
+  EXPECT_NE(bad.value("error", "").find("options.person"), std::string::npos) << bad.dump();
 }
 
 }  // namespace

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <cstdio>
 #include <cstdlib>
@@ -23,7 +24,11 @@ std::string SourceDir() { return OANBV_SOURCE_DIR; }
 
 std::string TempDir(const std::string& tag) {
   const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  std::string name = info ? std::string(info->test_suite_name()) + "." + info->name() : "test";
+  // Outside a test (a suite's SetUpTestSuite) the directory is this
+  // process's: ctest runs each test in its own process, two at a time, and
+  // two suites' setups must not empty each other's fixtures.
+  std::string name = info ? std::string(info->test_suite_name()) + "." + info->name()
+                          : "suite-setup-" + std::to_string(static_cast<long>(getpid()));
   for (char& c : name)
     if (c == '/') c = '_';
   if (!tag.empty()) name += "." + tag;

@@ -5,7 +5,8 @@
 
 namespace oanbv::test {
 
-// A fresh, empty directory unique to the running test (under the build
+// A fresh, empty directory unique to the running test (or, outside a test,
+// to this process; under the build
 // tree's test-output/, so artifacts stay for inspection after a failure).
 std::string TempDir(const std::string& tag = "");
 

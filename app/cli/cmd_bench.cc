@@ -58,6 +58,7 @@ struct BenchArgs {
   bool quiet = false;
   bool shell_map = false;
   std::string detector = "model";
+  std::string estimator = "sim-noisy-gt";
   double hog_upscale = HogDetectorOptions().upscale;
   std::string person_preset;
   int threads = 0;                  // 0 = each component's default
@@ -121,6 +122,10 @@ BenchOptions ToOptions(const BenchArgs& a) {
   o.min_visible = a.min_visible;
   o.max_visible = a.max_visible;
   o.shell_free = !a.shell_map;
+  if (a.estimator != "sim-noisy-gt" && a.estimator != "none")
+    throw InputError("--estimator", "",
+                     "must be \"sim-noisy-gt\" or \"none\", got \"" + a.estimator + "\"");
+  o.estimator = a.estimator == "sim-noisy-gt";
   if (!FromString(a.detector, &o.success_detector))
     throw InputError("--detector", "",
                      "must be \"model\", \"hog\" or \"both\", got \"" + a.detector + "\"");
@@ -323,6 +328,11 @@ void Setup(CLI::App& parent, Action* action) {
     c->add_flag("--shell-map-reachability", a->shell_map,
                 "Shell candidates must project onto reachable map cells (default: free cameras, as "
                 "the paper's simulation)");
+    c->add_option("--estimator", a->estimator,
+                  "What OA-NBV's target comes from: sim-noisy-gt (the simulated mesh estimator) | "
+                  "none (no estimator: the person's mask and a fit of the body model to their "
+                  "points; docs/EXTRACTION.md)")
+        ->capture_default_str();
     c->add_option("--detector", a->detector,
                   "Success detector: model (visibility-based detector model) | hog (OpenCV HOG "
                   "people detector "

@@ -36,7 +36,8 @@ struct DemoArgs {
   uint32_t seed = 7;
   std::string body_model;
   int port = 8080;
-  ReaderFlags readers;  // reader limits for the captures read and served
+  bool no_estimate = false;  // the mesh estimator misses: plan on a fit of the body model
+  ReaderFlags readers;       // reader limits for the captures read and served
 };
 
 int RunDemo(const DemoArgs& a) {
@@ -61,18 +62,25 @@ int RunDemo(const DemoArgs& a) {
     std::cerr << "error: " << s.message << "\n";
     return kExitRuntime;
   }
-  WriteCapture(s.observation.capture, capture_dir, WriteOptions{true});
+  Capture simulated = s.observation.capture;
+  if (a.no_estimate) {
+    // As on a robot whose estimator saw no one: the capture keeps its
+    // person mask, and the plan fits the body model to the points there.
+    simulated.human.reset();
+    std::cout << "      --no-estimate: the capture is written without the mesh estimate\n";
+  }
+  WriteCapture(simulated, capture_dir, WriteOptions{true});
   std::cout << "      " << ObservationSummary(s.observation) << "\n";
   // The same capture as a robot records it (a ROS 2 bag), and back.
   const std::string bag_path = (fs::path(a.out) / "capture.mcap").string();
   const std::string from_bag_dir = (fs::path(a.out) / "capture-from-bag").string();
-  bag::WriteCaptureBag(s.observation.capture, bag_path);
+  bag::WriteCaptureBag(simulated, bag_path);
   {
     auto reader = bag::OpenBag(bag_path);
     const bag::ImportedFrame frame =
         bag::ImportFrames(*reader, bag::ImportTopics(), bag::ImportSelection()).front();
     WriteCapture(frame.capture, from_bag_dir, WriteOptions{true});
-    const Capture& c = s.observation.capture;
+    const Capture& c = simulated;
     const bool same_images = cv::norm(c.rgb, frame.capture.rgb, cv::NORM_INF) == 0 &&
                              cv::norm(c.depth, frame.capture.depth, cv::NORM_INF) == 0;
     const double frames_error = std::max(
@@ -169,6 +177,9 @@ void Setup(CLI::App& parent, Action* action) {
   cmd->add_flag("--headless", args->headless,
                 "Write the reports only; do not start the operator page");
   cmd->add_option("--port", args->port, "Operator page port (127.0.0.1)")->capture_default_str();
+  cmd->add_flag("--no-estimate", args->no_estimate,
+                "The mesh estimator misses: the capture has no human estimate, and the plan fits "
+                "the body model to the person's points (docs/EXTRACTION.md)");
   AddCaptureLimitFlags(cmd, &args->readers);
   AddBodyModelLimitFlag(cmd, &args->readers);
   cmd->callback([args, action] { *action = [args] { return RunDemo(*args); }; });

@@ -126,9 +126,27 @@ struct ViewEstimate {
 };
 
 ViewEstimate Estimate(const SimObservation& ob, const Simulator& sim, const MeshVertices& truth,
-                      const ExtractionOptions& options) {
+                      const ExtractionOptions& options, bool estimator) {
   ViewEstimate e;
   if (!ob.capture.human) return e;
+  if (!estimator) {
+    // The estimator saw no one: the plan path finds the person and fits
+    // the body model; a view where it cannot is a view without an
+    // estimate, as when the simulated estimator misses.
+    Capture c = ob.capture;
+    c.human.reset();
+    std::string source;
+    const Cloud::ConstPtr cloud = SceneCloud(c, &source);
+    if (!cloud || cloud->empty()) return e;
+    try {
+      e.target = ExtractFromCapture(c, sim.body_model(), options, cloud);
+    } catch (const InputError&) {
+      return e;
+    }
+    e.has_state = true;
+    e.mpvpe_mm = MpvpeMm(e.target.extraction.aligned_in_world, truth);
+    return e;
+  }
   // A view can see a person in the image but give no depth at all (e.g. a
   // robot pose pressed against a wall: every pixel closer than the sensor's
   // 0.3 m minimum). That is an observation without a usable estimate, like
@@ -268,7 +286,7 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
     ob = free_camera ? sim.ObserveCamera(*free_camera, it, view_seed)
                      : sim.Observe(pose, it, view_seed);
     // 5. Metrics (and the estimate the next step plans on).
-    est = Estimate(ob, sim, truth, o.extraction);
+    est = Estimate(ob, sim, truth, o.extraction, o.estimator);
     BenchRow r = RowOf(ts, family, trial, label, it, ob, o, est.mpvpe_mm);
     r.n_candidates = n_cand;
     r.n_reachable = n_reach;
@@ -461,6 +479,7 @@ nlohmann::json BenchOptionsJson(const BenchOptions& o) {
             {"max_predicted_points", pn.max_predicted_points}}},
           {"random_seed", o.scorers.random.seed},
           {"extraction", ExtractionOptionsToJson(o.extraction)},
+          {"estimator", o.estimator ? "sim-noisy-gt" : "none"},
           {"detector",
            {{"success", ToString(o.success_detector)},
             {"min_keypoints", o.detector.min_keypoints},
@@ -748,7 +767,7 @@ std::vector<BenchRow> RunTrial(const BenchOptions& o, const TrialId& id) {
   if (!ts.sim) return rows;  // no scene with a view in the band (rare): no rows
   const MeshVertices truth = TruthVertices(*ts.sim);
   const SimObservation ob0 = ts.sim->Observe(ts.view.pose, 0, SubSeed(ts.seed, 7000));
-  const ViewEstimate est0 = Estimate(ob0, *ts.sim, truth, o.extraction);
+  const ViewEstimate est0 = Estimate(ob0, *ts.sim, truth, o.extraction, o.estimator);
   for (const auto& m : o.methods) {
     auto r = RunMethodLoop(o, ts, id.family, id.trial, m, ob0, est0, truth);
     rows.insert(rows.end(), r.begin(), r.end());

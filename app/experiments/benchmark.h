@@ -134,6 +134,12 @@ struct BenchOptions {
     return s;
   }();  // weights, volumetric and Pred-NBV settings
   ExtractionOptions extraction;
+  // What OA-NBV's target comes from at each view: the simulated mesh
+  // estimator (its noisy ground truth, "sim-noisy-gt"), or none, as on a
+  // robot whose estimator saw no one: the person is located (the capture's
+  // mask) and the body model fitted to their points (app/pipeline/
+  // person_finder.h, core/perception/template_fit.h).
+  bool estimator = true;  // --estimator sim-noisy-gt | none
   DetectorModelOptions detector;
   SuccessDetector success_detector = SuccessDetector::kModel;
   HogDetectorOptions hog;

@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/geometry/error.h"
+#include "core/planning/evaluator.h"
 
 #if __has_include("datasets/mesh_io.h")
 #include "datasets/mesh_io.h"
@@ -116,8 +117,16 @@ ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& mo
   // (no visible-part labels without an estimator).
   TemplateFitReport report;
   report.person = LocatePerson(c, person);
-  const LiftResult lift =
+  LiftResult lift =
       LiftMask(*in.cloud_in_world, c.camera, c.world_from_camera().inverse(), report.person.mask);
+  if (lift.empty()) {
+    // A small or thin mask (a far or mostly hidden person) can vanish under
+    // the erosion that keeps edge pixels out of P_tgt: lift it whole.
+    LiftOptions whole;
+    whole.erode_px = 0;
+    lift = LiftMask(*in.cloud_in_world, c.camera, c.world_from_camera().inverse(),
+                    report.person.mask, whole);
+  }
   report.target_points = lift.target_in_world.size();
   if (lift.empty())
     throw InputError(c.directory, "person",
@@ -159,6 +168,68 @@ TargetExtraction ExtractFromCapture(const Capture& c, const BodyModel& model,
 }
 
 namespace {
+
+// Without a mesh estimate the target is a guess: the recommendation's
+// S_total (Eq. 2) under each next-best hypothesis of the template fit (its
+// mesh in place of M_aligned, the same P_tgt and P_bg), and the view that
+// hypothesis would recommend (the eligible candidate of highest S_total),
+// so the operator sees whether the choice depends on the guess: it does
+// when under some hypothesis the recommendation scores more than 0.01
+// below that hypothesis' best view.
+std::string ChoiceUnderHypotheses(const Plan& plan, const TargetState& state,
+                                  const PinholeCamera& camera, const PlanOptions& options,
+                                  const TemplateFitReport& fit, const CancelToken* cancel) {
+  const RankedCandidate* rec = plan.Recommended();
+  if (!rec) return "no recommendation, so none under the other hypotheses either";
+  if (fit.fit.hypotheses.size() < 2) return "the template fit kept one hypothesis only";
+  std::vector<Candidate> candidates;
+  candidates.reserve(plan.ranked.size());
+  for (const RankedCandidate& r : plan.ranked) candidates.push_back(r.candidate);
+  char line[256];
+  std::snprintf(line, sizeof line,
+                "the recommendation (candidate %d) scores S_total %.3f on the best fit (%s)",
+                rec->candidate.id, rec->score.S_total, fit.fit.hypotheses.front().preset.c_str());
+  std::string out = line;
+  int same = 0;
+  for (size_t h = 1; h < fit.fit.hypotheses.size(); ++h) {
+    const TemplateHypothesis& hyp = fit.fit.hypotheses[h];
+    TargetState alt = state;
+    alt.mesh_vertices_in_world.clear();
+    for (Eigen::Index i = 0; i < hyp.vertices_in_world.rows(); ++i)
+      alt.mesh_vertices_in_world.push_back(hyp.vertices_in_world.row(i).transpose().cast<float>());
+    const EvaluationResult ev = ScoreCandidates(alt, candidates, camera, options.evaluator, cancel);
+    double rec_total = 0;
+    int best = -1;
+    double best_total = -1;
+    for (size_t i = 0; i < ev.scores.size(); ++i) {
+      const CandidateScore& s = ev.scores[i];
+      if (s.candidate_id == rec->candidate.id) rec_total = s.S_total;
+      RankedCandidate rc;
+      rc.candidate = candidates[i];
+      rc.score = s;
+      if (IsEligible(rc, options.evaluator.min_in_frame) && s.S_total > best_total) {
+        best_total = s.S_total;
+        best = s.candidate_id;
+      }
+    }
+    // Within 0.01 of that hypothesis' own best, the recommendation is as
+    // good a view under it (the top of a ranking is often a near-tie).
+    same += best == rec->candidate.id || rec_total >= best_total - 0.01;
+    if (best == rec->candidate.id)
+      std::snprintf(line, sizeof line, "; %.3f on %s (yaw %.2f rad), which would recommend it too",
+                    rec_total, hyp.preset.c_str(), hyp.yaw);
+    else
+      std::snprintf(line, sizeof line,
+                    "; %.3f on %s (yaw %.2f rad), which would recommend candidate %d (%.3f)",
+                    rec_total, hyp.preset.c_str(), hyp.yaw, best, best_total);
+    out += line;
+  }
+  const int others = static_cast<int>(fit.fit.hypotheses.size()) - 1;
+  return "choice under the template fit's other hypotheses: " + out +
+         (same == others
+              ? " (the choice does not depend on the guess)"
+              : " (the choice depends on the guess: check the body on the camera image)");
+}
 
 // `cloud` with `points` appended in mid grey.
 Cloud::Ptr WithGreyPoints(const Cloud& cloud, const std::vector<Eigen::Vector3f>& points) {
@@ -225,6 +296,9 @@ PlanRun PlanOnTarget(const Capture& c, const std::string& capture_hash, TargetEx
                                    : "elevation map not used (--no-map-occluders)";
   run.plan = MakePlan(run.extraction.state, c.camera, gi, popt, capture_hash, cancel);
   if (!map_note.empty()) run.plan.notes.push_back(map_note);
+  if (target.template_fit)
+    run.plan.notes.push_back(ChoiceUnderHypotheses(run.plan, run.extraction.state, c.camera, popt,
+                                                   *target.template_fit, cancel));
   run.plan.extraction_options = ExtractionOptionsToJson(options.extraction);
   if (!options.person.empty()) run.plan.extraction_options["person_hint"] = options.person.ToJson();
   run.plan.capture_dir = c.directory;

@@ -83,6 +83,35 @@ TEST(Benchmark, MapOccludersAreAMethodOfTheirOwn) {
             by["oanbv+map:elevation"][0].n_visible);  // iteration 0
 }
 
+// --estimator none: the target at every view is the body model fitted to
+// the person's points (the estimate is dropped before extraction); the
+// rows record that target's MPVPE, which differs from the estimator's.
+TEST(Benchmark, WithoutAnEstimatorOaNbvPlansOnTheTemplateFit) {
+  BenchOptions o = Tiny();
+  o.families = {SceneFamily::kOutdoor};
+  o.trials = 2;
+  o.width = 320;  // at 160 x 120 the hidden person's mask is a few pixels
+  o.height = 240;
+  o.methods = {{NbvMethod::kOaNbv, GeneratorKind::kShell}};
+  const std::string dir = test::TempDir("bench_no_estimator");
+  RunBenchmark(o, dir + "/with.csv");
+  o.estimator = false;
+  RunBenchmark(o, dir + "/without.csv");
+  const auto with = ReadBenchCsv(dir + "/with.csv");
+  const auto without = ReadBenchCsv(dir + "/without.csv");
+  ASSERT_EQ(with.size(), without.size());
+  bool fitted = false;
+  for (size_t i = 0; i < with.size(); ++i) {
+    ASSERT_EQ(with[i].method, without[i].method);
+    EXPECT_EQ(with[i].iteration, without[i].iteration);
+    if (without[i].mpvpe_mm >= 0 && with[i].mpvpe_mm >= 0) {
+      fitted = true;
+      EXPECT_NE(with[i].mpvpe_mm, without[i].mpvpe_mm) << "row " << i;
+    }
+  }
+  EXPECT_TRUE(fitted) << "no OA-NBV row had a template-fit target";
+}
+
 TEST(BenchOptions, RejectsBadShardsAndDuplicates) {
   BenchOptions o = Tiny();
   std::string e;

@@ -196,6 +196,15 @@ TEST(PlanCli, ACaptureWithoutAMeshEstimatePlansOnATemplateFit) {
   std::string notes;
   for (const auto& n : j["notes"]) notes += n.get<std::string>() + "\n";
   EXPECT_NE(notes.find("no mesh estimate in the capture"), std::string::npos) << notes;
+  // Whether the recommendation holds under the other body hypotheses.
+  EXPECT_NE(notes.find("choice under the template fit's other hypotheses: the recommendation "
+                       "(candidate " +
+                       std::to_string(j["recommended_id"].get<int>())),
+            std::string::npos)
+      << notes;
+  EXPECT_TRUE(notes.find("does not depend on the guess") != std::string::npos ||
+              notes.find("depends on the guess") != std::string::npos)
+      << notes;
   // The operator's box is recorded with the plan (a reload re-makes it).
   // A click on the person's middle (from the fixture's true mask).
   const cv::Mat mask = cv::imread(FixtureDir() + "/mask.png", cv::IMREAD_GRAYSCALE);

@@ -640,13 +640,13 @@ TEST_F(ServerLimitsTest, SigtermStopsTheServerWithinTwoSecondsWhileItReloadsAPla
   const auto t_plan = Clock::now();
   const json made =
       PostJson(c, "/api/captures",
-               {{"capture_dir", capture_b_}, {"options", {{"positions", 300}, {"pitches", 40}}}});
+               {{"capture_dir", capture_b_}, {"options", {{"positions", 1000}, {"pitches", 40}}}});
   ASSERT_EQ(made["_status"], 201) << made.dump();
   const double plan_seconds = Since(t_plan);
   std::cout << "[ measure ] the plan to reload took " << plan_seconds * 1000 << " ms\n";
-  // Else the reload could finish before the signal and this test would
-  // not test the cancel.
-  ASSERT_GT(plan_seconds, 3.0);
+  // The reload takes about as long; the signal comes 1.5 s into it, so a
+  // reload that is not cancelled would keep the server up past 2 s.
+  ASSERT_GT(plan_seconds, 3.5);
   const std::string row = std::to_string(made["plan"]["plan"].get<int64_t>());
   ASSERT_EQ(server_->Stop(SIGTERM), 0) << server_->Log();
 

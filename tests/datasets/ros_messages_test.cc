@@ -243,7 +243,11 @@ class RosMessagesFixtures : public ::testing::Test {
   }
 
   void SetUp() override {
-    if (problem_.empty()) return;
+    if (problem_.empty()) {
+      // A test that loops over no fixture would pass without testing.
+      ASSERT_GE(fixtures_.size(), 9u) << "the fixture writer wrote too few messages in " << dir_;
+      return;
+    }
     const char* ci = std::getenv("CI");
     if (missing_ && !(ci && std::string(ci) == "true"))
       GTEST_SKIP() << problem_ << "; CI=true makes this a failure";

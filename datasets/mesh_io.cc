@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cctype>
 #include <filesystem>
+#include <fstream>
 #include <memory>
 
 #include "core/geometry/error.h"
@@ -106,8 +107,18 @@ void CheckMeshFileLimits(const std::string& path, const std::string& field,
                      "mesh file has " + std::to_string(size) + " bytes, more than the limit of " +
                          std::to_string(options.max_file_bytes) +
                          " (max_file_bytes, --max-mesh-bytes)");
-  // assimp's PLY reader reserves what `element vertex/face N` declares.
-  if (Extension(path) == ".ply")
+  // assimp's PLY reader reserves what `element vertex/face N` declares,
+  // and loops forever on some malformed headers. assimp picks its reader
+  // by the file's first bytes when the extension's reader declines, so a
+  // PLY named .gltf reaches the PLY reader too: the header is checked
+  // whenever the file starts like a PLY.
+  std::string head(4, '\0');
+  {
+    std::ifstream in(path, std::ios::binary);
+    in.read(head.data(), 4);
+    head.resize(static_cast<size_t>(std::max<std::streamsize>(in.gcount(), 0)));
+  }
+  if (Extension(path) == ".ply" || head.rfind("ply", 0) == 0)
     CheckPlyHeader(path, field, options.max_vertices, options.max_faces,
                    "max_vertices, --max-mesh-vertices", "max_faces, --max-mesh-faces");
 }

@@ -118,5 +118,24 @@ TEST(MeshIo, BadInputIsRejected) {
   }
 }
 
+// A malformed ASCII PLY header on which assimp's PLY reader never returns,
+// found by fuzz_mesh, named .gltf: assimp falls back to the PLY reader by
+// the file's first bytes, so the PLY header check runs on the content, not
+// the extension, and refuses it first.
+TEST(MeshIo, APlyUnderAnotherExtensionIsCheckedAsAPly) {
+  const std::string bytes("ply\nformat ascii \n\x01.l1pyformat as\0)\ncomi", 40);
+  for (const char* name : {"/m.gltf", "/m.obj", "/m.ply"}) {
+    const std::string path = test::TempDir() + name;
+    test::WriteText(path, bytes);
+    try {
+      LoadMesh(path, "human.mesh");
+      ADD_FAILURE() << name << ": no error";
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("PLY header"), std::string::npos)
+          << name << ": " << e.what();
+    }
+  }
+}
+
 }  // namespace
 }  // namespace oanbv

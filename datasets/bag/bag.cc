@@ -191,4 +191,21 @@ std::unique_ptr<BagReader> OpenBag(const std::string& path, const BagReadOptions
                    "with metadata.yaml");
 }
 
+std::vector<char> WantedTopics(const BagSummary& summary, const ReadFilter& filter) {
+  std::vector<char> wanted(summary.topics.size(), 0);
+  for (size_t i = 0; i < summary.topics.size(); ++i) {
+    const BagTopic& t = summary.topics[i];
+    if (filter.topics.empty()) {
+      wanted[i] = t.encoding == "cdr";
+    } else if (filter.topics.count(t.name)) {
+      if (t.encoding != "cdr")
+        throw InputError(
+            summary.path, "",
+            "topic " + t.name + ": unsupported message encoding '" + t.encoding + "' (only cdr)");
+      wanted[i] = 1;
+    }
+  }
+  return wanted;
+}
+
 }  // namespace oanbv::bag

@@ -84,6 +84,12 @@ struct BagReadOptions {
   bool IsValid(std::string* error) const;
 };
 
+// Which of summary.topics a read wants, by index: every CDR topic when
+// the filter names none, else the named ones, each of which must be CDR
+// (InputError "topic /x: unsupported message encoding 'json' (only cdr)").
+// A name the bag does not hold matches nothing. Shared by the readers.
+std::vector<char> WantedTopics(const BagSummary& summary, const ReadFilter& filter);
+
 class BagReader {
  public:
   virtual ~BagReader() = default;

@@ -240,16 +240,12 @@ ImportTopics ImportTopics::FromJson(const json& j, const std::string& where) {
     if (!j[key].is_number()) throw InputError(where, key, "must be a number");
     *out = j[key].get<double>();
   };
-  static const std::set<std::string> keys = {
-      "rgb",        "camera_info",    "depth",      "cloud", "elevation", "elevation_layer",
-      "human",      "mask",           "detections", "tf",    "tf_static", "world_frame",
-      "base_frame", "sync_tolerance", "max_age",    "robot"};
+  // The keys are ToJson's: a file holds what `bag info --json` shows.
+  const json known = ImportTopics().ToJson();
+  std::string names;
+  for (const auto& [k, v] : known.items()) names += (names.empty() ? "" : ", ") + k;
   for (const auto& [k, v] : j.items())
-    if (!keys.count(k))
-      throw InputError(where, k,
-                       "unknown key (known: rgb, camera_info, depth, cloud, elevation, "
-                       "elevation_layer, human, mask, detections, tf, tf_static, "
-                       "world_frame, base_frame, sync_tolerance, max_age, robot)");
+    if (!known.contains(k)) throw InputError(where, k, "unknown key (known: " + names + ")");
   list("rgb", &t.rgb);
   list("camera_info", &t.camera_info);
   list("depth", &t.depth);
@@ -393,7 +389,7 @@ Rigid3d TfBuffer::Lookup(const std::string& target, const std::string& source, T
       break;
     }
   if (common.empty()) {
-    const bool known_s = edges_.count(source) || Parents().count(source) ||
+    const bool known_s = edges_.count(source) ||
                          std::any_of(edges_.begin(), edges_.end(),
                                      [&](const auto& e) { return e.second.parent == source; });
     const bool known_t = edges_.count(target) ||
@@ -818,8 +814,6 @@ std::vector<ImportedFrame> ImportFrames(BagReader& bag, const ImportTopics& topi
     if (!tfd.empty()) AddTf(&tf, window[tfd], tfd, false);
     c.world_from_base = tf.Lookup(topics.world_frame, topics.base_frame, t);
     c.base_from_camera = tf.Lookup(topics.base_frame, camera_frame, t);
-    const Rigid3d world_from_camera = c.world_from_base * c.base_from_camera;
-    (void)world_from_camera;
 
     // 1. Camera.
     {

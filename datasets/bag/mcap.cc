@@ -83,17 +83,6 @@ T Load(const uint8_t* p) {
   return v;
 }
 
-uint32_t Crc32(uint32_t crc, const uint8_t* p, uint64_t n) {
-  // zlib's crc32 takes a uInt length.
-  while (n > 0) {
-    const uInt step = static_cast<uInt>(std::min<uint64_t>(n, 1u << 30));
-    crc = static_cast<uint32_t>(crc32(crc, p, step));
-    p += step;
-    n -= step;
-  }
-  return crc;
-}
-
 // Where a record sits, for error messages: a file offset, and for records
 // inside a chunk also the offset within the chunk's uncompressed records.
 struct Where {
@@ -423,7 +412,7 @@ void McapReader::Open(size_t file) {
     // including the footer's summary_offset_start field.
     if (options_.check_crc && summary_crc != 0) {
       const uint64_t crc_end = footer_offset + kRecordPrefix + 16;
-      const uint32_t crc = Crc32(0, d + summary_start, crc_end - summary_start);
+      const uint32_t crc = mcap::Crc32(0, d + summary_start, crc_end - summary_start);
       if (crc != summary_crc)
         throw InputError(path, "Footer.summary_crc",
                          "summary CRC mismatch (summary at offset " +
@@ -674,7 +663,7 @@ const uint8_t* McapReader::DecodeChunk(const FileState& f, uint64_t offset, cons
     out = dst;
   }
   if (options_.check_crc && h.uncompressed_crc != 0) {
-    const uint32_t crc = Crc32(0, out, h.uncompressed_size);
+    const uint32_t crc = mcap::Crc32(0, out, h.uncompressed_size);
     if (crc != h.uncompressed_crc)
       throw InputError(path, "Chunk.uncompressed_crc",
                        "CRC mismatch in " + where + ": uncompressed_crc is " +
@@ -705,7 +694,7 @@ void McapReader::Scan(size_t file, uint64_t end) {
   const uint8_t* d = f.map->data();
   const uint64_t size = f.map->size();
   f.map->Advise(MADV_SEQUENTIAL);
-  uint32_t data_crc = Crc32(0, d, sizeof(kMagic));
+  uint32_t data_crc = mcap::Crc32(0, d, sizeof(kMagic));
   uint64_t pos = sizeof(kMagic), last_progress = 0;
   bool have_time = false;
   constexpr size_t kNoRun = SIZE_MAX;
@@ -766,7 +755,7 @@ void McapReader::Scan(size_t file, uint64_t end) {
       break;
     }
     if (op == kFooter) break;
-    if (options_.check_crc) data_crc = Crc32(data_crc, d + pos, kRecordPrefix + len);
+    if (options_.check_crc) data_crc = mcap::Crc32(data_crc, d + pos, kRecordPrefix + len);
 
     if (op == kSchema || op == kChannel) {
       ParseSchemaOrChannel(f, op, body, len, where);
@@ -997,24 +986,8 @@ void McapReader::LoadBlock(const Block& b, const ReadFilter& filter,
 
 void McapReader::Read(const ReadFilter& filter, const MessageCallback& on_message,
                       const ProgressCallback& progress) {
-  // 1. The wanted topics: named ones must be CDR; no names means every CDR topic.
-  std::vector<char> wanted_topic(summary_.topics.size(), 0);
-  if (filter.topics.empty()) {
-    for (size_t i = 0; i < summary_.topics.size(); ++i)
-      wanted_topic[i] = summary_.topics[i].encoding == "cdr";
-  } else {
-    for (const auto& name : filter.topics) {
-      for (size_t i = 0; i < summary_.topics.size(); ++i) {
-        const BagTopic& t = summary_.topics[i];
-        if (t.name != name) continue;
-        if (t.encoding != "cdr")
-          throw InputError(
-              summary_.path, "",
-              "topic " + t.name + ": unsupported message encoding '" + t.encoding + "' (only cdr)");
-        wanted_topic[i] = 1;
-      }
-    }
-  }
+  // 1. The wanted topics (WantedTopics, bag.h).
+  const std::vector<char> wanted_topic = WantedTopics(summary_, filter);
   if (filter.start_ns > filter.end_ns) return;
 
   // 2. The blocks that meet the window and may hold a wanted topic.
@@ -1106,5 +1079,19 @@ std::unique_ptr<BagReader> OpenMcap(const std::vector<std::string>& files,
                                     const std::string& bag_path, const BagReadOptions& options) {
   return std::make_unique<McapReader>(files, bag_path, options);
 }
+
+namespace mcap {
+
+uint32_t Crc32(uint32_t crc, const uint8_t* p, uint64_t n) {
+  while (n > 0) {
+    const uInt step = static_cast<uInt>(std::min<uint64_t>(n, 1u << 30));
+    crc = static_cast<uint32_t>(::crc32(crc, p, step));
+    p += step;
+    n -= step;
+  }
+  return crc;
+}
+
+}  // namespace mcap
 
 }  // namespace oanbv::bag

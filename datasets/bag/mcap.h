@@ -50,6 +50,10 @@ inline constexpr uint64_t kRecordPrefix = 9;
 // Footer: prefix + summary_start + summary_offset_start + summary_crc.
 inline constexpr uint64_t kFooterRecordSize = kRecordPrefix + 8 + 8 + 4;
 
+// CRC-32 (zlib's, as the spec's CRCs are) continued from `crc` over n bytes,
+// for any n (zlib takes a uInt length).
+uint32_t Crc32(uint32_t crc, const uint8_t* p, uint64_t n);
+
 }  // namespace mcap
 
 // Opens one `.mcap` file, or the `.mcap` files of one rosbag2 directory

@@ -44,16 +44,6 @@ void EndRecord(std::vector<uint8_t>* b, size_t at) {
   std::memcpy(b->data() + at, &len, 8);
 }
 
-uint32_t Crc32(uint32_t crc, const uint8_t* p, size_t n) {
-  while (n > 0) {
-    const uInt step = static_cast<uInt>(std::min<size_t>(n, 1u << 30));
-    crc = static_cast<uint32_t>(crc32(crc, p, step));
-    p += step;
-    n -= step;
-  }
-  return crc;
-}
-
 }  // namespace
 
 bool McapWriteOptions::IsValid(std::string* error) const {
@@ -100,7 +90,7 @@ void McapWriter::Fail(const std::string& what) {
 void McapWriter::Put(const void* p, size_t n) {
   if (!file_) throw std::logic_error("McapWriter: written after Close() or a failure");
   if (n > 0 && std::fwrite(p, 1, n, file_) != n) Fail("write failed");
-  data_crc_ = Crc32(data_crc_, static_cast<const uint8_t*>(p), n);
+  data_crc_ = mcap::Crc32(data_crc_, static_cast<const uint8_t*>(p), n);
   position_ += n;
 }
 
@@ -182,7 +172,7 @@ void McapWriter::Write(uint16_t channel_id, TimeNs log_time, TimeNs publish_time
 // Spec: Chunk, Message Index.
 void McapWriter::FlushChunk() {
   if (chunk_messages_ == 0) return;
-  const uint32_t crc = Crc32(0, chunk_.data(), chunk_.size());
+  const uint32_t crc = mcap::Crc32(0, chunk_.data(), chunk_.size());
   const uint8_t* records = chunk_.data();
   size_t records_size = chunk_.size();
   if (options_.compression == "zstd") {
@@ -328,7 +318,7 @@ void McapWriter::Close() {
   Int<uint64_t>(&s, summary_start);
   Int<uint64_t>(&s, summary_offset_start);
   // summary_crc: the summary section and the footer up to this field.
-  const uint32_t summary_crc = options_.summary ? Crc32(0, s.data(), s.size()) : 0;
+  const uint32_t summary_crc = options_.summary ? mcap::Crc32(0, s.data(), s.size()) : 0;
   Int<uint32_t>(&s, summary_crc);
   s.insert(s.end(), kMagic, kMagic + sizeof(kMagic));
   Put(s.data(), s.size());

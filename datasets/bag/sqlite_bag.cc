@@ -248,20 +248,8 @@ class SqliteBag : public BagReader {
 
 void SqliteBag::Read(const ReadFilter& filter, const MessageCallback& on_message,
                      const ProgressCallback& progress) {
-  // 1. The wanted topics (as McapReader: names must be CDR, none means every CDR topic).
-  std::vector<char> wanted(summary_.topics.size(), 0);
-  for (size_t i = 0; i < summary_.topics.size(); ++i) {
-    const BagTopic& t = summary_.topics[i];
-    if (filter.topics.empty()) {
-      wanted[i] = t.encoding == "cdr";
-    } else if (filter.topics.count(t.name)) {
-      if (t.encoding != "cdr")
-        throw InputError(
-            summary_.path, "",
-            "topic " + t.name + ": unsupported message encoding '" + t.encoding + "' (only cdr)");
-      wanted[i] = 1;
-    }
-  }
+  // 1. The wanted topics (WantedTopics, bag.h).
+  const std::vector<char> wanted = WantedTopics(summary_, filter);
   if (filter.start_ns > filter.end_ns) return;
 
   // 2. One query per file, each ordered by (timestamp, id): stored order for ties.

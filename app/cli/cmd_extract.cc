@@ -79,26 +79,18 @@ int RunExtract(const ExtractArgs& a) {
   const Capture c = ReadCapture(a.capture, CaptureReadOptionsFrom(a.readers));
   const BodyModel model = SelectBodyModel(a.body_model, BodyModelReadOptionsFrom(a.readers));
   TemplateFitReport fit;
-  const ExtractionInput in =
-      ExtractionInputFromCapture(c, model, nullptr, nullptr, PersonHintFrom(a.person), &fit);
+  const ExtractionInput in = ExtractionInputFromCapture(
+      c, model, nullptr, nullptr, PersonHintFrom(a.person), &fit, nullptr, a.person.hypothesis);
   const ExtractionResult r = ExtractTarget(in, o.extraction);
   nlohmann::json j = ResultJson(r);
   const bool fitted = !HasMeshEstimate(c);
   if (fitted) {
-    nlohmann::json hyps = nlohmann::json::array();
-    for (const TemplateHypothesis& h : fit.fit.hypotheses)
-      hyps.push_back({{"preset", h.preset},
-                      {"yaw", h.yaw},
-                      {"height", h.height},
-                      {"points_cost", h.points_cost},
-                      {"free_space_cost", h.free_space_cost},
-                      {"cost", h.cost}});
-    j["template_fit"] = {{"person_provider", fit.person.provider},
-                         {"person", fit.person.message},
-                         {"tried", fit.person.tried},
-                         {"target_points", fit.target_points},
-                         {"hypotheses", hyps},
-                         {"seconds", fit.fit.seconds}};
+    // The plan's template_fit block, without the candidates' scores (no
+    // plan here), plus what the person finder tried and the fit's time.
+    j["template_fit"] =
+        TemplateFitJson(fit, a.person.hypothesis, c.camera.width, c.camera.height, {}, {});
+    j["template_fit"]["tried"] = fit.person.tried;
+    j["template_fit"]["seconds"] = fit.fit.seconds;
   }
 
   // Ground truth (metrics only; the planner never reads truth/).

@@ -44,6 +44,7 @@ PipelineOptions OptionsFrom(const PlanArgs& a) {
   PipelineOptions o;
   ApplyPlanFlags(a.planning, &o.plan);
   o.person = PersonHintFrom(a.person);
+  o.hypothesis = a.person.hypothesis;
   o.plan.top_k = a.top_k;
   if (!SegmentationProviderFromString(a.segmentation, &o.extraction.segmentation.provider))
     throw InputError("--segmentation", "", "must be auto, capture, grabcut or silhouette");

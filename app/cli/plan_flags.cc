@@ -53,10 +53,15 @@ void ApplyOcclusionFlags(const std::string& occlusion_eye, const std::string& oc
 void AddPersonFlags(CLI::App* cmd, PersonFlags* f) {
   cmd->add_option("--person-box", f->box,
                   "For a capture without a mesh estimate: the person's box on the camera image, "
-                  "x0,y0,x1,y1 px (else: the capture's mask or box, then the HOG detector)");
+                  "x0,y0,x1,y1 px; used before the capture's own mask or box (without it: the "
+                  "capture's mask or box, then the HOG detector)");
   cmd->add_option("--person-click", f->clicks,
                   "For a capture without a mesh estimate: a pixel u,v on the person "
                   "(repeatable)");
+  cmd->add_option("--hypothesis", f->hypothesis,
+                  "For a capture without a mesh estimate: plan on this hypothesis of the body "
+                  "model's fit (0 = the best; the plan lists them)")
+      ->capture_default_str();
 }
 
 PersonHint PersonHintFrom(const PersonFlags& f) {

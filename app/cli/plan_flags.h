@@ -54,6 +54,7 @@ void ApplyPlanFlags(const PlanFlags& flags, PlanOptions* o);
 struct PersonFlags {
   std::string box;
   std::vector<std::string> clicks;
+  int hypothesis = 0;  // --hypothesis: which template-fit hypothesis is m*
 };
 void AddPersonFlags(CLI::App* cmd, PersonFlags* flags);
 // Throws InputError naming the flag.

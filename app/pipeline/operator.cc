@@ -259,6 +259,13 @@ std::string PlanContext::OverlayPng() {
   return png;
 }
 
+std::string PlanContext::HypothesisOverlayPng(int k) {
+  std::lock_guard<std::mutex> lock(render_mu_);
+  auto& png = png_cache_["hypothesis-" + std::to_string(k)];
+  if (png.empty()) png = app::HypothesisOverlayPng(capture_, run_, k);
+  return png;
+}
+
 std::string PlanContext::CameraPng() {
   std::lock_guard<std::mutex> lock(render_mu_);
   auto& png = png_cache_["camera"];
@@ -494,6 +501,17 @@ DecisionRequest DecisionRequestFromJson(const json& j) {
   }
   if (j.contains("weights") && !j["weights"].is_null())
     r.weights = WeightsFromJson(j["weights"], where);
+  if (j.contains("person") && !j["person"].is_null()) {
+    r.person = PersonHint::FromJson(j["person"], "decision: person");
+    if (r.person->empty())
+      throw InputError(where, "person", "needs a \"box\" or \"points\" on the camera image");
+  }
+  if (j.contains("hypothesis") && !j["hypothesis"].is_null())
+    r.hypothesis = Integer(j["hypothesis"], where, "hypothesis", 0, 1000);
+  if (r.person && r.hypothesis)
+    throw InputError(where, "hypothesis",
+                     "give either person (re-fit where the operator marked the person) or "
+                     "hypothesis (another fit of the same person), not both");
   if (j.contains("request_id") && !j["request_id"].is_null())
     r.request_id = RequestId(j["request_id"], where);
   return r;
@@ -508,6 +526,8 @@ json DecisionRequestJson(const DecisionRequest& r) {
                    {"pitch", r.custom->pitch},
                    {"yaw", r.custom->yaw ? json(*r.custom->yaw) : json(nullptr)}};
   j["weights"] = r.weights ? WeightsToJson(*r.weights) : json(nullptr);
+  if (r.person) j["person"] = r.person->ToJson();
+  if (r.hypothesis) j["hypothesis"] = *r.hypothesis;
   return j;
 }
 
@@ -539,6 +559,10 @@ DecisionRecord BuildWithdrawal(const PlanRecord& record, const DecisionRequest& 
     throw InputError(where, "candidate_id", action + " takes no candidate: it sends no goal");
   if (req.custom)
     throw InputError(where, "custom", action + " takes no custom viewpoint: it sends no goal");
+  if (req.action != DecisionAction::kReplan && (req.person || req.hypothesis))
+    throw InputError(where, req.person ? "person" : "hypothesis",
+                     action + " makes no new plan; mark the person or pick a hypothesis with "
+                              "replan");
   return RecordOf(record, req);
 }
 
@@ -546,6 +570,11 @@ DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record,
                              const DecisionRequest& req) {
   if (!MovesRobot(req.action)) return BuildWithdrawal(record, req);
   const std::string where = "decision";
+  if (req.person || req.hypothesis)
+    throw InputError(where, req.person ? "person" : "hypothesis",
+                     std::string(ToString(req.action)) +
+                         " sends the robot to a view of this plan; mark the person or pick a "
+                         "hypothesis with replan");
   const Plan& plan = context.plan();
   DecisionRecord d = RecordOf(record, req);
   const Weights weights = req.weights ? *req.weights : PlanWeights(plan);

@@ -92,6 +92,10 @@ class PlanContext {
 
   // The capture's rgb with the aligned mesh drawn over it (PNG).
   std::string OverlayPng();
+  // The capture's rgb with template-fit hypothesis `k` drawn over it (PNG;
+  // plan_outputs.h HypothesisOverlayPng). Throws InputError when the plan
+  // is not a template fit or has no hypothesis k.
+  std::string HypothesisOverlayPng(int k);
   // The capture's rgb as it came (PNG).
   std::string CameraPng();
   // What the camera at `candidate` would see, `width` px wide (PNG), with
@@ -152,6 +156,11 @@ struct DecisionRequest {
   std::optional<CustomViewpointRequest> custom;  // override with a custom viewpoint
   std::string reason;
   std::optional<Weights> weights;  // the operator's sliders, default the plan's
+  // Replan only, for a plan whose target is a template fit (no mesh
+  // estimate): where the operator marked the person, or which of the fit's
+  // hypotheses to plan on (0 = best first). At most one of the two.
+  std::optional<PersonHint> person;
+  std::optional<int> hypothesis;
   // The client's idempotency key (1..64 of [A-Za-z0-9._:-]); "" = none.
   std::string request_id;
   // Who asked, recorded with the decision (never read from the body): the
@@ -162,9 +171,11 @@ struct DecisionRequest {
   std::string remote_addr;
 };
 // {"operator", "action", "candidate_id"?, "custom"?, "reason"?, "weights"?,
-// "request_id"?}: operator 1..100 characters, no control characters;
-// reason at most 2000 bytes; candidate_id an integer >= 0; weights finite,
-// >= 0, summing to 1. Throws InputError naming the field.
+// "person"?, "hypothesis"?, "request_id"?}: operator 1..100 characters, no
+// control characters; reason at most 2000 bytes; candidate_id an integer
+// >= 0; weights finite, >= 0, summing to 1; person as PersonHint::FromJson;
+// hypothesis an integer >= 0; not both person and hypothesis. Throws
+// InputError naming the field.
 DecisionRequest DecisionRequestFromJson(const nlohmann::json& j);
 // The request as stored with its decision (DecisionRecord::request): the
 // parsed fields, so the same request always gives the same text.

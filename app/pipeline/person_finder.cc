@@ -158,44 +158,11 @@ PersonLocation LocatePerson(const Capture& c, const PersonHint& hint,
     loc.message = message;
     return loc;
   };
-  // 1. A mask in the capture.
-  if (!c.mask.empty()) {
-    const int pixels = cv::countNonZero(c.mask);
-    if (pixels >= o.segmentation.min_pixels)
-      return found(c.mask > 0, std::nullopt, "capture mask",
-                   std::to_string(pixels) + " person pixels in " + c.files.mask);
-    loc.tried.push_back("capture mask: " + std::to_string(pixels) + " person pixels (fewer than " +
-                        std::to_string(o.segmentation.min_pixels) + ")");
-  } else {
-    loc.tried.push_back("capture mask: none");
-  }
-  // 2. A box in the capture.
+  // The operator's box or clicks (3. above), tried first when given: the operator
+  // sees the person, so their mark overrides what the capture holds.
   cv::Mat mask;
-  if (c.human && c.human->bbox) {
-    if (const auto b = Clip(*c.human->bbox, w, h)) {
-      const std::string why = SegmentBox(c, *b, o, &mask);
-      if (why.empty())
-        return found(mask, b, "capture box",
-                     "GrabCut in human.json's box " + BoxText(*b) + " (" + c.human->provider + ")");
-      loc.tried.push_back("capture box: " + why);
-    } else {
-      loc.tried.push_back("capture box: " + BoxText(*c.human->bbox) + " lies outside the image");
-    }
-  } else {
-    std::string why;
-    if (const auto box = DetectionTopicBox(c, o.min_detection_score, &why)) {
-      if (const auto b = Clip(*box, w, h)) {
-        why = SegmentBox(c, *b, o, &mask);
-        if (why.empty())
-          return found(mask, b, "detection topic",
-                       "GrabCut in the detection topic's box " + BoxText(*b));
-      } else {
-        why = "box " + BoxText(*box) + " lies outside the image";
-      }
-    }
-    loc.tried.push_back("capture box: none in human.json; detection topic: " + why);
-  }
-  // 3. The operator's box or clicks.
+  if (!hint.empty())
+    loc.tried.push_back("capture mask and box: not used (the operator marked the person)");
   if (hint.box) {
     const auto b = *Clip(*hint.box, w, h);
     const std::string why = SegmentBox(c, b, o, &mask);
@@ -222,6 +189,42 @@ PersonLocation LocatePerson(const Capture& c, const PersonHint& hint,
                        " click(s)");
     throw InputError(c.directory, "person",
                      "the operator's clicks: " + why + "; click on the person, or draw a box");
+  }
+  // 1. A mask in the capture.
+  if (!c.mask.empty()) {
+    const int pixels = cv::countNonZero(c.mask);
+    if (pixels >= o.segmentation.min_pixels)
+      return found(c.mask > 0, std::nullopt, "capture mask",
+                   std::to_string(pixels) + " person pixels in " + c.files.mask);
+    loc.tried.push_back("capture mask: " + std::to_string(pixels) + " person pixels (fewer than " +
+                        std::to_string(o.segmentation.min_pixels) + ")");
+  } else {
+    loc.tried.push_back("capture mask: none");
+  }
+  // 2. A box in the capture.
+  if (c.human && c.human->bbox) {
+    if (const auto b = Clip(*c.human->bbox, w, h)) {
+      const std::string why = SegmentBox(c, *b, o, &mask);
+      if (why.empty())
+        return found(mask, b, "capture box",
+                     "GrabCut in human.json's box " + BoxText(*b) + " (" + c.human->provider + ")");
+      loc.tried.push_back("capture box: " + why);
+    } else {
+      loc.tried.push_back("capture box: " + BoxText(*c.human->bbox) + " lies outside the image");
+    }
+  } else {
+    std::string why;
+    if (const auto box = DetectionTopicBox(c, o.min_detection_score, &why)) {
+      if (const auto b = Clip(*box, w, h)) {
+        why = SegmentBox(c, *b, o, &mask);
+        if (why.empty())
+          return found(mask, b, "detection topic",
+                       "GrabCut in the detection topic's box " + BoxText(*b));
+      } else {
+        why = "box " + BoxText(*box) + " lies outside the image";
+      }
+    }
+    loc.tried.push_back("capture box: none in human.json; detection topic: " + why);
   }
   loc.tried.push_back("operator box or clicks: none given");
   // 4. The HOG people detector.

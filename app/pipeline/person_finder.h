@@ -10,7 +10,10 @@
 //   4. OpenCV's HOG people detector (app/pipeline/hog_detector.h) as the
 //      last automatic fallback: its strongest box, likewise.
 // When none finds anyone, LocatePerson throws InputError naming each one
-// tried and why it found no one.
+// tried and why it found no one. An operator's mark is a correction: when
+// one is given it is used first (the capture's mask and box are then not
+// consulted, and `tried` says so), and when it covers no one the error
+// says so rather than falling back to another provider.
 #pragma once
 
 #include <array>

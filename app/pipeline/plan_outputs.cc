@@ -7,6 +7,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "app/pipeline/app_util.h"
+#include "core/geometry/error.h"
 #include "core/planning/map_occluders.h"
 #include "render/overlay.h"
 #include "render/preview.h"
@@ -22,7 +23,49 @@ std::string Fixed(double v, int d = 3) {
   return b;
 }
 
+// "Hypothesis 1: sitting, yaw 0.45 rad, 1.70 m, cost 0.041 m; ..." from
+// the plan's template_fit block.
+std::string HypothesisCaption(const nlohmann::json& fit, size_t k) {
+  const nlohmann::json& h = fit["hypotheses"][k];
+  char s[320];
+  std::snprintf(s, sizeof s, "Hypothesis %zu%s: %s, yaw %.2f rad, %.2f m tall, cost %.3f m", k,
+                fit.value("chosen", 0) == static_cast<int>(k) ? " (the plan's target)" : "",
+                h.value("preset", std::string("?")).c_str(), h.value("yaw", 0.0),
+                h.value("height", 0.0), h.value("cost", 0.0));
+  std::string out = s;
+  if (h.contains("recommendation_S_total") && h["recommendation_S_total"].is_number()) {
+    std::snprintf(s, sizeof s, "; the recommendation scores S_total %.3f under it",
+                  h["recommendation_S_total"].get<double>());
+    out += s;
+    if (h.contains("best_candidate") && h["best_candidate"].is_number()) {
+      std::snprintf(s, sizeof s, ", which would recommend candidate %d (%.3f)",
+                    h["best_candidate"].get<int>(), h.value("best_S_total", 0.0));
+      out += s;
+    }
+  }
+  return out + " (fit before alignment; target points red)";
+}
+
 }  // namespace
+
+std::string HypothesisOverlayPng(const Capture& c, const PlanRun& run, int k) {
+  if (!run.template_fit)
+    throw InputError("plan " + run.plan.plan_id, "hypothesis",
+                     "the plan was made on the capture's mesh estimate, not on a template fit");
+  const auto& hyps = run.template_fit->fit.hypotheses;
+  if (k < 0 || k >= static_cast<int>(hyps.size()))
+    throw InputError("plan " + run.plan.plan_id, "hypothesis",
+                     "the template fit kept " + std::to_string(hyps.size()) +
+                         " hypotheses; there is no hypothesis " + std::to_string(k));
+  const render::TriangleMesh mesh = ToRenderMesh(hyps[k].vertices_in_world, hyps[k].faces);
+  const Cloud tgt = ToCloud(run.extraction.state.target_points_in_world);
+  render::OverlayInputs oi;
+  oi.mesh = &mesh;
+  oi.target_points = &tgt;
+  render::OverlayOptions oo;
+  oo.point_radius_px = 0;
+  return EncodePng(render::DrawOverlay(c.rgb, c.camera, c.world_from_camera().inverse(), oi, oo));
+}
 
 PlanOutputs RenderPlanOutputs(const Capture& c, const PlanRun& run, const PlanOutputOptions& opt) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -41,6 +84,12 @@ PlanOutputs RenderPlanOutputs(const Capture& c, const PlanRun& run, const PlanOu
 
   std::vector<ReportImage> images{
       {"Aligned estimate over the camera image (target points red)", out.overlay_png}};
+  if (run.template_fit && run.plan.template_fit.is_object()) {
+    for (size_t k = 0; k < run.template_fit->fit.hypotheses.size(); ++k) {
+      out.hypothesis_overlay_png.push_back(HypothesisOverlayPng(c, run, static_cast<int>(k)));
+      images.push_back({HypothesisCaption(run.plan.template_fit, k), out.hypothesis_overlay_png.back()});
+    }
+  }
   if (opt.previews && !run.plan.ranked.empty()) {
     std::string source;
     const Cloud::ConstPtr scene = run.scene_cloud ? run.scene_cloud : SceneCloud(c, &source);
@@ -100,6 +149,8 @@ void WritePlanOutputs(const std::string& dir, const PlanRun& run, const PlanOutp
   };
   write_bytes("overlay.png", o.overlay_png);
   write_bytes("contact_sheet.png", o.contact_sheet_png);
+  for (size_t k = 0; k < o.hypothesis_overlay_png.size(); ++k)
+    write_bytes("hypothesis_" + std::to_string(k) + ".png", o.hypothesis_overlay_png[k]);
   write_bytes("report.html", o.report_html);
   write_bytes("extraction.txt", run.extraction.Summary());
   staged.Commit();

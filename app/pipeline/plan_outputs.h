@@ -4,6 +4,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include "app/pipeline/plan_path.h"
 #include "datasets/capture.h"
@@ -18,6 +19,8 @@ struct PlanOutputOptions {
 
 struct PlanOutputs {
   std::string overlay_png, contact_sheet_png;  // encoded PNG bytes
+  // One per template-fit hypothesis (PlanRun::template_fit), best first.
+  std::vector<std::string> hypothesis_overlay_png;
   std::string report_html;
   double seconds_render = 0;
 };
@@ -26,8 +29,14 @@ struct PlanOutputs {
 PlanOutputs RenderPlanOutputs(const Capture& capture, const PlanRun& run,
                               const PlanOutputOptions& options);
 
+// The capture's rgb with template-fit hypothesis `k` (as fitted, before
+// alignment) drawn over it and the target points in red (PNG). Throws
+// InputError when the run has no template fit or no hypothesis k.
+std::string HypothesisOverlayPng(const Capture& capture, const PlanRun& run, int k);
+
 // Writes plan.json, overlay.png, contact_sheet.png (when rendered),
-// report.html and extraction.txt into `dir` atomically (all or nothing).
+// hypothesis_K.png (one per template-fit hypothesis), report.html and
+// extraction.txt into `dir` atomically (all or nothing).
 void WritePlanOutputs(const std::string& dir, const PlanRun& run, const PlanOutputs& outputs);
 
 // The ranked list as a terminal table (top `rows`).

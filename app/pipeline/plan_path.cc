@@ -18,6 +18,14 @@ namespace oanbv {
 namespace fs = std::filesystem;
 
 bool PipelineOptions::IsValid(std::string* error) const {
+  const int keep = TemplateFitOptions().keep;
+  if (hypothesis < 0 || hypothesis >= keep) {
+    if (error)
+      *error = "hypothesis must be in 0.." + std::to_string(keep - 1) +
+               " (the template fit keeps " + std::to_string(keep) + "; got " +
+               std::to_string(hypothesis) + ")";
+    return false;
+  }
   return extraction.IsValid(error) && plan.IsValid(error);
 }
 
@@ -90,7 +98,7 @@ EstimatedMesh EstimateFromCapture(const Capture& c, const BodyModel& model) {
 ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& model,
                                            std::string* cloud_source, Cloud::ConstPtr scene_cloud,
                                            const PersonHint& person, TemplateFitReport* fit,
-                                           const CancelToken* cancel) {
+                                           const CancelToken* cancel, int hypothesis) {
   ExtractionInput in;
   in.rgb = c.rgb;
   in.depth = c.depth;
@@ -140,7 +148,12 @@ ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& mo
     throw InputError(
         c.directory, "person",
         "the body model could not be fitted to the person's points: " + report.fit.message);
-  in.estimate = EstimateFromHypothesis(report.fit.hypotheses.front(), c.world_from_camera());
+  if (hypothesis < 0 || hypothesis >= static_cast<int>(report.fit.hypotheses.size()))
+    throw InputError(c.directory, "hypothesis",
+                     "the template fit kept " + std::to_string(report.fit.hypotheses.size()) +
+                         " hypotheses (0.." + std::to_string(report.fit.hypotheses.size() - 1) +
+                         "); there is no hypothesis " + std::to_string(hypothesis));
+  in.estimate = EstimateFromHypothesis(report.fit.hypotheses[hypothesis], c.world_from_camera());
   in.capture_mask = report.person.mask;
   in.bbox = report.person.box;
   in.human_provider = "template fit (" + report.person.provider + ")";
@@ -150,15 +163,19 @@ ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& mo
 
 TargetExtraction ExtractFromCapture(const Capture& c, const BodyModel& model,
                                     const ExtractionOptions& options, Cloud::ConstPtr scene_cloud,
-                                    const CancelToken* cancel, const PersonHint& person) {
+                                    const CancelToken* cancel, const PersonHint& person,
+                                    int hypothesis) {
   const auto t0 = std::chrono::steady_clock::now();
   TargetExtraction t;
   // The cloud is lifted from depth at most once per step (when the capture
   // has no cloud file); previews reuse it through PlanRun::scene_cloud.
   TemplateFitReport fit;
-  const ExtractionInput in =
-      ExtractionInputFromCapture(c, model, &t.cloud_source, scene_cloud, person, &fit, cancel);
-  if (!HasMeshEstimate(c)) t.template_fit = std::move(fit);
+  const ExtractionInput in = ExtractionInputFromCapture(c, model, &t.cloud_source, scene_cloud,
+                                                        person, &fit, cancel, hypothesis);
+  if (!HasMeshEstimate(c)) {
+    t.template_fit = std::move(fit);
+    t.hypothesis = hypothesis;
+  }
   t.scene_cloud = in.cloud_in_world;
   t.estimate_source = in.estimate.source;
   ThrowIfCancelled(cancel);
@@ -170,28 +187,47 @@ TargetExtraction ExtractFromCapture(const Capture& c, const BodyModel& model,
 namespace {
 
 // Without a mesh estimate the target is a guess: the recommendation's
-// S_total (Eq. 2) under each next-best hypothesis of the template fit (its
-// mesh in place of M_aligned, the same P_tgt and P_bg), and the view that
+// S_total (Eq. 2) under each other hypothesis of the template fit (its mesh
+// in place of M_aligned, the same P_tgt and P_bg), and the view that
 // hypothesis would recommend (the eligible candidate of highest S_total),
 // so the operator sees whether the choice depends on the guess: it does
 // when under some hypothesis the recommendation scores more than 0.01
-// below that hypothesis' best view.
-std::string ChoiceUnderHypotheses(const Plan& plan, const TargetState& state,
-                                  const PinholeCamera& camera, const PlanOptions& options,
-                                  const TemplateFitReport& fit, const CancelToken* cancel) {
+// below that hypothesis' best view. `under` gets one entry per hypothesis;
+// the chosen one's is the plan's own.
+struct UnderHypotheses {
+  std::vector<HypothesisChoice> under;
+  std::optional<bool> depends_on_guess;
+  std::string note;
+};
+UnderHypotheses ChoiceUnderHypotheses(const Plan& plan, const TargetState& state,
+                                      const PinholeCamera& camera, const PlanOptions& options,
+                                      const TemplateFitReport& fit, int chosen,
+                                      const CancelToken* cancel) {
+  UnderHypotheses u;
+  const size_t n = fit.fit.hypotheses.size();
+  u.under.resize(n);
   const RankedCandidate* rec = plan.Recommended();
-  if (!rec) return "no recommendation, so none under the other hypotheses either";
-  if (fit.fit.hypotheses.size() < 2) return "the template fit kept one hypothesis only";
+  if (!rec) {
+    u.note = "no recommendation, so none under the other hypotheses either";
+    return u;
+  }
+  u.under[chosen] = {rec->score.S_total, rec->candidate.id, rec->score.S_total};
+  if (n < 2) {
+    u.note = "the template fit kept one hypothesis only";
+    return u;
+  }
   std::vector<Candidate> candidates;
   candidates.reserve(plan.ranked.size());
   for (const RankedCandidate& r : plan.ranked) candidates.push_back(r.candidate);
   char line[256];
   std::snprintf(line, sizeof line,
-                "the recommendation (candidate %d) scores S_total %.3f on the best fit (%s)",
-                rec->candidate.id, rec->score.S_total, fit.fit.hypotheses.front().preset.c_str());
+                "the recommendation (candidate %d) scores S_total %.3f on hypothesis %d (%s)",
+                rec->candidate.id, rec->score.S_total, chosen,
+                fit.fit.hypotheses[chosen].preset.c_str());
   std::string out = line;
   int same = 0;
-  for (size_t h = 1; h < fit.fit.hypotheses.size(); ++h) {
+  for (size_t h = 0; h < n; ++h) {
+    if (static_cast<int>(h) == chosen) continue;
     const TemplateHypothesis& hyp = fit.fit.hypotheses[h];
     TargetState alt = state;
     alt.mesh_vertices_in_world.clear();
@@ -212,23 +248,28 @@ std::string ChoiceUnderHypotheses(const Plan& plan, const TargetState& state,
         best = s.candidate_id;
       }
     }
+    u.under[h] = {rec_total, best, best < 0 ? 0.0 : best_total};
     // Within 0.01 of that hypothesis' own best, the recommendation is as
     // good a view under it (the top of a ranking is often a near-tie).
     same += best == rec->candidate.id || rec_total >= best_total - 0.01;
     if (best == rec->candidate.id)
-      std::snprintf(line, sizeof line, "; %.3f on %s (yaw %.2f rad), which would recommend it too",
-                    rec_total, hyp.preset.c_str(), hyp.yaw);
+      std::snprintf(line, sizeof line,
+                    "; %.3f on hypothesis %zu (%s, yaw %.2f rad), which would recommend it too",
+                    rec_total, h, hyp.preset.c_str(), hyp.yaw);
     else
       std::snprintf(line, sizeof line,
-                    "; %.3f on %s (yaw %.2f rad), which would recommend candidate %d (%.3f)",
-                    rec_total, hyp.preset.c_str(), hyp.yaw, best, best_total);
+                    "; %.3f on hypothesis %zu (%s, yaw %.2f rad), which would recommend "
+                    "candidate %d (%.3f)",
+                    rec_total, h, hyp.preset.c_str(), hyp.yaw, best, best_total);
     out += line;
   }
-  const int others = static_cast<int>(fit.fit.hypotheses.size()) - 1;
-  return "choice under the template fit's other hypotheses: " + out +
-         (same == others
-              ? " (the choice does not depend on the guess)"
-              : " (the choice depends on the guess: check the body on the camera image)");
+  const int others = static_cast<int>(n) - 1;
+  u.depends_on_guess = same != others;
+  u.note = "choice under the template fit's other hypotheses: " + out +
+           (same == others
+                ? " (the choice does not depend on the guess)"
+                : " (the choice depends on the guess: check the body on the camera image)");
+  return u;
 }
 
 // `cloud` with `points` appended in mid grey.
@@ -296,11 +337,19 @@ PlanRun PlanOnTarget(const Capture& c, const std::string& capture_hash, TargetEx
                                    : "elevation map not used (--no-map-occluders)";
   run.plan = MakePlan(run.extraction.state, c.camera, gi, popt, capture_hash, cancel);
   if (!map_note.empty()) run.plan.notes.push_back(map_note);
-  if (target.template_fit)
-    run.plan.notes.push_back(ChoiceUnderHypotheses(run.plan, run.extraction.state, c.camera, popt,
-                                                   *target.template_fit, cancel));
+  if (target.template_fit) {
+    const UnderHypotheses u =
+        ChoiceUnderHypotheses(run.plan, run.extraction.state, c.camera, popt, *target.template_fit,
+                              target.hypothesis, cancel);
+    run.plan.notes.push_back(u.note);
+    run.plan.template_fit = TemplateFitJson(*target.template_fit, target.hypothesis,
+                                            c.camera.width, c.camera.height, u.under,
+                                            u.depends_on_guess);
+  }
   run.plan.extraction_options = ExtractionOptionsToJson(options.extraction);
   if (!options.person.empty()) run.plan.extraction_options["person_hint"] = options.person.ToJson();
+  if (target.template_fit && target.hypothesis != 0)
+    run.plan.extraction_options["template_hypothesis"] = target.hypothesis;
   run.plan.capture_dir = c.directory;
   run.plan.capture_stamp = c.stamp;
   run.plan.providers.push_back("human estimate: " + run.extraction.human_provider + " (" +
@@ -312,21 +361,25 @@ PlanRun PlanOnTarget(const Capture& c, const std::string& capture_hash, TargetEx
   std::string stored_mask_by = "stored in the capture";
   if (target.template_fit) {
     const TemplateFitReport& f = *target.template_fit;
+    const int k = target.hypothesis;
     run.plan.providers.push_back("person: " + f.person.provider + " (" + f.person.message + ")");
     run.plan.providers.push_back(f.Describe());
     std::string others;
-    for (size_t i = 1; i < f.fit.hypotheses.size(); ++i) {
-      char h[96];
-      std::snprintf(h, sizeof h, "%s%s (yaw %.2f, cost %.3f m)", others.empty() ? "" : ", ",
-                    f.fit.hypotheses[i].preset.c_str(), f.fit.hypotheses[i].yaw,
+    for (size_t i = 0; i < f.fit.hypotheses.size(); ++i) {
+      if (static_cast<int>(i) == k) continue;
+      char h[112];
+      std::snprintf(h, sizeof h, "%s%zu %s (yaw %.2f, cost %.3f m)", others.empty() ? "" : ", ",
+                    i, f.fit.hypotheses[i].preset.c_str(), f.fit.hypotheses[i].yaw,
                     f.fit.hypotheses[i].cost);
       others += h;
     }
     run.plan.notes.push_back(
         "no mesh estimate in the capture: the target is the body model fitted to the person's "
-        "points (" +
-        f.fit.hypotheses.front().preset +
-        "); next hypotheses: " + (others.empty() ? "none" : others));
+        "points (hypothesis " +
+        std::to_string(k) + ", " + f.fit.hypotheses[k].preset +
+        (k == 0 ? ", the best fit" : ", picked by the operator") +
+        "); other hypotheses: " + (others.empty() ? "none" : others));
+    run.template_fit = f;
   }
   const nlohmann::json* mask_input = c.provenance.is_object() && c.provenance.contains("inputs") &&
                                              c.provenance["inputs"].is_object() &&
@@ -370,10 +423,42 @@ PlanRun PlanCapture(const Capture& c, const std::string& capture_hash, const Bod
                     const PipelineOptions& options, const CancelToken* cancel) {
   std::string err;
   if (!options.IsValid(&err)) throw InputError("options", "", err);
-  return PlanOnTarget(
-      c, capture_hash,
-      ExtractFromCapture(c, model, options.extraction, nullptr, cancel, options.person), options,
-      cancel);
+  return PlanOnTarget(c, capture_hash,
+                      ExtractFromCapture(c, model, options.extraction, nullptr, cancel,
+                                         options.person, options.hypothesis),
+                      options, cancel);
+}
+
+nlohmann::json TemplateFitJson(const TemplateFitReport& f, int chosen, int width, int height,
+                               const std::vector<HypothesisChoice>& under,
+                               std::optional<bool> depends_on_guess) {
+  using nlohmann::json;
+  json person = {{"provider", f.person.provider}, {"message", f.person.message}};
+  person["box"] = f.person.box ? json(*f.person.box) : json(nullptr);
+  json hyps = json::array();
+  for (size_t i = 0; i < f.fit.hypotheses.size(); ++i) {
+    const TemplateHypothesis& h = f.fit.hypotheses[i];
+    json e = {{"index", i},
+              {"preset", h.preset},
+              {"yaw", h.yaw},
+              {"height", h.height},
+              {"points_cost", h.points_cost},
+              {"free_space_cost", h.free_space_cost},
+              {"cost", h.cost}};
+    const HypothesisChoice* u = i < under.size() ? &under[i] : nullptr;
+    const bool scored = u && u->recommendation_S_total;
+    e["recommendation_S_total"] = scored ? json(*u->recommendation_S_total) : json(nullptr);
+    e["best_candidate"] = scored && u->best_candidate >= 0 ? json(u->best_candidate) : json(nullptr);
+    e["best_S_total"] = scored && u->best_candidate >= 0 ? json(u->best_S_total) : json(nullptr);
+    hyps.push_back(std::move(e));
+  }
+  return {{"person", person},
+          {"image_size", {width, height}},
+          {"target_points", f.target_points},
+          {"hypotheses_scored", f.fit.hypotheses_scored},
+          {"chosen", chosen},
+          {"hypotheses", hyps},
+          {"depends_on_guess", depends_on_guess ? json(*depends_on_guess) : json(nullptr)}};
 }
 
 PipelineOptions PipelineOptionsOf(const Plan& plan) {
@@ -383,6 +468,14 @@ PipelineOptions PipelineOptionsOf(const Plan& plan) {
   if (plan.extraction_options.is_object() && plan.extraction_options.contains("person_hint"))
     o.person = PersonHint::FromJson(plan.extraction_options["person_hint"],
                                     "plan " + plan.plan_id + ": person_hint");
+  if (plan.extraction_options.is_object() &&
+      plan.extraction_options.contains("template_hypothesis")) {
+    const nlohmann::json& h = plan.extraction_options["template_hypothesis"];
+    if (!h.is_number_integer())
+      throw InputError("plan " + plan.plan_id, "extraction_options.template_hypothesis",
+                       "must be an integer");
+    o.hypothesis = h.get<int>();
+  }
   return o;
 }
 

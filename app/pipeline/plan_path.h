@@ -34,6 +34,11 @@ struct PipelineOptions {
   // estimate (person_finder.h); recorded in the plan as
   // extraction_options.person_hint.
   PersonHint person;
+  // Which of the template fit's hypotheses (best first) becomes m*: 0 =
+  // the best; the operator picks another on the page. Recorded as
+  // extraction_options.template_hypothesis when not 0. In [0,
+  // TemplateFitOptions::keep); ignored when the capture has a mesh estimate.
+  int hypothesis = 0;
   bool IsValid(std::string* error) const;
 };
 
@@ -65,14 +70,16 @@ struct TemplateFitReport {
 // (optional) receives SceneCloud's description of the cloud. Without a
 // mesh estimate in the capture, the person is located (LocatePerson with
 // `person`), their points lifted, and the body model fitted to them
-// (FitTemplate); `fit` (optional) receives how. Throws InputError when no
-// one is found or the person's region holds no depth.
+// (FitTemplate); hypothesis number `hypothesis` (0 = the best) is m*;
+// `fit` (optional) receives how. Throws InputError when no one is found,
+// the person's region holds no depth, or the fit kept fewer hypotheses.
 ExtractionInput ExtractionInputFromCapture(const Capture& capture, const BodyModel& model,
                                            std::string* cloud_source = nullptr,
                                            Cloud::ConstPtr scene_cloud = nullptr,
                                            const PersonHint& person = PersonHint(),
                                            TemplateFitReport* fit = nullptr,
-                                           const CancelToken* cancel = nullptr);
+                                           const CancelToken* cancel = nullptr,
+                                           int hypothesis = 0);
 
 // Step 1's output with its provenance.
 struct TargetExtraction {
@@ -82,6 +89,7 @@ struct TargetExtraction {
                                 // "template-fit:<preset>")
   Cloud::ConstPtr scene_cloud;  // the cloud the step ran on
   std::optional<TemplateFitReport> template_fit;  // set when the capture had no mesh estimate
+  int hypothesis = 0;                             // which of template_fit's hypotheses is m*
   double seconds = 0;
 };
 
@@ -92,7 +100,7 @@ TargetExtraction ExtractFromCapture(const Capture& capture, const BodyModel& mod
                                     const ExtractionOptions& options,
                                     Cloud::ConstPtr scene_cloud = nullptr,
                                     const CancelToken* cancel = nullptr,
-                                    const PersonHint& person = PersonHint());
+                                    const PersonHint& person = PersonHint(), int hypothesis = 0);
 
 struct PlanRun {
   ExtractionResult extraction;
@@ -104,8 +112,25 @@ struct PlanRun {
   // Elevation-map occluder points appended to extraction.state's P_bg
   // (PlanOptions::map_occluders); they are its last n_map_occluders points.
   size_t n_map_occluders = 0;
+  // The template fit when the capture had no mesh estimate (its hypotheses'
+  // meshes, for the page's and the report's overlays).
+  std::optional<TemplateFitReport> template_fit;
   double seconds_extract = 0;
 };
+
+// Plan::template_fit for a plan made on `fit` with hypothesis `chosen` as
+// m*: the person (provider, message, box), the image size, and per
+// hypothesis its preset, yaw, height and costs with the recommendation's
+// S_total under it (`under`, from the plan path; null entries when there
+// is no recommendation) and the view it would recommend.
+struct HypothesisChoice {
+  std::optional<double> recommendation_S_total;
+  int best_candidate = -1;
+  double best_S_total = 0;
+};
+nlohmann::json TemplateFitJson(const TemplateFitReport& fit, int chosen, int width, int height,
+                               const std::vector<HypothesisChoice>& under,
+                               std::optional<bool> depends_on_guess);
 
 // Steps 2-3 on an extracted target. The bench plans on the latest estimate
 // when the current view has none, so the target may come from an earlier

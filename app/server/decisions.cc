@@ -129,6 +129,43 @@ void CheckShown(const json& body, int64_t row, const DecisionRequest& request,
                              "; nothing was stored: look at the view again and send what you see");
 }
 
+// A replan with the operator's mark of the person or another hypothesis
+// needs a plan whose target is a template fit; the mark must lie on the
+// camera image and the hypothesis must exist. Checked before anything is
+// stored, so a refused request leaves no decision and queues no job.
+void CheckRefit(const PlanRecord& rec, const DecisionRequest& request) {
+  const std::string field = request.person ? "person" : "hypothesis";
+  if (request.action != DecisionAction::kReplan)
+    throw InputError("decision", field,
+                     std::string(ToString(request.action)) +
+                         " makes no new plan; mark the person or pick a hypothesis with replan");
+  json fit;
+  try {
+    const json plan = json::parse(rec.plan_json);
+    if (plan.contains("template_fit")) fit = plan["template_fit"];
+  } catch (const std::exception&) {
+  }
+  if (!fit.is_object())
+    throw InputError("decision", field,
+                     "plan " + std::to_string(rec.id) +
+                         " was made on the capture's mesh estimate, not on a template fit; a "
+                         "mark of the person or a hypothesis is only used without an estimate");
+  if (request.hypothesis) {
+    const size_t n = fit.contains("hypotheses") ? fit["hypotheses"].size() : 0;
+    if (static_cast<size_t>(*request.hypothesis) >= n)
+      throw InputError("decision", "hypothesis",
+                       "plan " + std::to_string(rec.id) + " has " + std::to_string(n) +
+                           " hypotheses (0.." + std::to_string(n == 0 ? 0 : n - 1) +
+                           "); there is no hypothesis " + std::to_string(*request.hypothesis));
+  }
+  if (request.person && fit.contains("image_size") && fit["image_size"].size() == 2) {
+    std::string error;
+    if (!request.person->IsValidFor(fit["image_size"][0].get<int>(),
+                                    fit["image_size"][1].get<int>(), &error))
+      throw InputError("decision", "person", error);
+  }
+}
+
 }  // namespace
 
 DecisionAnswer Decisions::Decide(int64_t row, const json& body, const Requester& who) {
@@ -137,6 +174,7 @@ DecisionAnswer Decisions::Decide(int64_t row, const json& body, const Requester&
   request.remote_addr = who.remote_addr;
   const PlanRecord rec = PlanOr404(store_, row);
   const bool moves = MovesRobot(request.action);
+  if (request.person || request.hypothesis) CheckRefit(rec, request);
   CheckShown(body, row, request, [&] { return plans_.Get(row)->plan().recommended_id; });
   DecisionOutcome out;
   // A request re-sent with its request_id is answered from the store first:
@@ -182,10 +220,19 @@ DecisionAnswer Decisions::Decide(int64_t row, const json& body, const Requester&
     job.capture_dir = rec.capture_dir;
     PipelineOptions o = defaults_;
     try {
-      const Plan old = Plan::FromJson(json::parse(rec.plan_json));
-      o.plan = old.options;
-      o.plan.generator.seed = old.options.generator.seed + 1;  // new candidate sample
+      // The plan's own options, person hint and hypothesis included, so a
+      // replan keeps what the operator marked before.
+      o = PipelineOptionsOf(Plan::FromJson(json::parse(rec.plan_json)));
     } catch (const std::exception&) {
+    }
+    if (request.person) {
+      // Only the target changes: the same candidates are scored.
+      o.person = *request.person;
+      o.hypothesis = 0;
+    } else if (request.hypothesis) {
+      o.hypothesis = *request.hypothesis;
+    } else {
+      o.plan.generator.seed += 1;  // a new candidate sample
     }
     if (request.weights) {
       o.plan.evaluator.w_v = request.weights->w_v;

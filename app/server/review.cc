@@ -53,10 +53,19 @@ json PlanSummary(const PlanRecord& p, const std::vector<DecisionRecord>& decisio
   return j;
 }
 
+void AddHypothesisUrls(int64_t row, json* plan_json) {
+  if (!plan_json->contains("template_fit") || !(*plan_json)["template_fit"].is_object()) return;
+  json& hyps = (*plan_json)["template_fit"]["hypotheses"];
+  for (size_t k = 0; k < hyps.size(); ++k)
+    hyps[k]["overlay_url"] =
+        "/api/plans/" + std::to_string(row) + "/hypotheses/" + std::to_string(k) + "/overlay.png";
+}
+
 json FullPlan(SessionStore& store, const PlanRecord& rec) {
   const auto decisions = store.Decisions(rec.id);
   json j = PlanSummary(rec, decisions, CurrentRow(store, rec.session_id));
   j["plan_json"] = json::parse(rec.plan_json);
+  AddHypothesisUrls(rec.id, &j["plan_json"]);
   json ds = json::array();
   for (const auto& d : decisions) ds.push_back(DecisionJson(d));
   j["decision_list"] = ds;

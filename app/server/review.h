@@ -21,6 +21,9 @@ int64_t CurrentRow(SessionStore& store, int64_t session);
 // n_candidates and the plan's URLs. `current_row` is the session's newest plan.
 nlohmann::json PlanSummary(const PlanRecord& plan, const std::vector<DecisionRecord>& decisions,
                            int64_t current_row);
+// A template-fit plan's hypotheses get their overlay_url
+// (/api/plans/P/hypotheses/K/overlay.png); other plans are left as they are.
+void AddHypothesisUrls(int64_t row, nlohmann::json* plan_json);
 // The summary plus plan_json, decision_list and goal (GET /api/plans/P).
 nlohmann::json FullPlan(SessionStore& store, const PlanRecord& plan);
 

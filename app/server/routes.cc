@@ -269,6 +269,19 @@ void AddPlanRoutes(httplib::Server& s, const ServerParts& p) {
           PlanOr404(p.store, Row(req));
           SendPng(res, p.plans.Get(Row(req))->OverlayPng());
         }));
+  s.Get(R"(/api/plans/(\d+)/hypotheses/(\d+)/overlay\.png)", Wrap([p](const auto& req, auto& res) {
+          const PlanRecord rec = PlanOr404(p.store, Row(req));
+          const std::optional<int> k = ParseInt(req.matches[2].str());
+          auto ctx = p.plans.Get(rec.id);
+          const json& fit = ctx->plan().template_fit;
+          if (!fit.is_object())
+            throw HttpError(404, "plan " + std::to_string(rec.id) +
+                                     " was made on a mesh estimate: it has no hypotheses");
+          if (!k || *k < 0 || static_cast<size_t>(*k) >= fit["hypotheses"].size())
+            throw HttpError(404, "plan " + std::to_string(rec.id) + " has no hypothesis " +
+                                     Clip(req.matches[2].str(), 24));
+          SendPng(res, ctx->HypothesisOverlayPng(*k));
+        }));
   s.Get(R"(/api/plans/(\d+)/camera\.png)", Wrap([p](const auto& req, auto& res) {
           PlanOr404(p.store, Row(req));
           SendPng(res, p.plans.Get(Row(req))->CameraPng());
@@ -331,6 +344,7 @@ json CompactPlan(const ServerParts& p, const PlanRecord& rec) {
   json plan = json::parse(rec.plan_json);
   const json candidates = plan.contains("candidates") ? plan["candidates"] : json::array();
   plan.erase("candidates");
+  AddHypothesisUrls(rec.id, &plan);
   j["plan_json"] = plan;
   j["ranking"] = p.rankings.Ranking(rec.id, WeightsFromJson(plan["options"]["weights"], "plan"));
   json rows = json::array();

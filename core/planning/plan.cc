@@ -289,6 +289,7 @@ json Plan::ToJson() const {
   j["world_from_base"] = ToRowMajor(world_from_base);
   j["options"] = OptionsJson(options);
   if (!extraction_options.is_null()) j["extraction_options"] = extraction_options;
+  j["template_fit"] = template_fit;
   j["recommended_id"] = recommended_id;
   j["generator_message"] = generator_message;
   j["evaluator_message"] = evaluator_message;
@@ -418,6 +419,11 @@ Plan Plan::FromJson(const json& j) {
     p.options.map.spacing = o.value("map_spacing", p.options.map.spacing);
     p.options.map.keep_out_radius = o.value("map_keep_out_radius", p.options.map.keep_out_radius);
     if (j.contains("extraction_options")) p.extraction_options = j.at("extraction_options");
+    if (j.contains("template_fit")) {
+      if (!j.at("template_fit").is_null() && !j.at("template_fit").is_object())
+        throw InputError("plan", "template_fit", "must be an object or null");
+      p.template_fit = j.at("template_fit");
+    }
     p.generator_message = j.value("generator_message", "");
     p.evaluator_message = j.value("evaluator_message", "");
     p.providers = j.value("providers", std::vector<std::string>{});

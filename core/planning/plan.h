@@ -78,6 +78,11 @@ struct Plan {
   // them (ExtractionOptionsToJson; null = the defaults). Not part of
   // inputs_hash: the extracted state it produced is.
   nlohmann::json extraction_options;
+  // When the capture had no mesh estimate: where the person was found, the
+  // template fit's hypotheses and the plan's choice under each (the plan
+  // path's TemplateFitJson; docs/PLAN_SCHEMA.md). Null otherwise. Not part
+  // of inputs_hash: the target state the chosen hypothesis gave is.
+  nlohmann::json template_fit;
   std::string generator_message, evaluator_message;
   std::vector<std::string> providers;  // "mask: capture", "human: sim-noisy-gt", ...
   std::vector<std::string> notes;      // fallbacks and other things the operator should know

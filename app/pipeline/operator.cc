@@ -666,6 +666,13 @@ json DecisionJson(const DecisionRecord& d) {
   const json goal = json::parse(d.goal.empty() ? "null" : d.goal, nullptr, false);
   j["goal"] = goal.is_discarded() ? json(nullptr) : goal;
   if (j["goal"].is_object()) j["goal"]["decision"] = d.id;
+  // A replan on the operator's mark of the person or another hypothesis
+  // says which (from the request as stored).
+  const json request = json::parse(d.request.empty() ? "null" : d.request, nullptr, false);
+  if (request.is_object()) {
+    if (request.contains("person")) j["person"] = request["person"];
+    if (request.contains("hypothesis")) j["hypothesis"] = request["hypothesis"];
+  }
   return j;
 }
 

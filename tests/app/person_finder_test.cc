@@ -91,6 +91,24 @@ TEST(PersonFinder, TheOperatorsBoxOrClicks) {
   EXPECT_GT(cv::countNonZero(p.mask), 20);
 }
 
+// The operator sees the person: their mark is used before the capture's
+// own mask and box, and the result says those were not used.
+TEST(PersonFinder, TheOperatorsMarkComesBeforeTheCapturesMaskAndBox) {
+  const Capture c = Fixture(true, true);
+  PersonHint box;
+  box.box = PersonBox();
+  const PersonLocation p = LocatePerson(c, box);
+  EXPECT_EQ(p.provider, "operator box");
+  ASSERT_TRUE(p.box.has_value());
+  EXPECT_GT(Precision(p.mask), 0.5);
+  ASSERT_EQ(p.tried.size(), 1u);
+  EXPECT_EQ(p.tried[0], "capture mask and box: not used (the operator marked the person)");
+  // A mark on nobody is an error, not a silent fall back to the mask.
+  PersonHint sky;
+  sky.box = std::array<double, 4>{0, 0, 30, 6};
+  EXPECT_THROW(LocatePerson(c, sky), InputError);
+}
+
 TEST(PersonFinder, AHintOutsideTheImageIsAnError) {
   const Capture c = Fixture(false, false);
   PersonHint h;

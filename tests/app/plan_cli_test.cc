@@ -205,6 +205,26 @@ TEST(PlanCli, ACaptureWithoutAMeshEstimatePlansOnATemplateFit) {
   EXPECT_TRUE(notes.find("does not depend on the guess") != std::string::npos ||
               notes.find("depends on the guess") != std::string::npos)
       << notes;
+  // The hypotheses, in plan.json and as images next to it.
+  ASSERT_TRUE(j["template_fit"].is_object()) << r.out.substr(0, 400);
+  const size_t n_hyp = j["template_fit"]["hypotheses"].size();
+  ASSERT_GE(n_hyp, 2u);
+  const std::string out = test::TempDir() + "/hyp1";
+  const auto picked = test::RunCli("plan " + FixtureDir(false) +
+                                   " --positions 20 --pitches 4 --hypothesis 1 --out " + out);
+  ASSERT_EQ(picked.exit_code, 0) << picked.err;
+  const auto pj = nlohmann::json::parse(test::ReadText(out + "/plan.json"));
+  EXPECT_EQ(pj["template_fit"]["chosen"], 1);
+  for (size_t k = 0; k < n_hyp; ++k)
+    EXPECT_GT(fs::file_size(out + "/hypothesis_" + std::to_string(k) + ".png"), 1000u) << k;
+  const std::string report = test::ReadText(out + "/report.html");
+  EXPECT_NE(report.find("Hypothesis 1 (the plan&#39;s target)"), std::string::npos)
+      << report.substr(0, 300);
+  const auto none = test::RunCli("plan " + FixtureDir(false) +
+                                 " --positions 20 --pitches 4 --hypothesis 3 --out " + out + "x");
+  EXPECT_EQ(none.exit_code, 2);
+  EXPECT_NE(none.err.find("hypothesis must be in 0..2"), std::string::npos) << none.err;
+  EXPECT_FALSE(fs::exists(out + "x"));
   // The operator's box is recorded with the plan (a reload re-makes it).
   // A click on the person's middle (from the fixture's true mask).
   const cv::Mat mask = cv::imread(FixtureDir() + "/mask.png", cv::IMREAD_GRAYSCALE);

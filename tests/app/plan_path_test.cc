@@ -531,6 +531,79 @@ TEST(Pipeline, BadInputGetsClearErrors) {
   EXPECT_THROW(PlanCapture(no_geometry, "h", OpenBodyModel(), SmallPlan()), InputError);
 }
 
+// Without a mesh estimate the plan records the template fit: every
+// hypothesis with the recommendation's S_total under it; the operator's
+// pick of another hypothesis makes it m*, is recorded, and a stored plan
+// made on it is re-made the same.
+TEST(Pipeline, ThePlanRecordsTheTemplateFitAndPlansOnAPickedHypothesis) {
+  Capture c = Fixture();
+  c.human.reset();  // the capture keeps its person mask
+  const PlanRun best = PlanCapture(c, "h", OpenBodyModel(), SmallPlan());
+  const nlohmann::json& fit = best.plan.template_fit;
+  ASSERT_TRUE(fit.is_object()) << best.plan.ToJson().dump().substr(0, 400);
+  EXPECT_EQ(fit["chosen"], 0);
+  EXPECT_EQ(fit["person"]["provider"], "capture mask");
+  EXPECT_EQ(fit["image_size"], nlohmann::json({320, 240}));
+  const nlohmann::json& hyps = fit["hypotheses"];
+  ASSERT_GE(hyps.size(), 2u) << fit.dump();
+  ASSERT_TRUE(best.template_fit.has_value());
+  ASSERT_EQ(best.template_fit->fit.hypotheses.size(), hyps.size());
+  const RankedCandidate* rec = best.plan.Recommended();
+  ASSERT_NE(rec, nullptr);
+  // The chosen hypothesis' entry is the plan's own recommendation.
+  EXPECT_DOUBLE_EQ(hyps[0]["recommendation_S_total"].get<double>(), rec->score.S_total);
+  EXPECT_EQ(hyps[0]["best_candidate"], rec->candidate.id);
+  for (size_t k = 0; k < hyps.size(); ++k) {
+    EXPECT_EQ(hyps[k]["preset"], best.template_fit->fit.hypotheses[k].preset);
+    const double s = hyps[k]["recommendation_S_total"].get<double>();
+    EXPECT_GE(s, 0.0);
+    EXPECT_LE(s, hyps[k]["best_S_total"].get<double>() + 1e-12) << "hypothesis " << k;
+  }
+  EXPECT_TRUE(fit["depends_on_guess"].is_boolean());
+  EXPECT_FALSE(best.plan.extraction_options.contains("template_hypothesis"));
+
+  PipelineOptions pick = SmallPlan();
+  pick.hypothesis = 1;
+  const PlanRun picked = PlanCapture(c, "h", OpenBodyModel(), pick);
+  EXPECT_EQ(picked.plan.template_fit["chosen"], 1);
+  EXPECT_EQ(picked.plan.extraction_options["template_hypothesis"], 1);
+  EXPECT_NE(picked.plan.plan_id, best.plan.plan_id);
+  std::string providers;
+  for (const auto& p : picked.plan.providers) providers += p + "\n";
+  EXPECT_NE(providers.find("template-fit:" + hyps[1]["preset"].get<std::string>()),
+            std::string::npos)
+      << providers;
+  std::string notes;
+  for (const auto& n : picked.plan.notes) notes += n + "\n";
+  EXPECT_NE(notes.find("(hypothesis 1, " + hyps[1]["preset"].get<std::string>() +
+                       ", picked by the operator)"),
+            std::string::npos)
+      << notes;
+  // The mesh m* is hypothesis 1's: the plan's aligned mesh starts there.
+  const Plan stored = Plan::FromJson(nlohmann::json::parse(picked.plan.ToJson().dump()));
+  EXPECT_EQ(stored.template_fit, picked.plan.template_fit);
+  EXPECT_EQ(PipelineOptionsOf(stored).hypothesis, 1);
+  EXPECT_EQ(ReloadPlan(c, stored, OpenBodyModel()).plan.plan_id, picked.plan.plan_id);
+
+  // A hypothesis the fit did not keep, or outside the option's range.
+  pick.hypothesis = static_cast<int>(hyps.size());
+  if (pick.hypothesis < TemplateFitOptions().keep) {
+    try {
+      PlanCapture(c, "h", OpenBodyModel(), pick);
+      FAIL() << "no error";
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("there is no hypothesis"), std::string::npos)
+          << e.what();
+    }
+  }
+  pick.hypothesis = TemplateFitOptions().keep;
+  EXPECT_THROW(PlanCapture(c, "h", OpenBodyModel(), pick), InputError);
+  pick.hypothesis = -1;
+  EXPECT_THROW(PlanCapture(c, "h", OpenBodyModel(), pick), InputError);
+  // With a mesh estimate there is no fit and no template_fit block.
+  EXPECT_TRUE(PlanCapture(Fixture(), "h", OpenBodyModel(), SmallPlan()).plan.template_fit.is_null());
+}
+
 TEST(Pipeline, NoPersonInTheMaskFallsBackToTheEstimate) {
   Capture c = Fixture();
   c.mask.setTo(0);

@@ -10,6 +10,7 @@
 
 #include <filesystem>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -494,6 +495,106 @@ TEST(ServerPathsOptions, ACaptureWithoutAMeshEstimatePlans) {
                {{"capture_dir", capture}, {"options", {{"person", {{"box", {1, 2, 3}}}}}}});
   EXPECT_EQ(bad["_status"], 400) << bad.dump();
   EXPECT_NE(bad.value("error", "").find("options.person"), std::string::npos) << bad.dump();
+}
+
+// On a template-fit plan the operator re-plans with their mark of the
+// person or with another of the fit's hypotheses: each is checked before
+// anything is stored, keeps the plan's candidate seed, and the new plan
+// records what it was made on. The hypotheses' overlays are served.
+TEST(ServerPathsOptions, AReplanWithTheOperatorsMarkOrAnotherHypothesis) {
+  const std::string dir = TempDir();
+  const std::string capture = WriteFixture(dir + "/captures/nomesh", 1);
+  const std::string with_mesh = WriteFixture(dir + "/captures/mesh", 2);
+  json manifest = json::parse(ReadText(capture + "/capture.json"));
+  manifest["files"].erase("human");
+  WriteText(capture + "/capture.json", manifest.dump());
+  fs::remove(capture + "/human.json");
+  const cv::Mat mask = cv::imread(capture + "/mask.png", cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(mask.empty());
+  const cv::Rect r = cv::boundingRect(mask);
+  ServerProcess s(dir);
+  ASSERT_TRUE(s.running()) << s.Log();
+  auto c = s.Client();
+  const json mesh_made = PostJson(c, "/api/captures", {{"capture_dir", with_mesh}});
+  ASSERT_EQ(mesh_made["_status"], 201) << mesh_made.dump();
+  const int64_t mesh_row = mesh_made["plan"]["plan"];
+  const json made = PostJson(c, "/api/captures", {{"capture_dir", capture}});
+  ASSERT_EQ(made["_status"], 201) << made.dump();
+  const int64_t row = made["plan"]["plan"];
+  const std::string base = "/api/plans/" + std::to_string(row);
+  const json plan = GetJson(c, base);
+  const json& fit = plan["plan_json"]["template_fit"];
+  ASSERT_TRUE(fit.is_object()) << plan.dump().substr(0, 600);
+  EXPECT_EQ(fit["person"]["provider"], "capture mask");
+  const size_t n_hyp = fit["hypotheses"].size();
+  ASSERT_GE(n_hyp, 2u);
+  EXPECT_EQ(fit["hypotheses"][1]["overlay_url"], base + "/hypotheses/1/overlay.png");
+  EXPECT_EQ(GetJson(c, base + "/compact")["plan_json"]["template_fit"]["hypotheses"][1]
+                   ["overlay_url"],
+            base + "/hypotheses/1/overlay.png");
+  auto png = c.Get(base + "/hypotheses/1/overlay.png");
+  ASSERT_TRUE(png);
+  EXPECT_EQ(png->status, 200);
+  EXPECT_EQ(png->body.substr(1, 3), "PNG");
+  EXPECT_NE(png->body, c.Get(base + "/hypotheses/0/overlay.png")->body);
+  EXPECT_EQ(c.Get(base + "/hypotheses/" + std::to_string(n_hyp) + "/overlay.png")->status, 404);
+  EXPECT_EQ(c.Get("/api/plans/" + std::to_string(mesh_row) + "/hypotheses/0/overlay.png")->status,
+            404);
+
+  // Refused, and nothing stored: each names its field.
+  const json box = {{"box", {r.x, r.y, r.x + r.width, r.y + r.height}}};
+  const json replan = {{"operator", "ana"}, {"action", "replan"}, {"reason", "wrong person"}};
+  auto with = [&](json extra) {
+    json b = replan;
+    b.update(extra);
+    return b;
+  };
+  for (const auto& [path, body, says] : std::vector<std::tuple<std::string, json, std::string>>{
+           {base, with({{"hypothesis", static_cast<int>(n_hyp)}}), "there is no hypothesis"},
+           {base, with({{"hypothesis", 1}, {"person", box}}), "not both"},
+           {base, with({{"person", {{"box", {500, 500, 600, 600}}}}}), "lies outside"},
+           {base, with({{"person", json::object()}}), "person"},
+           {base, with({{"action", "approve"}, {"person", box}}), "replan"},
+           {base, with({{"action", "reject"}, {"hypothesis", 1}}), "replan"},
+           {"/api/plans/" + std::to_string(mesh_row), with({{"person", box}}),
+            "not on a template fit"}}) {
+    const json answer = PostJson(c, path + "/decisions", body);
+    EXPECT_EQ(answer["_status"], 400) << body.dump() << " -> " << answer.dump();
+    EXPECT_NE(answer.value("error", "").find(says), std::string::npos)
+        << body.dump() << " -> " << answer.dump();
+  }
+  EXPECT_EQ(GetJson(c, base + "/decisions")["decision_list"].size(), 0u);
+  EXPECT_EQ(GetJson(c, "/api/plans/current")["plan"], row);
+
+  // The operator's box: a new plan on it, the same candidate seed.
+  json answer = PostJson(c, base + "/decisions", with({{"person", box}}));
+  ASSERT_EQ(answer["_status"], 201) << answer.dump();
+  json job = GetJson(c, "/api/jobs/" + std::to_string(answer["job"].get<int64_t>()) + "?wait=60");
+  ASSERT_EQ(job["state"], "done") << job.dump();
+  const int64_t boxed = job["plan"];
+  const json bp = GetJson(c, "/api/plans/" + std::to_string(boxed))["plan_json"];
+  EXPECT_EQ(bp["template_fit"]["person"]["provider"], "operator box") << bp["template_fit"].dump();
+  EXPECT_EQ(bp["template_fit"]["person"]["box"], box["box"]);
+  EXPECT_EQ(bp["extraction_options"]["person_hint"], box);
+  EXPECT_EQ(bp["options"]["seed"], plan["plan_json"]["options"]["seed"]);
+  EXPECT_EQ(GetJson(c, "/api/plans/current")["plan"], boxed);
+
+  // Another hypothesis of that fit: the box is kept, the pick recorded.
+  const std::string bbase = "/api/plans/" + std::to_string(boxed);
+  answer = PostJson(c, bbase + "/decisions", with({{"hypothesis", 1}}));
+  ASSERT_EQ(answer["_status"], 201) << answer.dump();
+  job = GetJson(c, "/api/jobs/" + std::to_string(answer["job"].get<int64_t>()) + "?wait=60");
+  ASSERT_EQ(job["state"], "done") << job.dump();
+  const json hp = GetJson(c, "/api/plans/" + std::to_string(job["plan"].get<int64_t>()))["plan_json"];
+  EXPECT_EQ(hp["template_fit"]["chosen"], 1);
+  EXPECT_EQ(hp["extraction_options"]["template_hypothesis"], 1);
+  EXPECT_EQ(hp["extraction_options"]["person_hint"], box);
+  EXPECT_EQ(hp["template_fit"]["person"]["provider"], "operator box");
+  // The stored decision carries what the operator asked for.
+  const json ds = GetJson(c, bbase + "/decisions")["decision_list"];
+  ASSERT_EQ(ds.size(), 1u);
+  EXPECT_EQ(ds[0]["hypothesis"], 1) << ds.dump();
+  EXPECT_EQ(GetJson(c, base + "/decisions")["decision_list"][0]["person"], box);
 }
 
 }  // namespace

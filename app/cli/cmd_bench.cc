@@ -7,7 +7,8 @@
 //               [--threads N]                           (N threads per process: scorers,
 //                                                        llvmpipe, OpenCV; 0 = their defaults)
 //   oanbv bench merge --out DIR SHARD_DIR_OR_CSV...      (shards -> one CSV + reports)
-//   oanbv bench align --out DIR [--trials 100]           (part vs full mesh ablation)
+//   oanbv bench align --out DIR [--trials 100]           (part vs full mesh alignment, and
+//                                                        the template fit without the estimate)
 //
 // Outputs in DIR: bench.csv (one row per trial x method x iteration),
 // summary.md / summary.json (Table I: peak over iterations 1..K, 95 % CI),
@@ -367,7 +368,11 @@ void Setup(CLI::App& parent, Action* action) {
   merge->add_option("inputs", a->inputs, "Shard directories or bench.csv files")->required();
   merge->add_flag("--partial", a->partial,
                   "Merge the shards that are there even when some of the run's shards are missing");
-  auto* align = cmd->add_subcommand("align", "Ablation: part-mesh vs full-mesh alignment MPVPE");
+  auto* align = cmd->add_subcommand(
+      "align",
+      "Ablation: MPVPE of part-mesh vs full-mesh alignment, and of the template fit on the same "
+      "capture with its estimate removed (alignment.csv, alignment.md). Defaults here: --trials "
+      "100 --families outdoor --width 640 --height 480 --max-visible 0.4");
   {
     // Defaults of the alignment ablation differ from the loop's.
     align->preparse_callback([a](size_t) {

@@ -1223,22 +1223,55 @@ std::vector<AlignmentAblationRow> RunAlignmentAblation(
     r.part_fell_back = ex.part_vertices.empty();
     r.mpvpe_part_mm = MpvpeMm(rp.aligned_vertices, truth);
     r.mpvpe_full_mm = MpvpeMm(rf.aligned_vertices, truth);
+    r.preset = ts.sim->human().pose_name;
+    // 2. No estimate: the plan path's step 1 fits the body model instead.
+    Capture without_estimate = ob.capture;
+    without_estimate.human.reset();
+    try {
+      const TargetExtraction fitted =
+          ExtractFromCapture(without_estimate, ts.sim->body_model(), eo);
+      r.mpvpe_template_mm = MpvpeMm(fitted.extraction.aligned_in_world, truth);
+      if (fitted.template_fit && !fitted.template_fit->fit.hypotheses.empty()) {
+        const TemplateHypothesis& best = fitted.template_fit->fit.hypotheses.front();
+        r.mpvpe_template_fit_mm = MpvpeMm(best.vertices_in_world, truth);
+        r.template_preset = best.preset;
+        r.seconds_template = fitted.template_fit->fit.seconds;
+      }
+    } catch (const InputError&) {
+      // No one found or no points there: the row keeps NaN template columns.
+    }
     rows.push_back(r);
   }
   return rows;
 }
 
+namespace {
+constexpr int kAlignColumnsV1 = 13;  // before the preset and template columns
+constexpr int kAlignColumns = 18;
+const char* kAlignHeaderV1 =
+    "trial,env,seed,keypoint_visibility,n_parts,n_target_points,mpvpe_unaligned_mm,"
+    "mpvpe_guess_mm,mpvpe_full_mm,mpvpe_part_mm,seconds_full,seconds_part,part_fell_back";
+const char* kAlignHeaderTemplate =
+    ",preset,mpvpe_template_mm,mpvpe_template_fit_mm,template_preset,seconds_template";
+
+// NaN is written as an empty field and read back as NaN.
+std::string NumOrEmpty(double v, int digits = 6) { return std::isnan(v) ? "" : Num(v, digits); }
+double NumOrNan(const std::string& field) {
+  return field.empty() ? std::numeric_limits<double>::quiet_NaN() : std::stod(field);
+}
+}  // namespace
+
 std::string AlignmentAblationCsv(const std::vector<AlignmentAblationRow>& rows) {
   std::ostringstream s;
-  s << "trial,env,seed,keypoint_visibility,n_parts,n_target_points,mpvpe_unaligned_mm,mpvpe_guess_"
-       "mm,"
-       "mpvpe_full_mm,mpvpe_part_mm,seconds_full,seconds_part,part_fell_back\n";
+  s << kAlignHeaderV1 << kAlignHeaderTemplate << "\n";
   for (const auto& r : rows)
     s << r.trial << ',' << r.env << ',' << r.seed << ',' << Num(r.keypoint_visibility) << ','
       << r.n_parts << ',' << r.n_target_points << ',' << Num(r.mpvpe_unaligned_mm) << ','
       << Num(r.mpvpe_guess_mm) << ',' << Num(r.mpvpe_full_mm) << ',' << Num(r.mpvpe_part_mm) << ','
       << Num(r.seconds_full, 4) << ',' << Num(r.seconds_part, 4) << ','
-      << (r.part_fell_back ? 1 : 0) << "\n";
+      << (r.part_fell_back ? 1 : 0) << ',' << r.preset << ',' << NumOrEmpty(r.mpvpe_template_mm)
+      << ',' << NumOrEmpty(r.mpvpe_template_fit_mm) << ',' << r.template_preset << ','
+      << NumOrEmpty(r.seconds_template, 4) << "\n";
   return s.str();
 }
 
@@ -1257,13 +1290,23 @@ std::vector<AlignmentAblationRow> ReadAlignmentAblationCsv(const std::string& pa
   if (!f) throw InputError(path, "", "cannot be read");
   std::string line;
   std::getline(f, line);
-  if (line.rfind("trial,env,seed,keypoint_visibility", 0) != 0)
+  if (!line.empty() && line.back() == '\r') line.pop_back();
+  const std::string current = std::string(kAlignHeaderV1) + kAlignHeaderTemplate;
+  int columns = 0;
+  if (line == current)
+    columns = kAlignColumns;
+  else if (line == kAlignHeaderV1)
+    columns = kAlignColumnsV1;
+  else
     throw InputError(path, "header", "is not an alignment ablation CSV (alignment.csv)");
   std::vector<AlignmentAblationRow> rows;
   for (int n = 2; std::getline(f, line); ++n) {
+    if (!line.empty() && line.back() == '\r') line.pop_back();
     if (line.empty()) continue;
     const std::vector<std::string> c = SplitCsv(line);
-    if (c.size() != 13) throw InputError(path, "line " + std::to_string(n), "must have 13 columns");
+    if (static_cast<int>(c.size()) != columns)
+      throw InputError(path, "line " + std::to_string(n),
+                       "must have " + std::to_string(columns) + " columns");
     try {
       AlignmentAblationRow r;
       r.trial = std::stoi(c[0]);
@@ -1279,6 +1322,13 @@ std::vector<AlignmentAblationRow> ReadAlignmentAblationCsv(const std::string& pa
       r.seconds_full = std::stod(c[10]);
       r.seconds_part = std::stod(c[11]);
       r.part_fell_back = c[12] == "1";
+      if (columns == kAlignColumns) {
+        r.preset = c[13];
+        r.mpvpe_template_mm = NumOrNan(c[14]);
+        r.mpvpe_template_fit_mm = NumOrNan(c[15]);
+        r.template_preset = c[16];
+        r.seconds_template = NumOrNan(c[17]);
+      }
       rows.push_back(r);
     } catch (const std::exception&) {
       throw InputError(path, "line " + std::to_string(n), "has a value that is not a number");
@@ -1287,9 +1337,61 @@ std::vector<AlignmentAblationRow> ReadAlignmentAblationCsv(const std::string& pa
   return rows;
 }
 
+std::string VisibleShareBand(double keypoint_visibility) {
+  // 1e-9: a share of exactly k/10 belongs to the band it opens.
+  const int lo = static_cast<int>(std::floor(keypoint_visibility * 10 + 1e-9));
+  std::ostringstream s;
+  s << std::fixed << std::setprecision(2) << lo / 10.0 << '-' << (lo + 1) / 10.0;
+  return s.str();
+}
+
+namespace {
+
+// The pose a preset name stands for: "random(sitting)" is "sitting".
+std::string BasePreset(const std::string& name) {
+  const size_t open = name.find('(');
+  if (open == std::string::npos || name.back() != ')') return name;
+  return name.substr(open + 1, name.size() - open - 2);
+}
+
+// Means of one group of ablation rows, with the template fit paired against
+// part-aware ICP on the captures where the fit ran.
+void GroupLine(std::ostringstream& s, const std::string& name,
+               const std::vector<const AlignmentAblationRow*>& group) {
+  std::vector<double> un, part, tmpl, fit, diff;
+  int same_preset = 0, fitted = 0;
+  for (const AlignmentAblationRow* r : group) {
+    un.push_back(r->mpvpe_unaligned_mm);
+    part.push_back(r->mpvpe_part_mm);
+    if (r->template_failed()) continue;
+    ++fitted;
+    tmpl.push_back(r->mpvpe_template_mm);
+    if (!std::isnan(r->mpvpe_template_fit_mm)) fit.push_back(r->mpvpe_template_fit_mm);
+    diff.push_back(r->mpvpe_template_mm - r->mpvpe_part_mm);
+    same_preset += r->template_preset == BasePreset(r->preset);
+  }
+  const double inf = std::numeric_limits<double>::infinity();
+  const MetricStat d = MeanCi(diff, -inf, inf);
+  s << "| " << name << " | " << group.size() << " | " << Describe(un).mean << " | "
+    << Describe(part).mean << " | " << fitted << " | ";
+  if (fitted == 0) {
+    s << "- | - | - | - |\n";
+    return;
+  }
+  s << Describe(tmpl).mean << " | ";
+  if (fit.empty())
+    s << "-";
+  else
+    s << Describe(fit).mean;
+  s << " | " << std::showpos << d.mean << " [" << d.lo << ", " << d.hi << "]" << std::noshowpos
+    << " | " << same_preset << "/" << fitted << " |\n";
+}
+
+}  // namespace
+
 std::string AlignmentAblationMarkdown(const std::vector<AlignmentAblationRow>& rows) {
-  std::vector<double> un, guess, full, part, tf, tp;
-  int part_better_full = 0, part_better_un = 0;
+  std::vector<double> un, guess, full, part, tf, tp, tmpl, fit, tt;
+  int part_better_full = 0, part_better_un = 0, failed = 0, template_better_part = 0;
   for (const auto& r : rows) {
     un.push_back(r.mpvpe_unaligned_mm);
     guess.push_back(r.mpvpe_guess_mm);
@@ -1299,6 +1401,14 @@ std::string AlignmentAblationMarkdown(const std::vector<AlignmentAblationRow>& r
     tp.push_back(1000 * r.seconds_part);
     part_better_full += r.mpvpe_part_mm < r.mpvpe_full_mm;
     part_better_un += r.mpvpe_part_mm < r.mpvpe_unaligned_mm;
+    if (r.template_failed()) {
+      ++failed;
+      continue;
+    }
+    tmpl.push_back(r.mpvpe_template_mm);
+    if (!std::isnan(r.mpvpe_template_fit_mm)) fit.push_back(r.mpvpe_template_fit_mm);
+    if (!std::isnan(r.seconds_template)) tt.push_back(1000 * r.seconds_template);
+    template_better_part += r.mpvpe_template_mm < r.mpvpe_part_mm;
   }
   std::ostringstream s;
   s << std::fixed << std::setprecision(1);
@@ -1313,10 +1423,38 @@ std::string AlignmentAblationMarkdown(const std::vector<AlignmentAblationRow>& r
   line("initial guess only, no ICP (MPVPE mm)", guess);
   line("full-mesh ICP (MPVPE mm)", full);
   line("part-mesh ICP (MPVPE mm)", part);
+  line("no estimate: template fit, before ICP (MPVPE mm)", fit);
+  line("no estimate: template fit + ICP, the plan path (MPVPE mm)", tmpl);
   line("AlignMesh full (ms)", tf);
   line("AlignMesh part (ms)", tp);
+  line("template fit (ms)", tt);
   s << "\npart < full in " << part_better_full << "/" << rows.size()
     << " captures; part < unaligned in " << part_better_un << "/" << rows.size() << ".\n";
+  s << "\nWithout the estimate, the plan path found no one or no points in " << failed << "/"
+    << rows.size() << " captures (no template row); template fit + ICP < part-mesh ICP in "
+    << template_better_part << "/" << (rows.size() - failed) << ".\n";
+
+  // By true pose preset and by visible share, in name order.
+  std::map<std::string, std::vector<const AlignmentAblationRow*>> by_preset, by_band;
+  std::vector<const AlignmentAblationRow*> all;
+  for (const auto& r : rows) {
+    by_preset[r.preset.empty() ? "(unknown)" : r.preset].push_back(&r);
+    by_band[VisibleShareBand(r.keypoint_visibility)].push_back(&r);
+    all.push_back(&r);
+  }
+  const char* columns =
+      " | n | unaligned | part-mesh ICP | n fitted | template + ICP | template before ICP | "
+      "template + ICP − part, 95 % CI | fit's preset = truth |\n"
+      "|---|---|---|---|---|---|---|---|---|\n";
+  s << "\nMean MPVPE (mm) by true pose preset; the difference is paired per capture where the "
+       "fit ran.\n\n| preset"
+    << columns;
+  for (const auto& [name, group] : by_preset) GroupLine(s, name, group);
+  GroupLine(s, "all", all);
+  s << "\nMean MPVPE (mm) by visible share (oracle-visible COCO keypoints / 17).\n\n| visible"
+    << columns;
+  for (const auto& [name, group] : by_band) GroupLine(s, name, group);
+  GroupLine(s, "all", all);
   return s.str();
 }
 

@@ -52,8 +52,10 @@
 // iteration, so a trial's rows do not depend on sharding or resumption.
 #pragma once
 
+#include <cmath>
 #include <cstdint>
 #include <functional>
+#include <limits>
 #include <map>
 #include <optional>
 #include <string>
@@ -280,7 +282,18 @@ void WriteBenchReports(const std::vector<BenchRow>& rows, const std::string& dir
 // Writes `text` to `path` via a temporary sibling and rename.
 void WriteFileAtomically(const std::string& path, const std::string& text);
 
-// ---- ablation: part-mesh vs full-mesh alignment ----
+// ---- ablation: part-mesh vs full-mesh alignment, and the template fit ----
+//
+// Per trial: the scene's occluded initial view (min_visible..max_visible
+// keypoints visible), observed once with the simulated mesh estimator.
+//   1. Algorithm 1 on it (part-aware): P_tgt, m* and the part labels; then
+//      AlignMesh on exactly those inputs in part, full and none mode.
+//   2. The same capture with the estimate removed (capture.human.reset();
+//      the person mask stays, so the plan path locates the person by it),
+//      through the plan path's step 1 (ExtractFromCapture): the body model
+//      fitted to the person's points (TemplateFitReport), then aligned as
+//      the plan path aligns it.
+// Every MPVPE is against the simulator's true mesh, mm.
 
 struct AlignmentAblationOptions {
   int trials = 100;
@@ -303,6 +316,15 @@ struct AlignmentAblationRow {
   double mpvpe_guess_mm = 0;                  // the initial guess alone (AlignmentMode::kNone)
   double seconds_full = 0, seconds_part = 0;  // AlignMesh wall time
   bool part_fell_back = false;                // no parts reported: part = full
+  std::string preset;  // the simulated person's true pose (PlacedHuman::pose_name)
+  // Step 2, the template fit; NaN (empty preset) when the plan path found
+  // no one or no points there (InputError), see template_failed.
+  static constexpr double kNone = std::numeric_limits<double>::quiet_NaN();
+  double mpvpe_template_mm = kNone;      // the plan path's aligned mesh (fit, then ICP)
+  double mpvpe_template_fit_mm = kNone;  // the fit's best hypothesis before ICP
+  std::string template_preset;           // the best hypothesis' preset
+  double seconds_template = kNone;       // FitTemplate wall time (TemplateFitResult::seconds)
+  bool template_failed() const { return std::isnan(mpvpe_template_mm); }
 };
 struct Distribution {
   int n = 0;
@@ -313,9 +335,15 @@ std::vector<AlignmentAblationRow> RunAlignmentAblation(
     const AlignmentAblationOptions& options,
     const std::function<void(const BenchProgress&)>& progress = nullptr);
 std::string AlignmentAblationCsv(const std::vector<AlignmentAblationRow>& rows);
-// Reads what AlignmentAblationCsv writes; throws InputError naming the file
-// and line on a malformed row.
+// Reads what AlignmentAblationCsv writes, and the older 13-column layout
+// without the preset and template columns (those stay NaN / empty); throws
+// InputError naming the file and line on a malformed row.
 std::vector<AlignmentAblationRow> ReadAlignmentAblationCsv(const std::string& path);
+// The MPVPE distributions of every estimate, the template fit against
+// part-aware ICP paired per capture (mean difference, 95 % CI), and the
+// means by true pose preset and by visible-keypoint band (0.1 wide).
 std::string AlignmentAblationMarkdown(const std::vector<AlignmentAblationRow>& rows);
+// The visible-keypoint band of a share, "0.10-0.20" (0.1 wide, lower bound inclusive).
+std::string VisibleShareBand(double keypoint_visibility);
 
 }  // namespace oanbv

@@ -13,6 +13,7 @@
 #include "app/cli/plan_flags.h"
 #include "app/pipeline/app_util.h"
 #include "app/pipeline/operator.h"
+#include "app/pipeline/plan_outputs.h"
 #include "core/geometry/error.h"
 #include "sessions/html_report.h"
 #include "sessions/session_store.h"
@@ -216,6 +217,14 @@ int RunReport(const ReportArgs& a) {
     if (ctx) {
       const std::string f = save(tag + "_overlay.png", ctx->OverlayPng());
       h << Img("capture with the aligned mesh", ctx->OverlayPng(), f);
+      // Without a mesh estimate: each hypothesis of the body model's fit.
+      const json& fit = ctx->plan().template_fit;
+      if (fit.is_object())
+        for (size_t k = 0; k < fit["hypotheses"].size(); ++k) {
+          const std::string png = ctx->HypothesisOverlayPng(static_cast<int>(k));
+          h << Img(HypothesisCaption(fit, k), png,
+                   save(tag + "_hypothesis" + std::to_string(k) + ".png", png));
+        }
     }
     if (ds.empty()) h << "<p class=m>no decision</p>";
     for (const auto& d : ds) {

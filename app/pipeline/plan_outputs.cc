@@ -23,8 +23,8 @@ std::string Fixed(double v, int d = 3) {
   return b;
 }
 
-// "Hypothesis 1: sitting, yaw 0.45 rad, 1.70 m, cost 0.041 m; ..." from
-// the plan's template_fit block.
+}  // namespace
+
 std::string HypothesisCaption(const nlohmann::json& fit, size_t k) {
   const nlohmann::json& h = fit["hypotheses"][k];
   char s[320];
@@ -45,8 +45,6 @@ std::string HypothesisCaption(const nlohmann::json& fit, size_t k) {
   }
   return out + " (fit before alignment; target points red)";
 }
-
-}  // namespace
 
 std::string HypothesisOverlayPng(const Capture& c, const PlanRun& run, int k) {
   if (!run.template_fit)

@@ -6,6 +6,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "app/pipeline/plan_path.h"
 #include "datasets/capture.h"
 
@@ -33,6 +35,11 @@ PlanOutputs RenderPlanOutputs(const Capture& capture, const PlanRun& run,
 // alignment) drawn over it and the target points in red (PNG). Throws
 // InputError when the run has no template fit or no hypothesis k.
 std::string HypothesisOverlayPng(const Capture& capture, const PlanRun& run, int k);
+
+// "Hypothesis 1: sitting, yaw 0.45 rad, 1.70 m tall, cost 0.041 m; the
+// recommendation scores S_total ... under it, which would recommend ..."
+// from a plan's template_fit block (k must be one of its hypotheses).
+std::string HypothesisCaption(const nlohmann::json& template_fit, size_t k);
 
 // Writes plan.json, overlay.png, contact_sheet.png (when rendered),
 // hypothesis_K.png (one per template-fit hypothesis), report.html and

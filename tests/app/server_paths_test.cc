@@ -595,6 +595,19 @@ TEST(ServerPathsOptions, AReplanWithTheOperatorsMarkOrAnotherHypothesis) {
   ASSERT_EQ(ds.size(), 1u);
   EXPECT_EQ(ds[0]["hypothesis"], 1) << ds.dump();
   EXPECT_EQ(GetJson(c, base + "/decisions")["decision_list"][0]["person"], box);
+
+  // The session report shows each plan's hypotheses over the camera image.
+  const std::string out = dir + "/report";
+  const auto rep = test::RunCli("report " + std::to_string(plan["session"].get<int64_t>()) +
+                                " --db " + s.db() + " --out " + out);
+  ASSERT_EQ(rep.exit_code, 0) << rep.out << rep.err;
+  const std::string html = ReadText(out + "/report.html");
+  EXPECT_NE(html.find("Hypothesis 1 (the plan&#39;s target)"), std::string::npos);
+  for (size_t k = 0; k < n_hyp; ++k)
+    EXPECT_TRUE(fs::exists(out + "/images/plan" + std::to_string(row) + "_hypothesis" +
+                           std::to_string(k) + ".png"))
+        << k;
+  EXPECT_FALSE(fs::exists(out + "/images/plan" + std::to_string(mesh_row) + "_hypothesis0.png"));
 }
 
 }  // namespace

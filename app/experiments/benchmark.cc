@@ -1236,6 +1236,12 @@ std::vector<AlignmentAblationRow> RunAlignmentAblation(
         r.mpvpe_template_fit_mm = MpvpeMm(best.vertices_in_world, truth);
         r.template_preset = best.preset;
         r.seconds_template = fitted.template_fit->fit.seconds;
+        for (const TemplateHypothesis& h : fitted.template_fit->fit.hypotheses) {
+          const double mm = MpvpeMm(h.vertices_in_world, truth);
+          if (mm >= 0 &&
+              (std::isnan(r.mpvpe_template_kept_min_mm) || mm < r.mpvpe_template_kept_min_mm))
+            r.mpvpe_template_kept_min_mm = mm;
+        }
       }
     } catch (const InputError&) {
       // No one found or no points there: the row keeps NaN template columns.
@@ -1247,12 +1253,13 @@ std::vector<AlignmentAblationRow> RunAlignmentAblation(
 
 namespace {
 constexpr int kAlignColumnsV1 = 13;  // before the preset and template columns
-constexpr int kAlignColumns = 18;
+constexpr int kAlignColumns = 19;
 const char* kAlignHeaderV1 =
     "trial,env,seed,keypoint_visibility,n_parts,n_target_points,mpvpe_unaligned_mm,"
     "mpvpe_guess_mm,mpvpe_full_mm,mpvpe_part_mm,seconds_full,seconds_part,part_fell_back";
 const char* kAlignHeaderTemplate =
-    ",preset,mpvpe_template_mm,mpvpe_template_fit_mm,template_preset,seconds_template";
+    ",preset,mpvpe_template_mm,mpvpe_template_fit_mm,template_preset,seconds_template,"
+    "mpvpe_template_kept_min_mm";
 
 // NaN is written as an empty field and read back as NaN.
 std::string NumOrEmpty(double v, int digits = 6) { return std::isnan(v) ? "" : Num(v, digits); }
@@ -1271,7 +1278,8 @@ std::string AlignmentAblationCsv(const std::vector<AlignmentAblationRow>& rows) 
       << Num(r.seconds_full, 4) << ',' << Num(r.seconds_part, 4) << ','
       << (r.part_fell_back ? 1 : 0) << ',' << r.preset << ',' << NumOrEmpty(r.mpvpe_template_mm)
       << ',' << NumOrEmpty(r.mpvpe_template_fit_mm) << ',' << r.template_preset << ','
-      << NumOrEmpty(r.seconds_template, 4) << "\n";
+      << NumOrEmpty(r.seconds_template, 4) << ',' << NumOrEmpty(r.mpvpe_template_kept_min_mm)
+      << "\n";
   return s.str();
 }
 
@@ -1328,6 +1336,7 @@ std::vector<AlignmentAblationRow> ReadAlignmentAblationCsv(const std::string& pa
         r.mpvpe_template_fit_mm = NumOrNan(c[15]);
         r.template_preset = c[16];
         r.seconds_template = NumOrNan(c[17]);
+        r.mpvpe_template_kept_min_mm = NumOrNan(c[18]);
       }
       rows.push_back(r);
     } catch (const std::exception&) {
@@ -1390,7 +1399,7 @@ void GroupLine(std::ostringstream& s, const std::string& name,
 }  // namespace
 
 std::string AlignmentAblationMarkdown(const std::vector<AlignmentAblationRow>& rows) {
-  std::vector<double> un, guess, full, part, tf, tp, tmpl, fit, tt;
+  std::vector<double> un, guess, full, part, tf, tp, tmpl, fit, kept, tt;
   int part_better_full = 0, part_better_un = 0, failed = 0, template_better_part = 0;
   for (const auto& r : rows) {
     un.push_back(r.mpvpe_unaligned_mm);
@@ -1407,6 +1416,7 @@ std::string AlignmentAblationMarkdown(const std::vector<AlignmentAblationRow>& r
     }
     tmpl.push_back(r.mpvpe_template_mm);
     if (!std::isnan(r.mpvpe_template_fit_mm)) fit.push_back(r.mpvpe_template_fit_mm);
+    if (!std::isnan(r.mpvpe_template_kept_min_mm)) kept.push_back(r.mpvpe_template_kept_min_mm);
     if (!std::isnan(r.seconds_template)) tt.push_back(1000 * r.seconds_template);
     template_better_part += r.mpvpe_template_mm < r.mpvpe_part_mm;
   }
@@ -1425,6 +1435,7 @@ std::string AlignmentAblationMarkdown(const std::vector<AlignmentAblationRow>& r
   line("part-mesh ICP (MPVPE mm)", part);
   line("no estimate: template fit, before ICP (MPVPE mm)", fit);
   line("no estimate: template fit + ICP, the plan path (MPVPE mm)", tmpl);
+  line("no estimate: best kept hypothesis, oracle, before ICP (MPVPE mm)", kept);
   line("AlignMesh full (ms)", tf);
   line("AlignMesh part (ms)", tp);
   line("template fit (ms)", tt);

@@ -322,8 +322,11 @@ struct AlignmentAblationRow {
   static constexpr double kNone = std::numeric_limits<double>::quiet_NaN();
   double mpvpe_template_mm = kNone;      // the plan path's aligned mesh (fit, then ICP)
   double mpvpe_template_fit_mm = kNone;  // the fit's best hypothesis before ICP
-  std::string template_preset;           // the best hypothesis' preset
-  double seconds_template = kNone;       // FitTemplate wall time (TemplateFitResult::seconds)
+  // The lowest before-ICP MPVPE among the hypotheses the fit kept (an
+  // oracle: whether the operator's choice of hypothesis could reach it).
+  double mpvpe_template_kept_min_mm = kNone;
+  std::string template_preset;      // the best hypothesis' preset
+  double seconds_template = kNone;  // FitTemplate wall time (TemplateFitResult::seconds)
   bool template_failed() const { return std::isnan(mpvpe_template_mm); }
 };
 struct Distribution {

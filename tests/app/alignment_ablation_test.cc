@@ -54,6 +54,9 @@ TEST(AlignmentAblation, RowsCarryTheTruePresetAndTheTemplateFit) {
     EXPECT_GT(r.mpvpe_template_mm, 0) << "trial " << r.trial;
     EXPECT_GT(r.mpvpe_template_fit_mm, 0) << "trial " << r.trial;
     EXPECT_TRUE(BodyPresetFromString(r.template_preset, &preset)) << r.template_preset;
+    // The oracle over the kept hypotheses includes the best one.
+    EXPECT_LE(r.mpvpe_template_kept_min_mm, r.mpvpe_template_fit_mm) << "trial " << r.trial;
+    EXPECT_GT(r.mpvpe_template_kept_min_mm, 0) << "trial " << r.trial;
     EXPECT_GT(r.seconds_template, 0);
     EXPECT_LT(r.seconds_template, 30);
     // The fit knows nothing of the estimate, so it cannot land on the
@@ -69,7 +72,7 @@ TEST(AlignmentAblation, CsvRoundTripsTheTemplateColumns) {
   AlignmentAblationRow failed = rows.front();  // a fit that found no points
   failed.trial = 99;
   failed.mpvpe_template_mm = failed.mpvpe_template_fit_mm = failed.seconds_template =
-      AlignmentAblationRow::kNone;
+      failed.mpvpe_template_kept_min_mm = AlignmentAblationRow::kNone;
   failed.template_preset.clear();
   rows.push_back(failed);
   const std::string path = test::TempDir("align_csv") + "/alignment.csv";
@@ -86,6 +89,7 @@ TEST(AlignmentAblation, CsvRoundTripsTheTemplateColumns) {
     ExpectNear(a.mpvpe_part_mm, b.mpvpe_part_mm, "part");
     ExpectNear(a.mpvpe_template_mm, b.mpvpe_template_mm, "template");
     ExpectNear(a.mpvpe_template_fit_mm, b.mpvpe_template_fit_mm, "template fit");
+    ExpectNear(a.mpvpe_template_kept_min_mm, b.mpvpe_template_kept_min_mm, "kept min");
     ExpectNear(a.seconds_template, b.seconds_template, "seconds", 1e-3);
   }
   EXPECT_TRUE(back.back().template_failed());

@@ -54,6 +54,13 @@ const S = {
   three: null,          // 3D view handles
   sending: false,       // a decision is on its way
   reconcileDue: false,  // a decision's answer was not seen: ask the server whether it is stored
+  // The template fit of a plan without a mesh estimate (plan_json.template_fit):
+  //   fit      the plan's template_fit, or null (then its controls are hidden)
+  //   viewed   the hypothesis shown on the camera image
+  //   marking  the operator is marking the person on the camera image
+  //   mark     {box: [x0, y0, x1, y1]} or {points: [[u, v], ...]}, capture RGB px
+  //   drag     the box being dragged: {x0, y0, x1, y1} in CSS px of the image
+  tf: { fit: null, viewed: 0, marking: false, mark: null, drag: null },
 };
 
 // ------------------------------------------------------------------ API --
@@ -455,6 +462,7 @@ function updateButtons() {
   }
   $('reject').disabled = !have || S.sending;
   $('replan').disabled = !have || S.sending;
+  updateTemplateButtons();
   const why = [a.why && `Approve: ${a.why}`, o.why && `Override: ${o.why}`].filter(Boolean);
   // One line: when both refuse for the same reason, say it once.
   $('why').textContent = a.why && a.why === o.why ? `Cannot send: ${a.why}.` : why.join('. ') + (why.length ? '.' : '');
@@ -553,13 +561,382 @@ function who(d) {
 function renderPlanFacts() {
   const p = S.plan.plan_json;
   $('plan-label').textContent = `plan ${S.planRow} · ${p.plan_id}`;
-  setImage($('overlay'), `/api/plans/${S.planRow}/overlay.png`);
+  renderTemplateFit();
   $('plan-facts').textContent = [
     `capture ${p.capture_hash} (${p.capture_dir})`,
     ...(p.providers || []),
     ...(p.notes || []).map((n) => 'note: ' + n),
     p.generator_message,
   ].filter(Boolean).join(' · ');
+}
+
+// --------------------------------------------------------- template fit --
+
+// A plan of a capture without a mesh estimate targets the body model fitted
+// to the person's points (plan_json.template_fit, docs/API.md). The page
+// shows each hypothesis on the camera image with what the plan would
+// recommend under it, lets the operator re-plan with another one, and lets
+// them mark the person on the camera image (a box or points) and re-plan
+// with that. Both re-plans are replan decisions (decide), so the reason,
+// the acknowledgement and the superseded banner are the ones of any replan.
+const MARK_CLICK_PX = 4;   // a press that moves less than this (CSS px) is a click: a point
+const MARK_MAX_POINTS = 64;
+const MARK_MIN_BOX_PX = 2; // smallest box side sent, capture px
+
+function hypothesisAt(index) {
+  const fit = S.tf.fit;
+  return fit ? (fit.hypotheses || []).find((h) => h.index === index) : undefined;
+}
+
+// "lying_prone" reads "prone" on a 64 px thumbnail.
+function shortPreset(preset) { return String(preset || '?').replace(/^lying_/, ''); }
+
+function renderTemplateFit() {
+  const T = S.tf;
+  const fit = (S.plan && S.plan.plan_json && S.plan.plan_json.template_fit) || null;
+  T.fit = fit;
+  T.marking = false;
+  T.mark = null;
+  T.drag = null;
+  const panel = $('camera-panel');
+  panel.classList.toggle('template', !!fit);
+  panel.classList.remove('marking');
+  $('tf-side').hidden = !fit;
+  $('template-fit').hidden = !fit;
+  $('tf-detail').hidden = false;
+  $('mark-info').hidden = true;
+  $('mark-layer').hidden = !fit;
+  $('camera-title').textContent = fit ? 'Camera with the template fit' : 'Camera with the aligned mesh';
+  $('hyps').textContent = '';
+  if (!fit) {
+    showCameraImage();
+    return;
+  }
+  const hyps = fit.hypotheses || [];
+  T.viewed = hypothesisAt(fit.chosen) ? fit.chosen : (hyps.length ? hyps[0].index : 0);
+  for (const h of hyps) {
+    const b = document.createElement('button');
+    b.className = 'hyp' + (h.index === fit.chosen ? ' chosen' : '');
+    b.dataset.index = h.index;
+    b.title = `hypothesis ${h.index}: ${h.preset}, cost ${fmt(h.cost, 3)} m` +
+      (h.index === fit.chosen ? ' (this plan uses it)' : '') + ' — click to show it on the camera image (H)';
+    const img = document.createElement('img');
+    img.alt = `hypothesis ${h.index} (${h.preset}) on the camera image`;
+    setImage(img, h.overlay_url);
+    const label = document.createElement('span');
+    label.textContent = `${h.index} ${shortPreset(h.preset)}`;
+    b.append(img, label);
+    $('hyps').appendChild(b);
+  }
+  const person = fit.person || {};
+  const chosen = hypothesisAt(fit.chosen);
+  const sum = $('tf-summary');
+  sum.dataset.depends = String(fit.depends_on_guess);
+  sum.title = `${person.message || ''}${person.box ? ` (box ${boxName(person.box)})` : ''}`;
+  sum.textContent = `Template fit to ${fit.target_points} points (person: ${person.provider || '?'}), ` +
+    `hypothesis ${fit.chosen}` + (chosen ? ` (${chosen.preset})` : '') + ` of ${hyps.length}. `;
+  const verdict = document.createElement('span');
+  verdict.className = 'verdict';
+  verdict.textContent = fit.depends_on_guess === true ? 'Verdict: depends on the guess: check the body on the camera image.'
+    : fit.depends_on_guess === false ? 'Verdict: the choice does not depend on the guess.'
+      : 'Verdict: not known (one hypothesis only, or no recommendation).';
+  sum.appendChild(verdict);
+  $('mark-start').replaceChildren('Mark the person ', kbd('B'));
+  $('mark-info').textContent = '';
+  showHypothesis(T.viewed);
+}
+
+function kbd(key) {
+  const k = document.createElement('kbd');
+  k.textContent = key;
+  return k;
+}
+
+function boxName(b) {
+  const r = (v) => Math.round(v);
+  return `(${r(b[0])}, ${r(b[1])})-(${r(b[2])}, ${r(b[3])})`;
+}
+
+// "box (12, 30)-(80, 140)" or "3 points: (40, 52), (44, 80), (51, 99)".
+function markName(m) {
+  if (m.box) return `box ${boxName(m.box)}`;
+  const pts = m.points || [];
+  const shown = pts.slice(0, 3).map((p) => `(${Math.round(p[0])}, ${Math.round(p[1])})`).join(', ');
+  return `${pts.length} point${pts.length === 1 ? '' : 's'}: ${shown}${pts.length > 3 ? ', …' : ''}`;
+}
+
+// Shows hypothesis `index` on the camera image, with its numbers.
+function showHypothesis(index) {
+  const T = S.tf;
+  const h = hypothesisAt(index);
+  if (!T.fit || !h) return;
+  T.viewed = index;
+  for (const b of $('hyps').children) b.classList.toggle('viewed', Number(b.dataset.index) === index);
+  const rec = S.plan.plan_json.recommended_id;
+  const used = index === T.fit.chosen;
+  const best = h.best_candidate === null || h.best_candidate === undefined
+    ? 'under it no candidate sees the body'
+    : h.best_candidate === rec ? `it would recommend the same candidate`
+      : `it would recommend candidate ${h.best_candidate} (S_total ${fmt(h.best_S_total, 4)})`;
+  const d = $('tf-detail');
+  d.textContent = `Hypothesis ${index} (${h.preset}${used ? ', used by this plan' : ''}): ` +
+    `yaw ${fmt(h.yaw, 2)} rad, ${fmt(h.height, 2)} m tall, cost ${fmt(h.cost, 3)} m · ` +
+    (rec >= 0 ? `recommendation ${rec}: S_total ${fmt(h.recommendation_S_total, 4)} under it · ` : '') + `${best}.`;
+  d.title = `fit cost ${fmt(h.cost, 3)} m = points ${fmt(h.points_cost, 3)} m and free space ` +
+    `${typeof h.free_space_cost === 'number' ? fmt(100 * h.free_space_cost, 0) : '–'} % (vertices seen through); ` +
+    'S_total with the plan\'s weights';
+  d.dataset.index = index;
+  showCameraImage();
+  updateTemplateButtons();
+}
+
+function nextHypothesis() {
+  const T = S.tf;
+  if (!T.fit) { say('H: this plan has a mesh estimate; hypotheses exist only for a template fit.', 'error'); return; }
+  if (T.marking) { say('Finish marking the person first (Re-plan: this person), or press Esc to cancel.', 'error'); return; }
+  const hyps = T.fit.hypotheses || [];
+  if (!hyps.length) return;
+  const i = hyps.findIndex((h) => h.index === T.viewed);
+  showHypothesis(hyps[(i + 1) % hyps.length].index);
+}
+
+// The camera image shows the plan's aligned body, another hypothesis, or,
+// while the person is marked, the image as captured (no guess drawn on it).
+function showCameraImage() {
+  const T = S.tf, img = $('overlay');
+  if (S.planRow === null) return;
+  const h = T.fit ? hypothesisAt(T.viewed) : undefined;
+  if (T.fit && T.marking) {
+    img.dataset.view = 'camera';
+    img.alt = 'the camera image as captured: drag a box around the person or click points on them';
+    setImage(img, `/api/plans/${S.planRow}/camera.png`);
+  } else if (h && T.viewed !== T.fit.chosen) {
+    img.dataset.view = `hypothesis-${h.index}`;
+    img.alt = `camera image with hypothesis ${h.index} (${h.preset})`;
+    setImage(img, h.overlay_url);
+  } else {
+    img.dataset.view = 'plan';
+    img.alt = T.fit ? 'camera image with the body this plan uses' : 'camera image with the aligned body mesh';
+    setImage(img, `/api/plans/${S.planRow}/overlay.png`);
+  }
+  drawMarks();
+}
+
+function toggleMarking() {
+  const T = S.tf;
+  if (!T.fit) { say('B: this plan has a mesh estimate; marking the person is for a template fit.', 'error'); return; }
+  if (T.marking) cancelMarking();
+  else startMarking();
+}
+
+function startMarking() {
+  const T = S.tf;
+  T.marking = true;
+  T.mark = null;
+  T.drag = null;
+  $('camera-panel').classList.add('marking');
+  $('mark-start').replaceChildren('Cancel marking ', kbd('Esc'));
+  $('tf-detail').hidden = true;
+  $('mark-info').hidden = false;
+  renderMarkInfo();
+  showCameraImage();
+  updateTemplateButtons();
+}
+
+function cancelMarking() {
+  const T = S.tf;
+  T.marking = false;
+  T.mark = null;
+  T.drag = null;
+  $('camera-panel').classList.remove('marking');
+  $('mark-start').replaceChildren('Mark the person ', kbd('B'));
+  $('mark-info').textContent = '';
+  $('mark-info').hidden = true;
+  $('tf-detail').hidden = false;
+  showCameraImage();
+  updateTemplateButtons();
+}
+
+// Esc while dragging drops that box; otherwise it leaves marking.
+function escapeMarking() {
+  if (S.tf.drag) {
+    S.tf.drag = null;
+    drawMarks();
+    renderMarkInfo();
+  } else {
+    cancelMarking();
+  }
+}
+
+function renderMarkInfo() {
+  const m = S.tf.mark;
+  $('mark-info').textContent = m ? `${markName(m)} (capture px); Esc cancels.`
+    : 'Drag a box around the person, or click points on them; Esc cancels.';
+}
+
+// Where the capture's RGB image lies in the displayed image (object-fit:
+// contain letterboxes it), in CSS px of the image element: `ox`, `oy` the
+// picture's corner, `sx`, `sy` CSS px per capture pixel. The capture's
+// size is its camera's (the scene); the displayed file's naturalWidth /
+// naturalHeight give the aspect, so a downscaled file maps the same.
+function imageGeometry() {
+  const img = $('overlay');
+  const nw = img.naturalWidth, nh = img.naturalHeight;
+  if (!nw || !nh) return null;
+  const cw = img.clientWidth, ch = img.clientHeight;
+  const s = Math.min(cw / nw, ch / nh);
+  const cam = S.scene && S.scene.camera;
+  const W = cam ? cam.width : nw, H = cam ? cam.height : nh;
+  return { ox: (cw - nw * s) / 2, oy: (ch - nh * s) / 2, sx: nw * s / W, sy: nh * s / H, W, H };
+}
+
+// CSS px of the image element -> capture pixel (pixel centres at integers).
+function toCapturePx(g, x, y) {
+  const clamp = (v, hi) => Math.max(0, Math.min(hi, v));
+  return [clamp(Math.round((x - g.ox) / g.sx - 0.5), g.W - 1), clamp(Math.round((y - g.oy) / g.sy - 0.5), g.H - 1)];
+}
+
+function insidePicture(g, x, y) {
+  return x >= g.ox && y >= g.oy && x <= g.ox + g.W * g.sx && y <= g.oy + g.H * g.sy;
+}
+
+function markPointer(ev) {
+  const r = $('mark-layer').getBoundingClientRect();
+  return [ev.clientX - r.left, ev.clientY - r.top];
+}
+
+function onMarkDown(ev) {
+  if (!S.tf.marking || ev.button !== 0) return;
+  const [x, y] = markPointer(ev);
+  S.tf.drag = { x0: x, y0: y, x1: x, y1: y };
+  $('mark-layer').setPointerCapture(ev.pointerId);
+  ev.preventDefault();
+}
+
+function onMarkMove(ev) {
+  const d = S.tf.drag;
+  if (!d) return;
+  [d.x1, d.y1] = markPointer(ev);
+  drawMarks();
+}
+
+function onMarkUp(ev) {
+  const d = S.tf.drag;
+  S.tf.drag = null;
+  if (!d || !S.tf.marking) return;
+  [d.x1, d.y1] = markPointer(ev);
+  const g = imageGeometry();
+  if (!g) return;
+  if (Math.hypot(d.x1 - d.x0, d.y1 - d.y0) < MARK_CLICK_PX) {
+    // A click: one more point on the person (a box drawn before is replaced).
+    if (!insidePicture(g, d.x1, d.y1)) {
+      say('Click on the picture itself, not beside it.', 'error');
+    } else {
+      const pts = S.tf.mark && S.tf.mark.points ? S.tf.mark.points : [];
+      if (pts.length >= MARK_MAX_POINTS) say(`At most ${MARK_MAX_POINTS} points; re-plan, or Esc to start again.`, 'error');
+      else S.tf.mark = { points: pts.concat([toCapturePx(g, d.x1, d.y1)]) };
+    }
+  } else {
+    const a = toCapturePx(g, d.x0, d.y0), b = toCapturePx(g, d.x1, d.y1);
+    const box = [Math.min(a[0], b[0]), Math.min(a[1], b[1]), Math.max(a[0], b[0]), Math.max(a[1], b[1])];
+    if (box[2] - box[0] < MARK_MIN_BOX_PX || box[3] - box[1] < MARK_MIN_BOX_PX) {
+      say('That box is too small (or outside the picture): drag around the whole person.', 'error');
+    } else {
+      S.tf.mark = { box };
+    }
+  }
+  renderMarkInfo();
+  drawMarks();
+  updateTemplateButtons();
+}
+
+// The marks over the camera image: drawn on events (a drag, a click, a
+// resize), never per frame.
+function drawMarks() {
+  const c = $('mark-layer');
+  const T = S.tf;
+  const ctx = c.getContext('2d');
+  const dpr = window.devicePixelRatio || 1;
+  const w = Math.round(c.clientWidth * dpr), h = Math.round(c.clientHeight * dpr);
+  if (c.width !== w || c.height !== h) { c.width = w; c.height = h; }
+  ctx.setTransform(1, 0, 0, 1, 0, 0);
+  ctx.clearRect(0, 0, c.width, c.height);
+  if (!T.fit || !T.marking) return;
+  const g = imageGeometry();
+  if (!g) return;
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+  const X = (u) => g.ox + (u + 0.5) * g.sx, Y = (v) => g.oy + (v + 0.5) * g.sy;
+  const person = T.fit.person;
+  if (person && person.box) {
+    // The box this plan's person came from, for comparison.
+    ctx.setLineDash([4, 3]);
+    ctx.strokeStyle = '#ff3df5';
+    ctx.lineWidth = 1;
+    const b = person.box;
+    ctx.strokeRect(X(b[0]), Y(b[1]), X(b[2]) - X(b[0]), Y(b[3]) - Y(b[1]));
+    ctx.setLineDash([]);
+  }
+  ctx.strokeStyle = '#00e5ff';
+  ctx.fillStyle = '#00e5ff';
+  ctx.lineWidth = 2;
+  const d = T.drag;
+  if (d && Math.hypot(d.x1 - d.x0, d.y1 - d.y0) >= MARK_CLICK_PX) {
+    ctx.strokeRect(Math.min(d.x0, d.x1), Math.min(d.y0, d.y1), Math.abs(d.x1 - d.x0), Math.abs(d.y1 - d.y0));
+  } else if (T.mark && T.mark.box) {
+    const b = T.mark.box;
+    ctx.strokeRect(X(b[0]), Y(b[1]), X(b[2]) - X(b[0]), Y(b[3]) - Y(b[1]));
+  }
+  if (T.mark && T.mark.points) {
+    for (const p of T.mark.points) {
+      ctx.beginPath();
+      ctx.arc(X(p[0]), Y(p[1]), 4, 0, 2 * Math.PI);
+      ctx.fill();
+    }
+  }
+}
+
+function updateTemplateButtons() {
+  const T = S.tf;
+  if (!T.fit) return;
+  const busy = !S.plan || S.sending;
+  $('mark-replan').disabled = busy || !T.mark;
+  const h = hypothesisAt(T.viewed);
+  const used = !h || T.viewed === T.fit.chosen;
+  $('tf-use').disabled = busy || used || T.marking;
+  $('tf-use').textContent = used ? `Hypothesis ${T.viewed}: this plan` : `Re-plan: hypothesis ${T.viewed}`;
+}
+
+async function replanWithPerson() {
+  const m = S.tf.mark;
+  if (!S.tf.fit || !m) return;
+  const person = m.box ? { box: m.box.slice() } : { points: m.points.map((p) => p.slice()) };
+  const stored = await decide('replan', { fields: { person }, reason: `operator marked the person: ${markName(person)}` });
+  if (stored && S.tf.marking) cancelMarking();
+}
+
+async function replanWithHypothesis(index) {
+  const h = hypothesisAt(index);
+  if (!h || index === S.tf.fit.chosen) return;
+  await decide('replan', { fields: { hypothesis: index }, reason: `operator picked hypothesis ${index} (${h.preset})` });
+}
+
+function initTemplateFit() {
+  const layer = $('mark-layer');
+  layer.addEventListener('pointerdown', onMarkDown);
+  layer.addEventListener('pointermove', onMarkMove);
+  layer.addEventListener('pointerup', onMarkUp);
+  layer.addEventListener('pointercancel', () => { S.tf.drag = null; drawMarks(); });
+  $('mark-start').addEventListener('click', toggleMarking);
+  $('mark-replan').addEventListener('click', replanWithPerson);
+  $('tf-use').addEventListener('click', () => replanWithHypothesis(S.tf.viewed));
+  $('hyps').addEventListener('click', (ev) => {
+    const b = ev.target.closest('.hyp');
+    if (!b) return;
+    if (S.tf.marking) { say('Finish marking the person first, or press Esc to cancel.', 'error'); return; }
+    showHypothesis(Number(b.dataset.index));
+  });
+  $('overlay').addEventListener('load', () => { if (S.tf.marking) drawMarks(); });
+  new ResizeObserver(() => { if (S.tf.marking) drawMarks(); }).observe($('camera-wrap'));
 }
 
 // ------------------------------------------------------------- plan load --
@@ -732,6 +1109,8 @@ function setPendingDecision(p) {
 // "approve of candidate 12", "override with the custom viewpoint at cell (3, 4)", "reject".
 function describe(p) {
   const b = p.body;
+  if (b.person) return `${b.action} with the person marked (${markName(b.person)})`;
+  if (b.hypothesis !== undefined) return `${b.action} with hypothesis ${b.hypothesis}`;
   if (b.custom) return `${b.action} with the custom viewpoint at cell (${b.custom.cell.join(', ')})`;
   if (b.candidate_id !== undefined) return `${b.action} of candidate ${b.candidate_id}`;
   return b.action;
@@ -755,27 +1134,33 @@ function shownView() {
   return shown;
 }
 
-async function decide(action) {
-  if (!S.plan) return;
+// `extra` (a replan of a template fit): `fields` go into the request
+// (`person` or `hypothesis`), and `reason` is what is stored when the
+// reason box is empty: a true account of what the operator did.
+// Resolves true once the server has stored the decision.
+async function decide(action, extra = null) {
+  if (!S.plan) return false;
   let body;
+  const typed = $('reason').value.trim();
   if (action === 'approve' || action === 'override') {
     const s = sendable(action);
-    if (s.why) { say(`${s.label}: cannot send: ${s.why}.`, 'error'); return; }
+    if (s.why) { say(`${s.label}: cannot send: ${s.why}.`, 'error'); return false; }
     body = Object.assign({}, s.body, { shown: shownView() });
   } else {
-    body = { action };
-    const reason = $('reason').value.trim();
+    body = Object.assign({ action }, extra ? extra.fields : {});
+    const reason = typed || (extra && extra.reason) || '';
     if (!reason) {
       say(`${action} needs a reason: type it in the reason box (E), then press ${action === 'reject' ? 'R' : 'P'}.`, 'error');
-      return;
+      return false;
     }
+    body.reason = reason;
   }
   const operator = operatorName();
-  if (!operator) return;
+  if (!operator) return false;
   body = Object.assign({ operator, weights: S.weights }, body);
-  if ($('reason').value.trim()) body.reason = $('reason').value.trim();
+  if (typed) body.reason = typed;
   body.request_id = newRequestId();
-  await sendDecision({ plan: S.planRow, body });
+  return sendDecision({ plan: S.planRow, body });
 }
 
 async function sendDecision(p) {
@@ -794,13 +1179,13 @@ async function sendDecision(p) {
       say(`Your ${describe(p)} was NOT stored: refused (${e.status}): ${e.message}`, 'error', p.plan);
       if (e.status === 409) { await pollState().catch(() => {}); await refreshState(); }
       updateButtons();
-      return;
+      return false;
     }
     // No answer, or a server error: it may or may not be stored.
     say(`No answer to your ${describe(p)} (${e.message}); checking whether it was stored…`, 'error', p.plan);
-    await reconcile();
+    const stored = await reconcile();
     updateButtons();
-    return;
+    return stored;
   }
   S.sending = false;
   setPendingDecision(null);
@@ -816,13 +1201,34 @@ async function sendDecision(p) {
                (out.job ? `; replanning (job ${out.job})` : '') + '.', d.id, p.plan);
   $('reason').value = '';
   updateButtons();
+  if (out.job && !out.already_stored) watchJob(out.job, p);
+  return true;
+}
+
+// A replan's job: the new plan arrives through the long-poll (the banner
+// then offers it), but a job that fails makes no plan, so the page asks
+// after it until it ends and says why it failed.
+async function watchJob(job, p) {
+  for (;;) {
+    await sleep(STATE_POLL_MS);
+    let j;
+    try { j = await api(`/api/jobs/${job}`); } catch (e) {
+      if (e.status === 404) return;  // not known after a server restart: the banner tells the rest
+      continue;
+    }
+    if (j.state === 'done') return;
+    if (j.state === 'failed') {
+      say(`Your ${describe(p)} failed (job ${job}): ${j.error}. No new plan was made.`, 'error', p.plan);
+      return;
+    }
+  }
 }
 
 // Says whether the decision whose answer was not seen is stored.
 async function reconcile() {
   S.reconcileDue = false;
   const p = pendingDecision();
-  if (!p) return;
+  if (!p) return false;
   let ps;
   try {
     ps = await api(`/api/plans/${p.plan}/decisions`);
@@ -830,17 +1236,18 @@ async function reconcile() {
     S.reconcileDue = e.status === undefined || e.status >= 500;
     say(`Not known yet whether your ${describe(p)} was stored (${e.message}); ` +
         'the page asks again when the server answers.', 'error', p.plan);
-    return;
+    return false;
   }
   const d = (ps.decision_list || []).find((x) => x.request_id === p.body.request_id);
   if (d) {
     setPendingDecision(null);
     acknowledged(`Your ${describe(p)} was stored as decision ${d.id}.`, d.id, p.plan);
     if (p.plan === S.planRow) { S.ps = ps; renderState(); }
-    return;
+    return true;
   }
   say(`Your ${describe(p)} was NOT stored — send again (it cannot be stored twice).`, 'error', p.plan);
   $('resend').hidden = false;
+  return false;
 }
 
 function resend() {
@@ -1479,6 +1886,8 @@ const ACTIONS = {
   c: () => { if (S.viz !== 'map') showViz('map'); focusMapCell(); },
   '[': () => nudgePitch(-1), ']': () => nudgePitch(1),
   m: () => showViz(S.viz === 'map' ? '3d' : 'map'),
+  h: () => nextHypothesis(),
+  b: () => toggleMarking(),
   l: () => { const n = S.ps && S.ps.current_plan; if (n && n !== S.planRow) loadPlan(n); },
   v: () => showView(S.view === 'live' ? 'review' : 'live'),
   '?': () => $('help').showModal(),
@@ -1515,6 +1924,7 @@ function onKey(ev) {
     if (k === 'Enter') { evaluateCustom(); ev.preventDefault(); return; }
     if (k === 'Escape') { $('map').blur(); ev.preventDefault(); return; }
   }
+  if (k === 'Escape' && S.tf.marking) { escapeMarking(); ev.preventDefault(); return; }
   if (k === 'Enter' || k === ' ') return;  // a focused button's own keys
   const fn = ACTIONS[k] || ACTIONS[k.toLowerCase()];
   if (fn) {
@@ -1569,6 +1979,7 @@ function init() {
   $('tab-live').addEventListener('click', () => showView('live'));
   $('tab-review').addEventListener('click', () => showView('review'));
   $('help-button').addEventListener('click', () => $('help').showModal());
+  initTemplateFit();
   $('review-session').addEventListener('change', () => loadTimeline($('review-session').value));
   $('review-refresh').addEventListener('click', loadReview);
   document.addEventListener('keydown', onKey);

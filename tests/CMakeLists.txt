@@ -48,6 +48,12 @@ if(OANBV_NODE)
                    --oanbv $<TARGET_FILE:oanbv> --out ${CMAKE_BINARY_DIR}/test-output/browser)
   set_tests_properties(browser_operator PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE
                        SKIP_REGULAR_EXPRESSION "SKIPPED")
+  # A capture without a mesh estimate: the template fit's hypotheses on the
+  # page, the person marked with a box, re-planned, approved (tests/browser/template_fit.mjs).
+  add_test(NAME browser_template_fit
+           COMMAND ${OANBV_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/e2e.mjs --only template_fit
+                   --oanbv $<TARGET_FILE:oanbv> --out ${CMAKE_BINARY_DIR}/test-output/browser)
+  set_tests_properties(browser_template_fit PROPERTIES TIMEOUT 300 SKIP_REGULAR_EXPRESSION "SKIPPED")
 endif()
 
 # libFuzzer targets of the readers (cmake/OanbvSanitizers.cmake, scripts/fuzz.sh).

@@ -16,9 +16,11 @@
 // approved goal (after-move capture), see the old plan superseded, and find
 // both decisions in the review view with the credential they were made with;
 // a reload keeps working (the token stays in the tab's sessionStorage).
-// Then the operator-page suite of issue #24 (tests/browser/operator.mjs).
-// Screenshots go to --out (default build/test-output/browser); `--only e2e`
-// or `--only operator` runs one of the two. When /usr/bin/chromium or
+// Then the operator-page suite of issue #24 (tests/browser/operator.mjs)
+// and the template-fit suite (tests/browser/template_fit.mjs: a capture
+// without a mesh estimate, the person marked with a box, the new plan approved).
+// Screenshots go to --out (default build/test-output/browser); `--only e2e`,
+// `--only operator` or `--only template_fit` runs one of them. When /usr/bin/chromium or
 // playwright-core is missing it prints SKIPPED and exits 0, except under CI
 // (CI=true), where it fails saying what is missing.
 import { execFile } from 'node:child_process';
@@ -28,6 +30,7 @@ import { promisify } from 'node:util';
 import { check, fail, launch, step as setStep, loadChromium, log, makeCapture, newPage, only, oanbv, outRoot, startServer,
          waitFor } from './harness.mjs';
 import { runOperatorSuite } from './operator.mjs';
+import { runTemplateFitSuite } from './template_fit.mjs';
 
 const chromium = await loadChromium();
 const KEYS = ['w_v', 'w_a', 'w_o'];
@@ -288,6 +291,7 @@ let code = 0;
 try {
   if (!only || only === 'e2e') await main();
   if (!only || only === 'operator') await runOperatorSuite(chromium, path.join(outRoot, 'operator'));
+  if (!only || only === 'template_fit') await runTemplateFitSuite(chromium, path.join(outRoot, 'template_fit'));
   log('ALL PASSED');
 } catch (e) {
   console.error(`e2e: FAILED at ${e.message}${e.cause ? ` (${e.cause.message || e.cause})` : ''}`);

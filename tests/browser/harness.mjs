@@ -15,7 +15,7 @@ const arg = (name, fallback) => {
 };
 export const oanbv = path.resolve(arg('--oanbv', path.join(root, 'build/bin/oanbv')));
 export const outRoot = path.resolve(arg('--out', path.join(root, 'build/test-output/browser')));
-export const only = arg('--only', '');  // run one suite: "e2e" or "operator"
+export const only = arg('--only', '');  // run one suite: "e2e", "operator" or "template_fit"
 const CHROMIUM = '/usr/bin/chromium';
 const PLAYWRIGHT = path.join(root, 'node_modules/playwright-core/index.mjs');
 

@@ -7,7 +7,9 @@
 // operator moves a weight slider rather than ranking by itself.
 //
 // Each plan is parsed from its store record (the plan JSON the page and the
-// robot read) on first use and kept for the most recently used plans.
+// robot read) on first use and kept for the most recently used plans, with
+// the part of its compact form (GET /api/plans/P/compact) that does not
+// change: a stored plan is immutable, its decisions are not.
 #pragma once
 
 #include <cstddef>
@@ -20,6 +22,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app/pipeline/operator.h"
+#include "app/server/review.h"
 #include "core/planning/plan.h"
 #include "sessions/session_store.h"
 
@@ -35,6 +38,10 @@ namespace oanbv::app {
 // parameter, or InputError (400) for a sum off 1.
 Weights WeightsFromQuery(const httplib::Request& req);
 
+// v rounded to 1/scale (scale 1e4: 4 decimals): the compact plan and the
+// frusta are for drawing and reading, and full doubles triple their size.
+double Cut(double v, double scale);
+
 class PlanRankings {
  public:
   // Keeps at most `capacity` (>= 1) parsed plans.
@@ -48,11 +55,22 @@ class PlanRankings {
   // unknown plan.
   nlohmann::json Ranking(int64_t row, const Weights& weights);
 
+  // The compact plan's fixed members as JSON text without the braces:
+  // "plan_json": the plan without its candidates (hypotheses with their
+  // overlay_url), "ranking": Ranking for the plan's own weights, and
+  // "candidates": {"columns", "rows"}, one row of numbers per candidate
+  // (docs/API.md, "Compact plan"). Throws HttpError 404 for an unknown plan.
+  std::shared_ptr<const std::string> CompactMembers(int64_t row);
+  // The plan's summary facts (review.h), from the parsed plan.
+  PlanFacts Facts(int64_t row);
+
  private:
   struct Entry {
     Plan plan;
     size_t n_eligible = 0;
+    std::string compact_members;  // CompactMembers' text
   };
+  static nlohmann::json RankingOf(const Entry& entry, int64_t row, const Weights& weights);
   std::shared_ptr<const Entry> Get(int64_t row);
 
   SessionStore& store_;

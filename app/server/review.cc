@@ -20,8 +20,76 @@ int64_t CurrentRow(SessionStore& store, int64_t session) {
   return cur ? cur->id : 0;
 }
 
+namespace {
+
+// Depth-1 members recommended_id and capture_stamp, and the element count
+// of the depth-1 array "candidates"; everything else is skipped.
+class FactsSax : public nlohmann::json_sax<json> {
+ public:
+  explicit FactsSax(PlanFacts* f) : f_(f) {}
+  bool null() override { return Value(); }
+  bool boolean(bool) override { return Value(); }
+  bool number_integer(number_integer_t v) override { return Number(static_cast<double>(v)); }
+  bool number_unsigned(number_unsigned_t v) override { return Number(static_cast<double>(v)); }
+  bool number_float(number_float_t v, const string_t&) override { return Number(v); }
+  bool string(string_t&) override { return Value(); }
+  bool binary(binary_t&) override { return Value(); }
+  bool start_object(std::size_t) override {
+    Value();
+    ++depth_;
+    return true;
+  }
+  bool end_object() override {
+    --depth_;
+    return true;
+  }
+  bool start_array(std::size_t) override {
+    Value();
+    in_candidates_.push_back(depth_ == 1 && key_ == "candidates");
+    ++depth_;
+    return true;
+  }
+  bool end_array() override {
+    --depth_;
+    in_candidates_.pop_back();
+    return true;
+  }
+  bool key(string_t& k) override {
+    if (depth_ == 1) key_ = k;
+    return true;
+  }
+  bool parse_error(std::size_t, const std::string&, const nlohmann::detail::exception&) override {
+    return false;
+  }
+
+ private:
+  // A value starts: an element of the candidates array is counted.
+  bool Value() {
+    if (depth_ == 2 && !in_candidates_.empty() && in_candidates_.back()) ++f_->n_candidates;
+    return true;
+  }
+  bool Number(double v) {
+    if (depth_ == 1 && key_ == "recommended_id") f_->recommended_id = static_cast<int>(v);
+    if (depth_ == 1 && key_ == "capture_stamp") f_->capture_stamp = v;
+    return Value();
+  }
+  PlanFacts* f_;
+  int depth_ = 0;
+  std::string key_;
+  std::vector<bool> in_candidates_;
+};
+
+}  // namespace
+
+PlanFacts PlanFactsOf(const std::string& plan_json) {
+  PlanFacts f;
+  FactsSax sax(&f);
+  if (!json::sax_parse(plan_json, &sax)) return PlanFacts();
+  return f;
+}
+
 json PlanSummary(const PlanRecord& p, const std::vector<DecisionRecord>& decisions,
-                 int64_t current_row) {
+                 int64_t current_row, const PlanFacts* given) {
   json j = {{"plan", p.id},
             {"plan_id", p.plan_id},
             {"session", p.session_id},
@@ -35,12 +103,10 @@ json PlanSummary(const PlanRecord& p, const std::vector<DecisionRecord>& decisio
             {"decisions", decisions.size()}};
   j["weights"] = json::parse(p.weights, nullptr, false);
   j["robot_pose"] = json::parse(p.robot_pose, nullptr, false);
-  const json plan = json::parse(p.plan_json, nullptr, false);
-  if (plan.is_object()) {
-    j["recommended_id"] = plan.value("recommended_id", -1);
-    j["capture_stamp"] = plan.value("capture_stamp", 0.0);
-    j["n_candidates"] = plan.contains("candidates") ? plan["candidates"].size() : 0;
-  }
+  const PlanFacts facts = given ? *given : PlanFactsOf(p.plan_json);
+  j["recommended_id"] = facts.recommended_id;
+  j["capture_stamp"] = facts.capture_stamp;
+  j["n_candidates"] = facts.n_candidates;
   const std::string base = "/api/plans/" + std::to_string(p.id);
   j["urls"] = {{"self", base},
                {"overlay", base + "/overlay.png"},

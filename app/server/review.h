@@ -3,7 +3,9 @@
 // decision's preview and the capture taken after the move, the missions.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -17,10 +19,21 @@ PlanRecord PlanOr404(SessionStore& store, int64_t row);
 // The store row of the session's current (newest) plan; 0 if none.
 int64_t CurrentRow(SessionStore& store, int64_t session);
 
+// What a summary needs from the plan JSON, without its candidates.
+struct PlanFacts {
+  int recommended_id = -1;
+  double capture_stamp = 0;
+  size_t n_candidates = 0;
+};
+// Read from the stored plan JSON with a SAX pass (no document built: a plan
+// of 1,000 candidates is ~0.7 MB). Missing members keep their defaults.
+PlanFacts PlanFactsOf(const std::string& plan_json);
+
 // A plan summary: ids, capture, state, weights, recommended_id,
-// n_candidates and the plan's URLs. `current_row` is the session's newest plan.
+// n_candidates and the plan's URLs. `current_row` is the session's newest
+// plan. `facts` when the caller has them (else PlanFactsOf).
 nlohmann::json PlanSummary(const PlanRecord& plan, const std::vector<DecisionRecord>& decisions,
-                           int64_t current_row);
+                           int64_t current_row, const PlanFacts* facts = nullptr);
 // A template-fit plan's hypotheses get their overlay_url
 // (/api/plans/P/hypotheses/K/overlay.png); other plans are left as they are.
 void AddHypothesisUrls(int64_t row, nlohmann::json* plan_json);

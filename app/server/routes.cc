@@ -330,46 +330,28 @@ void AddPlanRoutes(httplib::Server& s, const ServerParts& p) {
         }));
 }
 
-// A number cut to `decimals` places: the compact plan is for drawing and
-// reading, and full doubles triple its size.
-double Cut(double v, double scale) { return std::round(v * scale) / scale; }
-
 // The compact plan (docs/API.md, "Compact plan"): what the page needs for
 // its first screen, the ranked list first and each candidate as one row of
 // numbers; the details of a candidate come from /candidates/C when it is
-// selected.
-json CompactPlan(const ServerParts& p, const PlanRecord& rec) {
+// selected. The plan's part is made once per plan (PlanRankings); the
+// summary, decisions and goal are read for each answer.
+void SendCompactPlan(const ServerParts& p, const PlanRecord& rec, httplib::Response& res) {
   const auto decisions = p.store.Decisions(rec.id);
-  json j = PlanSummary(rec, decisions, CurrentRow(p.store, rec.session_id));
-  json plan = json::parse(rec.plan_json);
-  const json candidates = plan.contains("candidates") ? plan["candidates"] : json::array();
-  plan.erase("candidates");
-  AddHypothesisUrls(rec.id, &plan);
-  j["plan_json"] = plan;
-  j["ranking"] = p.rankings.Ranking(rec.id, WeightsFromJson(plan["options"]["weights"], "plan"));
-  json rows = json::array();
-  for (const json& c : candidates) {
-    const auto num = [&](const char* k, double scale) {
-      return c.contains(k) && c[k].is_number() ? json(Cut(c[k].get<double>(), scale))
-                                               : json(nullptr);
-    };
-    const json& b = c["base"];
-    rows.push_back({c["id"], c["rank"], c["position_index"], c["reachable"],
-                    Cut(b["x"].get<double>(), 1e4), Cut(b["y"].get<double>(), 1e4),
-                    Cut(b["z"].get<double>(), 1e4), Cut(b["yaw"].get<double>(), 1e4),
-                    num("pitch", 1e4), num("S_v", 1e6), num("S_a", 1e6), num("S_o", 1e6),
-                    num("S_total", 1e6), c["n_in"], c["n_occ"], num("unmapped_share", 1e4)});
-  }
-  j["candidates"] = {{"columns",
-                      {"id", "rank", "position_index", "reachable", "x", "y", "z", "yaw", "pitch",
-                       "S_v", "S_a", "S_o", "S_total", "n_in", "n_occ", "unmapped_share"}},
-                     {"rows", rows}};
+  const PlanFacts facts = p.rankings.Facts(rec.id);
+  json j = PlanSummary(rec, decisions, CurrentRow(p.store, rec.session_id), &facts);
   json ds = json::array();
   for (const auto& d : decisions) ds.push_back(DecisionJson(d));
   j["decision_list"] = ds;
   const auto goal = GoalOf(decisions);
   j["goal"] = goal ? GoalJson(rec, *goal) : json(nullptr);
-  return j;
+  const std::shared_ptr<const std::string> fixed = p.rankings.CompactMembers(rec.id);
+  std::string body = j.dump(-1, ' ', false, json::error_handler_t::replace);
+  body.pop_back();  // the closing brace: the plan's members follow
+  body += ',';
+  body += *fixed;
+  body += '}';
+  res.status = 200;
+  res.set_content(body, "application/json");
 }
 
 void AddCompactPlanRoutes(httplib::Server& s, const ServerParts& p) {
@@ -377,10 +359,10 @@ void AddCompactPlanRoutes(httplib::Server& s, const ServerParts& p) {
           const int64_t session = SessionParam(p, req, nullptr);
           const auto cur = p.store.CurrentPlan(session);
           if (!cur) throw HttpError(404, "session " + std::to_string(session) + " has no plan yet");
-          SendJson(res, 200, CompactPlan(p, *cur));
+          SendCompactPlan(p, *cur, res);
         }));
   s.Get(R"(/api/plans/(\d+)/compact)", Wrap([p](const auto& req, auto& res) {
-          SendJson(res, 200, CompactPlan(p, PlanOr404(p.store, Row(req))));
+          SendCompactPlan(p, PlanOr404(p.store, Row(req)), res);
         }));
   // The candidates' camera poses, for the 3D view's frusta only: asked for
   // when the 3D view is first shown, not with the list.

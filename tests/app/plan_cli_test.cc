@@ -240,6 +240,32 @@ TEST(PlanCli, ACaptureWithoutAMeshEstimatePlansOnATemplateFit) {
   EXPECT_NE(k.dump().find("template fit (operator clicks)"), std::string::npos);
 }
 
+// Without a mesh estimate, a person the camera cannot see at all: the
+// capture's mask is empty and nobody is in the image. The error lists each
+// provider tried and nothing is written; `extract` says the same.
+TEST(PlanCli, APersonEntirelyHiddenWithAnEmptyMaskIsAClearErrorAndWritesNothing) {
+  FixtureOptions o;
+  o.width = 320;
+  o.height = 240;
+  o.with_human = false;
+  Capture c = MakeFixtureCapture(o);
+  ASSERT_FALSE(c.mask.empty());
+  c.mask.setTo(0);
+  c.rgb.setTo(cv::Scalar(90, 90, 90));
+  const std::string dir = test::TempDir("hidden") + "/cap";
+  WriteCapture(c, dir);
+  const std::string out = test::TempDir("hidden-out") + "/plan";
+  const auto r = test::RunCli("plan " + dir + " --positions 20 --pitches 4 --out " + out);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  for (const char* says : {"no person found", "capture mask: 0 person pixels (fewer than",
+                           "operator box or clicks: none given", "HOG people detector: no upright person"})
+    EXPECT_NE(r.err.find(says), std::string::npos) << says << ": " << r.err;
+  EXPECT_FALSE(fs::exists(out));
+  const auto e = test::RunCli("extract " + dir + " --json");
+  EXPECT_EQ(e.exit_code, 2);
+  EXPECT_NE(e.err.find("capture mask: 0 person pixels"), std::string::npos) << e.err;
+}
+
 TEST(ExtractCli, JsonNamesProvidersAndAlignment) {
   const auto r = test::RunCli("extract " + FixtureDir() + " --json");
   ASSERT_EQ(r.exit_code, 0) << r.err;

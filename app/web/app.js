@@ -122,11 +122,13 @@ function imageUrl(path) {
   return p;
 }
 
+// `data-src` is the image asked for, `data-shown` the one whose file the
+// element holds (it may still be decoding: see `complete`).
 async function setImage(img, path) {
   img.dataset.src = path;
   try {
     const u = await imageUrl(path);
-    if (img.dataset.src === path) img.src = u;
+    if (img.dataset.src === path) { img.src = u; img.dataset.shown = path; }
   } catch (e) {
     if (img.dataset.src === path) img.title = `image unavailable: ${e.message}`;
   }

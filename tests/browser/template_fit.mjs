@@ -157,7 +157,8 @@ function noErrors(p) {
 async function cameraShows(page, view) {
   await page.waitForFunction((v) => {
     const img = document.getElementById('overlay');
-    return img.dataset.view === v && img.src.startsWith('blob:') && img.complete && img.naturalWidth > 0;
+    return img.dataset.view === v && img.dataset.shown === img.dataset.src && img.src.startsWith('blob:') &&
+      img.complete && img.naturalWidth > 0;
   }, view, { timeout: 15000 }).catch(async () =>
     fail(`the camera image shows ${await page.getAttribute('#overlay', 'data-view')}, not ${view}`));
 }
@@ -171,6 +172,7 @@ async function capturePxOnScreen(page, capture, u, v) {
     const b = img.getBoundingClientRect();
     return { x: b.x, y: b.y, w: img.clientWidth, h: img.clientHeight, nw: img.naturalWidth, nh: img.naturalHeight };
   });
+  check(r.nw > 0 && r.nh > 0 && r.w > 0 && r.h > 0, `the camera image is not shown: ${JSON.stringify(r)}`);
   const s = Math.min(r.w / r.nw, r.h / r.nh);
   const sx = (r.nw * s) / manifest.camera.width, sy = (r.nh * s) / manifest.camera.height;
   return { x: r.x + (r.w - r.nw * s) / 2 + (u + 0.5) * sx, y: r.y + (r.h - r.nh * s) / 2 + (v + 0.5) * sy };
@@ -239,6 +241,18 @@ async function markTheBoxAndApprove(ctx, row0) {
 
   step('template fit: the page shows the hypotheses, their numbers and the verdict');
   const p = await openPage(ctx);
+  try {
+    await flow(ctx, p, row0, plan0, fit0);
+  } catch (e) {
+    // What the operator saw when it failed.
+    await p.page.screenshot({ path: path.join(ctx.out, 'template-fit-failed.png') }).catch(() => {});
+    log(`at the failure the page says "${await text(p.page, '#message').catch(() => '?')}"; page errors: ${p.errors.join(' | ')}`);
+    throw e;
+  }
+  await p.context.close();
+}
+
+async function flow(ctx, p, row0, plan0, fit0) {
   const { page } = p;
   const posted = postedDecisions(page);
   check(await page.isVisible('#hyps') && await page.isVisible('#template-fit'), 'the template-fit controls are hidden');
@@ -392,7 +406,7 @@ async function markTheBoxAndApprove(ctx, row0) {
     await page.mouse.click(at.x, at.y);
   }
   const pts = await page.evaluate(() => window.oanbv.state.tf.mark);
-  check(pts && pts.points && pts.points.length === 3 && pts.points.every((q, i) => near(q, clicks[i], 1)),
+  check(pts && pts.points && pts.points.length === 3 && pts.points.every((q, i) => near(q, clicks[i], BOX_TOLERANCE_PX)),
         `the page marked ${JSON.stringify(pts)}, the mouse clicked ${JSON.stringify(clicks)}`);
   await page.click('#mark-replan');
   await stored(page);
@@ -435,5 +449,4 @@ async function markTheBoxAndApprove(ctx, row0) {
   check(/mesh estimate/.test(await text(page, '#message')), `B did not say why: ${await text(page, '#message')}`);
   check((await planOf(ctx, rowMesh)).decision_list.length === 0, 'a decision was stored on the plan with an estimate');
   noErrors(p);
-  await p.context.close();
 }

@@ -349,7 +349,7 @@ HumanEstimate ParseHumanJson(const json& j, const std::string& where,
     p.betas = f.Vector(f.Require(*smpl, "betas", "smpl.betas"), "smpl.betas", 10);
     p.transl = f.Array<3>(f.Require(*smpl, "transl", "smpl.transl"), "smpl.transl");
     h.smpl = p;
-  } else {
+  } else if (mesh) {
     if (!mesh->is_string()) throw InputError(where, "mesh", "must be a file name");
     h.mesh_file = mesh->get<std::string>();
     CheckRelative(where, "mesh", *h.mesh_file);

@@ -95,6 +95,31 @@ EstimatedMesh EstimateFromCapture(const Capture& c, const BodyModel& model) {
 #endif
 }
 
+LiftResult LocateAndLift(const Capture& c, const Cloud& cloud_in_world, const PersonHint& person,
+                         PersonLocation* where) {
+  PersonLocation found = LocatePerson(c, person);
+  LiftResult lift = LiftMask(cloud_in_world, c.camera, c.world_from_camera().inverse(), found.mask);
+  if (lift.empty()) {
+    // A small or thin mask (a far or mostly hidden person) can vanish under
+    // the erosion that keeps edge pixels out of P_tgt: lift it whole.
+    LiftOptions whole;
+    whole.erode_px = 0;
+    lift = LiftMask(cloud_in_world, c.camera, c.world_from_camera().inverse(), found.mask, whole);
+  }
+  if (lift.empty())
+    throw InputError(c.directory, "person",
+                     "the person found (" + found.provider + ": " + found.message +
+                         ") covers no valid depth: no points to fit a body to (" + lift.message +
+                         ")");
+  if (where) *where = std::move(found);
+  return lift;
+}
+
+void CheckPersonHint(const Capture& c, const PersonHint& person) {
+  std::string source;
+  LocateAndLift(c, *SceneCloud(c, &source), person, nullptr);
+}
+
 ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& model,
                                            std::string* cloud_source, Cloud::ConstPtr scene_cloud,
                                            const PersonHint& person, TemplateFitReport* fit,
@@ -124,23 +149,8 @@ ExtractionInput ExtractionInputFromCapture(const Capture& c, const BodyModel& mo
   // model to them; the best hypothesis is m*, aligned by full-mesh ICP
   // (no visible-part labels without an estimator).
   TemplateFitReport report;
-  report.person = LocatePerson(c, person);
-  LiftResult lift =
-      LiftMask(*in.cloud_in_world, c.camera, c.world_from_camera().inverse(), report.person.mask);
-  if (lift.empty()) {
-    // A small or thin mask (a far or mostly hidden person) can vanish under
-    // the erosion that keeps edge pixels out of P_tgt: lift it whole.
-    LiftOptions whole;
-    whole.erode_px = 0;
-    lift = LiftMask(*in.cloud_in_world, c.camera, c.world_from_camera().inverse(),
-                    report.person.mask, whole);
-  }
+  const LiftResult lift = LocateAndLift(c, *in.cloud_in_world, person, &report.person);
   report.target_points = lift.target_in_world.size();
-  if (lift.empty())
-    throw InputError(c.directory, "person",
-                     "the person found (" + report.person.provider + ": " + report.person.message +
-                         ") covers no valid depth: no points to fit a body to (" + lift.message +
-                         ")");
   ThrowIfCancelled(cancel);
   report.fit = FitTemplate(model, lift.target_in_world, c.depth, c.camera, c.world_from_camera(),
                            TemplateFitOptions(), cancel);

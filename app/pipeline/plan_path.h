@@ -65,6 +65,16 @@ struct TemplateFitReport {
   std::string Describe() const;  // one line for plans and reports
 };
 
+// Without a mesh estimate, the person's points: LocatePerson with `person`,
+// then the mask lifted from `cloud_in_world` (eroded, or whole when the
+// erosion leaves nothing); `where` (optional) receives who found them.
+// Throws InputError when no one is found or the person covers no depth.
+LiftResult LocateAndLift(const Capture& capture, const Cloud& cloud_in_world,
+                         const PersonHint& person, PersonLocation* where = nullptr);
+// LocateAndLift on the capture's scene cloud, for checking an operator's
+// mark before a decision that uses it is stored. Throws as LocateAndLift.
+void CheckPersonHint(const Capture& capture, const PersonHint& person);
+
 // Algorithm 1's input from a capture. `scene_cloud` (optional) is the
 // capture's SceneCloud when the caller has it already; `cloud_source`
 // (optional) receives SceneCloud's description of the cloud. Without a

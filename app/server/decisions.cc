@@ -175,6 +175,20 @@ DecisionAnswer Decisions::Decide(int64_t row, const json& body, const Requester&
   const PlanRecord rec = PlanOr404(store_, row);
   const bool moves = MovesRobot(request.action);
   if (request.person || request.hypothesis) CheckRefit(rec, request);
+  if (request.person) {
+    // The mark must find someone with depth before anything is stored (the
+    // same person finder and lift the replan job runs); the message leaves
+    // out where the server keeps the capture.
+    auto ctx = plans_.Get(row);
+    try {
+      CheckPersonHint(ctx->capture(), *request.person);
+    } catch (const InputError& e) {
+      std::string why = e.what();
+      const std::string prefix = e.where() + ": field '" + e.field() + "': ";
+      if (why.rfind(prefix, 0) == 0) why = why.substr(prefix.size());
+      throw InputError("decision", "person", why);
+    }
+  }
   CheckShown(body, row, request, [&] { return plans_.Get(row)->plan().recommended_id; });
   DecisionOutcome out;
   // A request re-sent with its request_id is answered from the store first:

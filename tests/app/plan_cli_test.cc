@@ -240,6 +240,31 @@ TEST(PlanCli, ACaptureWithoutAMeshEstimatePlansOnATemplateFit) {
   EXPECT_NE(k.dump().find("template fit (operator clicks)"), std::string::npos);
 }
 
+// A capture whose human.json holds a detector's box alone (no mesh) plans
+// on a template fit of the person GrabCut finds in that box.
+TEST(PlanCli, ACaptureWithABoxAlonePlansFromTheCaptureBox) {
+  FixtureOptions o;
+  o.width = 320;
+  o.height = 240;
+  o.with_mask = false;
+  Capture c = MakeFixtureCapture(o);
+  c.human->smpl.reset();
+  c.human->mesh_file.reset();
+  FixtureOptions with_mask = o;
+  with_mask.with_mask = true;
+  const cv::Rect person = cv::boundingRect(MakeFixtureCapture(with_mask).mask);
+  c.human->bbox = std::array<double, 4>{double(person.x), double(person.y),
+                                        double(person.x + person.width),
+                                        double(person.y + person.height)};
+  const std::string dir = test::TempDir("boxonly") + "/cap";
+  WriteCapture(c, dir);
+  const auto r2 = test::RunCli("plan " + dir + " --positions 20 --pitches 4 --json --no-previews");
+  ASSERT_EQ(r2.exit_code, 0) << r2.err;
+  const auto j = nlohmann::json::parse(r2.out);
+  EXPECT_EQ(j["template_fit"]["person"]["provider"], "capture box") << r2.out.substr(0, 600);
+  EXPECT_EQ(j["template_fit"]["person"]["box"][0], person.x);
+}
+
 // Without a mesh estimate, a person the camera cannot see at all: the
 // capture's mask is empty and nobody is in the image. The error lists each
 // provider tried and nothing is written; `extract` says the same.

@@ -554,6 +554,7 @@ TEST(ServerPathsOptions, AReplanWithTheOperatorsMarkOrAnotherHypothesis) {
            {base, with({{"hypothesis", 1}, {"person", box}}), "not both"},
            {base, with({{"person", {{"box", {500, 500, 600, 600}}}}}), "lies outside"},
            {base, with({{"person", json::object()}}), "person"},
+           {base, with({{"person", {{"box", {0, 0, 30, 6}}}}}), "draw the box around the person"},
            {base, with({{"action", "approve"}, {"person", box}}), "replan"},
            {base, with({{"action", "reject"}, {"hypothesis", 1}}), "replan"},
            {"/api/plans/" + std::to_string(mesh_row), with({{"person", box}}),
@@ -562,6 +563,7 @@ TEST(ServerPathsOptions, AReplanWithTheOperatorsMarkOrAnotherHypothesis) {
     EXPECT_EQ(answer["_status"], 400) << body.dump() << " -> " << answer.dump();
     EXPECT_NE(answer.value("error", "").find(says), std::string::npos)
         << body.dump() << " -> " << answer.dump();
+    EXPECT_EQ(answer.value("error", "").find(dir), std::string::npos) << answer.dump();
   }
   EXPECT_EQ(GetJson(c, base + "/decisions")["decision_list"].size(), 0u);
   EXPECT_EQ(GetJson(c, "/api/plans/current")["plan"], row);

@@ -97,6 +97,28 @@ TEST(Capture, WriteThenReadRoundTripsExactly) {
     EXPECT_EQ(test::ReadText(dir + "/" + f), test::ReadText(dir2 + "/" + f)) << f;
 }
 
+// A detector's box alone (no mesh estimated): human.json with "bbox" and
+// neither "smpl" nor "mesh" reads as such and round-trips.
+TEST(Capture, AHumanJsonWithABoxAloneReadsAndRoundTrips) {
+  Capture a = MakeFixtureCapture(SmallFixture());
+  a.human->smpl.reset();
+  a.human->mesh_file.reset();
+  a.human->bbox = std::array<double, 4>{10, 12, 60, 80};
+  const std::string dir = test::TempDir() + "/cap";
+  WriteCapture(a, dir);
+  const nlohmann::json h = nlohmann::json::parse(test::ReadText(dir + "/human.json"));
+  EXPECT_FALSE(h.contains("smpl"));
+  EXPECT_FALSE(h.contains("mesh"));
+  const Capture b = ReadCapture(dir);
+  ASSERT_TRUE(b.human.has_value());
+  EXPECT_FALSE(b.human->smpl.has_value());
+  EXPECT_FALSE(b.human->mesh_file.has_value());
+  EXPECT_EQ(b.human->bbox, a.human->bbox);
+  // Neither a mesh nor a box: refused, naming what is missing.
+  test::WriteText(dir + "/human.json", R"({"frame": "camera", "score": 0.5})");
+  ExpectRejected(dir, {"human.json", "a \"bbox\" alone"});
+}
+
 TEST(Capture, SameSeedSameBytes) {
   const std::string a = WriteFixture("a"), b = WriteFixture("b");
   EXPECT_EQ(CaptureHash(a), CaptureHash(b));

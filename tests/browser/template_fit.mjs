@@ -428,11 +428,17 @@ async function flow(ctx, p, row0, plan0, fit0) {
   await page.mouse.up();
   check(near((await page.evaluate(() => window.oanbv.state.tf.mark)).box, [195, 4, 250, 40], BOX_TOLERANCE_PX),
         'the sky box was not marked');
+  p.allow(/status of 400/);  // the refusal is the point of this step
   await page.click('#mark-replan');
-  await page.waitForFunction(() => /NOT stored|failed/.test(document.getElementById('message').textContent), null,
+  await page.waitForFunction(() => /NOT stored/.test(document.getElementById('message').textContent), null,
                              { timeout: 60000 }).catch(async () => fail(`the page says: ${await text(page, '#message')}`));
+  p.allow(null);
   log(`sky box: ${await text(page, '#message')}`);
   check((await ctx.srv.api('/api/state')).current_plan === row3, 'a plan was made from a box on the sky');
+  // Refused before anything was stored: no decision, the plan still pending.
+  const sky = await ctx.srv.api(`/api/plans/${row3}/decisions`);
+  check(sky.decision_list.length === 0 && sky.state === 'pending',
+        `a box on the sky was stored: ${JSON.stringify({ state: sky.state, decisions: sky.decision_list })}`);
 
   step('template fit: a plan with a mesh estimate shows none of it');
   const rowMesh = await ctx.srv.submit(ctx.withEstimate);

@@ -1,20 +1,10 @@
 // OA-NBV operator page (docs/OPERATOR.md). Plain ES module, no build step.
 // Talks to `oanbv serve` over the JSON API in docs/API.md.
 
-// The server's token (docs/API.md, "Access"): read once from the URL
-// `oanbv serve` printed, kept for this tab only (sessionStorage, so a reload
-// works) and taken out of the address bar, so it does not stay in the
-// history or show on a screen share. Every API request sends it as a header.
-const TOKEN = (() => {
-  const url = new URL(location.href);
-  const given = url.searchParams.get('token');
-  if (given !== null) {
-    sessionStorage.setItem('oanbv.token', given);
-    url.searchParams.delete('token');
-    history.replaceState(history.state, '', url.pathname + url.search + url.hash);
-  }
-  return sessionStorage.getItem('oanbv.token') || '';
-})();
+// The server's token (docs/API.md, "Access"), as boot.js took it from the
+// URL `oanbv serve` printed; every API request sends it as a header.
+const BOOT = window.oanbvBoot || { token: sessionStorage.getItem('oanbv.token') || '', early: {} };
+const TOKEN = BOOT.token;
 const HAS_THREE = document.querySelector('meta[name="oanbv-three"]')?.content === 'true';
 const RANKED_SHOWN = 24;      // list rows (previews) shown
 const FRUSTUM_DEPTH = 0.35;   // m, drawn frustum length
@@ -82,7 +72,11 @@ async function api(path, options = {}) {
     headers['Content-Type'] = 'application/json';
   }
   if (timeoutMs) options = Object.assign({}, options, { signal: AbortSignal.timeout(timeoutMs) });
-  const res = await fetch(path, Object.assign({}, options, { headers }));
+  // The first GET of a path boot.js already asked for takes that response.
+  const early = !options.method && BOOT.early[path];
+  if (early) delete BOOT.early[path];
+  const res = await (early ? early.catch(() => fetch(path, Object.assign({}, options, { headers })))
+                           : fetch(path, Object.assign({}, options, { headers })));
   let body = null;
   try { body = await res.json(); } catch (e) { body = null; }
   if (!res.ok) {

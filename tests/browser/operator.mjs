@@ -509,20 +509,36 @@ async function fastWithoutAGpu(ctx) {
   step('speed: ranked list after navigation');
   const row = await ctx.newPlan();
   const b = ctx.bench;
-  const listTimes = [];
+  // Timed in the page, from its navigation start (performance.now()'s
+  // origin) to the first frame after the recommended row is in the list;
+  // the harness's own view (goto until Playwright sees the row over CDP)
+  // is recorded beside it: on this 2-core machine it adds the node and
+  // browser processes' scheduling to the page's time.
+  const listTimes = [], wallTimes = [];
   let p = null;
   for (let i = 0; i < 3; ++i) {
     if (p) await p.context.close();
     p = await newPage(ctx.browser, { width: 1920, height: 1080 });
-    await p.page.addInitScript(() => localStorage.setItem('oanbv.operator', 'bench'));
+    await p.page.addInitScript(() => {
+      localStorage.setItem('oanbv.operator', 'bench');
+      const seen = new MutationObserver(() => {
+        if (!document.querySelector('#ranked li.recommended')) return;
+        seen.disconnect();
+        requestAnimationFrame(() => { window.__listShownMs = performance.now(); });
+      });
+      seen.observe(document, { subtree: true, childList: true, attributes: true });
+    });
     const t0 = Date.now();
     await p.page.goto(ctx.srv.pageUrl, { waitUntil: 'commit' });
     await p.page.waitForSelector('#ranked li.recommended', { timeout: 30000 });
-    listTimes.push(Date.now() - t0);
+    wallTimes.push(Date.now() - t0);
+    listTimes.push(Math.round(await p.page.waitForFunction(() => window.__listShownMs, null, { timeout: 10000 })
+      .then((h) => h.jsonValue())));
   }
   const { page } = p;
   await settle(page);
-  b.ranked_list_ms = { runs: listTimes, median: median(listTimes) };
+  b.ranked_list_ms = { runs: listTimes, median: median(listTimes),
+                       harness_wall_runs: wallTimes, harness_wall_median: median(wallTimes) };
   const compact = await page.evaluate(() => performance.getEntriesByType('resource')
     .filter((e) => /\/compact$/.test(e.name)).map((e) => ({ ms: e.duration, bytes: e.decodedBodySize, transferred: e.encodedBodySize }))[0]);
   const full = await fetch(`${ctx.srv.base}/api/plans/${row}`, { headers: ctx.srv.auth }).then((r) => r.text());

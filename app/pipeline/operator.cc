@@ -561,8 +561,9 @@ DecisionRecord BuildWithdrawal(const PlanRecord& record, const DecisionRequest& 
     throw InputError(where, "custom", action + " takes no custom viewpoint: it sends no goal");
   if (req.action != DecisionAction::kReplan && (req.person || req.hypothesis))
     throw InputError(where, req.person ? "person" : "hypothesis",
-                     action + " makes no new plan; mark the person or pick a hypothesis with "
-                              "replan");
+                     action +
+                         " makes no new plan; mark the person or pick a hypothesis with "
+                         "replan");
   return RecordOf(record, req);
 }
 

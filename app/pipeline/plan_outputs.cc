@@ -9,6 +9,7 @@
 #include "app/pipeline/app_util.h"
 #include "core/geometry/error.h"
 #include "core/planning/map_occluders.h"
+#include "core/planning/stability.h"
 #include "render/overlay.h"
 #include "render/preview.h"
 #include "sessions/html_report.h"
@@ -85,7 +86,8 @@ PlanOutputs RenderPlanOutputs(const Capture& c, const PlanRun& run, const PlanOu
   if (run.template_fit && run.plan.template_fit.is_object()) {
     for (size_t k = 0; k < run.template_fit->fit.hypotheses.size(); ++k) {
       out.hypothesis_overlay_png.push_back(HypothesisOverlayPng(c, run, static_cast<int>(k)));
-      images.push_back({HypothesisCaption(run.plan.template_fit, k), out.hypothesis_overlay_png.back()});
+      images.push_back(
+          {HypothesisCaption(run.plan.template_fit, k), out.hypothesis_overlay_png.back()});
     }
   }
   if (opt.previews && !run.plan.ranked.empty()) {
@@ -131,6 +133,7 @@ PlanOutputs RenderPlanOutputs(const Capture& c, const PlanRun& run, const PlanOu
   ri.images = images;
   ri.extraction_summary = ex.Summary();
   ri.facts = {{"candidates", std::to_string(run.plan.ranked.size())},
+              {"choice", AnalyzeChoice(run.plan).Summary()},
               {"timing", "extract " + Fixed(run.seconds_extract) + " s, generate " +
                              Fixed(run.plan.seconds_generate) + " s, score " +
                              Fixed(run.plan.seconds_score) + " s, render " +
@@ -173,6 +176,7 @@ std::string PlanTable(const Plan& plan, int rows) {
         r.score.reason.empty() ? r.candidate.reason.c_str() : r.score.reason.c_str(), unmapped);
     s << line;
   }
+  s << AnalyzeChoice(plan).Summary() << "\n";
   return s.str();
 }
 

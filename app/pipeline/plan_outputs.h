@@ -46,7 +46,8 @@ std::string HypothesisCaption(const nlohmann::json& template_fit, size_t k);
 // extraction.txt into `dir` atomically (all or nothing).
 void WritePlanOutputs(const std::string& dir, const PlanRun& run, const PlanOutputs& outputs);
 
-// The ranked list as a terminal table (top `rows`).
+// The ranked list as a terminal table (top `rows`), then how stable the
+// choice is in words (core/planning/stability.h).
 std::string PlanTable(const Plan& plan, int rows);
 
 }  // namespace oanbv::app

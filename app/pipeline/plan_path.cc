@@ -275,10 +275,10 @@ UnderHypotheses ChoiceUnderHypotheses(const Plan& plan, const TargetState& state
   }
   const int others = static_cast<int>(n) - 1;
   u.depends_on_guess = same != others;
-  u.note = "choice under the template fit's other hypotheses: " + out +
-           (same == others
-                ? " (the choice does not depend on the guess)"
-                : " (the choice depends on the guess: check the body on the camera image)");
+  u.note =
+      "choice under the template fit's other hypotheses: " + out +
+      (same == others ? " (the choice does not depend on the guess)"
+                      : " (the choice depends on the guess: check the body on the camera image)");
   return u;
 }
 
@@ -352,9 +352,8 @@ PlanRun PlanOnTarget(const Capture& c, const std::string& capture_hash, TargetEx
         ChoiceUnderHypotheses(run.plan, run.extraction.state, c.camera, popt, *target.template_fit,
                               target.hypothesis, cancel);
     run.plan.notes.push_back(u.note);
-    run.plan.template_fit = TemplateFitJson(*target.template_fit, target.hypothesis,
-                                            c.camera.width, c.camera.height, u.under,
-                                            u.depends_on_guess);
+    run.plan.template_fit = TemplateFitJson(*target.template_fit, target.hypothesis, c.camera.width,
+                                            c.camera.height, u.under, u.depends_on_guess);
   }
   run.plan.extraction_options = ExtractionOptionsToJson(options.extraction);
   if (!options.person.empty()) run.plan.extraction_options["person_hint"] = options.person.ToJson();
@@ -378,8 +377,8 @@ PlanRun PlanOnTarget(const Capture& c, const std::string& capture_hash, TargetEx
     for (size_t i = 0; i < f.fit.hypotheses.size(); ++i) {
       if (static_cast<int>(i) == k) continue;
       char h[112];
-      std::snprintf(h, sizeof h, "%s%zu %s (yaw %.2f, cost %.3f m)", others.empty() ? "" : ", ",
-                    i, f.fit.hypotheses[i].preset.c_str(), f.fit.hypotheses[i].yaw,
+      std::snprintf(h, sizeof h, "%s%zu %s (yaw %.2f, cost %.3f m)", others.empty() ? "" : ", ", i,
+                    f.fit.hypotheses[i].preset.c_str(), f.fit.hypotheses[i].yaw,
                     f.fit.hypotheses[i].cost);
       others += h;
     }
@@ -458,7 +457,8 @@ nlohmann::json TemplateFitJson(const TemplateFitReport& f, int chosen, int width
     const HypothesisChoice* u = i < under.size() ? &under[i] : nullptr;
     const bool scored = u && u->recommendation_S_total;
     e["recommendation_S_total"] = scored ? json(*u->recommendation_S_total) : json(nullptr);
-    e["best_candidate"] = scored && u->best_candidate >= 0 ? json(u->best_candidate) : json(nullptr);
+    e["best_candidate"] =
+        scored && u->best_candidate >= 0 ? json(u->best_candidate) : json(nullptr);
     e["best_S_total"] = scored && u->best_candidate >= 0 ? json(u->best_S_total) : json(nullptr);
     hyps.push_back(std::move(e));
   }

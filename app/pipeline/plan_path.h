@@ -88,8 +88,7 @@ ExtractionInput ExtractionInputFromCapture(const Capture& capture, const BodyMod
                                            Cloud::ConstPtr scene_cloud = nullptr,
                                            const PersonHint& person = PersonHint(),
                                            TemplateFitReport* fit = nullptr,
-                                           const CancelToken* cancel = nullptr,
-                                           int hypothesis = 0);
+                                           const CancelToken* cancel = nullptr, int hypothesis = 0);
 
 // Step 1's output with its provenance.
 struct TargetExtraction {

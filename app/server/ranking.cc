@@ -7,6 +7,7 @@
 #include "app/server/http_util.h"
 #include "app/server/review.h"
 #include "core/geometry/error.h"
+#include "core/planning/stability.h"
 
 // Last: see http_util.h.
 #include <httplib.h>
@@ -47,14 +48,14 @@ std::string CompactCandidates(int64_t row, json plan) {
                     num("pitch", 1e4), num("S_v", 1e6), num("S_a", 1e6), num("S_o", 1e6),
                     num("S_total", 1e6), c["n_in"], c["n_occ"], num("unmapped_share", 1e4)});
   }
-  const json cols = {"id",  "rank", "position_index", "reachable", "x",       "y",
-                     "z",   "yaw",  "pitch",          "S_v",       "S_a",     "S_o",
-                     "S_total", "n_in", "n_occ",      "unmapped_share"};
+  const json cols = {"id",      "rank", "position_index", "reachable",     "x",   "y",
+                     "z",       "yaw",  "pitch",          "S_v",           "S_a", "S_o",
+                     "S_total", "n_in", "n_occ",          "unmapped_share"};
   const auto text = [](const json& j) {
     return j.dump(-1, ' ', false, json::error_handler_t::replace);
   };
-  return "\"plan_json\":" + text(plan) + ",\"candidates\":" +
-         text(json{{"columns", cols}, {"rows", std::move(rows)}});
+  return "\"plan_json\":" + text(plan) +
+         ",\"candidates\":" + text(json{{"columns", cols}, {"rows", std::move(rows)}});
 }
 
 }  // namespace
@@ -79,9 +80,7 @@ Weights WeightsFromQuery(const httplib::Request& req) {
 PlanRankings::PlanRankings(SessionStore& store, size_t capacity)
     : store_(store), capacity_(capacity < 1 ? 1 : capacity) {}
 
-json PlanRankings::Ranking(int64_t row, const Weights& w) {
-  return RankingOf(*Get(row), row, w);
-}
+json PlanRankings::Ranking(int64_t row, const Weights& w) { return RankingOf(*Get(row), row, w); }
 
 json PlanRankings::RankingOf(const Entry& entry, int64_t row, const Weights& w) {
   const Plan plan = Reweighted(entry.plan, w.w_v, w.w_a, w.w_o);
@@ -94,6 +93,7 @@ json PlanRankings::RankingOf(const Entry& entry, int64_t row, const Weights& w) 
           {"weights", WeightsToJson(w)},
           {"recommended_id", plan.recommended_id},
           {"n_eligible", entry.n_eligible},
+          {"stability", AnalyzeChoice(plan).ToJson()},
           {"candidates", std::move(candidates)}};
 }
 

@@ -197,6 +197,7 @@ function applyRanking(r, seq) {
     Object.assign({}, S.byId.get(id), { liveRank: rank, total, eligible: i < r.n_eligible }));
   S.rankIndex = new Map(S.ranked.map((c) => [c.id, c]));
   S.rankWeights = r.weights;
+  S.stability = r.stability || null;  // how clear the choice is at these weights
   S.topId = r.recommended_id >= 0 ? r.recommended_id : null;
   S.rankShown = seq;
   // Re-ranking never leaves a hidden selection: a pick that followed the
@@ -295,6 +296,7 @@ function renderRanked() {
   }
   const best = S.ranked.length ? Math.max(1e-9, S.ranked[0].total) : 1;
   const frag = document.createDocumentFragment();
+  const firstAtBase = new Map();  // position_index -> the first listed candidate there
   for (const c of rows) {
     const li = rowNode(c);
     li.dataset.rank = c.liveRank;
@@ -305,6 +307,17 @@ function renderRanked() {
     title.textContent = `#${c.liveRank}  candidate ${c.id}`;
     if (c.id === S.topId) title.insertAdjacentHTML('beforeend', '<span class="rec-tag">RECOMMENDED</span>');
     if (c.id === sel) title.insertAdjacentHTML('beforeend', '<span class="sel-tag">TO SEND</span>');
+    // Near-duplicates: the same base position at another pitch.
+    const first = firstAtBase.get(c.position_index);
+    li.classList.toggle('same-base', first !== undefined);
+    if (first !== undefined) {
+      const tag = document.createElement('span');
+      tag.className = 'same-tag';
+      tag.textContent = `same base as ${first}, another pitch`;
+      title.appendChild(tag);
+    } else {
+      firstAtBase.set(c.position_index, c.id);
+    }
     li.querySelector('.scores').innerHTML =
       `S<sub>total</sub> <b class="total">${fmt(c.total, 4)}</b> · S<sub>v</sub> ${fmt(c.S_v, 3)} · ` +
       `S<sub>a</sub> ${fmt(c.S_a, 4)} · S<sub>o</sub> ${fmt(c.S_o, 3)}`;
@@ -316,6 +329,14 @@ function renderRanked() {
     KEYS.some((k) => Math.abs(S.rankWeights[k] - S.planWeights[k]) > 5e-4);
   $('rank-note').textContent = `${S.candidates.length} candidates` +
     (changed ? ' · re-ranked with your weights' : ' · plan weights');
+  // In words: a clear choice or a toss-up (core/planning/stability.h).
+  const st = S.stability, choice = $('choice');
+  choice.hidden = !st;
+  if (st) {
+    choice.textContent = st.summary;
+    choice.className = 'choice small ' + (st.toss_up ? 'toss-up' : 'clear');
+    choice.dataset.tossUp = String(!!st.toss_up);
+  }
 }
 
 function select(id) {

@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "core/geometry/error.h"
+#include "core/planning/stability.h"
 
 namespace oanbv {
 using json = nlohmann::json;
@@ -290,6 +291,9 @@ json Plan::ToJson() const {
   j["options"] = OptionsJson(options);
   if (!extraction_options.is_null()) j["extraction_options"] = extraction_options;
   j["template_fit"] = template_fit;
+  // Derived from the ranked list and the weights (core/planning/stability.h);
+  // readers recompute it rather than read it back.
+  j["stability"] = AnalyzeChoice(*this).ToJson();
   j["recommended_id"] = recommended_id;
   j["generator_message"] = generator_message;
   j["evaluator_message"] = evaluator_message;

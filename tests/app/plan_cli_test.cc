@@ -253,9 +253,9 @@ TEST(PlanCli, ACaptureWithABoxAlonePlansFromTheCaptureBox) {
   FixtureOptions with_mask = o;
   with_mask.with_mask = true;
   const cv::Rect person = cv::boundingRect(MakeFixtureCapture(with_mask).mask);
-  c.human->bbox = std::array<double, 4>{double(person.x), double(person.y),
-                                        double(person.x + person.width),
-                                        double(person.y + person.height)};
+  c.human->bbox =
+      std::array<double, 4>{double(person.x), double(person.y), double(person.x + person.width),
+                            double(person.y + person.height)};
   const std::string dir = test::TempDir("boxonly") + "/cap";
   WriteCapture(c, dir);
   const auto r2 = test::RunCli("plan " + dir + " --positions 20 --pitches 4 --json --no-previews");
@@ -282,8 +282,9 @@ TEST(PlanCli, APersonEntirelyHiddenWithAnEmptyMaskIsAClearErrorAndWritesNothing)
   const std::string out = test::TempDir("hidden-out") + "/plan";
   const auto r = test::RunCli("plan " + dir + " --positions 20 --pitches 4 --out " + out);
   EXPECT_EQ(r.exit_code, 2) << r.err;
-  for (const char* says : {"no person found", "capture mask: 0 person pixels (fewer than",
-                           "operator box or clicks: none given", "HOG people detector: no upright person"})
+  for (const char* says :
+       {"no person found", "capture mask: 0 person pixels (fewer than",
+        "operator box or clicks: none given", "HOG people detector: no upright person"})
     EXPECT_NE(r.err.find(says), std::string::npos) << says << ": " << r.err;
   EXPECT_FALSE(fs::exists(out));
   const auto e = test::RunCli("extract " + dir + " --json");

@@ -601,7 +601,8 @@ TEST(Pipeline, ThePlanRecordsTheTemplateFitAndPlansOnAPickedHypothesis) {
   pick.hypothesis = -1;
   EXPECT_THROW(PlanCapture(c, "h", OpenBodyModel(), pick), InputError);
   // With a mesh estimate there is no fit and no template_fit block.
-  EXPECT_TRUE(PlanCapture(Fixture(), "h", OpenBodyModel(), SmallPlan()).plan.template_fit.is_null());
+  EXPECT_TRUE(
+      PlanCapture(Fixture(), "h", OpenBodyModel(), SmallPlan()).plan.template_fit.is_null());
 }
 
 TEST(Pipeline, NoPersonInTheMaskFallsBackToTheEstimate) {

@@ -529,9 +529,9 @@ TEST(ServerPathsOptions, AReplanWithTheOperatorsMarkOrAnotherHypothesis) {
   const size_t n_hyp = fit["hypotheses"].size();
   ASSERT_GE(n_hyp, 2u);
   EXPECT_EQ(fit["hypotheses"][1]["overlay_url"], base + "/hypotheses/1/overlay.png");
-  EXPECT_EQ(GetJson(c, base + "/compact")["plan_json"]["template_fit"]["hypotheses"][1]
-                   ["overlay_url"],
-            base + "/hypotheses/1/overlay.png");
+  EXPECT_EQ(
+      GetJson(c, base + "/compact")["plan_json"]["template_fit"]["hypotheses"][1]["overlay_url"],
+      base + "/hypotheses/1/overlay.png");
   auto png = c.Get(base + "/hypotheses/1/overlay.png");
   ASSERT_TRUE(png);
   EXPECT_EQ(png->status, 200);
@@ -587,7 +587,8 @@ TEST(ServerPathsOptions, AReplanWithTheOperatorsMarkOrAnotherHypothesis) {
   ASSERT_EQ(answer["_status"], 201) << answer.dump();
   job = GetJson(c, "/api/jobs/" + std::to_string(answer["job"].get<int64_t>()) + "?wait=60");
   ASSERT_EQ(job["state"], "done") << job.dump();
-  const json hp = GetJson(c, "/api/plans/" + std::to_string(job["plan"].get<int64_t>()))["plan_json"];
+  const json hp =
+      GetJson(c, "/api/plans/" + std::to_string(job["plan"].get<int64_t>()))["plan_json"];
   EXPECT_EQ(hp["template_fit"]["chosen"], 1);
   EXPECT_EQ(hp["extraction_options"]["template_hypothesis"], 1);
   EXPECT_EQ(hp["extraction_options"]["person_hint"], box);

@@ -273,6 +273,34 @@ async function rerankingNeverHidesTheSelection(ctx) {
     const st = window.oanbv.state;
     return !st.rankDue && st.rankShown === st.rankSeq;
   }, null, { timeout: 15000 });
+  // How clear the choice is, in words, as the server computed it for the
+  // plan's weights (the compact plan's ranking) and for the operator's.
+  const shownChoice = () => page.evaluate(() => {
+    const el = document.getElementById('choice');
+    return { hidden: el.hidden, text: el.textContent, tossUp: el.dataset.tossUp };
+  });
+  const serverChoice = async (w) => (await ctx.srv.api(`/api/plans/${row}/ranking?` +
+    `w_v=${w.w_v}&w_a=${w.w_a}&w_o=${w.w_o}`)).stability;
+  const planW = await page.evaluate(() => window.oanbv.state.planWeights);
+  let st = await serverChoice(planW), shown = await shownChoice();
+  check(!shown.hidden && shown.text === st.summary && shown.tossUp === String(st.toss_up),
+        `the page says ${JSON.stringify(shown)}, the server ${JSON.stringify(st)}`);
+  check(/^(Toss-up|Clear choice): /.test(shown.text), `not a verdict: ${shown.text}`);
+  log(`choice: ${shown.text}`);
+  // Near-duplicates are marked: a row at the base position of a row above it.
+  const dup = await page.evaluate(() => {
+    const seen = new Map();
+    for (const li of document.querySelectorAll('#ranked li')) {
+      const c = window.oanbv.state.byId.get(Number(li.dataset.id));
+      const first = seen.get(c.position_index);
+      if (first !== undefined && !li.classList.contains('same-base')) return `candidate ${c.id} is not marked`;
+      if (first === undefined && li.classList.contains('same-base')) return `candidate ${c.id} is marked alone`;
+      if (first === undefined) seen.set(c.position_index, c.id);
+    }
+    return '';
+  });
+  check(dup === '', dup);
+
   // First weights where the recommendation changes (the issue's w_v = 0.6, else another).
   await page.keyboard.press('Home');
   const top0 = await page.evaluate(() => window.oanbv.state.topId);
@@ -284,6 +312,10 @@ async function rerankingNeverHidesTheSelection(ctx) {
     if (top1 !== top0) break;
   }
   check(top1 !== top0, 'no weights changed the recommendation');
+  st = await serverChoice(await page.evaluate(() => window.oanbv.state.rankWeights));
+  shown = await shownChoice();
+  check(shown.text === st.summary && st.recommended_id === top1,
+        `after re-ranking the page says "${shown.text}", the server "${st.summary}"`);
   await page.keyboard.press('Escape');
   const sel = await pick(page);
   check(sel.kind === 'candidate' && sel.id === top1, `the selection is ${JSON.stringify(sel)}, the new #1 ${top1}`);

@@ -79,6 +79,25 @@ TEST(DemoReadme, TheReadmeQuotesWhatTheDemoDoes) {
     EXPECT_EQ(rp[1].str(), plan["plan_id"].get<std::string>());
     EXPECT_EQ(std::stoi(rp[2].str()), plan["recommended_id"].get<int>());
   }
+
+  // How stable the choice is: "a toss-up: 32 other base positions within
+  // 0.01 of candidate 912, the runner-up 0.0003 behind, and a weight change
+  // of 0.006 recommends candidate 522".
+  const std::smatch rs = Find(
+      readme,
+      R"(a toss-up: (\d+) other base positions\s+within 0.01 of candidate (\d+),\s+the runner-up ([0-9.]+) behind, and a weight change of ([0-9.]+)\s+recommends\s+candidate (\d+))",
+      "README stability");
+  const nlohmann::json& st = plan["stability"];
+  if (rs.size() == 6 && st.is_object()) {
+    EXPECT_TRUE(st["toss_up"].get<bool>());
+    EXPECT_EQ(std::stoi(rs[1].str()), st["near_positions"].get<int>() - 1);
+    EXPECT_EQ(std::stoi(rs[2].str()), st["recommended_id"].get<int>());
+    ExpectSameAtQuotedPrecision(rs[3].str(), st["margin"].get<double>(), "margin");
+    ExpectSameAtQuotedPrecision(rs[4].str(), st["flip"]["distance"].get<double>(), "flip");
+    EXPECT_EQ(std::stoi(rs[5].str()), st["flip"]["candidate_id"].get<int>());
+  }
+  EXPECT_NE(r.out.find("Toss-up: " + rs[1].str() + " other base positions"), std::string::npos)
+      << "the demo prints the verdict";
 }
 
 }  // namespace

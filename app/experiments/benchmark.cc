@@ -128,11 +128,12 @@ struct ViewEstimate {
 ViewEstimate Estimate(const SimObservation& ob, const Simulator& sim, const MeshVertices& truth,
                       const ExtractionOptions& options, bool estimator) {
   ViewEstimate e;
-  if (!ob.capture.human) return e;
   if (!estimator) {
-    // The estimator saw no one: the plan path finds the person and fits
-    // the body model; a view where it cannot is a view without an
-    // estimate, as when the simulated estimator misses.
+    // No mesh estimator at all: every view goes to the plan path without
+    // the simulated estimate (whether or not the simulated estimator saw
+    // someone), which finds the person (app/pipeline/person_finder.h) and
+    // fits the body model to their points. A view where it finds no one,
+    // or no depth, is a view without an estimate.
     Capture c = ob.capture;
     c.human.reset();
     std::string source;
@@ -147,6 +148,7 @@ ViewEstimate Estimate(const SimObservation& ob, const Simulator& sim, const Mesh
     e.mpvpe_mm = MpvpeMm(e.target.extraction.aligned_in_world, truth);
     return e;
   }
+  if (!ob.capture.human) return e;  // the simulated estimator saw no one
   // A view can see a person in the image but give no depth at all (e.g. a
   // robot pose pressed against a wall: every pixel closer than the sensor's
   // 0.3 m minimum). That is an observation without a usable estimate, like
@@ -363,6 +365,17 @@ std::string Pct(const MetricStat& s) {
 }
 
 }  // namespace
+
+BenchViewTarget EstimateBenchView(const SimObservation& observation, const Simulator& sim,
+                                  const BenchOptions& options) {
+  const ViewEstimate e =
+      Estimate(observation, sim, TruthVertices(sim), options.extraction, options.estimator);
+  BenchViewTarget t;
+  t.has_state = e.has_state;
+  if (e.has_state) t.estimate_source = e.target.estimate_source;
+  t.mpvpe_mm = e.mpvpe_mm;
+  return t;
+}
 
 // ------------------------------------------------------------------ options --
 

@@ -11,7 +11,11 @@
 //   for k = 1..iterations:
 //   1. Algorithm 1 on the current observation (the capture in memory:
 //      mask, SMPL estimate, cloud) -> TargetState; when the person was not
-//      detected in it, the last TargetState is kept (no new estimate);
+//      detected in it, the last TargetState is kept (no new estimate).
+//      With --estimator none every view is tried without the simulated
+//      estimate (person finder, then the template fit), whether or not the
+//      simulated estimator saw someone; a view where no one is found, or
+//      there is no depth, keeps the last TargetState likewise;
 //   2. candidates around the target centroid (elevation map or shell, the
 //      method's generator; seed per trial and k);
 //   3. the method's scores (core/baselines/baselines.h) -> i*;
@@ -72,6 +76,7 @@
 namespace oanbv {
 
 struct SimObservation;  // datasets/simulator.h
+class Simulator;        // datasets/simulator.h
 
 // A method of the benchmark: a scorer and the candidate generator it uses.
 struct BenchMethod {
@@ -246,6 +251,20 @@ std::vector<BenchRow> RunTrial(const BenchOptions& options, const TrialId& trial
 // observation's rendered RGB against it: exactly what the loop records.
 cv::Mat TruthPersonMask(const SimObservation& observation);
 HogDetectionResult DetectHog(const SimObservation& observation, const HogDetectorOptions& options);
+
+// Step 1 of the loop on one observation, as RunTrial runs it with
+// `options.estimator` and `options.extraction`: whether the view gives a
+// target state for the next step, where its mesh came from
+// (TargetExtraction::estimate_source: "smpl:<model>" for the simulated
+// estimate, "template-fit:<preset>" for the fit) and its MPVPE against the
+// simulator's true mesh (mm; -1 without a state).
+struct BenchViewTarget {
+  bool has_state = false;
+  std::string estimate_source;
+  double mpvpe_mm = -1;
+};
+BenchViewTarget EstimateBenchView(const SimObservation& observation, const Simulator& sim,
+                                  const BenchOptions& options);
 
 // ---- summary (Table I) ----
 

@@ -10,6 +10,7 @@
 
 #include "app/experiments/sweep.h"
 #include "core/geometry/error.h"
+#include "datasets/simulator.h"
 #include "tests/test_util.h"
 
 namespace oanbv {
@@ -110,6 +111,48 @@ TEST(Benchmark, WithoutAnEstimatorOaNbvPlansOnTheTemplateFit) {
     }
   }
   EXPECT_TRUE(fitted) << "no OA-NBV row had a template-fit target";
+}
+
+// --estimator none tries every view with the template fit, also one where
+// the simulated estimator saw no one: here the estimator missed (no
+// human estimate) while the capture's person mask stays, as when SAM 2
+// segments a person SAT-HMR did not return. sim-noisy-gt keeps that view
+// without an estimate.
+TEST(Benchmark, WithoutAnEstimatorAViewTheEstimatorMissedIsFitted) {
+  SimulatorOptions so;
+  so.scene.family = SceneFamily::kOutdoor;
+  so.scene.env = 3;
+  so.scene.seed = 7;
+  so.sensor.camera.width = 320;
+  so.sensor.camera.height = 240;
+  so.write_scene_meshes = false;
+  const Simulator sim(so);
+  ASSERT_TRUE(sim.human().ok);
+  const InitialView view = sim.SampleInitialView(7);
+  ASSERT_TRUE(view.found);
+  const SimObservation seen = sim.Observe(view.pose, 0, 11);
+  ASSERT_TRUE(seen.capture.human.has_value());
+  ASSERT_FALSE(seen.capture.mask.empty());
+  SimObservation missed = seen;
+  missed.capture.human.reset();
+
+  BenchOptions o;
+  o.estimator = true;
+  const BenchViewTarget with_seen = EstimateBenchView(seen, sim, o);
+  EXPECT_TRUE(with_seen.has_state);
+  EXPECT_EQ(with_seen.estimate_source.rfind("smpl:", 0), 0u) << with_seen.estimate_source;
+  EXPECT_FALSE(EstimateBenchView(missed, sim, o).has_state);  // sim-noisy-gt: unchanged
+
+  o.estimator = false;
+  const BenchViewTarget fit_missed = EstimateBenchView(missed, sim, o);
+  ASSERT_TRUE(fit_missed.has_state) << "the view the estimator missed got no fit";
+  EXPECT_EQ(fit_missed.estimate_source.rfind("template-fit:", 0), 0u) << fit_missed.estimate_source;
+  EXPECT_GE(fit_missed.mpvpe_mm, 0);
+  // The estimate, when there is one, is not used: the same fit either way.
+  const BenchViewTarget fit_seen = EstimateBenchView(seen, sim, o);
+  ASSERT_TRUE(fit_seen.has_state);
+  EXPECT_EQ(fit_seen.estimate_source, fit_missed.estimate_source);
+  EXPECT_EQ(fit_seen.mpvpe_mm, fit_missed.mpvpe_mm);
 }
 
 TEST(BenchOptions, RejectsBadShardsAndDuplicates) {

@@ -44,6 +44,14 @@ std::string HypothesisCaption(const nlohmann::json& fit, size_t k) {
       out += s;
     }
   }
+  if (h.contains("top_candidates") && h["top_candidates"].is_array() &&
+      !h["top_candidates"].empty()) {
+    out += "; the plan's top candidates under it:";
+    for (const auto& t : h["top_candidates"]) {
+      std::snprintf(s, sizeof s, " %d %.3f", t[0].get<int>(), t[1].get<double>());
+      out += s;
+    }
+  }
   return out + " (fit before alignment; target points red)";
 }
 

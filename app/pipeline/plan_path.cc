@@ -221,7 +221,15 @@ UnderHypotheses ChoiceUnderHypotheses(const Plan& plan, const TargetState& state
     u.note = "no recommendation, so none under the other hypotheses either";
     return u;
   }
-  u.under[chosen] = {rec->score.S_total, rec->candidate.id, rec->score.S_total};
+  // The plan's top eligible candidates, scored under each hypothesis.
+  std::vector<int> top_ids;
+  for (const RankedCandidate& r : plan.ranked) {
+    if (top_ids.size() >= 5) break;
+    if (IsEligible(r, options.evaluator.min_in_frame)) top_ids.push_back(r.candidate.id);
+  }
+  u.under[chosen] = {rec->score.S_total, rec->candidate.id, rec->score.S_total, {}};
+  for (int id : top_ids)
+    u.under[chosen].top.emplace_back(id, plan.FindCandidate(id)->score.S_total);
   if (n < 2) {
     u.note = "the template fit kept one hypothesis only";
     return u;
@@ -258,7 +266,10 @@ UnderHypotheses ChoiceUnderHypotheses(const Plan& plan, const TargetState& state
         best = s.candidate_id;
       }
     }
-    u.under[h] = {rec_total, best, best < 0 ? 0.0 : best_total};
+    u.under[h] = {rec_total, best, best < 0 ? 0.0 : best_total, {}};
+    for (int id : top_ids)
+      for (const CandidateScore& sc : ev.scores)
+        if (sc.candidate_id == id) u.under[h].top.emplace_back(id, sc.S_total);
     // Within 0.01 of that hypothesis' own best, the recommendation is as
     // good a view under it (the top of a ranking is often a near-tie).
     same += best == rec->candidate.id || rec_total >= best_total - 0.01;
@@ -460,6 +471,10 @@ nlohmann::json TemplateFitJson(const TemplateFitReport& f, int chosen, int width
     e["best_candidate"] =
         scored && u->best_candidate >= 0 ? json(u->best_candidate) : json(nullptr);
     e["best_S_total"] = scored && u->best_candidate >= 0 ? json(u->best_S_total) : json(nullptr);
+    json top = json::array();
+    if (u)
+      for (const auto& [id, total] : u->top) top.push_back({id, total});
+    e["top_candidates"] = top;
     hyps.push_back(std::move(e));
   }
   return {{"person", person},

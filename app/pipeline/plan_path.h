@@ -15,6 +15,8 @@
 
 #include <optional>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "app/pipeline/person_finder.h"
 #include "core/body/body_model.h"
@@ -131,11 +133,15 @@ struct PlanRun {
 // m*: the person (provider, message, box), the image size, and per
 // hypothesis its preset, yaw, height and costs with the recommendation's
 // S_total under it (`under`, from the plan path; null entries when there
-// is no recommendation) and the view it would recommend.
+// is no recommendation), the view it would recommend, and the plan's top
+// candidates' S_total under it.
 struct HypothesisChoice {
   std::optional<double> recommendation_S_total;
   int best_candidate = -1;
   double best_S_total = 0;
+  // The plan's top eligible candidates (at most 5, in the plan's order)
+  // with their S_total under this hypothesis.
+  std::vector<std::pair<int, double>> top;
 };
 nlohmann::json TemplateFitJson(const TemplateFitReport& fit, int chosen, int width, int height,
                                const std::vector<HypothesisChoice>& under,

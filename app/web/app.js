@@ -322,6 +322,21 @@ function renderRanked() {
       `S<sub>total</sub> <b class="total">${fmt(c.total, 4)}</b> · S<sub>v</sub> ${fmt(c.S_v, 3)} · ` +
       `S<sub>a</sub> ${fmt(c.S_a, 4)} · S<sub>o</sub> ${fmt(c.S_o, 3)}`;
     li.querySelector('.bar').style.width = `${Math.max(0, Math.min(100, 100 * c.total / best))}%`;
+    // A template-fit plan: this view's S_total under each hypothesis (the
+    // plan's top candidates; plan weights), so the operator sees whether it
+    // holds whatever the body's pose.
+    let under = li.querySelector('.under');
+    const totals = underHypotheses(c.id);
+    if (totals && !under) {
+      under = document.createElement('div');
+      under.className = 'under small muted';
+      li.querySelector('.pose').after(under);
+    }
+    if (under) {
+      under.hidden = !totals;
+      if (totals) under.textContent = `S_total under hypotheses ${totals.map(([k]) => k).join(' / ')}: ` +
+        `${totals.map(([, t]) => fmt(t, 3)).join(' / ')} (plan weights)`;
+    }
     frag.appendChild(li);
   }
   ol.replaceChildren(frag);
@@ -337,6 +352,19 @@ function renderRanked() {
     choice.className = 'choice small ' + (st.toss_up ? 'toss-up' : 'clear');
     choice.dataset.tossUp = String(!!st.toss_up);
   }
+}
+
+// [[hypothesis index, S_total], ...] of a candidate among the plan's top
+// candidates of a template fit (plan_json.template_fit), else null.
+function underHypotheses(id) {
+  const fit = S.tf && S.tf.fit;
+  if (!fit) return null;
+  const out = [];
+  for (const h of fit.hypotheses || []) {
+    const t = (h.top_candidates || []).find(([cid]) => cid === id);
+    if (t) out.push([h.index, t[1]]);
+  }
+  return out.length ? out : null;
 }
 
 function select(id) {

@@ -506,6 +506,19 @@ TEST(Pipeline, BadInputGetsClearErrors) {
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("no person found"), std::string::npos) << e.what();
   }
+  // No estimate, and the person's mask covers no valid depth (no cloud
+  // file; the depth under the mask is 0): nothing to fit a body to.
+  Capture no_depth = Fixture();
+  no_depth.human.reset();
+  no_depth.cloud.reset();
+  no_depth.depth.setTo(0, no_depth.mask);
+  try {
+    PlanCapture(no_depth, "h", OpenBodyModel(), SmallPlan());
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("covers no valid depth"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("capture mask"), std::string::npos) << e.what();
+  }
   Capture no_map = Fixture();
   no_map.elevation.reset();
   try {
@@ -560,6 +573,21 @@ TEST(Pipeline, ThePlanRecordsTheTemplateFitAndPlansOnAPickedHypothesis) {
     EXPECT_LE(s, hyps[k]["best_S_total"].get<double>() + 1e-12) << "hypothesis " << k;
   }
   EXPECT_TRUE(fit["depends_on_guess"].is_boolean());
+  // The plan's top candidates, scored under every hypothesis; under the
+  // chosen one they are the plan's own scores.
+  const nlohmann::json& top0 = hyps[0]["top_candidates"];
+  ASSERT_GE(top0.size(), 1u);
+  ASSERT_LE(top0.size(), 5u);
+  EXPECT_EQ(top0[0][0], rec->candidate.id);
+  for (const auto& t : top0)
+    EXPECT_DOUBLE_EQ(t[1].get<double>(), best.plan.FindCandidate(t[0].get<int>())->score.S_total);
+  for (size_t k = 1; k < hyps.size(); ++k) {
+    ASSERT_EQ(hyps[k]["top_candidates"].size(), top0.size()) << k;
+    for (size_t i = 0; i < top0.size(); ++i)
+      EXPECT_EQ(hyps[k]["top_candidates"][i][0], top0[i][0]) << k;
+    EXPECT_DOUBLE_EQ(hyps[k]["top_candidates"][0][1].get<double>(),
+                     hyps[k]["recommendation_S_total"].get<double>());
+  }
   EXPECT_FALSE(best.plan.extraction_options.contains("template_hypothesis"));
 
   PipelineOptions pick = SmallPlan();

@@ -283,6 +283,17 @@ async function flow(ctx, p, row0, plan0, fit0) {
       check(d.includes(want), `the detail does not say "${want}": ${d}`);
     }
   };
+  // The plan's top candidates list their S_total under every hypothesis,
+  // as the server scored them.
+  for (const [id] of fit0.hypotheses[0].top_candidates) {
+    const want = `S_total under hypotheses ${fit0.hypotheses.map((h) => h.index).join(' / ')}: ` +
+      fit0.hypotheses.map((h) => h.top_candidates.find(([c]) => c === id)[1].toFixed(3)).join(' / ');
+    const got = await page.evaluate((cid) => {
+      const el = document.querySelector(`#ranked li[data-id="${cid}"] .under`);
+      return el && !el.hidden ? el.textContent : null;
+    }, id);
+    check(got && got.startsWith(want), `candidate ${id}: the list says ${JSON.stringify(got)}, expected "${want}"`);
+  }
   const h0 = fit0.hypotheses.find((h) => h.index === fit0.chosen);
   await detailOf(h0);
   check(await page.isDisabled('#tf-use'), 'Re-plan with the hypothesis this plan already uses is enabled');

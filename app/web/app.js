@@ -7,6 +7,7 @@ const BOOT = window.oanbvBoot || { token: sessionStorage.getItem('oanbv.token') 
 const TOKEN = BOOT.token;
 const HAS_THREE = document.querySelector('meta[name="oanbv-three"]')?.content === 'true';
 const RANKED_SHOWN = 24;      // list rows (previews) shown
+const FRUSTA_SHOWN = 10;      // candidate frusta drawn in the 3D view unless all are asked for
 const FRUSTUM_DEPTH = 0.35;   // m, drawn frustum length
 const STATE_POLL_MS = 2000;   // /api/state (jobs, newest plan) between long-polls
 const LONG_POLL_S = 10;       // GET /api/plans/P/decision?wait= (holds a server worker meanwhile)
@@ -51,6 +52,7 @@ const S = {
   //   mark     {box: [x0, y0, x1, y1]} or {points: [[u, v], ...]}, capture RGB px
   //   drag     the box being dragged: {x0, y0, x1, y1} in CSS px of the image
   tf: { fit: null, viewed: 0, marking: false, mark: null, drag: null },
+  allFrusta: false,     // the 3D view draws every candidate, not only the top FRUSTA_SHOWN
 };
 
 // ------------------------------------------------------------------ API --
@@ -1534,6 +1536,7 @@ window.oanbv = {
   },
   // Frames the 3D view has drawn (it draws on demand, not every frame).
   frames() { return S.three ? S.three.frames() : 0; },
+  frustaShown() { return S.three ? S.three.frustaShown : null; },
 };
 
 // ------------------------------------------------------------------- 3D --
@@ -1760,6 +1763,24 @@ function updateFrusta() {
     for (let k = 0; k < 16; ++k) colors.setXYZ(i * 16 + k, rgb[0], rgb[1], rgb[2]);
   });
   colors.needsUpdate = true;
+  // Readable by default: the top FRUSTA_SHOWN eligible views under the
+  // current weights (plus the recommendation and the view to send, drawn
+  // below); every candidate when the operator asks for all.
+  const shown = new Set();
+  if (!S.allFrusta)
+    for (const c of S.ranked) {
+      if (shown.size >= FRUSTA_SHOWN || !c.eligible) break;
+      shown.add(c.id);
+    }
+  const index = [];
+  S.candidates.forEach((c0, i) => {
+    if (S.allFrusta || shown.has(c0.id)) for (let k = 0; k < 16; ++k) index.push(i * 16 + k);
+  });
+  T.frusta.geometry.setIndex(index);
+  T.frustaShown = S.allFrusta ? S.candidates.length : shown.size;
+  const all = $('all-frusta');
+  all.textContent = S.allFrusta ? `Top ${FRUSTA_SHOWN} only` : `All ${S.candidates.length} candidates`;
+  all.title = S.allFrusta ? `Draw only the top ${FRUSTA_SHOWN} views` : 'Draw every candidate\'s frustum';
   // Recommendation and the view to send drawn larger, on top.
   for (const child of T.highlight.children) child.geometry.dispose();
   T.highlight.clear();
@@ -2021,6 +2042,10 @@ function init() {
   $('custom-pitch').addEventListener('change', pitchChanged);
   $('show-map').addEventListener('click', () => showViz('map'));
   $('show-3d').addEventListener('click', () => showViz('3d'));
+  $('all-frusta').addEventListener('click', () => {
+    S.allFrusta = !S.allFrusta;
+    updateFrusta();
+  });
   $('tab-live').addEventListener('click', () => showView('live'));
   $('tab-review').addEventListener('click', () => showView('review'));
   $('help-button').addEventListener('click', () => $('help').showModal());

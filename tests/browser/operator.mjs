@@ -580,6 +580,15 @@ async function fastWithoutAGpu(ctx) {
   step('speed: a slider move repainted');
   await page.keyboard.press('m');  // with the 3D view shown, the heavier case
   await page.waitForFunction(() => window.oanbv.frames() > 0, null, { timeout: 30000 });
+  // A readable 3D view: the top 10 frusta by default, all on demand.
+  const nCandidates = await page.evaluate(() => window.oanbv.state.candidates.length);
+  check(await page.evaluate(() => window.oanbv.frustaShown()) === 10,
+        `the 3D view draws ${await page.evaluate(() => window.oanbv.frustaShown())} frusta, not the top 10`);
+  await page.click('#all-frusta');
+  check(await page.evaluate(() => window.oanbv.frustaShown()) === nCandidates, 'All candidates did not draw them all');
+  check((await text(page, '#all-frusta')) === 'Top 10 only', `the button says ${await text(page, '#all-frusta')}`);
+  await page.click('#all-frusta');
+  check(await page.evaluate(() => window.oanbv.frustaShown()) === 10, 'Top 10 only did not go back');
   const moves = await page.evaluate(async () => {
     const st = window.oanbv.state;
     const out = [];

@@ -302,6 +302,15 @@ std::string PlanContext::CandidatePreviewPng(int candidate_id, int width) {
   return PreviewPng(r->candidate, width, "c" + std::to_string(candidate_id));
 }
 
+Walk PlanContext::WalkToBase(double x, double y) {
+  std::lock_guard<std::recursive_mutex> lock(mu_);
+  if (!capture_.elevation) return Walk();
+  if (!walks_)
+    walks_ = ComputeWalks(*capture_.elevation, Traversability(),
+                          capture_.world_from_base.translation().head<2>());
+  return WalkTo(*walks_, Eigen::Vector2d(x, y));
+}
+
 const TraversabilityResult& PlanContext::Traversability() {
   std::lock_guard<std::recursive_mutex> lock(mu_);
   if (!traversability_) {

@@ -23,6 +23,7 @@
 #include "core/body/body_model.h"
 #include "core/planning/evaluator.h"
 #include "core/planning/traversability.h"
+#include "core/planning/walk.h"
 #include "datasets/capture.h"
 #include "sessions/session_store.h"
 
@@ -106,6 +107,9 @@ class PlanContext {
 
   // The traversability map the generator used (recomputed; cheap).
   const TraversabilityResult& Traversability();
+  // The walk from the robot to a base (core/planning/walk.h) over that map;
+  // found = false without a map or for an unreachable base.
+  Walk WalkToBase(double x, double y);
   // Builds and scores a custom viewpoint. Throws InputError when the capture
   // has no elevation map, the cell is outside it, the pitch is outside the
   // robot's pitch_range or the yaw outside (-pi, pi]; an unreachable cell is
@@ -133,6 +137,7 @@ class PlanContext {
   std::unique_ptr<render::PreviewRenderer> previews_;
   std::unique_ptr<OaNbvScorer> scorer_;
   std::optional<TraversabilityResult> traversability_;
+  std::optional<WalkField> walks_;
   std::map<std::string, std::string> png_cache_;
   std::string scene_json_;
 };

@@ -46,11 +46,26 @@ std::string CompactCandidates(int64_t row, json plan) {
                     Cut(b["x"].get<double>(), 1e4), Cut(b["y"].get<double>(), 1e4),
                     Cut(b["z"].get<double>(), 1e4), Cut(b["yaw"].get<double>(), 1e4),
                     num("pitch", 1e4), num("S_v", 1e6), num("S_a", 1e6), num("S_o", 1e6),
-                    num("S_total", 1e6), c["n_in"], c["n_occ"], num("unmapped_share", 1e4)});
+                    num("S_total", 1e6), c["n_in"], c["n_occ"], num("unmapped_share", 1e4),
+                    num("walk_m", 1e3)});
   }
-  const json cols = {"id",      "rank", "position_index", "reachable",     "x",   "y",
-                     "z",       "yaw",  "pitch",          "S_v",           "S_a", "S_o",
-                     "S_total", "n_in", "n_occ",          "unmapped_share"};
+  const json cols = {"id",
+                     "rank",
+                     "position_index",
+                     "reachable",
+                     "x",
+                     "y",
+                     "z",
+                     "yaw",
+                     "pitch",
+                     "S_v",
+                     "S_a",
+                     "S_o",
+                     "S_total",
+                     "n_in",
+                     "n_occ",
+                     "unmapped_share",
+                     "walk_m"};
   const auto text = [](const json& j) {
     return j.dump(-1, ' ', false, json::error_handler_t::replace);
   };

@@ -379,15 +379,30 @@ void AddCompactPlanRoutes(httplib::Server& s, const ServerParts& p) {
           }
           SendJson(res, 200, {{"columns", {"id", "world_from_camera"}}, {"rows", rows}});
         }));
-  s.Get(R"(/api/plans/(\d+)/candidates/(-?\d+))", Wrap([p](const auto& req, auto& res) {
-          const PlanRecord rec = PlanOr404(p.store, Row(req));
-          const std::optional<int> id = ParseInt(req.matches[2].str());
-          const json plan = json::parse(rec.plan_json);
-          if (id)
-            for (const json& c : plan["candidates"])
-              if (c["id"] == *id) return SendJson(res, 200, c);
-          throw HttpError(404, "plan has no candidate " + Clip(req.matches[2].str(), 24));
-        }));
+  s.Get(
+      R"(/api/plans/(\d+)/candidates/(-?\d+))", Wrap([p](const auto& req, auto& res) {
+        const PlanRecord rec = PlanOr404(p.store, Row(req));
+        const std::optional<int> id = ParseInt(req.matches[2].str());
+        const json plan = json::parse(rec.plan_json);
+        if (id)
+          for (const json& c : plan["candidates"])
+            if (c["id"] == *id) {
+              // The walk there, for the map (core/planning/walk.h).
+              json out = c;
+              out["walk"] = nullptr;
+              if (c.value("reachable", false) && c.contains("walk_m") && c["walk_m"].is_number()) {
+                const Walk w = p.plans.Get(rec.id)->WalkToBase(c["base"]["x"].get<double>(),
+                                                               c["base"]["y"].get<double>());
+                if (w.found) {
+                  json xy = json::array();
+                  for (const auto& q : w.xy) xy.push_back({Cut(q.x(), 1e3), Cut(q.y(), 1e3)});
+                  out["walk"] = {{"length_m", w.length_m}, {"xy", xy}};
+                }
+              }
+              return SendJson(res, 200, out);
+            }
+        throw HttpError(404, "plan has no candidate " + Clip(req.matches[2].str(), 24));
+      }));
   // The plan's state as the page shows it, in one answer: state, whether
   // it is current and which plan is (the banner names it), its decisions
   // and its goal.

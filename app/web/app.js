@@ -278,6 +278,7 @@ function rowNode(c) {
   const pose = info.querySelector('.pose');
   pose.textContent = `base (${fmt(c.x, 2)}, ${fmt(c.y, 2)}) m, yaw ${fmt(c.yaw, 2)}, ` +
     `pitch ${fmt(c.pitch, 2)} rad · n_in ${c.n_in}, n_occ ${c.n_occ}` + (c.reachable ? '' : ' · unreachable') +
+    (typeof c.walk_m === 'number' ? ` · walk ${fmt(c.walk_m, 1)} m` : '') +
     (typeof c.unmapped_share === 'number' && c.unmapped_share >= 0.25
       ? ` · looks across unmapped ground (${Math.round(100 * c.unmapped_share)} % of the body)` : '');
   li.append(img, info);
@@ -486,6 +487,10 @@ function showDetails(id) {
   const row = S.planRow;
   d.then((c) => {
     if (S.planRow !== row || pickedId() !== id) return;
+    // The walk there (the server's shortest path over reachable cells),
+    // drawn on the map.
+    S.walk = c.walk ? { id, xy: c.walk.xy, length: c.walk.length_m } : null;
+    drawMap();
     const extra = [c.reason, c.reachable ? '' : `unreachable: ${c.reachability_note}`, c.generator && `generator ${c.generator}`]
       .filter(Boolean).join(' · ');
     if (extra) $('selection').dataset.details = extra;
@@ -1015,6 +1020,7 @@ async function loadPlan(row, given = null) {
       S.candidates = candidatesOf(plan.candidates);
       S.byId = new Map(S.candidates.map((c) => [c.id, c]));
       S.details = new Map();
+      S.walk = null;
       rowNodes.clear();
       const w = plan.plan_json.options.weights;
       S.planWeights = { w_v: w.w_v, w_a: w.w_a, w_o: w.w_o };
@@ -1432,6 +1438,18 @@ function drawMap() {
     ctx.beginPath(); ctx.moveTo(p.x, p.y);
     ctx.lineTo(p.x + 2 * r * Math.cos(c.yaw), p.y - 2 * r * Math.sin(c.yaw)); ctx.stroke();
   };
+  // The walk to the view to send, when its details have come.
+  if (S.walk && S.walk.id === pickedId() && S.walk.xy.length > 1) {
+    ctx.strokeStyle = '#ffffff'; ctx.lineWidth = 1.5; ctx.setLineDash([4, 3]);
+    ctx.beginPath();
+    S.walk.xy.forEach(([x, y], i) => {
+      const q = worldToCanvas(x, y);
+      if (i === 0) ctx.moveTo(q.x, q.y); else ctx.lineTo(q.x, q.y);
+    });
+    ctx.stroke();
+    ctx.setLineDash([]);
+  }
+  canvas.dataset.walk = S.walk && S.walk.id === pickedId() ? String(S.walk.id) : '';
   mark(findRanked(S.topId), '#ff3df5', 6);
   if (pickedId() !== null && pickedId() !== S.topId) mark(findRanked(pickedId()), '#ffffff', 7);
   // Robot and target.

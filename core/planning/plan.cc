@@ -10,6 +10,7 @@
 
 #include "core/geometry/error.h"
 #include "core/planning/stability.h"
+#include "core/planning/walk.h"
 
 namespace oanbv {
 using json = nlohmann::json;
@@ -220,6 +221,16 @@ Plan MakePlan(const TargetState& state, const PinholeCamera& camera, const Gener
         *input.elevation, eyes, state.mesh_vertices_in_world, kUnmappedSamples, cancel);
     for (size_t i = 0; i < shares.size(); ++i) p.ranked[i].unmapped_share = shares[i];
   }
+  if (input.elevation && set.has_traversability) {
+    // The walk to each reachable candidate's base: one search for all.
+    const WalkField walks = ComputeWalks(*input.elevation, set.traversability,
+                                         input.world_from_base.translation().head<2>());
+    for (auto& r : p.ranked)
+      if (r.candidate.reachable) {
+        const Walk w = WalkTo(walks, Eigen::Vector2d(r.candidate.x, r.candidate.y));
+        r.walk_m = w.found ? w.length_m : -1;
+      }
+  }
   RankPlan(&p);
   const int by_score = ev.best >= 0 ? set.candidates[ev.best].id : -1;
   if (const RankedCandidate* best = p.Recommended()) {
@@ -323,6 +334,7 @@ json Plan::ToJson() const {
          {"S_o", s.S_o},
          {"S_total", s.S_total},
          {"unmapped_share", r.unmapped_share >= 0 ? json(r.unmapped_share) : json(nullptr)},
+         {"walk_m", r.walk_m >= 0 ? json(r.walk_m) : json(nullptr)},
          {"reason", s.reason}});
   }
   j["candidates"] = cands;
@@ -457,6 +469,7 @@ Plan Plan::FromJson(const json& j) {
       r.score.n_front = c.contains("n_front") ? Count(c["n_front"], "n_front") : 0;
       if (c.contains("unmapped_share") && c["unmapped_share"].is_number())
         r.unmapped_share = c["unmapped_share"].get<double>();
+      if (c.contains("walk_m") && c["walk_m"].is_number()) r.walk_m = c["walk_m"].get<double>();
       r.score.S_v = Num(c, "S_v");
       r.score.S_a = Num(c, "S_a");
       r.score.S_o = Num(c, "S_o");

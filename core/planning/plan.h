@@ -58,6 +58,10 @@ struct RankedCandidate {
   // (UnmappedLineOfSightShare over 64 mesh vertices); -1 = no map. Not part
   // of the score: it says how much of S_o rests on ground nobody saw.
   double unmapped_share = -1;
+  // Length of the walk there from the robot over reachable cells
+  // (core/planning/walk.h), m; -1 = no walk (unreachable, or no map).
+  // Shown, not scored.
+  double walk_m = -1;
 };
 
 struct Plan {

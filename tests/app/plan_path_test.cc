@@ -633,6 +633,38 @@ TEST(Pipeline, ThePlanRecordsTheTemplateFitAndPlansOnAPickedHypothesis) {
       PlanCapture(Fixture(), "h", OpenBodyModel(), SmallPlan()).plan.template_fit.is_null());
 }
 
+// Every reachable candidate has a walk from the robot over reachable
+// cells (core/planning/walk.h): no shorter than the straight line, kept in
+// plan.json; an unreachable one has none.
+TEST(Pipeline, EveryReachableCandidateHasAWalkThere) {
+  const PlanRun run = PlanCapture(Fixture(), "h", OpenBodyModel(), SmallPlan());
+  const Eigen::Vector2d robot = Fixture().world_from_base.translation().head<2>();
+  int walks = 0, unreachable = 0;
+  for (const RankedCandidate& r : run.plan.ranked) {
+    if (!r.candidate.reachable) {
+      EXPECT_EQ(r.walk_m, -1) << r.candidate.id;
+      ++unreachable;
+      continue;
+    }
+    const double straight = (Eigen::Vector2d(r.candidate.x, r.candidate.y) - robot).norm();
+    EXPECT_GE(r.walk_m, straight - 1e-9) << r.candidate.id;
+    EXPECT_LE(r.walk_m, 1.5 * straight + 0.2) << r.candidate.id;  // open fixture ground
+    ++walks;
+  }
+  EXPECT_GT(walks, 0);
+  const Plan back = Plan::FromJson(nlohmann::json::parse(run.plan.ToJson().dump()));
+  for (size_t i = 0; i < back.ranked.size(); ++i)
+    EXPECT_DOUBLE_EQ(back.ranked[i].walk_m, run.plan.ranked[i].walk_m);
+  // Without a map (shell candidates) there is no walk.
+  Capture no_map = Fixture();
+  no_map.elevation.reset();
+  PipelineOptions shell = SmallPlan();
+  shell.plan.generator.kind = GeneratorKind::kShell;
+  shell.plan.generator.shell.per_shell = 10;
+  for (const RankedCandidate& r : PlanCapture(no_map, "h", OpenBodyModel(), shell).plan.ranked)
+    EXPECT_EQ(r.walk_m, -1);
+}
+
 TEST(Pipeline, NoPersonInTheMaskFallsBackToTheEstimate) {
   Capture c = Fixture();
   c.mask.setTo(0);

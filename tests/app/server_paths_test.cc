@@ -541,6 +541,19 @@ TEST(ServerPathsOptions, AReplanWithTheOperatorsMarkOrAnotherHypothesis) {
   EXPECT_EQ(c.Get("/api/plans/" + std::to_string(mesh_row) + "/hypotheses/0/overlay.png")->status,
             404);
 
+  // The recommendation's details carry the walk there: from the robot's
+  // position to its base, as long as plan.json says.
+  const int rec_id = plan["plan_json"]["recommended_id"];
+  const json details = GetJson(c, base + "/candidates/" + std::to_string(rec_id));
+  ASSERT_TRUE(details["walk"].is_object()) << details.dump().substr(0, 400);
+  EXPECT_NEAR(details["walk"]["length_m"].get<double>(), details["walk_m"].get<double>(), 1e-9);
+  const json& xy = details["walk"]["xy"];
+  ASSERT_GE(xy.size(), 2u);
+  EXPECT_NEAR(xy.back()[0].get<double>(), details["base"]["x"].get<double>(), 1e-3);
+  EXPECT_NEAR(xy.back()[1].get<double>(), details["base"]["y"].get<double>(), 1e-3);
+  const json compact = GetJson(c, base + "/compact")["candidates"];
+  EXPECT_EQ(compact["columns"].back(), "walk_m");
+
   // Refused, and nothing stored: each names its field.
   const json box = {{"box", {r.x, r.y, r.x + r.width, r.y + r.height}}};
   const json replan = {{"operator", "ana"}, {"action", "replan"}, {"reason", "wrong person"}};

@@ -300,6 +300,14 @@ async function rerankingNeverHidesTheSelection(ctx) {
     return '';
   });
   check(dup === '', dup);
+  // The walk to the view to send: its length in the list, its path on the map.
+  const topNow = await page.evaluate(() => window.oanbv.state.topId);
+  const walkM = await page.evaluate((id) => window.oanbv.state.byId.get(id).walk_m, topNow);
+  check(typeof walkM === 'number' && walkM > 0, `candidate ${topNow} has no walk: ${walkM}`);
+  const rowText = await text(page, `#ranked li[data-id="${topNow}"] .pose`);
+  check(rowText.includes(`walk ${walkM.toFixed(1)} m`), `the list row says "${rowText}", not walk ${walkM.toFixed(1)} m`);
+  await page.waitForFunction((id) => document.getElementById('map').dataset.walk === String(id), topNow,
+                             { timeout: 15000 }).catch(() => fail(`the map does not draw the walk to ${topNow}`));
 
   // First weights where the recommendation changes (the issue's w_v = 0.6, else another).
   await page.keyboard.press('Home');

@@ -210,7 +210,17 @@ TEST_F(ServerShown, TheCompactPlanHasTheRankedListAndEveryCandidateInFewerBytes)
   EXPECT_EQ(got["_status"], 200);
   json expected = one;
   expected["_status"] = 200;
-  EXPECT_EQ(got, expected);
+  // Besides the plan's fields: the walk there, when the candidate has one.
+  json walk = got.contains("walk") ? got["walk"] : json();
+  json rest = got;
+  rest.erase("walk");
+  EXPECT_EQ(rest, expected);
+  if (one["walk_m"].is_number()) {
+    ASSERT_TRUE(walk.is_object()) << got.dump().substr(0, 300);
+    EXPECT_DOUBLE_EQ(walk["length_m"].get<double>(), one["walk_m"].get<double>());
+  } else {
+    EXPECT_TRUE(walk.is_null());
+  }
   EXPECT_EQ(GetJson(c, Plan(row) + "/candidates/999999")["_status"], 404);
   EXPECT_EQ(GetJson(c, Plan(row) + "/candidates/99999999999999999999")["_status"], 404);
   EXPECT_EQ(GetJson(c, Plan(row + 10) + "/compact")["_status"], 404);

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "core/geometry/error.h"
+#include "core/geometry/format.h"
 #include "core/planning/evaluator.h"
 
 namespace oanbv {
@@ -63,14 +64,6 @@ std::string HtmlEscape(const std::string& t) {
   }
   return o;
 }
-
-namespace {
-std::string Fixed(double v, int digits = 3) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.*f", digits, v);
-  return buf;
-}
-}  // namespace
 
 std::string PlanReportHtml(const PlanReportInput& in) {
   const Plan& p = *in.plan;

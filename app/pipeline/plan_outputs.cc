@@ -8,6 +8,7 @@
 
 #include "app/pipeline/app_util.h"
 #include "core/geometry/error.h"
+#include "core/geometry/format.h"
 #include "core/planning/map_occluders.h"
 #include "core/planning/stability.h"
 #include "render/overlay.h"
@@ -15,16 +16,6 @@
 #include "sessions/html_report.h"
 
 namespace oanbv::app {
-
-namespace {
-
-std::string Fixed(double v, int d = 3) {
-  char b[64];
-  std::snprintf(b, sizeof b, "%.*f", d, v);
-  return b;
-}
-
-}  // namespace
 
 std::string HypothesisCaption(const nlohmann::json& fit, size_t k) {
   const nlohmann::json& h = fit["hypotheses"][k];

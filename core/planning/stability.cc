@@ -6,6 +6,7 @@
 #include <map>
 
 #include "core/geometry/error.h"
+#include "core/geometry/format.h"
 #include "core/planning/plan.h"
 
 namespace oanbv {
@@ -22,12 +23,6 @@ double Distance(const W& a, const W& b) {
 }
 
 W Components(const RankedCandidate& r) { return {r.score.S_v, r.score.S_a, r.score.S_o}; }
-
-std::string Fixed(double v, int decimals) {
-  char b[64];
-  std::snprintf(b, sizeof b, "%.*f", decimals, v);
-  return b;
-}
 
 }  // namespace
 

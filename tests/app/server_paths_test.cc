@@ -459,19 +459,28 @@ TEST(ServerPathsOptions, AFailedJobNamesTheCaptureByItsPublicName) {
   EXPECT_EQ(error.find(dir), std::string::npos) << error;
 }
 
-// A capture whose estimator saw no one plans (201, not 422): the person
-// is found (its mask, or the operator's box sent as options.person) and
-// the body model fitted to their points.
-TEST(ServerPathsOptions, ACaptureWithoutAMeshEstimatePlans) {
-  const std::string dir = TempDir();
-  const std::string capture = WriteFixture(dir + "/captures/nomesh", 1);
+// The fixture capture `seed` under `dir` without its mesh estimate (the
+// mask stays); `person` receives the true person's box (the mask's).
+std::string WriteFixtureWithoutEstimate(const std::string& dir, uint32_t seed, cv::Rect* person) {
+  const std::string capture = WriteFixture(dir, seed);
   json manifest = json::parse(ReadText(capture + "/capture.json"));
   manifest["files"].erase("human");
   WriteText(capture + "/capture.json", manifest.dump());
   fs::remove(capture + "/human.json");
   const cv::Mat mask = cv::imread(capture + "/mask.png", cv::IMREAD_GRAYSCALE);
-  ASSERT_FALSE(mask.empty());
-  const cv::Rect r = cv::boundingRect(mask);
+  *person = mask.empty() ? cv::Rect() : cv::boundingRect(mask);
+  return capture;
+}
+
+// A capture whose estimator saw no one plans (201, not 422): the person
+// is found (its mask, or the operator's box sent as options.person) and
+// the body model fitted to their points.
+TEST(ServerPathsOptions, ACaptureWithoutAMeshEstimatePlans) {
+  const std::string dir = TempDir();
+  cv::Rect r;
+  const std::string capture = WriteFixtureWithoutEstimate(dir + "/captures/nomesh", 1, &r);
+  ASSERT_FALSE(r.empty());
+  json manifest = json::parse(ReadText(capture + "/capture.json"));
   ServerProcess s(dir);
   ASSERT_TRUE(s.running()) << s.Log();
   auto c = s.Client();
@@ -503,15 +512,10 @@ TEST(ServerPathsOptions, ACaptureWithoutAMeshEstimatePlans) {
 // records what it was made on. The hypotheses' overlays are served.
 TEST(ServerPathsOptions, AReplanWithTheOperatorsMarkOrAnotherHypothesis) {
   const std::string dir = TempDir();
-  const std::string capture = WriteFixture(dir + "/captures/nomesh", 1);
+  cv::Rect r;
+  const std::string capture = WriteFixtureWithoutEstimate(dir + "/captures/nomesh", 1, &r);
+  ASSERT_FALSE(r.empty());
   const std::string with_mesh = WriteFixture(dir + "/captures/mesh", 2);
-  json manifest = json::parse(ReadText(capture + "/capture.json"));
-  manifest["files"].erase("human");
-  WriteText(capture + "/capture.json", manifest.dump());
-  fs::remove(capture + "/human.json");
-  const cv::Mat mask = cv::imread(capture + "/mask.png", cv::IMREAD_GRAYSCALE);
-  ASSERT_FALSE(mask.empty());
-  const cv::Rect r = cv::boundingRect(mask);
   ServerProcess s(dir);
   ASSERT_TRUE(s.running()) << s.Log();
   auto c = s.Client();

@@ -147,3 +147,25 @@ export async function newPage(browser, viewport) {
   });
   return { context, page, errors, allow(re) { allowed = re; } };
 }
+
+// The operator page's state has settled: a plan shown with its scene, state
+// and the ranking of the last weights sent.
+export async function settle(page) {
+  await page.waitForFunction(() => {
+    const st = window.oanbv.state;
+    return st.planRow !== null && st.scene !== null && st.ps && st.rankSeq > 0 && !st.rankDue &&
+      st.rankShown === st.rankSeq && document.querySelector('#ranked li');
+  }, null, { timeout: 30000 });
+}
+
+// A page (newPage) on the operator page of ctx.srv as `operator`, settled.
+export async function openPage(ctx, viewport = { width: 1920, height: 1080 }, operator = 'op') {
+  const p = await newPage(ctx.browser, viewport);
+  await p.page.addInitScript((name) => { localStorage.setItem('oanbv.operator', name); }, operator);
+  await p.page.goto(ctx.srv.pageUrl);
+  await settle(p.page);
+  return p;
+}
+
+// An element's text, trimmed.
+export const text = (page, sel) => page.textContent(sel).then((t) => (t || '').trim());

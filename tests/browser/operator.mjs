@@ -8,7 +8,8 @@
 // Run through e2e.mjs (`--only operator` runs this suite alone).
 import fs from 'node:fs';
 import path from 'node:path';
-import { check, fail, launch, log, makeCapture, newPage, root, startServer, step, waitFor } from './harness.mjs';
+import { check, fail, launch, log, makeCapture, newPage, openPage, root, settle, startServer, step, text,
+         waitFor } from './harness.mjs';
 
 // The issue's targets (docs/BENCHMARKS.md, "Operator page").
 const TARGET = { listMs: 500, sliderMs: 100, decisionMs: 300, idleCpu: 0.05 };
@@ -58,23 +59,6 @@ function machine() {
 // ------------------------------------------------------------ helpers --
 
 // A page on the session's newest plan, settled (ranking shown, map drawn).
-async function openPage(ctx, viewport = { width: 1920, height: 1080 }, operator = 'op') {
-  const p = await newPage(ctx.browser, viewport);
-  const { page } = p;
-  await page.addInitScript((name) => { localStorage.setItem('oanbv.operator', name); }, operator);
-  await page.goto(ctx.srv.pageUrl);
-  await settle(page);
-  return p;
-}
-
-async function settle(page) {
-  await page.waitForFunction(() => {
-    const st = window.oanbv.state;
-    return st.planRow !== null && st.scene !== null && st.ps && st.rankSeq > 0 && !st.rankDue &&
-      st.rankShown === st.rankSeq && document.querySelector('#ranked li');
-  }, null, { timeout: 30000 });
-}
-
 // Loads the session's newest plan in the page (L), waits until it is shown.
 async function loadNewest(page, row) {
   await page.waitForFunction((r) => document.getElementById('load-current')?.dataset.plan === String(r), row,
@@ -85,7 +69,6 @@ async function loadNewest(page, row) {
 }
 
 const decisionsOf = async (ctx, row) => (await ctx.srv.api(`/api/plans/${row}`)).decision_list;
-const text = (page, sel) => page.textContent(sel).then((t) => (t || '').trim());
 const pick = (page) => page.evaluate(() => JSON.parse(JSON.stringify(window.oanbv.state.pick)));
 
 // Waits until the page's custom pick at `cell` has its evaluation.

@@ -12,7 +12,7 @@ import { execFileSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
 import zlib from 'node:zlib';
-import { check, fail, launch, log, newPage, oanbv, startServer, step } from './harness.mjs';
+import { check, fail, launch, log, oanbv, openPage, settle, startServer, step, text } from './harness.mjs';
 
 // The simulated scene: a standing person outdoors, half hidden by a box,
 // whom OpenCV's HOG detector finds once the estimate and the mask are
@@ -129,23 +129,6 @@ function readPng(file) {
   return { width, height, at };
 }
 
-async function openPage(ctx, operator = 'tf-op') {
-  const p = await newPage(ctx.browser, VIEWPORT);
-  await p.page.addInitScript((name) => { localStorage.setItem('oanbv.operator', name); }, operator);
-  await p.page.goto(ctx.srv.pageUrl);
-  await settle(p.page);
-  return p;
-}
-
-async function settle(page) {
-  await page.waitForFunction(() => {
-    const st = window.oanbv.state;
-    return st.planRow !== null && st.scene !== null && st.ps && st.rankSeq > 0 && !st.rankDue &&
-      st.rankShown === st.rankSeq && document.querySelector('#ranked li');
-  }, null, { timeout: 30000 });
-}
-
-const text = (page, sel) => page.textContent(sel).then((t) => (t || '').trim());
 const planOf = (ctx, row) => ctx.srv.api(`/api/plans/${row}`);
 
 function noErrors(p) {
@@ -240,7 +223,7 @@ async function markTheBoxAndApprove(ctx, row0) {
   log(`plan ${row0}: ${fit0.hypotheses.length} hypotheses, chosen ${fit0.chosen}, depends_on_guess ${fit0.depends_on_guess}`);
 
   step('template fit: the page shows the hypotheses, their numbers and the verdict');
-  const p = await openPage(ctx);
+  const p = await openPage(ctx, VIEWPORT, 'tf-op');
   try {
     await flow(ctx, p, row0, plan0, fit0);
   } catch (e) {

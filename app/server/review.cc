@@ -129,9 +129,15 @@ void AddHypothesisUrls(int64_t row, json* plan_json) {
 
 json FullPlan(SessionStore& store, const PlanRecord& rec) {
   const auto decisions = store.Decisions(rec.id);
-  json j = PlanSummary(rec, decisions, CurrentRow(store, rec.session_id));
-  j["plan_json"] = json::parse(rec.plan_json);
-  AddHypothesisUrls(rec.id, &j["plan_json"]);
+  json plan = json::parse(rec.plan_json);
+  // The summary's numbers from the document parsed here, not a second pass.
+  PlanFacts facts;
+  facts.recommended_id = plan.value("recommended_id", -1);
+  facts.capture_stamp = plan.value("capture_stamp", 0.0);
+  facts.n_candidates = plan.contains("candidates") ? plan["candidates"].size() : 0;
+  json j = PlanSummary(rec, decisions, CurrentRow(store, rec.session_id), &facts);
+  AddHypothesisUrls(rec.id, &plan);
+  j["plan_json"] = std::move(plan);
   json ds = json::array();
   for (const auto& d : decisions) ds.push_back(DecisionJson(d));
   j["decision_list"] = ds;

@@ -99,6 +99,7 @@ void CheckPcdHeader(const std::string& path, const std::string& field, uint64_t 
   bool has_width = false, has_height = false, has_points = false, has_data = false;
   uint64_t width = 0, height = 0, points = 0;
   std::string data;
+  std::vector<std::string> types;
   auto bad = [&](const std::string& key, const std::string& what) {
     return InputError(path, field, "PCD header " + key + " " + what);
   };
@@ -129,7 +130,13 @@ void CheckPcdHeader(const std::string& path, const std::string& field, uint64_t 
       if (t.size() != 2) throw bad("DATA", "must be ascii, binary or binary_compressed");
       data = Lower(t[1]);
       has_data = true;
-    } else if (key != "VERSION" && key != "TYPE" && key != "VIEWPOINT") {
+    } else if (key == "TYPE") {
+      // PCL sizes fields by these letters: anything else misleads it.
+      types.assign(t.begin() + 1, t.end());
+      for (const std::string& type : types)
+        if (type != "I" && type != "U" && type != "F")
+          throw bad("TYPE", "entry '" + type.substr(0, 20) + "' is not I, U or F");
+    } else if (key != "VERSION" && key != "VIEWPOINT") {
       // PCL matches keys by prefix ("POINTSx" is POINTS to it): a line this
       // parser would skip must not be one PCL reads differently.
       throw InputError(path, field, "PCD header has an unknown line '" + line.substr(0, 40) + "'");
@@ -150,6 +157,8 @@ void CheckPcdHeader(const std::string& path, const std::string& field, uint64_t 
   if (sizes.size() != num_fields)
     throw bad("SIZE", "has " + N(sizes.size()) + " entries for " + N(num_fields) + " fields");
   if (num_fields > 4096) throw bad("FIELDS", "lists " + N(num_fields) + " fields (at most 4096)");
+  if (!types.empty() && types.size() != num_fields)
+    throw bad("TYPE", "has " + N(types.size()) + " entries for " + N(num_fields) + " fields");
   if (counts.empty()) counts.assign(num_fields, 1);
   if (counts.size() != num_fields)
     throw bad("COUNT", "has " + N(counts.size()) + " entries for " + N(num_fields) + " fields");

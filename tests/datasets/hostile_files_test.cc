@@ -68,6 +68,23 @@ TEST(HostileFiles, PcdClaimingABillionPointsIsRefusedByTheLimit) {
                 {path, "files.cloud", "WIDTH", "1000000000", "20000000", "max_points"});
 }
 
+// fuzz_cloud found this header: a TYPE entry PCL cannot size made
+// PCDReader::read ask for a ~100 TB string. Types are I, U or F, one per field.
+TEST(HostileFiles, PcdWithAnUnknownFieldTypeIsRefusedBeforePclReadsIt) {
+  const std::string path = test::TempDir() + "/cloud.pcd";
+  test::WriteText(path, "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F " +
+                            std::string(120, 'r') +
+                            "F F U\nCOUNT 1 1 1 1\nWIDTH 98\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\n"
+                            "POINTS 98\nDATA binary\n" +
+                            std::string(98 * 16, '\x11'));
+  ExpectRefused([&] { LoadCloud(path); }, {path, "TYPE", "is not I, U or F"});
+  test::WriteText(path,
+                  "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F\n"
+                  "COUNT 1 1 1 1\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA binary\n" +
+                      std::string(16, '\0'));
+  ExpectRefused([&] { LoadCloud(path); }, {path, "TYPE", "3 entries for 4 fields"});
+}
+
 TEST(HostileFiles, PcdClaimingMoreThanTheFileHoldsIsRefusedBySize) {
   const std::string path = test::TempDir() + "/cloud.pcd";
   test::WriteText(path, PcdHeader("1000000000", "binary") + std::string(3 << 20, '\0'));

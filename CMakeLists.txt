@@ -29,6 +29,8 @@ add_subdirectory(datasets)
 add_subdirectory(sessions)
 add_subdirectory(app)
 
+include(Packaging)         # cmake --install and the .deb (cpack -G DEB)
+
 if(OANBV_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

@@ -6,6 +6,7 @@
 #   scripts/setup.sh            # install what is missing, configure, build
 #   OANBV_SKIP_INSTALL=1 ...    # skip the package step (offline rebuilds)
 #   OANBV_BUILD_TYPE=Debug ...  # other CMake build type (default Release)
+#   OANBV_BUILD_TARGETS=oanbv   # build only these targets (scripts/package.sh)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -23,6 +24,8 @@ APT_PACKAGES=(
   chromium
   # a single-node Slurm cluster for the job-array test (scripts/slurm/local-cluster.sh); time: shard RSS
   slurmctld slurmd slurm-client munge time
+  # the Debian package (scripts/package.sh) and its test: dpkg-shlibdeps; curl
+  dpkg-dev curl
 )
 # Off x86-64 (e.g. aarch64), the evaluator's SSE2 intrinsics come from SIMDe.
 if [[ "$(uname -m)" != "x86_64" ]]; then APT_PACKAGES+=(libsimde-dev); fi
@@ -52,5 +55,7 @@ EXTRA=()
 if [[ "${CI:-}" == "true" ]]; then EXTRA+=(-DOANBV_WERROR=ON); fi
 cmake -S "$ROOT" -B "$ROOT/build" -DCMAKE_BUILD_TYPE="$BUILD_TYPE" "${EXTRA[@]}" >/dev/null
 JOBS="${OANBV_JOBS:-$(nproc)}"
-cmake --build "$ROOT/build" -j "$JOBS"
+TARGETS=()
+for t in ${OANBV_BUILD_TARGETS:-}; do TARGETS+=(--target "$t"); done
+cmake --build "$ROOT/build" -j "$JOBS" "${TARGETS[@]}"
 echo "setup: build complete (build/bin/oanbv)"

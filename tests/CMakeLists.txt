@@ -82,3 +82,14 @@ if(OANBV_BUILD_BENCHMARKS)
                          oanbv_core)
   endforeach()
 endif()
+
+# The Debian package end to end (scripts/test-package.sh): cpack builds the
+# .deb, dpkg-deb unpacks it into an empty prefix, and from there, with the
+# source tree hidden where a mount namespace allows, `plan` and `serve` run
+# and the page draws its 3D view. Without cpack, dpkg-deb, dpkg-shlibdeps
+# or curl it fails under CI and prints SKIPPED elsewhere.
+add_test(NAME package_deb
+         COMMAND ${PROJECT_SOURCE_DIR}/scripts/test-package.sh ${CMAKE_BINARY_DIR}
+                 ${CMAKE_BINARY_DIR}/test-output/package)
+set_tests_properties(package_deb PROPERTIES TIMEOUT 300 LABELS package
+                     ENVIRONMENT "CPACK=${CMAKE_CPACK_COMMAND}" SKIP_REGULAR_EXPRESSION "SKIPPED")

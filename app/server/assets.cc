@@ -31,14 +31,23 @@ std::string FindVendorDir(const std::string& explicit_dir) {
   if (!explicit_dir.empty()) candidates.push_back(explicit_dir);
   if (const char* env = std::getenv("OANBV_NODE_MODULES")) candidates.push_back(env);
   std::error_code ec;
+  bool installed = false;
   const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
   if (!ec) {
-    candidates.push_back(exe.parent_path() / "../node_modules");
-    candidates.push_back(exe.parent_path() / "../../node_modules");
-    candidates.push_back(exe.parent_path() / "../share/oanbv/node_modules");
+    const fs::path bin = exe.parent_path();
+    // An installed binary (`cmake --install`, the .deb) is PREFIX/bin/oanbv
+    // with three.js in PREFIX/share/oanbv/node_modules (cmake/Packaging.cmake).
+    const fs::path share = bin / "../share/oanbv";
+    installed = fs::is_directory(share, ec);
+    candidates.push_back(share / "node_modules");
+    candidates.push_back(bin / "../node_modules");
+    candidates.push_back(bin / "../../node_modules");
   }
 #ifdef OANBV_SOURCE_DIR
-  candidates.push_back(fs::path(OANBV_SOURCE_DIR) / "node_modules");
+  // The source tree the binary was built from, for a binary that is not
+  // installed: an installed one must not depend on a tree that may be gone
+  // (or be another version), so without its own three.js it has no 3D view.
+  if (!installed) candidates.push_back(fs::path(OANBV_SOURCE_DIR) / "node_modules");
 #endif
   for (const auto& c : candidates)
     if (fs::is_regular_file(c / "three/build/three.module.js", ec))

@@ -14,7 +14,9 @@ struct Response;
 namespace oanbv::app {
 
 // The first node_modules holding three/build/three.module.js: `explicit_dir`,
-// $OANBV_NODE_MODULES, next to the binary, then the source tree; "" if none.
+// $OANBV_NODE_MODULES, next to the binary (bin/../share/oanbv/node_modules,
+// bin/../node_modules, bin/../../node_modules), then the source tree unless
+// the binary is installed (bin/../share/oanbv exists); "" if none.
 std::string FindVendorDir(const std::string& explicit_dir);
 
 class PageAssets {
@@ -23,6 +25,8 @@ class PageAssets {
   explicit PageAssets(std::string vendor_dir);
 
   bool has_three() const { return !vendor_dir_.empty(); }
+  // The node_modules three.js is served from ("" = none).
+  const std::string& vendor_dir() const { return vendor_dir_; }
 
   // GET / and /index.html: the page with its Content-Security-Policy (no
   // inline script but the import map, allowed by its SHA-256), no-cache.

@@ -445,6 +445,8 @@ std::string OperatorServer::Url() const {
 
 const std::string& OperatorServer::Token() const { return impl_->options.token; }
 
+const std::string& OperatorServer::VendorDir() const { return impl_->assets->vendor_dir(); }
+
 int RunServerUntilSignal(const ServerOptions& options) {
   // Block the stop signals in every thread; this thread waits for them.
   sigset_t set;
@@ -460,8 +462,13 @@ int RunServerUntilSignal(const ServerOptions& options) {
                  "robot motions through the API\n";
   std::cout << "oanbv serve: operator page at " << server.Url() << "\n"
             << "  open this URL (it holds the token, new at every start); session store "
-            << options.db_path << "; Ctrl-C stops\n"
-            << std::flush;
+            << options.db_path << "; Ctrl-C stops\n";
+  if (server.VendorDir().empty())
+    std::cout << "  3D view off: no node_modules/three found (npm install in the source tree, "
+                 "or --vendor-dir)\n";
+  else
+    std::cout << "  3D view: three.js from " << server.VendorDir() << "\n";
+  std::cout << std::flush;
   int sig = 0;
   sigwait(&set, &sig);
   std::cout << "oanbv serve: stopping (signal " << sig << ")\n" << std::flush;

@@ -121,6 +121,8 @@ class OperatorServer {
   void Stop();
   std::string Url() const;           // http://host:port/?token=TOKEN (no query with --no-token)
   const std::string& Token() const;  // "" only with --no-token
+  // The node_modules the page's three.js comes from; "" = no 3D view.
+  const std::string& VendorDir() const;
 
   // Plans a capture directory into the active session in the background
   // (what `--plan DIR` and `oanbv demo` use); returns the job id.

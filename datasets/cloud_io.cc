@@ -99,7 +99,7 @@ void CheckPcdHeader(const std::string& path, const std::string& field, uint64_t 
   bool has_width = false, has_height = false, has_points = false, has_data = false;
   uint64_t width = 0, height = 0, points = 0;
   std::string data;
-  std::vector<std::string> types;
+  std::vector<std::string> types, names;
   auto bad = [&](const std::string& key, const std::string& what) {
     return InputError(path, field, "PCD header " + key + " " + what);
   };
@@ -109,6 +109,7 @@ void CheckPcdHeader(const std::string& path, const std::string& field, uint64_t 
     const std::string& key = t[0];
     if (key == "FIELDS" || key == "COLUMNS") {
       num_fields = t.size() - 1;
+      names.assign(t.begin() + 1, t.end());
     } else if (key == "SIZE" || key == "COUNT") {
       auto& v = key == "SIZE" ? sizes : counts;
       v.clear();
@@ -157,7 +158,10 @@ void CheckPcdHeader(const std::string& path, const std::string& field, uint64_t 
   if (sizes.size() != num_fields)
     throw bad("SIZE", "has " + N(sizes.size()) + " entries for " + N(num_fields) + " fields");
   if (num_fields > 4096) throw bad("FIELDS", "lists " + N(num_fields) + " fields (at most 4096)");
-  if (!types.empty() && types.size() != num_fields)
+  // Without TYPE, PCL guesses each field's type, and a 1-byte rgb becomes
+  // a 4-byte float read past the end of the data.
+  if (types.empty()) throw InputError(path, field, "PCD header has no TYPE line");
+  if (types.size() != num_fields)
     throw bad("TYPE", "has " + N(types.size()) + " entries for " + N(num_fields) + " fields");
   if (counts.empty()) counts.assign(num_fields, 1);
   if (counts.size() != num_fields)
@@ -167,6 +171,20 @@ void CheckPcdHeader(const std::string& path, const std::string& field, uint64_t 
     if (sizes[i] != 1 && sizes[i] != 2 && sizes[i] != 4 && sizes[i] != 8)
       throw bad("SIZE", "entry " + N(sizes[i]) + " is not 1, 2, 4 or 8 bytes");
     if (counts[i] == 0 || counts[i] > 65536) throw bad("COUNT", "entry must be in 1..65536");
+    if (types[i] == "F" && sizes[i] != 4 && sizes[i] != 8)
+      throw bad("SIZE", "entry " + N(sizes[i]) + " of float field '" + names[i].substr(0, 20) +
+                            "' is not 4 or 8 bytes");
+    // PCL copies these into its point types as they are there: a float x,
+    // y, z and a 4-byte packed colour, one value each. Anything else would
+    // be read as zeros or past the end of the data.
+    const std::string& name = names[i];
+    if ((name == "x" || name == "y" || name == "z") &&
+        (types[i] != "F" || sizes[i] != 4 || counts[i] != 1))
+      throw bad("FIELDS", "field '" + name + "' must be TYPE F, SIZE 4, COUNT 1 (got " + types[i] +
+                              " " + N(sizes[i]) + " " + N(counts[i]) + ")");
+    if ((name == "rgb" || name == "rgba") && (sizes[i] != 4 || counts[i] != 1))
+      throw bad("FIELDS", "field '" + name + "' must be SIZE 4, COUNT 1 (got SIZE " + N(sizes[i]) +
+                              ", COUNT " + N(counts[i]) + ")");
     point_step += sizes[i] * counts[i];
     values += counts[i];
   }
@@ -380,6 +398,9 @@ Cloud::Ptr LoadCloudFile(const std::string& path, const std::string& field, size
   const size_t expected = static_cast<size_t>(blob.width) * blob.height;
   if (blob.data.size() < expected * blob.point_step)
     throw InputError(path, field, "cloud data is shorter than its declared point count");
+  // PCL's conversion takes the address of the first point: an empty cloud
+  // has none.
+  if (expected == 0) throw InputError(path, field, "cloud holds no points");
 
   auto cloud = std::make_shared<Cloud>();
   const bool has_rgb = HasField(blob, "rgb") || HasField(blob, "rgba");

@@ -1,5 +1,6 @@
 #include "sessions/html_report.h"
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -7,6 +8,7 @@
 
 #include "core/geometry/error.h"
 #include "core/geometry/format.h"
+#include "core/planning/body_visibility.h"
 #include "core/planning/evaluator.h"
 
 namespace oanbv {
@@ -65,6 +67,29 @@ std::string HtmlEscape(const std::string& t) {
   return o;
 }
 
+namespace {
+
+// The face, the keypoints and the six regions' predicted visible shares,
+// each region's cell shaded by its share.
+std::string BodyCells(const std::optional<BodyVisibility>& body) {
+  std::string h;
+  if (!body) {
+    for (int i = 0; i < 2 + kNumBodyRegions; ++i) h += "<td>-</td>";
+    return h;
+  }
+  h += std::string("<td>") + (body->face ? "yes" : "no") + "</td><td>" +
+       std::to_string(body->num_keypoints()) + "/17</td>";
+  for (const double share : body->region_share) {
+    const long pct = std::lround(100 * share);
+    // Shaded in quarters (classes v0..v4 of the style sheet).
+    h += "<td class=\"v" + std::to_string(std::lround(4 * share)) + "\">" + std::to_string(pct) +
+         "%</td>";
+  }
+  return h;
+}
+
+}  // namespace
+
 std::string PlanReportHtml(const PlanReportInput& in) {
   const Plan& p = *in.plan;
   std::ostringstream h;
@@ -73,6 +98,8 @@ std::string PlanReportHtml(const PlanReportInput& in) {
     << "body{font-family:system-ui,sans-serif;margin:24px;background:#fafafa;color:#222}"
     << "table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:3px 8px;"
        "text-align:right;font-variant-numeric:tabular-nums}th{background:#eee}"
+    << "td.v0{background:#f6dede}td.v1{background:#f3ead8}td.v2{background:#eef0d6}"
+       "td.v3{background:#dff0d6}td.v4{background:#cdeccd}"
     << "td.l,th.l{text-align:left}tr.best{background:#d8f0d8}tr.unreach{color:#999}"
     << "img{max-width:100%;border:1px solid #ccc}pre{background:#fff;border:1px solid "
        "#ddd;padding:8px;"
@@ -85,6 +112,10 @@ std::string PlanReportHtml(const PlanReportInput& in) {
       << Fixed(c.y) << ", yaw " << Fixed(c.yaw) << " rad), pitch " << Fixed(c.pitch)
       << " rad; S_total " << Fixed(best->score.S_total, 4) << " (S_v " << Fixed(best->score.S_v)
       << ", S_a " << Fixed(best->score.S_a, 4) << ", S_o " << Fixed(best->score.S_o) << ")</p>\n";
+    if (best->body)
+      h << "<p><b>It would show</b> (predicted from the aligned mesh, occlusion by the scene): "
+        << HtmlEscape(best->body->Describe()) << " (predicted R_vis " << Fixed(best->body->r_vis())
+        << ")</p>\n";
   } else {
     h << "<p class=\"note\"><b>No recommendation:</b> no reachable candidate sees the "
          "target.</p>\n";
@@ -115,7 +146,9 @@ std::string PlanReportHtml(const PlanReportInput& in) {
     h << "<h2>Target extraction</h2>\n<pre>" << HtmlEscape(in.extraction_summary) << "</pre>\n";
   h << "<h2>Ranked candidates</h2>\n<table><tr><th>rank</th><th>id</th><th>x</th><th>y</th>"
        "<th>yaw</th><th>pitch</th><th>S_total</th><th>S_v</th><th>S_a</th><th>S_o</th>"
-       "<th>n_in</th><th>n_occ</th><th class=\"l\">note</th></tr>\n";
+       "<th>n_in</th><th>n_occ</th><th>walk m</th><th>face</th><th>keypoints</th><th>head</th>"
+       "<th>torso</th><th>l. arm</th><th>r. arm</th><th>l. leg</th><th>r. leg</th>"
+       "<th class=\"l\">note</th></tr>\n";
   int shown = 0;
   for (const auto& r : p.ranked) {
     if (shown++ >= in.table_rows) break;
@@ -126,7 +159,8 @@ std::string PlanReportHtml(const PlanReportInput& in) {
       << Fixed(r.candidate.pitch) << "</td><td>" << Fixed(r.score.S_total, 4) << "</td><td>"
       << Fixed(r.score.S_v) << "</td><td>" << Fixed(r.score.S_a, 4) << "</td><td>"
       << Fixed(r.score.S_o) << "</td><td>" << r.score.n_in << "</td><td>" << r.score.n_occ
-      << "</td><td class=\"l\">"
+      << "</td><td>" << (r.walk_m >= 0 ? Fixed(r.walk_m, 1) : std::string("-")) << "</td>"
+      << BodyCells(r.body) << "<td class=\"l\">"
       << HtmlEscape(r.score.reason.empty() ? r.candidate.reason : r.score.reason) << "</td></tr>\n";
   }
   h << "</table>\n<p>" << p.ranked.size() << " candidates in all; plan.json holds every one.</p>\n";

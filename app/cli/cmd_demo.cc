@@ -128,6 +128,8 @@ int RunDemo(const DemoArgs& a) {
   std::cout << "[3/4] moving to candidate " << best->candidate.id << " (x " << best->candidate.x
             << ", y " << best->candidate.y << ", yaw " << best->candidate.yaw << ", pitch "
             << best->candidate.pitch << ") and re-observing\n";
+  if (best->body)
+    std::cout << "      the plan predicts this view shows: " << best->body->Describe() << "\n";
   ReobserveOptions ro;
   ro.pose =
       RobotPose{best->candidate.x, best->candidate.y, best->candidate.yaw, best->candidate.pitch};
@@ -142,6 +144,9 @@ int RunDemo(const DemoArgs& a) {
       "A %.4f -> %.4f\n",
       100 * share(s.observation.keypoints), 100 * share(after.keypoints),
       s.observation.normalized_area, after.normalized_area);
+  if (best->body)
+    std::printf("      keypoints predicted visible %d of 17, seen after the move %d of 17\n",
+                best->body->num_keypoints(), after.keypoints.n_visible);
   std::cout << "      report: " << plan_dir << "/report.html   captures: " << capture_dir << ", "
             << after_dir << "\n";
   if (a.headless) return kExitOk;

@@ -128,11 +128,19 @@ void AddPlanFlags(CLI::App* cmd, PlanFlags* f, const std::string& seed_help) {
              "view with less than this share crossing unmapped ground, when there is one "
              "(0..1; 0 = no preference, the paper; docs/EVALUATOR.md)")
           ->capture_default_str();
+  auto* travel =
+      cmd->add_option("--travel-weight", f->travel_weight,
+                      "Rank views by S_total - this x the walk there in metres, so of two views "
+                      "that score alike the nearer is recommended (S_total per metre, 0..1; 0 = "
+                      "off, the paper's ranking; docs/EVALUATOR.md)")
+          ->capture_default_str();
   cmd->add_flag("--paper", f->paper,
-                "The paper's method exactly: --no-map-occluders --min-in-frame 0 --max-unmapped 0")
+                "The paper's method exactly: --no-map-occluders --min-in-frame 0 --max-unmapped 0 "
+                "--travel-weight 0")
       ->excludes(map)
       ->excludes(floor)
-      ->excludes(unmapped);
+      ->excludes(unmapped)
+      ->excludes(travel);
 }
 
 void ApplyPlanFlags(const PlanFlags& f, PlanOptions* o) {
@@ -158,6 +166,7 @@ void ApplyPlanFlags(const PlanFlags& f, PlanOptions* o) {
   o->map_occluders = f.map_occluders && !f.paper;
   o->evaluator.min_in_frame = f.paper ? 0.0 : share(f.min_in_frame, "--min-in-frame");
   o->max_unmapped = f.paper ? 0.0 : share(f.max_unmapped, "--max-unmapped");
+  o->travel_weight = f.paper ? 0.0 : share(f.travel_weight, "--travel-weight");
 }
 
 namespace {

@@ -37,6 +37,7 @@ struct PlanFlags {
   bool map_occluders = true;  // --map-occluders / --no-map-occluders
   double min_in_frame = OperatorEvaluatorDefaults().min_in_frame;  // --min-in-frame
   double max_unmapped = PlanOptions().max_unmapped;                // --max-unmapped
+  double travel_weight = PlanOptions().travel_weight;              // --travel-weight
   bool paper = false;  // --paper: no map occluders, min_in_frame 0, max_unmapped 0
 };
 

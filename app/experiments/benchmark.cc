@@ -10,6 +10,7 @@
 #include <iomanip>
 #include <iostream>
 #include <limits>
+#include <map>
 #include <set>
 #include <sstream>
 #include <tuple>
@@ -19,6 +20,7 @@
 #include "app/pipeline/plan_path.h"
 #include "core/geometry/error.h"
 #include "core/planning/map_occluders.h"
+#include "core/planning/walk.h"
 #include "datasets/simulator.h"
 
 namespace oanbv {
@@ -228,6 +230,7 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
     std::optional<Rigid3d> free_camera;  // a shell viewpoint executed as a free camera
     int chosen = -1;
     int n_cand = 0, n_reach = 0, n_obst = 0;
+    double predicted_r_vis = -1, walk_m = -1;  // of the chosen view (-1: none)
     if (last.has_state) {
       // 1-2. Candidates around the (latest) target estimate.
       const Capture& c = ob.capture;
@@ -252,6 +255,10 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
                   [](const Candidate& x, const Candidate& y) { return x.id < y.id; });
         n_reach = run.plan.n_reachable;
         chosen = run.plan.recommended_id;
+        if (const RankedCandidate* rec = run.plan.Recommended()) {
+          if (rec->body) predicted_r_vis = rec->body->r_vis();
+          walk_m = rec->walk_m;
+        }
       } else {
         GeneratorInput gi;
         gi.target_centroid_in_world = state.target_centroid_in_world;
@@ -260,6 +267,10 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
         gi.elevation = c.elevation ? &*c.elevation : nullptr;
         CandidateSet cs = GenerateCandidates(gi, go);
         n_reach = cs.n_reachable;
+        std::optional<WalkField> walks;  // the walk to the chosen base, as the plan has it
+        if (c.elevation && cs.has_traversability)
+          walks = ComputeWalks(*c.elevation, cs.traversability,
+                               c.world_from_base.translation().head<2>());
         candidates = std::move(cs.candidates);
         // 3. The baseline's choice.
         ScorerOptions so = o.scorers;
@@ -268,6 +279,11 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
         chosen =
             ScoreWithMethod(state, {c.world_from_camera().translation()}, candidates, c.camera, so)
                 .best;
+        if (chosen >= 0 && walks && candidates[static_cast<size_t>(chosen)].reachable) {
+          const Candidate& best = candidates[static_cast<size_t>(chosen)];
+          const Walk w = WalkTo(*walks, Eigen::Vector2d(best.x, best.y));
+          if (w.found) walk_m = w.length_m;
+        }
       }
       n_cand = static_cast<int>(candidates.size());
       for (const auto& cand : candidates) {
@@ -294,6 +310,8 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
     r.n_reachable = n_reach;
     r.n_in_obstacle = n_obst;
     r.chosen = chosen;
+    r.predicted_r_vis = predicted_r_vis;
+    r.walk_m = walk_m;
     r.seconds_plan = plan_s;
     rows.push_back(r);
   }
@@ -315,8 +333,14 @@ std::vector<std::string> SplitCsv(const std::string& line) {
   return out;
 }
 
-constexpr int kBenchColumns = 23;
+constexpr int kBenchColumns = 25;
 constexpr int kBenchColumnsV1 = 19;  // before the detector columns
+constexpr int kBenchColumnsV2 = 23;  // before predicted_r_vis and walk_m
+// The header before predicted_r_vis and walk_m; still read.
+const char* kBenchHeaderV2 =
+    "family,env,seed,trial,method,iteration,success,area,r_vis,n_visible,mpvpe_mm,"
+    "n_candidates,n_reachable,n_in_obstacle,chosen,in_collision,seconds_plan,seconds_observe,"
+    "detector,success_model,success_hog,hog_boxes,end";
 // The header before the detector columns; still read (docs/results/ holds such files).
 const char* kBenchHeaderV1 =
     "family,env,seed,trial,method,iteration,success,area,r_vis,n_visible,mpvpe_mm,"
@@ -681,7 +705,7 @@ bool AlignmentAblationOptions::IsValid(std::string* error) const {
 std::string BenchCsvHeader() {
   return "family,env,seed,trial,method,iteration,success,area,r_vis,n_visible,mpvpe_mm,"
          "n_candidates,n_reachable,n_in_obstacle,chosen,in_collision,seconds_plan,seconds_observe,"
-         "detector,success_model,success_hog,hog_boxes,end";
+         "detector,success_model,success_hog,hog_boxes,predicted_r_vis,walk_m,end";
 }
 
 std::string ToCsvLine(const BenchRow& r) {
@@ -693,7 +717,9 @@ std::string ToCsvLine(const BenchRow& r) {
     << (r.in_collision ? 1 : 0) << ',' << Num(r.seconds_plan, 4) << ',' << Num(r.seconds_observe, 4)
     << ',' << r.detector << ',' << (r.success_model ? 1 : 0) << ','
     << (r.success_hog >= 0 ? std::to_string(r.success_hog) : "") << ','
-    << (r.hog_boxes >= 0 ? std::to_string(r.hog_boxes) : "") << ",1";
+    << (r.hog_boxes >= 0 ? std::to_string(r.hog_boxes) : "") << ','
+    << (r.predicted_r_vis >= 0 ? Num(r.predicted_r_vis) : "") << ','
+    << (r.walk_m >= 0 ? Num(r.walk_m, 4) : "") << ",1";
   return s.str();
 }
 
@@ -703,10 +729,11 @@ std::vector<BenchRow> ReadBenchCsv(const std::string& path, int* skipped) {
   std::ifstream in(path);
   if (!in) throw InputError(path, "", "cannot open the bench CSV");
   std::string line;
-  if (!std::getline(in, line) || (line != BenchCsvHeader() && line != kBenchHeaderV1))
+  if (!std::getline(in, line) ||
+      (line != BenchCsvHeader() && line != kBenchHeaderV1 && line != kBenchHeaderV2))
     throw InputError(path, "header", "not a bench CSV (expected \"" + BenchCsvHeader() + "\")");
-  const bool v1 = line == kBenchHeaderV1;
-  const int columns = v1 ? kBenchColumnsV1 : kBenchColumns;
+  const bool v1 = line == kBenchHeaderV1, v2 = line == kBenchHeaderV2;
+  const int columns = v1 ? kBenchColumnsV1 : v2 ? kBenchColumnsV2 : kBenchColumns;
   while (std::getline(in, line)) {
     const auto f = SplitCsv(line);
     // The trailing "end" column guards against torn lines.
@@ -742,6 +769,10 @@ std::vector<BenchRow> ReadBenchCsv(const std::string& path, int* skipped) {
         r.success_model = f[19] == "1";
         r.success_hog = f[20].empty() ? -1 : std::stoi(f[20]);
         r.hog_boxes = f[21].empty() ? -1 : std::stoi(f[21]);
+      }
+      if (!v1 && !v2) {
+        r.predicted_r_vis = f[22].empty() ? -1 : std::stod(f[22]);
+        r.walk_m = f[23].empty() ? -1 : std::stod(f[23]);
       }
       rows.push_back(r);
     } catch (const std::exception&) {
@@ -1148,8 +1179,174 @@ void WriteFileAtomically(const std::string& path, const std::string& text) {
   fs::rename(tmp, path);
 }
 
+double SpearmanCorrelation(const std::vector<double>& a, const std::vector<double>& b) {
+  if (a.size() != b.size() || a.size() < 2) return 0;
+  auto ranks = [](const std::vector<double>& v) {
+    std::vector<size_t> order(v.size());
+    for (size_t i = 0; i < v.size(); ++i) order[i] = i;
+    std::sort(order.begin(), order.end(), [&](size_t x, size_t y) { return v[x] < v[y]; });
+    std::vector<double> r(v.size());
+    for (size_t i = 0; i < order.size();) {
+      size_t j = i;
+      while (j + 1 < order.size() && v[order[j + 1]] == v[order[i]]) ++j;
+      for (size_t k = i; k <= j; ++k) r[order[k]] = 0.5 * double(i + j) + 1;  // average rank
+      i = j + 1;
+    }
+    return r;
+  };
+  const std::vector<double> ra = ranks(a), rb = ranks(b);
+  const double n = double(a.size());
+  double ma = 0, mb = 0;
+  for (size_t i = 0; i < ra.size(); ++i) ma += ra[i] / n, mb += rb[i] / n;
+  double sab = 0, saa = 0, sbb = 0;
+  for (size_t i = 0; i < ra.size(); ++i) {
+    sab += (ra[i] - ma) * (rb[i] - mb);
+    saa += (ra[i] - ma) * (ra[i] - ma);
+    sbb += (rb[i] - mb) * (rb[i] - mb);
+  }
+  return saa > 0 && sbb > 0 ? sab / std::sqrt(saa * sbb) : 0.0;
+}
+
+std::vector<PredictionCalibration> CalibratePredictions(const std::vector<BenchRow>& rows) {
+  std::map<std::pair<std::string, std::string>, std::vector<const BenchRow*>> groups;
+  for (const BenchRow& r : rows)
+    if (r.iteration > 0) groups[{r.family, r.method}].push_back(&r);
+  std::vector<PredictionCalibration> out;
+  for (const auto& [key, list] : groups) {
+    PredictionCalibration c;
+    c.family = key.first;
+    c.method = key.second;
+    std::vector<double> pred, obs, walks;
+    c.bins.resize(5);
+    for (int b = 0; b < 5; ++b) c.bins[b].lo = 0.2 * b, c.bins[b].hi = 0.2 * (b + 1);
+    int within = 0;
+    for (const BenchRow* r : list) {
+      if (r->walk_m >= 0) walks.push_back(r->walk_m);
+      if (r->predicted_r_vis < 0) continue;
+      const double o = r->n_visible / double(kNumCocoKeypoints);
+      pred.push_back(r->predicted_r_vis);
+      obs.push_back(o);
+      within += std::abs(std::lround(r->predicted_r_vis * kNumCocoKeypoints) - r->n_visible) <= 2;
+      CalibrationBin& bin = c.bins[std::min(4, static_cast<int>(r->predicted_r_vis / 0.2))];
+      ++bin.n;
+      bin.mean_predicted += r->predicted_r_vis;
+      bin.mean_observed += o;
+    }
+    c.n = static_cast<int>(pred.size());
+    for (size_t i = 0; i < pred.size(); ++i) {
+      c.mean_predicted += pred[i] / c.n;
+      c.mean_observed += obs[i] / c.n;
+      c.mean_abs_error += std::abs(pred[i] - obs[i]) / c.n;
+    }
+    c.share_within_2 = c.n ? double(within) / c.n : 0;
+    c.spearman = SpearmanCorrelation(pred, obs);
+    for (CalibrationBin& bin : c.bins)
+      if (bin.n) bin.mean_predicted /= bin.n, bin.mean_observed /= bin.n;
+    c.walks = static_cast<int>(walks.size());
+    if (!walks.empty()) {
+      std::sort(walks.begin(), walks.end());
+      for (double w : walks) c.walk_mean_m += w / walks.size();
+      c.walk_median_m = walks.size() % 2
+                            ? walks[walks.size() / 2]
+                            : 0.5 * (walks[walks.size() / 2 - 1] + walks[walks.size() / 2]);
+    }
+    out.push_back(std::move(c));
+  }
+  return out;
+}
+
+std::string CalibrationMarkdown(const std::vector<PredictionCalibration>& calibration) {
+  std::ostringstream s;
+  s << "Predicted R_vis of the chosen view (from the plan, before the move: "
+       "core/planning/body_visibility.h) against the oracle's after the move (visible COCO "
+       "keypoints / 17, detected or not), over every step with a prediction; and the walk to "
+       "the chosen base (core/planning/walk.h).\n\n"
+    << "| family | method | steps | Spearman | mean predicted | mean observed | mean abs error "
+       "| keypoints within 2 | walks | walk mean m | walk median m |\n"
+    << "|---|---|---|---|---|---|---|---|---|---|---|\n";
+  for (const auto& c : calibration) {
+    s << "| " << c.family << " | " << c.method << " | " << c.n << " | ";
+    if (c.n) {
+      s << std::fixed << std::setprecision(3) << c.spearman << " | " << c.mean_predicted << " | "
+        << c.mean_observed << " | " << c.mean_abs_error << " | " << std::setprecision(1)
+        << 100 * c.share_within_2 << " % | ";
+    } else {
+      s << "- | - | - | - | - | ";
+    }
+    s << c.walks << " | ";
+    if (c.walks)
+      s << std::fixed << std::setprecision(2) << c.walk_mean_m << " | " << c.walk_median_m
+        << " |\n";
+    else
+      s << "- | - |\n";
+    s.unsetf(std::ios::floatfield);
+  }
+  s << "\nCalibration (predicted R_vis bin: steps, mean predicted -> mean observed):\n\n";
+  for (const auto& c : calibration) {
+    if (!c.n) continue;
+    s << "- " << c.family << ", " << c.method << ":";
+    for (const auto& b : c.bins) {
+      if (!b.n) continue;
+      s << " [" << std::fixed << std::setprecision(1) << b.lo << ", " << b.hi << "): " << b.n
+        << ", " << std::setprecision(2) << b.mean_predicted << " -> " << b.mean_observed << ";";
+    }
+    s.unsetf(std::ios::floatfield);
+    s << "\n";
+  }
+  return s.str();
+}
+
+std::string CalibrationPlotSvg(const std::vector<PredictionCalibration>& calibration) {
+  std::vector<std::string> families;
+  for (const auto& c : calibration)
+    if (std::find(families.begin(), families.end(), c.family) == families.end())
+      families.push_back(c.family);
+  const int W = 300, H = 300, pad = 40;
+  std::ostringstream s;
+  s << "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\""
+    << W * std::max<size_t>(1, families.size()) << "\" height=\"" << H + 40
+    << "\" font-family=\"sans-serif\" font-size=\"11\">\n";
+  const char* colours[] = {"#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"};
+  for (size_t f = 0; f < families.size(); ++f) {
+    const int x0 = static_cast<int>(f) * W + pad, y0 = pad / 2, side = W - 2 * pad + 20;
+    auto X = [&](double v) { return x0 + v * side; };
+    auto Y = [&](double v) { return y0 + (1 - v) * side; };
+    s << "<rect x=\"" << x0 << "\" y=\"" << y0 << "\" width=\"" << side << "\" height=\"" << side
+      << "\" fill=\"none\" stroke=\"#999\"/>\n"
+      << "<line x1=\"" << X(0) << "\" y1=\"" << Y(0) << "\" x2=\"" << X(1) << "\" y2=\"" << Y(1)
+      << "\" stroke=\"#bbb\" stroke-dasharray=\"4 3\"/>\n"
+      << "<text x=\"" << x0 << "\" y=\"" << y0 + side + 28 << "\">" << families[f]
+      << ": observed (y) vs predicted (x) R_vis</text>\n";
+    int k = 0;
+    for (const auto& c : calibration) {
+      if (c.family != families[f] || !c.n) continue;
+      const char* col = colours[k % 6];
+      std::string path;
+      for (const auto& b : c.bins) {
+        if (!b.n) continue;
+        path += (path.empty() ? "M" : " L") + Num(X(b.mean_predicted), 5) + " " +
+                Num(Y(b.mean_observed), 5);
+        s << "<circle cx=\"" << X(b.mean_predicted) << "\" cy=\"" << Y(b.mean_observed) << "\" r=\""
+          << 2 + std::min(6.0, std::sqrt(double(b.n)) / 2) << "\" fill=\"" << col << "\"/>\n";
+      }
+      if (!path.empty())
+        s << "<path d=\"" << path << "\" fill=\"none\" stroke=\"" << col << "\"/>\n";
+      s << "<text x=\"" << x0 + 4 << "\" y=\"" << y0 + 14 + 13 * k << "\" fill=\"" << col << "\">"
+        << c.method << " (n " << c.n << ", rho " << Num(c.spearman, 2) << ")</text>\n";
+      ++k;
+    }
+  }
+  s << "</svg>\n";
+  return s.str();
+}
+
 void WriteBenchReports(const std::vector<BenchRow>& rows, const std::string& dir) {
   fs::create_directories(dir);
+  const auto calibration = CalibratePredictions(rows);
+  WriteFileAtomically((fs::path(dir) / "calibration.md").string(),
+                      CalibrationMarkdown(calibration));
+  WriteFileAtomically((fs::path(dir) / "calibration.svg").string(),
+                      CalibrationPlotSvg(calibration));
   const auto summary = Summarize(rows);
   WriteFileAtomically((fs::path(dir) / "summary.md").string(), SummaryMarkdown(summary));
   WriteFileAtomically((fs::path(dir) / "summary.json").string(),

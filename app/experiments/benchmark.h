@@ -178,6 +178,13 @@ struct BenchRow {
   int chosen = -1;            // candidate index chosen (-1: iteration 0 or no move)
   bool in_collision = false;  // the simulator found the robot pose in collision
   double seconds_plan = 0, seconds_observe = 0;
+  // R_vis the plan predicted for the view chosen (its body prediction,
+  // core/planning/body_visibility.h), compared with n_visible / 17 after
+  // the move; -1: no prediction (iteration 0, no move, a baseline).
+  double predicted_r_vis = -1;
+  // Length of the walk to the chosen base (core/planning/walk.h), m; -1:
+  // no walk (no move, a free camera, no map).
+  double walk_m = -1;
 };
 
 std::string BenchCsvHeader();
@@ -293,9 +300,40 @@ struct MethodSummary {
 std::vector<MethodSummary> Summarize(const std::vector<BenchRow>& rows);
 std::string SummaryMarkdown(const std::vector<MethodSummary>& summary);
 nlohmann::ordered_json SummaryJson(const std::vector<MethodSummary>& summary);
+// How well the plan's predicted R_vis of the chosen view (BenchRow::
+// predicted_r_vis) matches the oracle's after the move (n_visible / 17,
+// detected or not), per family and method, over the steps with a
+// prediction; and the walk to the chosen bases.
+struct CalibrationBin {
+  double lo = 0, hi = 0;  // predicted R_vis in [lo, hi)
+  int n = 0;
+  double mean_predicted = 0, mean_observed = 0;
+};
+struct PredictionCalibration {
+  std::string family, method;
+  int n = 0;            // steps with a prediction
+  double spearman = 0;  // rank correlation of predicted and observed
+  double mean_predicted = 0, mean_observed = 0;
+  double mean_abs_error = 0;         // |predicted - observed|
+  double share_within_2 = 0;         // steps whose keypoint count is within 2 of the prediction
+  std::vector<CalibrationBin> bins;  // 5 bins of width 0.2
+  int walks = 0;                     // steps with a walk (any method)
+  double walk_mean_m = 0, walk_median_m = 0;
+};
+std::vector<PredictionCalibration> CalibratePredictions(const std::vector<BenchRow>& rows);
+std::string CalibrationMarkdown(const std::vector<PredictionCalibration>& calibration);
+// Observed against predicted R_vis, one panel per family, the diagonal and
+// each method's binned means.
+std::string CalibrationPlotSvg(const std::vector<PredictionCalibration>& calibration);
+
+// Spearman's rank correlation (average ranks for ties); 0 when either
+// sample is constant or there are fewer than 2 pairs.
+double SpearmanCorrelation(const std::vector<double>& a, const std::vector<double>& b);
+
 // success.svg, area.svg, r_vis.svg: metric against iteration, one panel per family.
 std::string MetricPlotSvg(const std::vector<MethodSummary>& summary, const std::string& metric);
-// Writes summary.md, summary.json and the three SVGs into `dir`, each by
+// Writes summary.md, summary.json, the three SVGs, calibration.md and
+// calibration.svg into `dir`, each by
 // atomic rename of a temporary file.
 void WriteBenchReports(const std::vector<BenchRow>& rows, const std::string& dir);
 // Writes `text` to `path` via a temporary sibling and rename.

@@ -1,5 +1,6 @@
 #include "app/pipeline/plan_outputs.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <sstream>
@@ -158,7 +159,8 @@ void WritePlanOutputs(const std::string& dir, const PlanRun& run, const PlanOutp
 
 std::string PlanTable(const Plan& plan, int rows) {
   std::ostringstream s;
-  s << "rank    id      x       y     yaw   pitch   S_total   S_v    S_a     S_o   note\n";
+  s << "rank    id      x       y     yaw   pitch   S_total   S_v    S_a     S_o   walk  face  "
+       "kp  note\n";
   int n = 0;
   for (const auto& r : plan.ranked) {
     if (n++ >= rows) break;
@@ -166,13 +168,29 @@ std::string PlanTable(const Plan& plan, int rows) {
     if (r.unmapped_share >= kUnmappedWarnShare)
       std::snprintf(unmapped, sizeof unmapped, "%sunmapped %.0f%%",
                     r.score.reason.empty() ? "" : "; ", 100 * r.unmapped_share);
-    char line[320];
-    std::snprintf(
-        line, sizeof line, "%4d %5d %7.2f %7.2f %6.2f %6.2f   %7.4f %6.3f %6.4f %6.3f   %s%s%s\n",
-        r.rank, r.candidate.id, r.candidate.x, r.candidate.y, r.candidate.yaw, r.candidate.pitch,
-        r.score.S_total, r.score.S_v, r.score.S_a, r.score.S_o,
-        r.candidate.id == plan.recommended_id ? "<- recommended " : "",
-        r.score.reason.empty() ? r.candidate.reason.c_str() : r.score.reason.c_str(), unmapped);
+    char walk[16] = "    -", face[8] = "   -", kp[8] = " -";
+    if (r.walk_m >= 0) std::snprintf(walk, sizeof walk, "%5.1f", r.walk_m);
+    std::string hidden;  // regions the view would show less than half of
+    if (r.body) {
+      std::snprintf(face, sizeof face, "%4s", r.body->face ? "yes" : "no");
+      std::snprintf(kp, sizeof kp, "%2d", r.body->num_keypoints());
+      for (int k = 0; k < kNumBodyRegions; ++k)
+        if (r.body->region_share[k] < 0.5) {
+          std::string name = ToString(static_cast<BodyRegion>(k));
+          std::replace(name.begin(), name.end(), '_', ' ');
+          hidden += (hidden.empty() ? "hides " : ", ") + name;
+        }
+    }
+    std::string note = r.candidate.id == plan.recommended_id ? "<- recommended " : "";
+    note += r.score.reason.empty() ? r.candidate.reason : r.score.reason;
+    note += unmapped;
+    if (!hidden.empty()) note += (note.empty() ? "" : "; ") + hidden;
+    char line[512];
+    std::snprintf(line, sizeof line,
+                  "%4d %5d %7.2f %7.2f %6.2f %6.2f   %7.4f %6.3f %6.4f %6.3f %s %s  %s  %s\n",
+                  r.rank, r.candidate.id, r.candidate.x, r.candidate.y, r.candidate.yaw,
+                  r.candidate.pitch, r.score.S_total, r.score.S_v, r.score.S_a, r.score.S_o, walk,
+                  face, kp, note.c_str());
     s << line;
   }
   s << AnalyzeChoice(plan).Summary() << "\n";

@@ -190,6 +190,16 @@ TargetExtraction ExtractFromCapture(const Capture& c, const BodyModel& model,
   t.estimate_source = in.estimate.source;
   ThrowIfCancelled(cancel);
   t.extraction = ExtractTarget(in, options, cancel);
+  // The body's structure, for the per-view body-part prediction: M_aligned
+  // is the model's mesh when the estimate came with its part labels.
+  TargetState& state = t.extraction.state;
+  if (in.estimate.part_of_vertex.size() == static_cast<size_t>(model.num_vertices()) &&
+      t.extraction.aligned_in_world.rows() == model.num_vertices()) {
+    state.part_of_mesh_vertex = in.estimate.part_of_vertex;
+    state.keypoints_in_world.clear();
+    for (const Eigen::Vector3d& k : CocoKeypointsOfMesh(model, t.extraction.aligned_in_world))
+      state.keypoints_in_world.push_back(k.cast<float>());
+  }
   t.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return t;
 }

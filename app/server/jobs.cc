@@ -107,6 +107,8 @@ PipelineOptions OptionsFromJson(const json& j, PipelineOptions o, int64_t max_ca
       o.plan.top_k = static_cast<int>(IntegerOption(value, key, 1, 100));
     } else if (key == "max_unmapped") {
       o.plan.max_unmapped = ShareOption(value, key);
+    } else if (key == "travel_weight") {
+      o.plan.travel_weight = ShareOption(value, key);
     } else if (key == "min_in_frame") {
       o.plan.evaluator.min_in_frame = ShareOption(value, key);
     } else if (key == "map_occluders") {
@@ -123,7 +125,7 @@ PipelineOptions OptionsFromJson(const json& j, PipelineOptions o, int64_t max_ca
       throw InputError(where, key,
                        "unknown option (known: weights, seed, positions, pitches, top_k, "
                        "generator, map_occluders, "
-                       "min_in_frame, max_unmapped, person)");
+                       "min_in_frame, max_unmapped, travel_weight, person)");
     }
   }
   // One planning job must not take the server's memory and time: the
@@ -320,7 +322,7 @@ void JobQueue::WorkerLoop() {
       cancel.ThrowIfCancelled();
       PlanRun run = PlanCapture(capture, hash, model_, job.options, &cancel);
       cancel.ThrowIfCancelled();  // a plan finished past its budget is not stored either
-      const PlanRecord rec = store_.AddPlan(job.session, PlanRecordFor(run.plan));
+      const PlanRecord rec = store_.AddPlan(job.session, PlanRecordFor(capture, run));
       plan_row = rec.id;
       plans_.Put(rec.id, std::make_shared<PlanContext>(std::move(capture), std::move(run)));
       std::cerr << "serve: plan " << rec.id << " (" << rec.plan_id << ") for " << job.capture_dir

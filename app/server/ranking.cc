@@ -7,6 +7,7 @@
 #include "app/server/http_util.h"
 #include "app/server/review.h"
 #include "core/geometry/error.h"
+#include "core/planning/body_visibility.h"
 #include "core/planning/stability.h"
 
 // Last: see http_util.h.
@@ -42,12 +43,36 @@ std::string CompactCandidates(int64_t row, json plan) {
                                                : json(nullptr);
     };
     const json& b = c["base"];
-    rows.push_back({c["id"], c["rank"], c["position_index"], c["reachable"],
-                    Cut(b["x"].get<double>(), 1e4), Cut(b["y"].get<double>(), 1e4),
-                    Cut(b["z"].get<double>(), 1e4), Cut(b["yaw"].get<double>(), 1e4),
-                    num("pitch", 1e4), num("S_v", 1e6), num("S_a", 1e6), num("S_o", 1e6),
-                    num("S_total", 1e6), c["n_in"], c["n_occ"], num("unmapped_share", 1e4),
-                    num("walk_m", 1e3)});
+    // Which body parts the view would show (core/planning/body_visibility.h):
+    // the face, the COCO keypoints as a bit mask, the six regions' shares.
+    json face = nullptr, keypoints = nullptr, regions = nullptr;
+    if (c.contains("body") && c["body"].is_object()) {
+      const BodyVisibility body = BodyVisibility::FromJson(c["body"]);
+      face = body.face;
+      keypoints = body.keypoints;
+      regions = json::array();
+      for (const double share : body.region_share) regions.push_back(Cut(share, 1e3));
+    }
+    rows.push_back({c["id"],
+                    c["rank"],
+                    c["position_index"],
+                    c["reachable"],
+                    Cut(b["x"].get<double>(), 1e4),
+                    Cut(b["y"].get<double>(), 1e4),
+                    Cut(b["z"].get<double>(), 1e4),
+                    Cut(b["yaw"].get<double>(), 1e4),
+                    num("pitch", 1e4),
+                    num("S_v", 1e6),
+                    num("S_a", 1e6),
+                    num("S_o", 1e6),
+                    num("S_total", 1e6),
+                    c["n_in"],
+                    c["n_occ"],
+                    num("unmapped_share", 1e4),
+                    num("walk_m", 1e3),
+                    face,
+                    keypoints,
+                    regions});
   }
   const json cols = {"id",
                      "rank",
@@ -65,7 +90,10 @@ std::string CompactCandidates(int64_t row, json plan) {
                      "n_in",
                      "n_occ",
                      "unmapped_share",
-                     "walk_m"};
+                     "walk_m",
+                     "face",
+                     "keypoints",
+                     "regions"};
   const auto text = [](const json& j) {
     return j.dump(-1, ' ', false, json::error_handler_t::replace);
   };

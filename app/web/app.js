@@ -281,15 +281,97 @@ function rowNode(c) {
     (typeof c.walk_m === 'number' ? ` · walk ${fmt(c.walk_m, 1)} m` : '') +
     (typeof c.unmapped_share === 'number' && c.unmapped_share >= 0.25
       ? ` · looks across unmapped ground (${Math.round(100 * c.unmapped_share)} % of the body)` : '');
+  if (Array.isArray(c.regions)) pose.after(bodyLine(c));
+  li.dataset.face = c.face === true ? 'true' : (c.face === false ? 'false' : '');
   li.append(img, info);
   li.addEventListener('click', () => select(c.id));
   rowNodes.set(c.id, li);
   return li;
 }
 
+// ------------------------------------------------------- body parts --
+
+// The regions of plan_json.candidates[].body, in the compact rows' order.
+const REGIONS = ['head', 'torso', 'left arm', 'right arm', 'left leg', 'right leg'];
+const COCO = ['nose', 'left eye', 'right eye', 'left ear', 'right ear', 'left shoulder',
+  'right shoulder', 'left elbow', 'right elbow', 'left wrist', 'right wrist', 'left hip',
+  'right hip', 'left knee', 'right knee', 'left ankle', 'right ankle'];
+
+function keypointCount(mask) {
+  let n = 0;
+  for (let k = 0; k < COCO.length; ++k) if (mask & (1 << k)) ++n;
+  return n;
+}
+
+// A small figure seen from the front (the person's left on the right), each
+// region filled by its predicted visible share, and the words beside it.
+function bodyLine(c) {
+  const NS = 'http://www.w3.org/2000/svg';
+  const div = document.createElement('div');
+  div.className = 'body small';
+  const svg = document.createElementNS(NS, 'svg');
+  svg.setAttribute('viewBox', '0 0 22 34');
+  svg.setAttribute('role', 'img');
+  // [region index, element, attributes]
+  const shapes = [
+    [0, 'circle', { cx: 11, cy: 4, r: 3.5 }],
+    [1, 'rect', { x: 7, y: 8.5, width: 8, height: 11, rx: 1 }],
+    [2, 'rect', { x: 16, y: 8.5, width: 3, height: 11, rx: 1 }],
+    [3, 'rect', { x: 3, y: 8.5, width: 3, height: 11, rx: 1 }],
+    [4, 'rect', { x: 11.5, y: 20.5, width: 3.5, height: 13, rx: 1 }],
+    [5, 'rect', { x: 7, y: 20.5, width: 3.5, height: 13, rx: 1 }],
+  ];
+  for (const [r, kind, attrs] of shapes) {
+    const el = document.createElementNS(NS, kind);
+    for (const [k, v] of Object.entries(attrs)) el.setAttribute(k, v);
+    const share = Math.max(0, Math.min(1, c.regions[r]));
+    // grey (not seen) to green (all seen)
+    const mix = (a, b) => Math.round(a + (b - a) * share);
+    el.setAttribute('fill', `rgb(${mix(90, 60)},${mix(96, 200)},${mix(104, 90)})`);
+    const t = document.createElementNS(NS, 'title');
+    t.textContent = `${REGIONS[r]} ${Math.round(100 * share)} %`;
+    el.appendChild(t);
+    svg.appendChild(el);
+  }
+  const n = keypointCount(c.keypoints || 0);
+  const hidden = REGIONS.filter((_, r) => c.regions[r] < 0.5);
+  svg.setAttribute('aria-label', REGIONS.map((name, r) => `${name} ${Math.round(100 * c.regions[r])} %`).join(', '));
+  const words = document.createElement('span');
+  words.className = 'body-words';
+  words.textContent = `${c.face ? 'face' : 'no face'} · ${n}/17 keypoints` +
+    (hidden.length ? ` · hides ${hidden.join(', ')}` : ' · every region half or more');
+  div.append(svg, words);
+  return div;
+}
+
+// The operator's body filter: does candidate c pass?
+function passesBodyFilter(c, f) {
+  if (!f) return true;
+  if (!Array.isArray(c.regions)) return false;
+  const half = (r) => c.regions[r] >= 0.5;
+  switch (f) {
+    case 'face': return c.face === true;
+    case 'head': return half(0);
+    case 'torso': return half(1);
+    case 'arms': return half(2) && half(3);
+    case 'legs': return half(4) && half(5);
+    case 'kp12': return keypointCount(c.keypoints || 0) >= 12;
+    default: return true;
+  }
+}
+
 function renderRanked() {
   const ol = $('ranked');
-  const rows = S.ranked.slice(0, RANKED_SHOWN);
+  const filter = $('body-filter').value;
+  const hasBody = S.candidates.some((c) => Array.isArray(c.regions));
+  $('body-filter').disabled = !hasBody;
+  $('body-filter-label').title = hasBody ? '' : 'this plan has no body-part prediction (a mesh estimate without part labels)';
+  const matching = filter ? S.ranked.filter((c) => passesBodyFilter(c, filter)) : S.ranked;
+  $('body-filter-note').textContent = filter
+    ? `${matching.length} of ${S.ranked.length} views` +
+      (matching.length && !matching[0].eligible ? ' (none of them can be recommended)' : '')
+    : '';
+  const rows = matching.slice(0, RANKED_SHOWN);
   const sel = pickedId();
   // The picked candidate is always in the list, first when it ranks below
   // the rows shown, so the operator sees what Approve sends.
@@ -2047,6 +2129,7 @@ function init() {
     showWeights();
     scheduleRanking();
   });
+  $('body-filter').addEventListener('change', () => renderRanked());
   $('approve').addEventListener('click', () => decide('approve'));
   $('override').addEventListener('click', () => decide('override'));
   $('override-custom').addEventListener('click', () => { if (S.pick.kind === 'custom') decide('override'); });

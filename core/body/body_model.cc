@@ -368,6 +368,29 @@ std::array<Eigen::Vector3d, kNumCocoKeypoints> CocoKeypoints(const BodyModel& mo
   return out;
 }
 
+std::array<Eigen::Vector3d, kNumCocoKeypoints> CocoKeypointsOfMesh(const BodyModel& model,
+                                                                   const VertexMatrix& vertices) {
+  if (vertices.rows() != model.num_vertices())
+    throw InputError("keypoints", "mesh",
+                     "has " + std::to_string(vertices.rows()) + " vertices, the body model " +
+                         std::to_string(model.num_vertices()));
+  std::array<Eigen::Vector3d, kNumCocoKeypoints> out;
+  for (int k = 0; k < kNumCocoKeypoints; ++k) {
+    const KeypointSource& s = model.keypoints[k];
+    if (s.kind == KeypointSource::Kind::kVertex) {
+      out[k] = vertices.row(s.index).transpose();
+    } else {
+      Eigen::Vector3d j = Eigen::Vector3d::Zero();
+      for (Eigen::SparseMatrix<double, Eigen::RowMajor>::InnerIterator it(model.J_regressor,
+                                                                          s.index);
+           it; ++it)
+        j += it.value() * vertices.row(it.col()).transpose();
+      out[k] = j;
+    }
+  }
+  return out;
+}
+
 // ---- parts ----------------------------------------------------------------------------
 
 PartSubmesh ExtractPartSubmesh(const BodyModel& model, const VertexMatrix& vertices,

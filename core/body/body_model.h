@@ -159,6 +159,14 @@ PosedBody PoseBody(const BodyModel& model, const BodyParams& params);
 std::array<Eigen::Vector3d, kNumCocoKeypoints> CocoKeypoints(const BodyModel& model,
                                                              const PosedBody& posed);
 
+// The 17 COCO keypoints of a mesh with the model's topology (N x 3, any
+// frame): face keypoints are its vertices, joint keypoints J_regressor
+// applied to it (SMPL's usual regression of joints from a posed mesh; for a
+// rigidly moved PoseBody output it equals CocoKeypoints moved alike, to the
+// regressor's accuracy). Throws InputError when the row count is not N.
+std::array<Eigen::Vector3d, kNumCocoKeypoints> CocoKeypointsOfMesh(const BodyModel& model,
+                                                                   const VertexMatrix& vertices);
+
 // ---- rotations ------------------------------------------------------------------
 
 // Rodrigues' formula: axis-angle (rad) -> rotation matrix, accurate near 0

@@ -21,6 +21,15 @@ struct TargetState {
   std::vector<Eigen::Vector3f> background_points_in_world;
   // Where the generators aim the candidates: the target's centroid, world, m.
   Eigen::Vector3d target_centroid_in_world = Eigen::Vector3d::Zero();
+
+  // The body's structure, when M_aligned is the body model's mesh (an SMPL
+  // estimate or the template fit; empty for a mesh-file estimate): the part
+  // of each mesh vertex (BodyPartNames() index) and the 17 COCO keypoints of
+  // the aligned body (world, m, COCO order). Not scored (Eq. 2-3 use the
+  // vertices only): they say which body parts a view would show
+  // (core/planning/body_visibility.h).
+  std::vector<int> part_of_mesh_vertex;
+  std::vector<Eigen::Vector3f> keypoints_in_world;
 };
 
 }  // namespace oanbv

@@ -273,4 +273,18 @@ std::vector<std::uint8_t> OccludedVertexFlags(const TargetState& state, const Ca
   return OaNbvScorer(state, camera, options).OccludedFlags(candidate);
 }
 
+std::vector<std::uint8_t> InImageFlags(const std::vector<Eigen::Vector3f>& points_in_world,
+                                       const PinholeCamera& camera,
+                                       const Rigid3d& world_from_camera) {
+  const CameraF c = MakeCameraF(camera, world_from_camera);
+  std::vector<std::uint8_t> flags(points_in_world.size(), 0);
+  for (size_t i = 0; i < points_in_world.size(); ++i) {
+    int front = 0, in = 0;
+    const Eigen::Vector3f& x = points_in_world[i];
+    ProjectVertex(c, x.x(), x.y(), x.z(), &front, &in);
+    flags[i] = static_cast<std::uint8_t>(in);
+  }
+  return flags;
+}
+
 }  // namespace oanbv

@@ -176,6 +176,13 @@ std::vector<std::uint8_t> OccludedVertexFlags(const TargetState& state, const Ca
                                               const PinholeCamera& camera,
                                               const EvaluatorOptions& options);
 
+// One flag per point: 1 iff it is in front of a camera at world_from_camera
+// and projects inside the image, the in-image test of n_in (same float
+// arithmetic), e.g. for points that are not mesh vertices.
+std::vector<std::uint8_t> InImageFlags(const std::vector<Eigen::Vector3f>& points_in_world,
+                                       const PinholeCamera& camera,
+                                       const Rigid3d& world_from_camera);
+
 // The definition above, plainly: for every candidate, every in-image vertex
 // is tested against every scene point. O(candidates x n_in x points); for
 // tests and as the oracle. Same validation and result as ScoreCandidates.

@@ -1,12 +1,14 @@
 #include "core/planning/plan.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <limits>
 #include <sstream>
+#include <thread>
 
 #include "core/geometry/error.h"
 #include "core/planning/stability.h"
@@ -37,6 +39,12 @@ bool PlanOptions::IsValid(std::string* error) const {
     if (error) *error = "max_unmapped must be in [0, 1] (got " + std::to_string(max_unmapped) + ")";
     return false;
   }
+  if (!(travel_weight >= 0 && travel_weight <= 1)) {
+    if (error)
+      *error = "travel_weight must be in [0, 1] S_total per metre (got " +
+               std::to_string(travel_weight) + ")";
+    return false;
+  }
   return true;
 }
 
@@ -61,13 +69,14 @@ namespace {
 // the lower id.
 
 bool RanksBefore(const RankedCandidate& a, const RankedCandidate& b, double floor,
-                 double max_unmapped) {
+                 double max_unmapped, double travel_weight = 0.0) {
   const bool ea = IsEligible(a, floor), eb = IsEligible(b, floor);
   if (ea != eb) return ea;
   const bool ma = max_unmapped > 0 && a.unmapped_share < max_unmapped;
   const bool mb = max_unmapped > 0 && b.unmapped_share < max_unmapped;
   if (ma != mb) return ma;
-  if (a.score.S_total != b.score.S_total) return a.score.S_total > b.score.S_total;
+  const double ka = RankingScore(a, travel_weight), kb = RankingScore(b, travel_weight);
+  if (ka != kb) return ka > kb;
   return a.candidate.id < b.candidate.id;
 }
 
@@ -94,12 +103,17 @@ std::vector<RankedCandidate> RankCandidates(const std::vector<Candidate>& candid
   return out;
 }
 
+double RankingScore(const RankedCandidate& r, double travel_weight) {
+  return travel_weight > 0 && r.walk_m > 0 ? r.score.S_total - travel_weight * r.walk_m
+                                           : r.score.S_total;
+}
+
 void RankPlan(Plan* plan) {
   const double floor = plan->options.evaluator.min_in_frame,
-               max_unmapped = plan->options.max_unmapped;
+               max_unmapped = plan->options.max_unmapped, travel = plan->options.travel_weight;
   std::stable_sort(plan->ranked.begin(), plan->ranked.end(),
                    [&](const RankedCandidate& a, const RankedCandidate& b) {
-                     return RanksBefore(a, b, floor, max_unmapped);
+                     return RanksBefore(a, b, floor, max_unmapped, travel);
                    });
   for (size_t i = 0; i < plan->ranked.size(); ++i) plan->ranked[i].rank = static_cast<int>(i) + 1;
   plan->recommended_id = !plan->ranked.empty() && IsEligible(plan->ranked[0], floor)
@@ -156,7 +170,7 @@ std::string StateFingerprint(const TargetState& s) {
 }
 
 json OptionsJson(const PlanOptions& o) {
-  return {
+  json j = {
       {"generator", ToString(o.generator.kind)},
       {"seed", o.generator.seed},
       {"num_positions", o.generator.elevation.num_positions},
@@ -180,6 +194,10 @@ json OptionsJson(const PlanOptions& o) {
       {"map_spacing", o.map.spacing},
       {"map_keep_out_radius", o.map.keep_out_radius},
       {"top_k", o.top_k}};
+  // Written only when on: a plan without it is the paper's ranking, and its
+  // id (a hash of these options) stays what it was.
+  if (o.travel_weight > 0) j["travel_weight"] = o.travel_weight;
+  return j;
 }
 
 double Secs(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
@@ -231,6 +249,32 @@ Plan MakePlan(const TargetState& state, const PinholeCamera& camera, const Gener
         r.walk_m = w.found ? w.length_m : -1;
       }
   }
+  if (HasBodyStructure(state)) {
+    // The body parts and keypoints each view would show, by the same
+    // occlusion test (shown, not scored).
+    const BodyVisibilityPredictor body(state, camera, options.evaluator);
+    std::vector<RankedCandidate*> seeing;
+    for (auto& r : p.ranked)
+      if (r.score.n_in > 0) seeing.push_back(&r);
+    // Candidates split over the scorer's threads (Predict is const).
+    const size_t n_threads =
+        std::max<size_t>(1, std::min<size_t>(options.evaluator.num_threads, seeing.size()));
+    std::atomic<size_t> next{0};
+    auto work = [&] {
+      for (size_t i; !IsCancelled(cancel) && (i = next.fetch_add(1)) < seeing.size();)
+        seeing[i]->body = body.Predict(seeing[i]->candidate);
+    };
+    std::vector<std::thread> threads;
+    for (size_t t = 1; t < n_threads; ++t) threads.emplace_back(work);
+    work();
+    for (auto& t : threads) t.join();
+    ThrowIfCancelled(cancel);
+  } else {
+    p.notes.push_back(
+        "no body-part prediction: the estimate is a mesh without the body model's part labels");
+  }
+  const auto t3 = std::chrono::steady_clock::now();
+  p.seconds_body = Secs(t2, t3);
   RankPlan(&p);
   const int by_score = ev.best >= 0 ? set.candidates[ev.best].id : -1;
   if (const RankedCandidate* best = p.Recommended()) {
@@ -310,7 +354,8 @@ json Plan::ToJson() const {
   j["evaluator_message"] = evaluator_message;
   j["providers"] = providers;
   j["notes"] = notes;
-  j["timing"] = {{"generate_s", seconds_generate}, {"score_s", seconds_score}};
+  j["timing"] = {
+      {"generate_s", seconds_generate}, {"score_s", seconds_score}, {"body_s", seconds_body}};
   json cands = json::array();
   for (const auto& r : ranked) {
     const Candidate& c = r.candidate;
@@ -335,6 +380,7 @@ json Plan::ToJson() const {
          {"S_total", s.S_total},
          {"unmapped_share", r.unmapped_share >= 0 ? json(r.unmapped_share) : json(nullptr)},
          {"walk_m", r.walk_m >= 0 ? json(r.walk_m) : json(nullptr)},
+         {"body", r.body ? r.body->ToJson() : json(nullptr)},
          {"reason", s.reason}});
   }
   j["candidates"] = cands;
@@ -430,7 +476,8 @@ Plan Plan::FromJson(const json& j) {
     if (o.contains("map_occluders") && !o["map_occluders"].is_boolean())
       throw InputError("plan", "options.map_occluders", "must be true or false");
     p.options.map_occluders = o.value("map_occluders", false);
-    p.options.max_unmapped = o.value("max_unmapped", 0.0);  // older plans: no preference
+    p.options.max_unmapped = o.value("max_unmapped", 0.0);    // older plans: no preference
+    p.options.travel_weight = o.value("travel_weight", 0.0);  // absent: off
     p.options.map.min_face_height = o.value("map_min_face_height", p.options.map.min_face_height);
     p.options.map.spacing = o.value("map_spacing", p.options.map.spacing);
     p.options.map.keep_out_radius = o.value("map_keep_out_radius", p.options.map.keep_out_radius);
@@ -470,6 +517,7 @@ Plan Plan::FromJson(const json& j) {
       if (c.contains("unmapped_share") && c["unmapped_share"].is_number())
         r.unmapped_share = c["unmapped_share"].get<double>();
       if (c.contains("walk_m") && c["walk_m"].is_number()) r.walk_m = c["walk_m"].get<double>();
+      if (c.contains("body") && !c["body"].is_null()) r.body = BodyVisibility::FromJson(c["body"]);
       r.score.S_v = Num(c, "S_v");
       r.score.S_a = Num(c, "S_a");
       r.score.S_o = Num(c, "S_o");

@@ -4,6 +4,7 @@
 // JSON schema: docs/PLAN_SCHEMA.md.
 #pragma once
 
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -11,6 +12,7 @@
 
 #include "core/geometry/hash.h"
 #include "core/perception/target_state.h"
+#include "core/planning/body_visibility.h"
 #include "core/planning/candidates.h"
 #include "core/planning/evaluator.h"
 #include "core/planning/map_occluders.h"
@@ -47,6 +49,12 @@ struct PlanOptions {
   // no preference (the paper). In [0, 1]. MakePlan computes the shares when
   // the input has an elevation map.
   double max_unmapped = 0.25;
+  // Travel weight lambda, S_total per metre: the ranking orders eligible
+  // views by S_total - lambda * walk_m (RankingScore), so of two views
+  // that score alike the nearer is recommended. 0 = off, the paper's
+  // ranking (the default). Candidates without a walk (no map) pay nothing.
+  // In [0, 1]. Shown, never part of S_total.
+  double travel_weight = 0.0;
   bool IsValid(std::string* error) const;
 };
 
@@ -62,6 +70,10 @@ struct RankedCandidate {
   // (core/planning/walk.h), m; -1 = no walk (unreachable, or no map).
   // Shown, not scored.
   double walk_m = -1;
+  // Which body parts the view would show (core/planning/body_visibility.h),
+  // for candidates with n_in > 0 when the target carries the body's
+  // structure; unset otherwise. Shown, not scored.
+  std::optional<BodyVisibility> body;
 };
 
 struct Plan {
@@ -90,7 +102,7 @@ struct Plan {
   std::string generator_message, evaluator_message;
   std::vector<std::string> providers;  // "mask: capture", "human: sim-noisy-gt", ...
   std::vector<std::string> notes;      // fallbacks and other things the operator should know
-  double seconds_generate = 0, seconds_score = 0;
+  double seconds_generate = 0, seconds_score = 0, seconds_body = 0;
 
   const RankedCandidate* Recommended() const;
   const RankedCandidate* FindCandidate(int candidate_id) const;
@@ -98,6 +110,11 @@ struct Plan {
   // Throws InputError naming the field on malformed input.
   static Plan FromJson(const nlohmann::json& j);
 };
+
+// The key the ranking orders a tier by: S_total - travel_weight * walk_m
+// (walk_m < 0, no walk, counts as 0). Equals S_total when the travel
+// weight is 0.
+double RankingScore(const RankedCandidate& candidate, double travel_weight);
 
 // Ranks evaluated candidates: the eligible ones (reachable, n_in > 0 and
 // S_v >= min_in_frame) by S_total descending (ties: lower id), then the rest
@@ -114,8 +131,9 @@ bool IsEligible(const RankedCandidate& candidate, double min_in_frame);
 // Orders plan->ranked by the plan's rule and renumbers the ranks: eligible
 // candidates (reachable, n_in > 0, S_v >= options.evaluator.min_in_frame)
 // first; among them those with unmapped_share < options.max_unmapped first
-// (a share of -1, no map, counts as mapped); then by S_total descending,
-// ties to the lower id. recommended_id becomes the first if it is eligible,
+// (a share of -1, no map, counts as mapped); then by RankingScore (S_total
+// less the travel penalty, options.travel_weight) descending, ties to the
+// lower id. recommended_id becomes the first if it is eligible,
 // else -1. MakePlan and Reweighted use it.
 void RankPlan(Plan* plan);
 

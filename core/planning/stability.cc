@@ -37,9 +37,9 @@ bool StabilityOptions::IsValid(std::string* error) const {
   return true;
 }
 
-W NearestOvertakingWeights(const W& w0, const W& d, bool* found) {
+W NearestOvertakingWeights(const W& w0, const W& d, bool* found, double k) {
   *found = false;
-  if (Dot(w0, d) >= 0) {
+  if (Dot(w0, d) >= k) {
     *found = true;
     return w0;
   }
@@ -55,7 +55,7 @@ W NearestOvertakingWeights(const W& w0, const W& d, bool* found) {
   const W dp{d[0] - mean, d[1] - mean, d[2] - mean};
   const double n2 = Dot(dp, dp);
   if (n2 > 1e-30) {
-    const double t = -Dot(w0, d) / n2;
+    const double t = (k - Dot(w0, d)) / n2;
     const W p{w0[0] + t * dp[0], w0[1] + t * dp[1], w0[2] + t * dp[2]};
     if (p[0] >= 0 && p[1] >= 0 && p[2] >= 0) consider(p);
   }
@@ -64,7 +64,7 @@ W NearestOvertakingWeights(const W& w0, const W& d, bool* found) {
   for (int a = 0; a < 3; ++a)
     for (int b = a + 1; b < 3; ++b) {
       if (d[a] == d[b]) continue;
-      const double t = d[a] / (d[a] - d[b]);  // w = (1 - t) e_a + t e_b
+      const double t = (d[a] - k) / (d[a] - d[b]);  // w = (1 - t) e_a + t e_b
       if (!(t >= 0 && t <= 1)) continue;
       W w{0, 0, 0};
       w[a] = 1 - t;
@@ -86,6 +86,10 @@ ChoiceStability AnalyzeChoice(const Plan& plan, const StabilityOptions& o) {
   s.recommended_id = rec->candidate.id;
   s.recommended_S_total = rec->score.S_total;
   const double floor = ev.min_in_frame, max_unmapped = plan.options.max_unmapped;
+  const double travel = plan.options.travel_weight;
+  // The ranking key and the travel penalty in it (0 without a travel weight).
+  auto key = [&](const RankedCandidate& r) { return RankingScore(r, travel); };
+  auto penalty = [&](const RankedCandidate& r) { return r.score.S_total - key(r); };
   auto mapped = [&](const RankedCandidate& r) {
     return max_unmapped > 0 && r.unmapped_share < max_unmapped;
   };
@@ -100,10 +104,10 @@ ChoiceStability AnalyzeChoice(const Plan& plan, const StabilityOptions& o) {
     if (s.runner_up_id < 0 && r.candidate.position_index != rec->candidate.position_index &&
         r.candidate.id != rec->candidate.id) {
       s.runner_up_id = r.candidate.id;
-      s.margin = rec->score.S_total - r.score.S_total;
+      s.margin = key(*rec) - key(r);
     }
     // 3. Within `near`.
-    if (rec->score.S_total - r.score.S_total <= o.near) {
+    if (key(*rec) - key(r) <= o.near) {
       auto [it, added] = group_of.emplace(r.candidate.position_index, groups.size());
       if (added) groups.emplace_back();
       groups[it->second].push_back(r.candidate.id);
@@ -112,12 +116,13 @@ ChoiceStability AnalyzeChoice(const Plan& plan, const StabilityOptions& o) {
     if (r.candidate.id == rec->candidate.id) continue;
     const W sj = Components(r);
     const W d{sj[0] - si[0], sj[1] - si[1], sj[2] - si[2]};
-    // j can overtake i only where w . d > 0 (or = 0 when j has the lower
+    // j can overtake i only where w . d > k (or = k when j has the lower
     // id: ties go to it), and on the simplex max(w . d) = max_k d_k.
+    const double head_start = penalty(r) - penalty(*rec);
     const double most = std::max({d[0], d[1], d[2]});
-    if (most < 0 || (most == 0 && r.candidate.id > rec->candidate.id)) continue;
+    if (most < head_start || (most == head_start && r.candidate.id > rec->candidate.id)) continue;
     bool found = false;
-    const W w = NearestOvertakingWeights(s.weights, d, &found);
+    const W w = NearestOvertakingWeights(s.weights, d, &found, head_start);
     if (!found) continue;
     const double dist = Distance(w, s.weights);
     if (dist < s.flip_distance) {

@@ -4,6 +4,10 @@
 // Three numbers, all from the plan's own ranking rule (RankPlan) and Eq. 2
 // (S_total = w_v S_v + w_a S_a + w_o S_o) with the plan's weights w0:
 //
+// With a travel weight (PlanOptions::travel_weight) the rule orders by
+// RankingScore = S_total - lambda * walk_m, and the three numbers use it:
+// j overtakes i where w . d >= lambda (walk_j - walk_i).
+//
 //   1. The margin: S_total of the recommendation i* minus that of the best
 //      other view. "Other view" means another base position
 //      (Candidate::position_index): the same base at a neighbouring pitch is
@@ -72,9 +76,12 @@ struct ChoiceStability {
 // Throws InputError for invalid options.
 ChoiceStability AnalyzeChoice(const Plan& plan, const StabilityOptions& options = {});
 
-// The nearest point to w0 (on the simplex) of {w on the simplex : w . d >= 0};
-// `found` false when there is none. w0 must lie on the simplex.
+// The nearest point to w0 (on the simplex) of {w on the simplex : w . d >= k};
+// `found` false when there is none. w0 must lie on the simplex. k is the
+// rival's head start in the ranking key: 0 without a travel weight, else
+// travel_weight * (walk_j - walk_i).
 std::array<double, 3> NearestOvertakingWeights(const std::array<double, 3>& w0,
-                                               const std::array<double, 3>& d, bool* found);
+                                               const std::array<double, 3>& d, bool* found,
+                                               double k = 0.0);
 
 }  // namespace oanbv

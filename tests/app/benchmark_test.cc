@@ -82,6 +82,19 @@ TEST(Benchmark, MapOccludersAreAMethodOfTheirOwn) {
   ASSERT_EQ(by["oanbv:elevation"].size(), by["oanbv+map:elevation"].size());
   EXPECT_EQ(by["oanbv:elevation"][0].n_visible,
             by["oanbv+map:elevation"][0].n_visible);  // iteration 0
+  // Every move records the plan's predicted R_vis and the walk there.
+  int moves = 0;
+  for (const auto& r : rows) {
+    if (r.iteration == 0 || r.chosen < 0) {
+      EXPECT_EQ(r.predicted_r_vis, -1);
+      continue;
+    }
+    ++moves;
+    EXPECT_GE(r.predicted_r_vis, 0) << r.method << " trial " << r.trial;
+    EXPECT_LE(r.predicted_r_vis, 1);
+    EXPECT_GT(r.walk_m, 0) << r.method << " trial " << r.trial;
+  }
+  EXPECT_GT(moves, 0);
 }
 
 // --estimator none: the target at every view is the body model fitted to
@@ -203,6 +216,82 @@ TEST(Benchmark, CsvRoundTripsAndToleratesATornLine) {
   EXPECT_EQ(rows[0].method, "oanbv:shell");
   EXPECT_DOUBLE_EQ(rows[0].area, 0.0123);
   EXPECT_DOUBLE_EQ(rows[0].mpvpe_mm, 234.5);
+  EXPECT_EQ(rows[0].predicted_r_vis, -1);
+  EXPECT_EQ(rows[0].walk_m, -1);
+  // The prediction and the walk round-trip; the header before them still reads.
+  r.predicted_r_vis = 12.0 / 17;
+  r.walk_m = 2.375;
+  {
+    std::ofstream out(path);
+    out << BenchCsvHeader() << "\n" << ToCsvLine(r) << "\n";
+  }
+  const auto back = ReadBenchCsv(path);
+  ASSERT_EQ(back.size(), 1u);
+  EXPECT_NEAR(back[0].predicted_r_vis, 12.0 / 17, 1e-6);
+  EXPECT_DOUBLE_EQ(back[0].walk_m, 2.375);
+  {
+    std::string line = ToCsvLine(r);  // the 23 columns of the older header
+    for (int cut = 0; cut < 3; ++cut) line = line.substr(0, line.rfind(','));
+    std::ofstream out(path);
+    out << "family,env,seed,trial,method,iteration,success,area,r_vis,n_visible,mpvpe_mm,"
+           "n_candidates,n_reachable,n_in_obstacle,chosen,in_collision,seconds_plan,"
+           "seconds_observe,detector,success_model,success_hog,hog_boxes,end\n"
+        << line << ",1\n";
+  }
+  const auto older = ReadBenchCsv(path);
+  ASSERT_EQ(older.size(), 1u);
+  EXPECT_EQ(older[0].predicted_r_vis, -1);
+  EXPECT_DOUBLE_EQ(older[0].area, 0.0123);
+}
+
+TEST(Benchmark, SpearmanCorrelationOfKnownSamples) {
+  EXPECT_DOUBLE_EQ(SpearmanCorrelation({1, 2, 3, 4}, {10, 20, 30, 40}), 1.0);
+  EXPECT_DOUBLE_EQ(SpearmanCorrelation({1, 2, 3, 4}, {4, 3, 2, 1}), -1.0);
+  // Monotone but not linear: still 1.
+  EXPECT_DOUBLE_EQ(SpearmanCorrelation({1, 2, 3, 4, 5}, {1, 4, 9, 16, 1000}), 1.0);
+  // Ties take average ranks: a = (1, 2.5, 2.5, 4), b = (1, 2, 3, 4) -> 0.9487.
+  EXPECT_NEAR(SpearmanCorrelation({0.1, 0.5, 0.5, 0.9}, {1, 2, 3, 4}), 0.948683, 1e-6);
+  EXPECT_EQ(SpearmanCorrelation({1, 1, 1}, {1, 2, 3}), 0.0);
+  EXPECT_EQ(SpearmanCorrelation({1}, {2}), 0.0);
+}
+
+TEST(Benchmark, CalibrationComparesThePredictionWithTheOracleAfterTheMove) {
+  std::vector<BenchRow> rows;
+  // Predicted 17/17 -> observed 15; 10/17 -> 11; 3/17 -> 0 (a bad miss);
+  // iteration 0 and rows without a prediction do not count.
+  const int predicted[] = {17, 10, 3, -1};
+  const int observed[] = {15, 11, 0, 9};
+  for (int i = 0; i < 4; ++i) {
+    BenchRow r;
+    r.family = "indoor";
+    r.method = "oanbv:elevation";
+    r.trial = i;
+    r.iteration = 1;
+    r.predicted_r_vis = predicted[i] < 0 ? -1 : predicted[i] / 17.0;
+    r.n_visible = observed[i];
+    r.walk_m = 1.0 + i;
+    rows.push_back(r);
+    r.iteration = 0;
+    r.predicted_r_vis = 0.5;
+    rows.push_back(r);
+  }
+  const auto c = CalibratePredictions(rows);
+  ASSERT_EQ(c.size(), 1u);
+  EXPECT_EQ(c[0].n, 3);
+  EXPECT_DOUBLE_EQ(c[0].spearman, 1.0);
+  EXPECT_NEAR(c[0].mean_predicted, 30.0 / 51, 1e-12);
+  EXPECT_NEAR(c[0].mean_observed, 26.0 / 51, 1e-12);
+  EXPECT_NEAR(c[0].mean_abs_error, (2 + 1 + 3) / 51.0, 1e-12);
+  EXPECT_NEAR(c[0].share_within_2, 2.0 / 3, 1e-12);
+  EXPECT_EQ(c[0].walks, 4);
+  EXPECT_DOUBLE_EQ(c[0].walk_mean_m, 2.5);
+  EXPECT_DOUBLE_EQ(c[0].walk_median_m, 2.5);
+  EXPECT_EQ(c[0].bins[0].n, 1);  // 3/17 = 0.18
+  EXPECT_EQ(c[0].bins[2].n, 1);  // 10/17 = 0.59
+  EXPECT_EQ(c[0].bins[4].n, 1);  // 17/17 = 1, the last bin includes 1
+  const std::string md = CalibrationMarkdown(c);
+  EXPECT_NE(md.find("| indoor | oanbv:elevation | 3 | 1.000 |"), std::string::npos) << md;
+  EXPECT_NE(CalibrationPlotSvg(c).find("<circle"), std::string::npos);
 }
 
 TEST(Benchmark, SummaryTakesThePeakOverIterations) {

@@ -133,13 +133,81 @@ TEST(PlanCli, PaperFlagDropsBothExtensionsAndTheFloorIsChecked) {
   ASSERT_EQ(def.exit_code, 0) << def.err;
   EXPECT_EQ(nlohmann::json::parse(def.out)["options"]["min_in_frame"], 0.25);
   const std::string out = test::TempDir("out") + "/plan";
-  for (const std::string flags : {"--min-in-frame 1.5", "--min-in-frame -0.1", "--min-in-frame nan",
-                                  "--paper --min-in-frame 0.3", "--paper --no-map-occluders",
-                                  "--max-unmapped 2", "--paper --max-unmapped 0.5"}) {
+  for (const std::string flags :
+       {"--min-in-frame 1.5", "--min-in-frame -0.1", "--min-in-frame nan",
+        "--paper --min-in-frame 0.3", "--paper --no-map-occluders", "--max-unmapped 2",
+        "--paper --max-unmapped 0.5", "--travel-weight 2", "--travel-weight -1",
+        "--paper --travel-weight 0.1"}) {
     const auto r = test::RunCli(common + " " + flags + " --out " + out);
     EXPECT_EQ(r.exit_code, 2) << flags << ": " << r.err;
     EXPECT_FALSE(fs::exists(out)) << flags;
   }
+}
+
+// Every candidate that sees the person carries its body prediction, and
+// the table says what the views would show; the travel weight orders by
+// S_total - lambda * walk_m and is recorded only when on.
+TEST(PlanCli, ThePlanPredictsTheBodyPartsAndTheTravelWeightPrefersNearerViews) {
+  const std::string cap = FixtureDir();
+  const std::string common = "plan " + cap + " --positions 30 --pitches 3 --seed 5 --no-previews";
+  const auto def = test::RunCli(common + " --json");
+  ASSERT_EQ(def.exit_code, 0) << def.err;
+  const nlohmann::json j = nlohmann::json::parse(def.out);
+  EXPECT_FALSE(j["options"].contains("travel_weight"));
+  int with_body = 0, seeing = 0;
+  for (const auto& c : j["candidates"]) {
+    if (c["n_in"].get<int>() == 0) {
+      EXPECT_TRUE(c["body"].is_null());
+      continue;
+    }
+    ++seeing;
+    ASSERT_TRUE(c["body"].is_object()) << c.dump();
+    ++with_body;
+    for (const char* region : {"head", "torso", "left_arm", "right_arm", "left_leg", "right_leg"}) {
+      const double v = c["body"][region].get<double>();
+      EXPECT_GE(v, 0);
+      EXPECT_LE(v, 1);
+    }
+    EXPECT_NEAR(c["body"]["r_vis"].get<double>(), c["body"]["keypoints"].size() / 17.0, 1e-4);
+  }
+  EXPECT_GT(seeing, 0);
+  EXPECT_EQ(with_body, seeing);
+  const auto table = test::RunCli(common);
+  ASSERT_EQ(table.exit_code, 0) << table.err;
+  EXPECT_NE(table.out.find("walk  face  kp"), std::string::npos) << table.out;
+
+  // The travel weight: i* is the best by S_total - lambda * walk_m.
+  const auto far = test::RunCli(common + " --json --travel-weight 0.05");
+  ASSERT_EQ(far.exit_code, 0) << far.err;
+  const nlohmann::json t = nlohmann::json::parse(far.out);
+  EXPECT_EQ(t["options"]["travel_weight"], 0.05);
+  EXPECT_NE(t["plan_id"], j["plan_id"]);
+  const auto key = [](const nlohmann::json& c) {
+    const double walk = c["walk_m"].is_number() ? c["walk_m"].get<double>() : 0.0;
+    return c["S_total"].get<double>() - 0.05 * walk;
+  };
+  // The rule's tiers (eligible and mapped, eligible, the rest); within the
+  // first, the key never rises down the list, and i* heads it.
+  const auto tier = [](const nlohmann::json& c) {
+    const bool eligible =
+        c["reachable"].get<bool>() && c["n_in"].get<int>() > 0 && c["S_v"].get<double>() >= 0.25;
+    const bool mapped = c["unmapped_share"].is_number() && c["unmapped_share"].get<double>() < 0.25;
+    return eligible ? (mapped ? 0 : 1) : 2;
+  };
+  const auto& list = t["candidates"];
+  EXPECT_EQ(list[0]["id"], t["recommended_id"]);
+  int compared = 0;
+  for (size_t i = 1; i < list.size() && tier(list[i]) == tier(list[0]); ++i, ++compared)
+    EXPECT_LE(key(list[i]), key(list[i - 1]) + 1e-12) << "rank " << list[i]["rank"];
+  EXPECT_GT(compared, 5);
+  const nlohmann::json* rec = &list[0];
+  // Its walk is no longer than the paper's ranking's choice.
+  const nlohmann::json* paper_rec = nullptr;
+  for (const auto& c : j["candidates"])
+    if (c["id"] == j["recommended_id"]) paper_rec = &c;
+  ASSERT_NE(paper_rec, nullptr);
+  if ((*paper_rec)["walk_m"].is_number() && (*rec)["walk_m"].is_number())
+    EXPECT_LE((*rec)["walk_m"].get<double>(), (*paper_rec)["walk_m"].get<double>());
 }
 
 TEST(PlanCli, BenchTakesWeightsLikePlan) {

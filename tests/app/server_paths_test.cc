@@ -8,6 +8,8 @@
 // what is stored.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include <filesystem>
 #include <string>
 #include <tuple>
@@ -556,7 +558,24 @@ TEST(ServerPathsOptions, AReplanWithTheOperatorsMarkOrAnotherHypothesis) {
   EXPECT_NEAR(xy.back()[0].get<double>(), details["base"]["x"].get<double>(), 1e-3);
   EXPECT_NEAR(xy.back()[1].get<double>(), details["base"]["y"].get<double>(), 1e-3);
   const json compact = GetJson(c, base + "/compact")["candidates"];
-  EXPECT_EQ(compact["columns"].back(), "walk_m");
+  const json& cols = compact["columns"];
+  const auto walk_col = std::find(cols.begin(), cols.end(), "walk_m");
+  ASSERT_NE(walk_col, cols.end()) << cols.dump();
+  // The body prediction's columns: a template fit is the body model's mesh.
+  const auto regions_col = std::find(cols.begin(), cols.end(), "regions");
+  ASSERT_NE(regions_col, cols.end()) << cols.dump();
+  const size_t ri = static_cast<size_t>(regions_col - cols.begin());
+  const size_t wi = static_cast<size_t>(walk_col - cols.begin());
+  int rows_with_body = 0;
+  for (const json& row : compact["rows"]) {
+    if (row[0] == rec_id) EXPECT_NEAR(row[wi].get<double>(), details["walk_m"].get<double>(), 1e-3);
+    if (row[ri].is_array()) {
+      ++rows_with_body;
+      EXPECT_EQ(row[ri].size(), 6u);
+    }
+  }
+  EXPECT_GT(rows_with_body, 0);
+  ASSERT_TRUE(details["body"].is_object()) << details.dump().substr(0, 400);
 
   // Refused, and nothing stored: each names its field.
   const json box = {{"box", {r.x, r.y, r.x + r.width, r.y + r.height}}};

@@ -292,6 +292,30 @@ async function rerankingNeverHidesTheSelection(ctx) {
   await page.waitForFunction((id) => document.getElementById('map').dataset.walk === String(id), topNow,
                              { timeout: 15000 }).catch(() => fail(`the map does not draw the walk to ${topNow}`));
 
+  // What each view would show of the body: the row's words are the plan's
+  // prediction, and the filter keeps exactly the views that pass it.
+  step('body parts: the row says what the plan predicts; the face filter keeps the views with the face');
+  const detail = await ctx.srv.api(`/api/plans/${row}/candidates/${topNow}`);
+  check(detail.body && Array.isArray(detail.body.keypoints), `candidate ${topNow} has no body prediction: ${JSON.stringify(detail.body)}`);
+  const bodyText = await text(page, `#ranked li[data-id="${topNow}"] .body-words`);
+  const expectWords = `${detail.body.face ? 'face' : 'no face'} · ${detail.body.keypoints.length}/17 keypoints`;
+  check(bodyText.startsWith(expectWords), `the row says "${bodyText}", the plan "${expectWords}"`);
+  log(`recommended view would show: ${bodyText}`);
+  await page.selectOption('#body-filter', 'face');
+  const filtered = await page.evaluate(() => {
+    const st = window.oanbv.state;
+    const shown = [...document.querySelectorAll('#ranked li')].filter((li) => !li.classList.contains('selected'));
+    return { bad: shown.filter((li) => li.dataset.face !== 'true').map((li) => li.dataset.id),
+             n: shown.length, note: document.getElementById('body-filter-note').textContent,
+             withFace: st.ranked.filter((c) => c.face === true).length, total: st.ranked.length };
+  });
+  check(filtered.withFace > 0 && filtered.n > 0, `no view shows the face: ${JSON.stringify(filtered)}`);
+  check(filtered.bad.length === 0, `the face filter lists views without the face: ${filtered.bad.join(', ')}`);
+  check(filtered.note.startsWith(`${filtered.withFace} of ${filtered.total} views`),
+        `the filter says "${filtered.note}", the plan has ${filtered.withFace} of ${filtered.total} with the face`);
+  log(`face filter: ${filtered.note}`);
+  await page.selectOption('#body-filter', '');
+
   // First weights where the recommendation changes (the issue's w_v = 0.6, else another).
   await page.keyboard.press('Home');
   const top0 = await page.evaluate(() => window.oanbv.state.topId);

@@ -466,6 +466,22 @@ TEST(BodyKeypoints, OnOrInsideTheBody) {
         << BodyJointNames()[k];
 }
 
+TEST(BodyKeypoints, FromAPosedMeshAloneMatchTheKinematicOnes) {
+  // The plan path has M_aligned only: keypoints regressed from the mesh
+  // must be where the forward function puts them.
+  const BodyModel& m = Model();
+  for (const BodyPreset preset :
+       {BodyPreset::kStanding, BodyPreset::kCrouching, BodyPreset::kLyingSide}) {
+    const PosedBody posed = PoseBody(m, PresetPose(preset));
+    const auto kinematic = CocoKeypoints(m, posed);
+    const auto regressed = CocoKeypointsOfMesh(m, posed.vertices);
+    for (int k = 0; k < kNumCocoKeypoints; ++k)
+      EXPECT_LT((regressed[k] - kinematic[k]).norm(), 0.03)
+          << ToString(preset) << " " << CocoKeypointNames()[k];
+  }
+  EXPECT_THROW(CocoKeypointsOfMesh(m, VertexMatrix::Zero(10, 3)), InputError);
+}
+
 // ---- presets and random poses ----------------------------------------------------------
 
 TEST(BodyPresets, NamesRoundTrip) {

@@ -122,6 +122,56 @@ TEST(Stability, RandomPlansMatchTheBruteForceFlip) {
   EXPECT_GE(compared, 30);  // most random plans can be flipped
 }
 
+// With a travel weight the rule ranks by S_total - lambda * walk_m, and the
+// margin, the near groups and the flip follow that key (brute force again).
+TEST(Stability, WithATravelWeightTheNearerOfTwoAlikeViewsWinsAndTheFlipFollows) {
+  std::vector<Spec> specs = {{0, 0.5, 0.1, 0.9}, {1, 0.52, 0.1, 0.9}, {2, 1.0, 0.2, 0.6}};
+  Plan base = MakeTestPlan(specs, 0.03, 0.14, 0.83);
+  ASSERT_EQ(base.recommended_id, 1);  // the higher S_total, without the travel weight
+  const double walks[] = {1.0, 6.0, 2.0};
+  for (auto& r : base.ranked) r.walk_m = walks[r.candidate.id];
+  // Off: unchanged.
+  EXPECT_EQ(Reweighted(base, 0.03, 0.14, 0.83).recommended_id, 1);
+  base.options.travel_weight = 0.01;
+  const Plan plan = Reweighted(base, 0.03, 0.14, 0.83);
+  ASSERT_EQ(plan.recommended_id, 0);  // 0.0006 lower S_total, 5 m shorter walk
+  const ChoiceStability s = AnalyzeChoice(plan);
+  const double t0 = 0.03 * 0.5 + 0.14 * 0.1 + 0.83 * 0.9,
+               t1 = 0.03 * 0.52 + 0.14 * 0.1 + 0.83 * 0.9;
+  EXPECT_EQ(s.runner_up_id, 1);
+  EXPECT_NEAR(s.margin, (t0 - 0.01) - (t1 - 0.06), 1e-12);
+  int brute_to = -1;
+  const double step = 0.0025;
+  const double brute = BruteForceFlip(plan, step, &brute_to);
+  ASSERT_TRUE(std::isfinite(brute));
+  EXPECT_LE(s.flip_distance, brute + 1e-12);
+  EXPECT_GE(s.flip_distance, brute - 2 * step);
+  EXPECT_EQ(s.flip_to, brute_to);
+  // Random plans and walks against the brute force.
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(0, 1);
+  int compared = 0;
+  for (int trial = 0; trial < 30; ++trial) {
+    std::vector<Spec> sp;
+    const int n = 3 + trial % 5;
+    for (int i = 0; i < n; ++i) sp.push_back({i, u(rng), u(rng) * 0.3, u(rng)});
+    Plan q = MakeTestPlan(sp, 0.2, 0.3, 0.5);
+    for (auto& r : q.ranked) r.walk_m = 8 * u(rng);
+    q.options.travel_weight = 0.02;
+    q = Reweighted(q, 0.2, 0.3, 0.5);
+    const ChoiceStability st = AnalyzeChoice(q);
+    int to = -1;
+    const double b = BruteForceFlip(q, 0.005, &to);
+    if (!std::isfinite(b)) continue;
+    ASSERT_TRUE(std::isfinite(st.flip_distance)) << "trial " << trial;
+    EXPECT_LE(st.flip_distance, b + 1e-12) << "trial " << trial;
+    EXPECT_GE(st.flip_distance, b - 2 * 0.005) << "trial " << trial;
+    EXPECT_EQ(st.flip_to, to) << "trial " << trial;
+    ++compared;
+  }
+  EXPECT_GE(compared, 15);
+}
+
 TEST(Stability, ATossUpBetweenBasePositionsIsSaidSo) {
   const Plan plan = MakeTestPlan({{0, 0.9, 0.1, 0.90},
                                   {1, 0.9, 0.1, 0.895},

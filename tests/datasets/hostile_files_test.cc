@@ -85,6 +85,45 @@ TEST(HostileFiles, PcdWithAnUnknownFieldTypeIsRefusedBeforePclReadsIt) {
   ExpectRefused([&] { LoadCloud(path); }, {path, "TYPE", "3 entries for 4 fields"});
 }
 
+TEST(HostileFiles, PcdFieldsPclWouldMisreadAreRefused) {
+  // fuzz_cloud: without TYPE, or with a 1-byte rgb, PCL read and converted
+  // past the end of the data.
+  const std::string path = test::TempDir() + "/cloud.pcd";
+  const std::string tail = "WIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA binary\n" + std::string(64, '\0');
+  test::WriteText(path, "FIELDS x y z rgb\nSIZE 4 4 4 1\n" + tail);
+  ExpectRefused([&] { LoadCloud(path); }, {path, "no TYPE line"});
+  test::WriteText(path, "FIELDS x y z rgb\nSIZE 4 4 4 1\nTYPE F F F U\n" + tail);
+  ExpectRefused([&] { LoadCloud(path); }, {path, "'rgb' must be SIZE 4, COUNT 1"});
+  test::WriteText(path, "FIELDS x y z\nSIZE 8 8 8\nTYPE F F F\n" + tail);
+  ExpectRefused([&] { LoadCloud(path); }, {path, "'x' must be TYPE F, SIZE 4, COUNT 1"});
+  test::WriteText(path, "FIELDS x y z w\nSIZE 4 4 4 2\nTYPE F F F F\n" + tail);
+  ExpectRefused([&] { LoadCloud(path); }, {path, "float field 'w' is not 4 or 8 bytes"});
+  test::WriteText(path, "FIELDS x y z i\nSIZE 4 4 4 1\nTYPE F F F U\n" + tail);
+  size_t dropped = 0;
+  EXPECT_EQ(LoadCloudFile(path, "files.cloud", &dropped)->size(),
+            2u);  // a 1-byte extra field is fine
+}
+
+TEST(HostileFiles, CloudsOfNoPointsAreRefusedBeforePclConvertsThem) {
+  // PCL's conversion takes the address of the first point, which an empty
+  // cloud does not have (fuzz_cloud, UBSan): refuse it before converting.
+  const std::string pcd = test::TempDir() + "/cloud.pcd";
+  test::WriteText(pcd,
+                  "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\n"
+                  "COUNT 1 1 1 1\nWIDTH 0\nHEIGHT 1\nPOINTS 0\nDATA ascii\n");
+  ExpectRefused([&] { LoadCloud(pcd); }, {pcd, "holds no points"});
+  test::WriteText(pcd,
+                  "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\n"
+                  "COUNT 1 1 1\nWIDTH 0\nHEIGHT 1\nPOINTS 0\nDATA binary\n");
+  ExpectRefused([&] { LoadCloud(pcd); }, {pcd, "holds no points"});
+  const std::string ply = test::TempDir() + "/cloud.ply";
+  test::WriteText(ply,
+                  "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\n"
+                  "property float z\nproperty uchar red\nproperty uchar green\n"
+                  "property uchar blue\nend_header\n");
+  ExpectRefused([&] { LoadCloud(ply); }, {ply, "holds no points"});
+}
+
 TEST(HostileFiles, PcdClaimingMoreThanTheFileHoldsIsRefusedBySize) {
   const std::string path = test::TempDir() + "/cloud.pcd";
   test::WriteText(path, PcdHeader("1000000000", "binary") + std::string(3 << 20, '\0'));

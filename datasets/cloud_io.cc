@@ -144,6 +144,28 @@ void CheckPcdHeader(const std::string& path, const std::string& field, uint64_t 
     }
   }
   if (!has_data) throw InputError(path, field, "not a valid PCD file (no DATA line in the header)");
+  // PCL's header reader does not stop at DATA: it reads on while lines are
+  // empty, comments or header keys (matched by prefix), so data that starts
+  // with one is read as more header (fuzz_cloud: "COLUMNS" in a binary
+  // body redefined the fields). Refuse what PCL would read that way.
+  for (size_t at = pos; at < text.size();) {
+    size_t end = text.find('\n', at);
+    if (end == std::string::npos) end = text.size();
+    const std::string data_line = text.substr(at, end - at);
+    at = end + 1;
+    if (data_line.empty()) continue;  // PCL skips it and reads the next line
+    size_t b = 0;
+    while (b < data_line.size() && std::strchr(" \t\r\v\f", data_line[b])) ++b;
+    const std::string first = data_line.substr(b, data_line.find_first_of(" \t\r\v\f", b) - b);
+    if (first.rfind('#', 0) == 0 || first.rfind("VERSION", 0) == 0) continue;  // skipped too
+    for (const char* key : {"FIELDS", "COLUMNS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT",
+                            "VIEWPOINT", "POINTS", "DATA"})
+      if (first.rfind(key, 0) == 0)
+        throw InputError(path, field,
+                         "PCD data after the DATA line starts with '" + std::string(key) +
+                             "', which PCL would read as more header");
+    break;
+  }
   if (!has_width || num_fields == 0)
     throw InputError(path, field, "not a valid PCD file (header lacks FIELDS or WIDTH)");
   if (!has_height) height = 1;

@@ -63,6 +63,20 @@ TEST(DemoReadme, TheReadmeQuotesWhatTheDemoDoes) {
     ExpectSameAtQuotedPrecision(rk[4].str(), std::stod(dk[4].str()), "A after");
   }
 
+  // The prediction beside what came true: "11 of 17 keypoints predicted
+  // visible, 10 seen after the move"; "keypoints predicted visible 11 of
+  // 17, seen after the move 10 of 17".
+  const std::smatch rq =
+      Find(readme, R"((\d+) of 17 keypoints predicted visible,\s+(\d+) seen after the move)",
+           "README prediction");
+  const std::smatch dq =
+      Find(r.out, R"(keypoints predicted visible (\d+) of 17, seen after the move (\d+) of 17)",
+           "demo prediction");
+  if (rq.size() == 3 && dq.size() == 3) {
+    EXPECT_EQ(rq[1].str(), dq[1].str()) << "keypoints predicted";
+    EXPECT_EQ(rq[2].str(), dq[2].str()) << "keypoints seen after the move";
+  }
+
   // The plan: its id, candidate count and recommendation.
   const nlohmann::json plan =
       nlohmann::json::parse(test::ReadText(out + "/plan/plan.json"), nullptr, false);

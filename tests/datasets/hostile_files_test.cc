@@ -104,6 +104,24 @@ TEST(HostileFiles, PcdFieldsPclWouldMisreadAreRefused) {
             2u);  // a 1-byte extra field is fine
 }
 
+TEST(HostileFiles, PcdDataThatPclWouldReadAsMoreHeaderIsRefused) {
+  // fuzz_cloud: PCL's header reader reads on after DATA while lines are
+  // empty, comments or keys; "COLUMNS" at the start of a binary body
+  // redefined the fields and PCL then asked for ~100 TB.
+  const std::string path = test::TempDir() + "/cloud.pcd";
+  const std::string header =
+      "FIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\nWIDTH 98\nHEIGHT 1\nPOINTS 98\nDATA binary\n";
+  for (const std::string body : {"COLUMNS \xbf\xe8\x04i?JCC\n", "\n\n# x\nFIELDS a\n", "  SIZE 4\n",
+                                 "VERSION .7\n\nDATA ascii\n"}) {
+    test::WriteText(path, header + body + std::string(98 * 16, '\x11'));
+    ExpectRefused([&] { LoadCloud(path); }, {path, "which PCL would read as more header"});
+  }
+  // Data whose first line is anything else reads as data.
+  test::WriteText(path, header + "\nCOLUMNX" + std::string(98 * 16, '\0'));
+  size_t dropped = 0;
+  EXPECT_EQ(LoadCloudFile(path, "files.cloud", &dropped)->size(), 98u);
+}
+
 TEST(HostileFiles, CloudsOfNoPointsAreRefusedBeforePclConvertsThem) {
   // PCL's conversion takes the address of the first point, which an empty
   // cloud does not have (fuzz_cloud, UBSan): refuse it before converting.

@@ -51,6 +51,11 @@ struct PlanRecord {
   std::string robot_pose;  // JSON: world_from_base row-major
   std::string weights;     // JSON: {"w_v","w_a","w_o"}
   std::string plan_json;   // the whole plan as shown to the operator
+  // What the plan's capture shows of the person from its own camera (JSON,
+  // app/pipeline/prediction_check.h ObservedView, or {"error": message}),
+  // measured when the plan was made: the "after" of the previous plan's
+  // move. "" for plans stored before it was recorded.
+  std::string observed;
   double created = 0;
   bool superseded = false;
   std::string superseded_reason;

@@ -1,6 +1,7 @@
 #include <sqlite3.h>
 
 #include <chrono>
+#include <map>
 #include <mutex>
 #include <set>
 #include <utility>
@@ -62,7 +63,7 @@ CREATE TABLE IF NOT EXISTS plans (
   plan_id TEXT NOT NULL, capture_hash TEXT NOT NULL, capture_dir TEXT NOT NULL,
   robot_pose TEXT NOT NULL, weights TEXT NOT NULL, plan_json TEXT NOT NULL,
   created REAL NOT NULL, superseded INTEGER NOT NULL DEFAULT 0,
-  superseded_reason TEXT NOT NULL DEFAULT '');
+  superseded_reason TEXT NOT NULL DEFAULT '', observed TEXT NOT NULL DEFAULT '');
 CREATE TABLE IF NOT EXISTS decisions (
   id INTEGER PRIMARY KEY, plan INTEGER NOT NULL REFERENCES plans(id),
   operator TEXT NOT NULL, time REAL NOT NULL, action TEXT NOT NULL,
@@ -240,8 +241,8 @@ class SqliteStore final : public SessionStore {
     p.superseded_reason.clear();
     Stmt(db_,
          "INSERT INTO plans(session_id, plan_id, capture_hash, capture_dir, robot_pose, weights, "
-         "plan_json, created)"
-         " VALUES (?, ?, ?, ?, ?, ?, ?, ?)")
+         "plan_json, created, observed)"
+         " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)")
         .Bind(1, session_id)
         .Bind(2, p.plan_id)
         .Bind(3, p.capture_hash)
@@ -250,6 +251,7 @@ class SqliteStore final : public SessionStore {
         .Bind(6, p.weights)
         .Bind(7, p.plan_json)
         .Bind(8, p.created)
+        .Bind(9, p.observed)
         .Step();
     p.id = sqlite3_last_insert_rowid(db_);
     AuditLocked("plan.add",
@@ -403,7 +405,7 @@ class SqliteStore final : public SessionStore {
   static constexpr const char* kPlanCols =
       "SELECT id, session_id, plan_id, capture_hash, capture_dir, robot_pose, weights, plan_json, "
       "created,"
-      " superseded, superseded_reason FROM plans";
+      " superseded, superseded_reason, observed FROM plans";
   static constexpr const char* kDecisionCols =
       "SELECT id, plan, operator, time, action, candidate_id, custom_pose, reason, goal, "
       "credential, remote_addr, request_id, request FROM decisions";
@@ -431,23 +433,31 @@ class SqliteStore final : public SessionStore {
   }
   void ExecNoThrow(const char* sql) { sqlite3_exec(db_, sql, nullptr, nullptr, nullptr); }
 
-  // Columns added to `decisions` since the first schema; a database made
-  // before them gets them, its rows with the default ("unknown": who
-  // decided was not recorded; "": no request_id).
+  // Columns added since the first schema; a database made before them gets
+  // them, its rows with the default (decisions: "unknown": who decided was
+  // not recorded; "": no request_id; plans: "": no observation recorded).
   void Migrate() {
-    static const std::vector<std::pair<std::string, std::string>> kAdded = {
-        {"credential", "TEXT NOT NULL DEFAULT 'unknown'"},
-        {"remote_addr", "TEXT NOT NULL DEFAULT 'unknown'"},
-        {"request_id", "TEXT NOT NULL DEFAULT ''"},
-        {"request", "TEXT NOT NULL DEFAULT ''"},
+    struct Column {
+      const char* table;
+      const char* name;
+      const char* type;
+    };
+    static const std::vector<Column> kAdded = {
+        {"decisions", "credential", "TEXT NOT NULL DEFAULT 'unknown'"},
+        {"decisions", "remote_addr", "TEXT NOT NULL DEFAULT 'unknown'"},
+        {"decisions", "request_id", "TEXT NOT NULL DEFAULT ''"},
+        {"decisions", "request", "TEXT NOT NULL DEFAULT ''"},
+        {"plans", "observed", "TEXT NOT NULL DEFAULT ''"},
     };
     auto missing = [this] {
-      std::set<std::string> have;
-      Stmt s(db_, "PRAGMA table_info(decisions)");
-      while (s.Step()) have.insert(s.Text(1));
-      std::vector<std::pair<std::string, std::string>> out;
-      for (const auto& column : kAdded)
-        if (!have.count(column.first)) out.push_back(column);
+      std::map<std::string, std::set<std::string>> have;
+      for (const char* table : {"decisions", "plans"}) {
+        Stmt s(db_, (std::string("PRAGMA table_info(") + table + ")").c_str());
+        while (s.Step()) have[table].insert(s.Text(1));
+      }
+      std::vector<Column> out;
+      for (const Column& column : kAdded)
+        if (!have[column.table].count(column.name)) out.push_back(column);
       return out;
     };
     const char* kRequestIndex =
@@ -460,8 +470,9 @@ class SqliteStore final : public SessionStore {
     // Checked again under the write lock: another process may have migrated.
     Exec("BEGIN IMMEDIATE");
     try {
-      for (const auto& [name, type] : missing())
-        Exec(("ALTER TABLE decisions ADD COLUMN " + name + " " + type).c_str());
+      for (const Column& c : missing())
+        Exec((std::string("ALTER TABLE ") + c.table + " ADD COLUMN " + c.name + " " + c.type)
+                 .c_str());
       Exec(kRequestIndex);
       Exec("COMMIT");
     } catch (...) {
@@ -491,6 +502,7 @@ class SqliteStore final : public SessionStore {
     p.created = s.Real(8);
     p.superseded = s.Int(9) != 0;
     p.superseded_reason = s.Text(10);
+    p.observed = s.Text(11);
     return p;
   }
   static DecisionRecord ReadDecision(Stmt& s) {

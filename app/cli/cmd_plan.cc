@@ -80,7 +80,7 @@ int AskDecision(const PlanArgs& a, Capture capture, PlanRun run) {
   auto store = OpenSqliteSessionStore(a.db);
   const SessionRecord session =
       OpenOperatorSession(*store, a.mission, a.session.empty() ? TodayUtc() : a.session);
-  const PlanRecord rec = store->AddPlan(session.id, PlanRecordFor(run.plan));
+  const PlanRecord rec = store->AddPlan(session.id, PlanRecordFor(capture, run));
   PlanContext context(std::move(capture), std::move(run));
   std::cout << "\nplan " << rec.id << " stored in session " << session.id << " (" << a.db
             << "); operator " << op << "\n";

@@ -3,8 +3,10 @@
 // one session (every image embedded, and also written next to it).
 #include <cstdio>
 #include <ctime>
+#include <functional>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
@@ -14,7 +16,10 @@
 #include "app/pipeline/app_util.h"
 #include "app/pipeline/operator.h"
 #include "app/pipeline/plan_outputs.h"
+#include "app/pipeline/prediction_check.h"
+#include "core/body/body_model.h"
 #include "core/geometry/error.h"
+#include "core/geometry/format.h"
 #include "sessions/html_report.h"
 #include "sessions/session_store.h"
 
@@ -58,16 +63,30 @@ std::unique_ptr<SessionStore> OpenExisting(const std::string& db) {
   return OpenSqliteSessionStore(db);
 }
 
+// Plans stored without their capture's view (before it was recorded) are
+// measured on their context, re-made through the plan path with the body
+// model `path` (built on first use).
+Observations::Loader ReloadingLoader(const std::string& path, const NpzReadOptions& options) {
+  auto model = std::make_shared<std::optional<BodyModel>>();
+  return [model, path, options](const PlanRecord& r) {
+    if (!*model) *model = SelectBodyModel(path, options);
+    return LoadPlanContext(r, **model);
+  };
+}
+
 // ------------------------------------------------------------------ review --
 
 struct ReviewArgs {
   std::string db = "oanbv-sessions.db";
   int64_t session = 0;
   bool json = false;
+  std::string body_model;
+  ReaderFlags readers;  // --max-body-model-bytes
 };
 
 int RunReview(const ReviewArgs& a) {
   auto store = OpenExisting(a.db);
+  Observations observations(ReloadingLoader(a.body_model, BodyModelReadOptionsFrom(a.readers)));
   if (a.session > 0) {
     const auto s = store->Session(a.session);
     if (!s) throw InputError("--session", "", "unknown session " + std::to_string(a.session));
@@ -75,8 +94,12 @@ int RunReview(const ReviewArgs& a) {
     json out = json::array();
     if (!a.json)
       std::cout << "session " << s->id << " \"" << s->name << "\": " << plans.size() << " plans\n";
-    for (const auto& p : plans) {
+    PredictionTotals totals;
+    for (size_t i = 0; i < plans.size(); ++i) {
+      const PlanRecord& p = plans[i];
       const auto ds = store->Decisions(p.id);
+      const auto check = CheckMove(*store, plans, i, observations);
+      if (check) totals.Add(*check);
       if (a.json) {
         json dj = json::array();
         for (const auto& d : ds) dj.push_back(DecisionJson(d));
@@ -87,15 +110,25 @@ int RunReview(const ReviewArgs& a) {
                        {"created", p.created},
                        {"state", PlanState(p, ds)},
                        {"superseded_reason", p.superseded_reason},
-                       {"decisions", dj}});
+                       {"decisions", dj},
+                       {"prediction_check", check ? check->ToJson() : json(nullptr)}});
         continue;
       }
       std::cout << "  plan " << p.id << "  " << TimeText(p.created) << "  " << PlanState(p, ds)
                 << "  capture " << p.capture_hash << "  " << p.capture_dir << "\n";
       if (p.superseded) std::cout << "      superseded: " << p.superseded_reason << "\n";
       for (const auto& d : ds) std::cout << "      " << DecisionText(d) << "\n";
+      if (check)
+        std::cout << "      after the move (plan " << check->after_plan << "): " << check->summary
+                  << "\n";
     }
-    if (a.json) std::cout << out.dump(1) << "\n";
+    if (a.json) {
+      std::cout << out.dump(1) << "\n";
+    } else {
+      std::cout << "  this session: " << totals.Text() << "\n";
+      std::cout << "  mission " << s->mission_id << ": "
+                << MissionPredictionTotals(*store, s->mission_id, observations).Text() << "\n";
+    }
     return kExitOk;
   }
   json out = json::array();
@@ -103,6 +136,7 @@ int RunReview(const ReviewArgs& a) {
   if (missions.empty() && !a.json) std::cout << "no missions in " << a.db << "\n";
   for (const auto& m : missions) {
     json sj = json::array();
+    PredictionTotals mission_totals;
     if (!a.json)
       std::cout << "mission " << m.id << " \"" << m.name << "\"  (" << TimeText(m.created) << ")\n";
     for (const auto& s : store->Sessions(m.id)) {
@@ -112,21 +146,33 @@ int RunReview(const ReviewArgs& a) {
         n_dec += store->Decisions(p.id).size();
         n_goal += store->GoalDecision(p.id) ? 1 : 0;
       }
+      PredictionTotals totals;
+      for (const PredictionCheck& c : SessionPredictionChecks(*store, s.id, observations))
+        totals.Add(c);
+      mission_totals.Add(totals);
       if (a.json) {
         sj.push_back({{"id", s.id},
                       {"name", s.name},
                       {"created", s.created},
                       {"plans", plans.size()},
                       {"decisions", n_dec},
-                      {"approved_or_overridden", n_goal}});
+                      {"approved_or_overridden", n_goal},
+                      {"predictions", totals.ToJson()}});
       } else {
-        std::printf("  session %lld  %-24s %s  %zu plans, %zu decisions, %zu goals sent\n",
+        std::printf("  session %lld  %-24s %s  %zu plans, %zu decisions, %zu goals sent; %s\n",
                     static_cast<long long>(s.id), ("\"" + s.name + "\"").c_str(),
-                    TimeText(s.created).c_str(), plans.size(), n_dec, n_goal);
+                    TimeText(s.created).c_str(), plans.size(), n_dec, n_goal,
+                    totals.Text().c_str());
       }
     }
     if (a.json)
-      out.push_back({{"id", m.id}, {"name", m.name}, {"created", m.created}, {"sessions", sj}});
+      out.push_back({{"id", m.id},
+                     {"name", m.name},
+                     {"created", m.created},
+                     {"sessions", sj},
+                     {"predictions", mission_totals.ToJson()}});
+    else
+      std::cout << "  mission: " << mission_totals.Text() << "\n";
   }
   if (a.json)
     std::cout << out.dump(1) << "\n";
@@ -153,6 +199,71 @@ std::string Img(const std::string& title, const std::string& png, const std::str
          HtmlEscape(file) + ")</span></figcaption></figure>";
 }
 
+// A keypoint set as names ("nose, left_eye, ..."), or "none".
+std::string KeypointNames(const BodyVisibility& b) {
+  std::string out;
+  for (int k = 0; k < kNumCocoKeypoints; ++k)
+    if (b.keypoints & (1u << k)) out += (out.empty() ? "" : ", ") + CocoKeypointNames()[k];
+  return out.empty() ? "none" : out;
+}
+
+// The move's prediction against its after capture: one column each for the
+// view before the move, the prediction and the observation.
+std::string PredictionHtml(const PredictionCheck& c) {
+  std::ostringstream h;
+  const char* verdict = !c.compared ? "nc" : c.held ? "held" : "failed";
+  h << "<div class=\"pc " << verdict << "\"><b>Predicted vs actual</b> &middot; "
+    << HtmlEscape(c.summary) << "<table class=pct><tr><td></td><th>seen before the move (plan "
+    << c.plan << ")</th><th>predicted ("
+    << (c.predicted && c.predicted->candidate_id >= 0
+            ? "candidate " + std::to_string(c.predicted->candidate_id)
+            : std::string("custom view"))
+    << ")</th><th>seen after the move (plan " << c.after_plan << ")</th></tr>";
+  const BodyVisibility* before = c.before && c.before->body ? &*c.before->body : nullptr;
+  const BodyVisibility* predicted =
+      c.predicted && c.predicted->body ? &*c.predicted->body : nullptr;
+  const BodyVisibility* observed = c.observed && c.observed->body ? &*c.observed->body : nullptr;
+  auto row = [&](const std::string& name,
+                 const std::function<std::string(const BodyVisibility&)>& f) {
+    h << "<tr><td>" << name << "</td>";
+    for (const BodyVisibility* b : {before, predicted, observed})
+      h << "<td>" << (b ? HtmlEscape(f(*b)) : "&ndash;") << "</td>";
+    h << "</tr>";
+  };
+  row("keypoints", [](const BodyVisibility& b) {
+    return std::to_string(b.num_keypoints()) + " of 17: " + KeypointNames(b);
+  });
+  row("face", [](const BodyVisibility& b) { return std::string(b.face ? "yes" : "no"); });
+  for (int r = 0; r < kNumBodyRegions; ++r)
+    row(ToString(static_cast<BodyRegion>(r)),
+        [r](const BodyVisibility& b) { return Fixed(100 * b.region_share[r], 0) + " %"; });
+  auto share = [](const std::optional<ObservedView>& v) {
+    return v ? Fixed(v->visible_share, 3) : std::string("&ndash;");
+  };
+  h << "<tr><td>visible share of the mesh (predicted: (n<sub>in</sub> &minus; "
+       "n<sub>occ</sub>) / n<sub>m</sub>; seen: on person pixels / n<sub>m</sub>)</td><td>"
+    << share(c.before) << "</td><td>"
+    << (c.predicted ? Fixed(c.predicted->visible_share, 3) : std::string("&ndash;")) << "</td><td>"
+    << share(c.observed) << "</td></tr>";
+  auto area = [](const std::optional<ObservedView>& v) {
+    return v ? Fixed(100 * v->area, 2) + " % (" + std::to_string(v->mask_pixels) + " px)"
+             : std::string("&ndash;");
+  };
+  h << "<tr><td>area A (mask / image)</td><td>" << area(c.before)
+    << "</td><td>not predicted</td><td>" << area(c.observed) << "</td></tr>";
+  if (c.position_error_m)
+    h << "<tr><td>after capture vs goal</td><td colspan=3>" << Fixed(*c.position_error_m, 3)
+      << " m, " << Fixed(*c.angle_error_rad, 3) << " rad from the goal's camera</td></tr>";
+  h << "</table><span class=m>" << HtmlEscape(kPredictionRule)
+    << "; observed = the new capture's aligned estimate seen from its own camera: in the image "
+       "and on the person's pixels of its mask"
+    << (c.observed && !c.observed->mask_provider.empty()
+            ? "; mask: " + HtmlEscape(c.observed->mask_provider)
+            : std::string())
+    << "</span></div>";
+  return h.str();
+}
+
 int RunReport(const ReportArgs& a) {
   const NpzReadOptions model_options = BodyModelReadOptionsFrom(a.readers);
   auto store = OpenExisting(a.db);
@@ -164,6 +275,13 @@ int RunReport(const ReportArgs& a) {
     if (m.id == session->mission_id) mission_name = m.name;
   const auto plans = store->Plans(session->id);
   const BodyModel model = SelectBodyModel(a.body_model, model_options);
+  Observations observations([&model](const PlanRecord& r) { return LoadPlanContext(r, model); });
+  PredictionTotals totals;
+  std::vector<std::optional<PredictionCheck>> checks;
+  for (size_t i = 0; i < plans.size(); ++i) {
+    checks.push_back(CheckMove(*store, plans, i, observations));
+    if (checks.back()) totals.Add(*checks.back());
+  }
   StagedDir staged(a.out);
   std::filesystem::create_directories(staged.Path("images"));
   int n_images = 0;
@@ -184,12 +302,19 @@ int RunReport(const ReportArgs& a) {
        ".d{border-left:4px solid #3a3;padding-left:8px;margin:8px "
        "0}.d.reject,.d.replan{border-color:#c33}"
        "table{border-collapse:collapse}td{padding:2px 10px 2px "
-       "0;vertical-align:top}</style></head><body>";
+       "0;vertical-align:top}"
+       ".pc{border-left:4px solid #888;padding-left:8px;margin:8px 0}.pc.held{border-color:#3a3}"
+       ".pc.failed{border-color:#c33}.pct th{text-align:left;padding-right:10px}"
+       "</style></head><body>";
   h << "<h1>OA-NBV session " << session->id << " &ldquo;" << HtmlEscape(session->name)
     << "&rdquo;</h1>";
   h << "<p class=m>mission &ldquo;" << HtmlEscape(mission_name) << "&rdquo; &middot; started "
     << TimeText(session->created) << " &middot; " << plans.size() << " plans &middot; database "
     << HtmlEscape(a.db) << "</p>";
+  h << "<p id=predictions><b>Predicted vs actual:</b> this session: " << HtmlEscape(totals.Text())
+    << " &middot; mission &ldquo;" << HtmlEscape(mission_name) << "&rdquo;: "
+    << HtmlEscape(MissionPredictionTotals(*store, session->mission_id, observations).Text())
+    << "</p>";
   for (size_t i = 0; i < plans.size(); ++i) {
     const PlanRecord& p = plans[i];
     const auto ds = store->Decisions(p.id);
@@ -275,6 +400,7 @@ int RunReport(const ReportArgs& a) {
       } catch (const std::exception& e) {
         h << "<p class=m>after-move capture unavailable: " << HtmlEscape(e.what()) << "</p>";
       }
+      if (checks[i]) h << PredictionHtml(*checks[i]);
     }
   }
   h << "</body></html>\n";
@@ -292,6 +418,10 @@ void SetupReview(CLI::App& parent, Action* action) {
   cmd->add_option("--db", a->db, "Session database")->capture_default_str();
   cmd->add_option("--session", a->session, "Show this session's plans and decisions");
   cmd->add_flag("--json", a->json, "Machine-readable output");
+  cmd->add_option("--body-model", a->body_model,
+                  "SMPL .npz for plans stored without their capture's view, which are re-made "
+                  "(default: $OANBV_BODY_MODEL, else the open model)");
+  AddBodyModelLimitFlag(cmd, &a->readers);
   cmd->callback([a, action] { *action = [a] { return RunReview(*a); }; });
 }
 

@@ -7,6 +7,7 @@
 
 #include "app/pipeline/app_util.h"
 #include "app/pipeline/plan_outputs.h"
+#include "app/pipeline/prediction_check.h"
 #include "core/geometry/error.h"
 #include "core/planning/candidates.h"
 #include "render/preview.h"
@@ -189,6 +190,12 @@ PlanRecord PlanRecordFor(const Plan& plan) {
   r.robot_pose = RowMajorJson(plan.world_from_base).dump();
   r.weights = WeightsToJson(PlanWeights(plan)).dump();
   r.plan_json = plan.ToJson().dump();
+  return r;
+}
+
+PlanRecord PlanRecordFor(const Capture& capture, const PlanRun& run) {
+  PlanRecord r = PlanRecordFor(run.plan);
+  r.observed = ObservationRecord(capture, run);
   return r;
 }
 
@@ -643,6 +650,10 @@ DecisionRecord BuildDecision(PlanContext& context, const PlanRecord& record,
     goal["custom"] = false;
     goal["recommended"] = id == plan.recommended_id;
     goal["score"] = ScoreJson(s);
+    // What the view should show of the body (docs/PLAN_SCHEMA.md "body"),
+    // so the review compares the capture taken there with the prediction
+    // (app/pipeline/prediction_check.h) without re-reading the plan.
+    goal["body"] = r->body ? r->body->ToJson() : json(nullptr);
     d.candidate_id = id;
   }
   d.goal = goal.dump();

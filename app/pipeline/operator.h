@@ -56,6 +56,10 @@ std::string NameFromJson(const nlohmann::json& j, const std::string& where,
 
 // The store row for a plan: capture hash, robot pose, weights, the plan JSON.
 PlanRecord PlanRecordFor(const Plan& plan);
+// The same for a plan just made on `capture`, with what the capture shows
+// of the person from its own camera (PlanRecord::observed,
+// app/pipeline/prediction_check.h): the after view of the previous move.
+PlanRecord PlanRecordFor(const Capture& capture, const PlanRun& run);
 
 // A custom viewpoint proposed by the operator: a cell of the capture's
 // elevation map and a camera pitch (rad, Eq. 1's alpha); yaw (rad, in

@@ -146,10 +146,12 @@ json FullPlan(SessionStore& store, const PlanRecord& rec) {
   return j;
 }
 
-json Timeline(SessionStore& store, int64_t session_id) {
+json Timeline(SessionStore& store, int64_t session_id, const Observations::Loader& load) {
   const auto session = store.Session(session_id);
   if (!session) throw HttpError(404, "unknown session " + std::to_string(session_id));
   const auto plans = store.Plans(session_id);
+  Observations observations(load);
+  PredictionTotals session_totals;
   const int64_t current = plans.empty() ? 0 : plans.back().id;
   json entries = json::array();
   for (size_t i = 0; i < plans.size(); ++i) {
@@ -182,6 +184,10 @@ json Timeline(SessionStore& store, int64_t session_id) {
     } else {
       e["after_move"] = nullptr;
     }
+    // What the plan predicted for the goal's view against the after capture.
+    const auto check = CheckMove(store, plans, i, observations);
+    if (check) session_totals.Add(*check);
+    e["prediction_check"] = check ? check->ToJson() : json(nullptr);
     entries.push_back(e);
   }
   json j = {{"session",
@@ -192,6 +198,9 @@ json Timeline(SessionStore& store, int64_t session_id) {
             {"entries", entries}};
   for (const auto& m : store.Missions())
     if (m.id == session->mission_id) j["mission"] = {{"id", m.id}, {"name", m.name}};
+  j["predictions"] = {
+      {"session", session_totals.ToJson()},
+      {"mission", MissionPredictionTotals(store, session->mission_id, observations).ToJson()}};
   return j;
 }
 

@@ -10,6 +10,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "app/pipeline/prediction_check.h"
 #include "sessions/session_store.h"
 
 namespace oanbv::app {
@@ -41,7 +42,11 @@ void AddHypothesisUrls(int64_t row, nlohmann::json* plan_json);
 nlohmann::json FullPlan(SessionStore& store, const PlanRecord& plan);
 
 // GET /api/sessions/S/timeline; throws HttpError 404 for an unknown session.
-nlohmann::json Timeline(SessionStore& store, int64_t session_id);
+// Each move's prediction_check and the session's and mission's totals
+// (app/pipeline/prediction_check.h) come from the observations stored with
+// the plans; `load` re-makes the context of a plan stored without one.
+nlohmann::json Timeline(SessionStore& store, int64_t session_id,
+                        const Observations::Loader& load = nullptr);
 // Every mission with its sessions (plan and decision counts; which is active).
 nlohmann::json MissionsJson(SessionStore& store, int64_t active_session);
 

@@ -461,7 +461,11 @@ void AddReviewRoutes(httplib::Server& s, const ServerParts& p) {
            SendJson(res, 201, {{"id", s.id}, {"name", s.name}, {"mission", s.mission_id}});
          }));
   s.Get(R"(/api/sessions/(\d+)/timeline)", Wrap([p](const auto& req, auto& res) {
-          SendJson(res, 200, Timeline(p.store, ParseId(req.matches[1], "session")));
+          // A plan stored without its capture's view is measured on its
+          // context (re-made once, then cached like any other).
+          SendJson(res, 200,
+                   Timeline(p.store, ParseId(req.matches[1], "session"),
+                            [&plans = p.plans](const PlanRecord& r) { return plans.Get(r.id); }));
         }));
   s.Get("/api/audit", Wrap([p](const auto& req, auto& res) {
           const double limit = std::clamp(ParamNumber(req, "limit", 100), 1.0, 10000.0);

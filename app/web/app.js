@@ -1928,11 +1928,59 @@ async function loadReview() {
   }
 }
 
+// Predicted vs actual of one move (GET .../timeline, prediction_check):
+// the server compares; the page only shows its numbers.
+function predictionCheck(c) {
+  const box = document.createElement('div');
+  box.className = 'check small';
+  box.dataset.held = c.compared ? String(c.held) : 'none';
+  const head = document.createElement('div');
+  head.textContent = `Predicted vs actual (plan ${c.after_plan}): ${c.summary}`;
+  box.appendChild(head);
+  const views = [['seen before', c.before], ['predicted', c.predicted], ['seen after', c.observed]];
+  const kp = (v) => v && v.keypoints ? `${v.n_keypoints} of 17` : '–';
+  const yes = (v) => v && v.face !== null && v.face !== undefined ? (v.face ? 'yes' : 'no') : '–';
+  const rows = [
+    ['keypoints', kp],
+    ['face', yes],
+    ['visible share', (v) => v ? fmt(v.visible_share, 2) : '–'],
+    ['area A', (v) => v && v.area !== undefined ? `${fmt(100 * v.area, 1)} %` : '–'],
+  ];
+  const table = document.createElement('table');
+  const hr = table.insertRow();
+  hr.insertCell().textContent = '';
+  for (const [name] of views) {
+    const th = document.createElement('th');
+    th.textContent = name;
+    hr.appendChild(th);
+  }
+  for (const [name, f] of rows) {
+    const r = table.insertRow();
+    r.dataset.row = name;
+    r.insertCell().textContent = name;
+    for (const [, v] of views) r.insertCell().textContent = f(v);
+  }
+  box.appendChild(table);
+  if (c.pose_error) {
+    const e = document.createElement('div');
+    e.className = 'muted';
+    e.textContent = `after capture ${fmt(c.pose_error.position_m, 2)} m, ` +
+      `${fmt(c.pose_error.angle_rad, 2)} rad from the goal · ${c.rule}`;
+    box.appendChild(e);
+  }
+  return box;
+}
+
 async function loadTimeline(session) {
   const div = $('timeline');
   div.textContent = '';
+  $('prediction-totals').textContent = '';
   if (!session) return;
   const t = await api(`/api/sessions/${session}/timeline`);
+  if (t.predictions) {
+    $('prediction-totals').textContent = `This session: ${t.predictions.session.text} · ` +
+      `mission ${t.mission ? t.mission.name : ''}: ${t.predictions.mission.text}`;
+  }
   if (!t.entries.length) { div.textContent = 'No plans in this session yet.'; return; }
   for (const e of t.entries) {
     const card = document.createElement('div');
@@ -1983,6 +2031,7 @@ async function loadTimeline(session) {
       a.append(document.createElement('br'), ai);
       right.appendChild(a);
     }
+    if (e.prediction_check) right.appendChild(predictionCheck(e.prediction_check));
     card.append(left, right);
     div.appendChild(card);
   }

@@ -182,8 +182,9 @@ TEST(SessionStore, DecisionsKeepTheCredentialAndTheAddress) {
   EXPECT_EQ(store->Audit(1)[0]["detail"]["credential"], "unknown");
 }
 
-// A database made before decisions recorded who made them: its decisions
-// read as "unknown", and new ones store the credential and address.
+// A database made before decisions recorded who made them and plans their
+// capture's view: its decisions read as "unknown", its plans have no
+// observation, and new ones store the credential, address and observation.
 TEST(SessionStore, AnOlderDatabaseIsMigrated) {
   const std::string db = test::TempDir("migrate") + "/old.db";
   {
@@ -224,6 +225,8 @@ INSERT INTO decisions(id, plan, operator, time, action, candidate_id, goal)
     EXPECT_EQ(ds[0].credential, "unknown");
     EXPECT_EQ(ds[0].remote_addr, "unknown");
     EXPECT_EQ(ds[0].request_id, "");
+    ASSERT_TRUE(store->GetPlan(1));
+    EXPECT_EQ(store->GetPlan(1)->observed, "") << "an older plan has no observation recorded";
     DecisionRecord d;
     d.plan = 1;
     d.operator_name = "new-operator";
@@ -234,7 +237,11 @@ INSERT INTO decisions(id, plan, operator, time, action, candidate_id, goal)
     d.request = "{}";
     if (open == 0) {
       ASSERT_TRUE(store->Decide(d).stored);
+      PlanRecord later = MakePlan("c2", "[1]");
+      later.observed = R"({"n_m":10})";
+      EXPECT_EQ(store->AddPlan(1, later).observed, later.observed);
     } else {
+      EXPECT_EQ(store->Plans(1).back().observed, R"({"n_m":10})") << "stored after the migration";
       ASSERT_EQ(ds.size(), 2u);
       EXPECT_EQ(ds[1].credential, "terminal");
       EXPECT_EQ(ds[1].remote_addr, "");

@@ -568,7 +568,9 @@ TEST(ServerPathsOptions, AReplanWithTheOperatorsMarkOrAnotherHypothesis) {
   const size_t wi = static_cast<size_t>(walk_col - cols.begin());
   int rows_with_body = 0;
   for (const json& row : compact["rows"]) {
-    if (row[0] == rec_id) EXPECT_NEAR(row[wi].get<double>(), details["walk_m"].get<double>(), 1e-3);
+    if (row[0] == rec_id) {
+      EXPECT_NEAR(row[wi].get<double>(), details["walk_m"].get<double>(), 1e-3);
+    }
     if (row[ri].is_array()) {
       ++rows_with_body;
       EXPECT_EQ(row[ri].size(), 6u);

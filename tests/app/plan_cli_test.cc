@@ -206,8 +206,9 @@ TEST(PlanCli, ThePlanPredictsTheBodyPartsAndTheTravelWeightPrefersNearerViews) {
   for (const auto& c : j["candidates"])
     if (c["id"] == j["recommended_id"]) paper_rec = &c;
   ASSERT_NE(paper_rec, nullptr);
-  if ((*paper_rec)["walk_m"].is_number() && (*rec)["walk_m"].is_number())
+  if ((*paper_rec)["walk_m"].is_number() && (*rec)["walk_m"].is_number()) {
     EXPECT_LE((*rec)["walk_m"].get<double>(), (*paper_rec)["walk_m"].get<double>());
+  }
 }
 
 TEST(PlanCli, BenchTakesWeightsLikePlan) {

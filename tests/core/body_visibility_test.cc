@@ -88,7 +88,9 @@ TEST(BodyVisibility, AnOccluderInFrontOfTheHeadHidesTheHeadAndTheFaceOnly) {
   const BodyVisibility b = BodyVisibilityPredictor(s, Camera(), {}).Predict(Front());
   EXPECT_LT(Share(b, BodyRegion::kHead), 0.05);
   for (const BodyRegion r : kRegions) {
-    if (r != BodyRegion::kHead) EXPECT_GT(Share(b, r), 0.95) << ToString(r);
+    if (r != BodyRegion::kHead) {
+      EXPECT_GT(Share(b, r), 0.95) << ToString(r);
+    }
   }
   EXPECT_FALSE(b.face);
   EXPECT_EQ(b.num_keypoints(), 12);  // all but nose, eyes and ears
@@ -103,7 +105,9 @@ TEST(BodyVisibility, AnOccluderInFrontOfOneLegHidesThatLegOnly) {
   const BodyVisibility b = BodyVisibilityPredictor(s, Camera(), {}).Predict(Front());
   EXPECT_LT(Share(b, BodyRegion::kLeftLeg), 0.05);
   for (const BodyRegion r : kRegions) {
-    if (r != BodyRegion::kLeftLeg) EXPECT_GT(Share(b, r), 0.9) << ToString(r);
+    if (r != BodyRegion::kLeftLeg) {
+      EXPECT_GT(Share(b, r), 0.9) << ToString(r);
+    }
   }
   EXPECT_TRUE(b.face);
   // Left hip, knee and ankle (COCO 11, 13, 15) hidden.

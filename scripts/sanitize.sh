@@ -61,6 +61,7 @@ if [[ "${OANBV_SKIP_RUN:-0}" == "1" ]]; then exit 0; fi
 # Test executables that were not built register a failing *_NOT_BUILT test;
 # the browser tests, format and Slurm checks are not sanitizer tests.
 cd "$BUILD"
-EXCLUDE='_NOT_BUILT$|^browser_|^clang_format$|^slurm_bench$'
+# package_deb packages the normal build's binary; the sanitizer build has none.
+EXCLUDE='_NOT_BUILT$|^browser_|^clang_format$|^slurm_bench$|^package_deb$'
 if [[ -n "${OANBV_SANITIZE_EXCLUDE:-}" ]]; then EXCLUDE+="|$OANBV_SANITIZE_EXCLUDE"; fi
 ctest --output-on-failure -j "${OANBV_TEST_JOBS:-2}" -E "$EXCLUDE" "$@"

@@ -231,6 +231,12 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
     int chosen = -1;
     int n_cand = 0, n_reach = 0, n_obst = 0;
     double predicted_r_vis = -1, walk_m = -1;  // of the chosen view (-1: none)
+    // What the step's failure cause is judged against (step_cause.h).
+    StepPlanInfo step;
+    step.robot = RobotFromCapture(ob.capture);
+    const std::optional<ElevationMap> step_map = ob.capture.elevation;
+    step.step_map = step_map ? &*step_map : nullptr;
+    std::vector<Eigen::Vector3f> seen_points;  // the scorer's P_bg
     if (last.has_state) {
       // 1-2. Candidates around the (latest) target estimate.
       const Capture& c = ob.capture;
@@ -249,7 +255,8 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
       if (method.scorer == NbvMethod::kOaNbv) {
         // 3. OA-NBV through the operator tool's plan path (the same
         // candidates, scores, occluders and ranking rule as `oanbv plan`).
-        const PlanRun run = PlanOnTarget(c, "", last.target, OaNbvPlanOptions(o, method, go));
+        PlanRun run = PlanOnTarget(c, "", last.target, OaNbvPlanOptions(o, method, go));
+        seen_points = std::move(run.extraction.state.background_points_in_world);
         for (const auto& r : run.plan.ranked) candidates.push_back(r.candidate);
         std::sort(candidates.begin(), candidates.end(),
                   [](const Candidate& x, const Candidate& y) { return x.id < y.id; });
@@ -272,6 +279,7 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
           walks = ComputeWalks(*c.elevation, cs.traversability,
                                c.world_from_base.translation().head<2>());
         candidates = std::move(cs.candidates);
+        seen_points = state.background_points_in_world;
         // 3. The baseline's choice.
         ScorerOptions so = o.scorers;
         so.method = method.scorer;
@@ -296,7 +304,15 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
         pose = PoseFromCandidate(best, robot, state.target_centroid_in_world);
         if (best.generator == GeneratorKind::kShell && o.shell_free)
           free_camera = best.world_from_camera;
+        step.moved = true;
+        step.free_camera = free_camera.has_value();
+        step.chosen = best;
+        for (const auto& cand : candidates)
+          if (cand.position_index == best.position_index)
+            step.sampled_pitches.push_back(cand.pitch);
       }
+      step.state = &state;
+      step.seen_points = &seen_points;
     }
     const double plan_s = Since(t0);
     // 4. Move and observe (same noise stream per iteration for every method).
@@ -313,6 +329,11 @@ std::vector<BenchRow> RunMethodLoop(const BenchOptions& o, const TrialScene& ts,
     r.predicted_r_vis = predicted_r_vis;
     r.walk_m = walk_m;
     r.seconds_plan = plan_s;
+    if (!r.success || r.in_collision) {
+      const StepEvidence evidence = GatherStepEvidence(
+          sim, ob, step, r.success, o.detector.min_keypoints, o.detector.min_area, o.causes);
+      r.cause = ToString(ClassifyStep(evidence, o.causes).cause);
+    }
     rows.push_back(r);
   }
   return rows;
@@ -333,9 +354,15 @@ std::vector<std::string> SplitCsv(const std::string& line) {
   return out;
 }
 
-constexpr int kBenchColumns = 25;
+constexpr int kBenchColumns = 26;
 constexpr int kBenchColumnsV1 = 19;  // before the detector columns
 constexpr int kBenchColumnsV2 = 23;  // before predicted_r_vis and walk_m
+constexpr int kBenchColumnsV3 = 25;  // before cause
+// The header before cause; still read.
+const char* kBenchHeaderV3 =
+    "family,env,seed,trial,method,iteration,success,area,r_vis,n_visible,mpvpe_mm,"
+    "n_candidates,n_reachable,n_in_obstacle,chosen,in_collision,seconds_plan,seconds_observe,"
+    "detector,success_model,success_hog,hog_boxes,predicted_r_vis,walk_m,end";
 // The header before predicted_r_vis and walk_m; still read.
 const char* kBenchHeaderV2 =
     "family,env,seed,trial,method,iteration,success,area,r_vis,n_visible,mpvpe_mm,"
@@ -530,7 +557,14 @@ nlohmann::json BenchOptionsJson(const BenchOptions& o) {
             {"group_threshold", h.group_threshold},
             {"min_truth_coverage", h.min_truth_coverage},
             {"min_box_fill", h.min_box_fill}}},
-          {"person_preset", o.person_preset}};
+          {"person_preset", o.person_preset},
+          {"causes",
+           {{"max_centroid_error_m", o.causes.max_centroid_error_m},
+            {"max_mpvpe_mm", o.causes.max_mpvpe_mm},
+            {"seen_radius_m", o.causes.seen_radius_m},
+            {"keypoint_clearance_m", o.causes.keypoint_clearance_m},
+            {"border_margin_m", o.causes.border_margin_m},
+            {"pitch_step_rad", o.causes.pitch_step_rad}}}};
 }
 
 nlohmann::json ShardRecord::ToJson() const {
@@ -687,7 +721,8 @@ bool BenchOptions::IsValid(std::string* error) const {
                              "\" is not a body preset (core/body/body_presets.h)");
   }
   return shell.IsValid(error) && elevation.IsValid(error) && scorers.IsValid(error) &&
-         extraction.IsValid(error) && detector.IsValid(error) && hog.IsValid(error);
+         extraction.IsValid(error) && detector.IsValid(error) && hog.IsValid(error) &&
+         causes.IsValid(error);
 }
 
 bool AlignmentAblationOptions::IsValid(std::string* error) const {
@@ -705,7 +740,7 @@ bool AlignmentAblationOptions::IsValid(std::string* error) const {
 std::string BenchCsvHeader() {
   return "family,env,seed,trial,method,iteration,success,area,r_vis,n_visible,mpvpe_mm,"
          "n_candidates,n_reachable,n_in_obstacle,chosen,in_collision,seconds_plan,seconds_observe,"
-         "detector,success_model,success_hog,hog_boxes,predicted_r_vis,walk_m,end";
+         "detector,success_model,success_hog,hog_boxes,predicted_r_vis,walk_m,cause,end";
 }
 
 std::string ToCsvLine(const BenchRow& r) {
@@ -719,7 +754,7 @@ std::string ToCsvLine(const BenchRow& r) {
     << (r.success_hog >= 0 ? std::to_string(r.success_hog) : "") << ','
     << (r.hog_boxes >= 0 ? std::to_string(r.hog_boxes) : "") << ','
     << (r.predicted_r_vis >= 0 ? Num(r.predicted_r_vis) : "") << ','
-    << (r.walk_m >= 0 ? Num(r.walk_m, 4) : "") << ",1";
+    << (r.walk_m >= 0 ? Num(r.walk_m, 4) : "") << ',' << r.cause << ",1";
   return s.str();
 }
 
@@ -729,11 +764,14 @@ std::vector<BenchRow> ReadBenchCsv(const std::string& path, int* skipped) {
   std::ifstream in(path);
   if (!in) throw InputError(path, "", "cannot open the bench CSV");
   std::string line;
-  if (!std::getline(in, line) ||
-      (line != BenchCsvHeader() && line != kBenchHeaderV1 && line != kBenchHeaderV2))
+  if (!std::getline(in, line) || (line != BenchCsvHeader() && line != kBenchHeaderV1 &&
+                                  line != kBenchHeaderV2 && line != kBenchHeaderV3))
     throw InputError(path, "header", "not a bench CSV (expected \"" + BenchCsvHeader() + "\")");
-  const bool v1 = line == kBenchHeaderV1, v2 = line == kBenchHeaderV2;
-  const int columns = v1 ? kBenchColumnsV1 : v2 ? kBenchColumnsV2 : kBenchColumns;
+  const bool v1 = line == kBenchHeaderV1, v2 = line == kBenchHeaderV2, v3 = line == kBenchHeaderV3;
+  const int columns = v1   ? kBenchColumnsV1
+                      : v2 ? kBenchColumnsV2
+                      : v3 ? kBenchColumnsV3
+                           : kBenchColumns;
   while (std::getline(in, line)) {
     const auto f = SplitCsv(line);
     // The trailing "end" column guards against torn lines.
@@ -773,6 +811,11 @@ std::vector<BenchRow> ReadBenchCsv(const std::string& path, int* skipped) {
       if (!v1 && !v2) {
         r.predicted_r_vis = f[22].empty() ? -1 : std::stod(f[22]);
         r.walk_m = f[23].empty() ? -1 : std::stod(f[23]);
+      }
+      if (!v1 && !v2 && !v3) {
+        StepCause cause;
+        if (!FromString(f[24], &cause)) throw std::invalid_argument(f[24]);
+        r.cause = f[24];
       }
       rows.push_back(r);
     } catch (const std::exception&) {
@@ -938,6 +981,15 @@ std::vector<MethodSummary> Summarize(const std::vector<BenchRow>& all_rows) {
       for (const BenchRow* r : rs) {
         trials.insert(r->trial);
         detectors.insert(r->detector);
+        if (it >= 1) {
+          ++s.cause_steps;
+          if (!r->cause.empty()) {
+            ++s.caused_steps;
+            ++s.causes[r->cause];
+          } else if (!r->success || r->in_collision) {
+            ++s.cause_unrecorded;
+          }
+        }
         succ += r->success;
         succ_model += r->success_model;
         if (r->success_hog >= 0) {
@@ -983,6 +1035,67 @@ std::vector<MethodSummary> Summarize(const std::vector<BenchRow>& all_rows) {
   }
   return out;
 }
+
+bool CauseApplies(StepCause cause, const MethodSummary& m) {
+  const auto has = [&](StepCause c) {
+    const auto it = m.causes.find(ToString(c));
+    return it != m.causes.end() && it->second > 0;
+  };
+  const bool elevation =
+      m.method.size() >= 10 && m.method.compare(m.method.size() - 10, 10, ":elevation") == 0;
+  switch (cause) {
+    case StepCause::kPitchMissed:
+      return elevation || has(cause);
+    case StepCause::kBorder:
+      return elevation || has(cause);  // shell: free cameras by default, no base
+    case StepCause::kDetectorFailed:
+      return m.detector != "model" || has(cause);
+    default:
+      return true;
+  }
+}
+
+namespace {
+std::string CauseMarkdown(const std::vector<MethodSummary>& summary) {
+  bool any = false;
+  int unrecorded = 0;
+  for (const auto& m : summary) {
+    any |= m.caused_steps > 0;
+    unrecorded += m.cause_unrecorded;
+  }
+  if (!any) return "";
+  std::ostringstream s;
+  s << "\nWhy steps fail (iterations 1-K; app/experiments/step_cause.h): the steps whose view "
+       "was not detected or whose pose was in collision, one cause each from ground truth, in "
+       "priority order; count (share of those steps). n/a: the cause cannot occur in this mode.\n\n"
+       "| family | method | steps | failed or collided |";
+  for (StepCause c : AllStepCauses()) s << ' ' << ToString(c) << " |";
+  s << "\n|---|---|---|---|";
+  for (size_t i = 0; i < AllStepCauses().size(); ++i) s << "---|";
+  s << "\n";
+  for (const auto& m : summary) {
+    const int failed = m.caused_steps;
+    s << "| " << m.family << " | " << m.method << " | " << m.cause_steps << " | " << failed << " |";
+    for (StepCause c : AllStepCauses()) {
+      if (!CauseApplies(c, m)) {
+        s << " n/a |";
+        continue;
+      }
+      const auto it = m.causes.find(ToString(c));
+      const int n = it == m.causes.end() ? 0 : it->second;
+      s << ' ' << n;
+      if (failed > 0) s << " (" << std::lround(100.0 * n / failed) << " %)";
+      s << " |";
+    }
+    s << "\n";
+  }
+  if (unrecorded > 0)
+    s << "\n"
+      << unrecorded
+      << " failing or colliding steps have no cause (rows written before the cause column).\n";
+  return s.str();
+}
+}  // namespace
 
 std::string SummaryMarkdown(const std::vector<MethodSummary>& summary) {
   std::ostringstream s;
@@ -1051,6 +1164,7 @@ std::string SummaryMarkdown(const std::vector<MethodSummary>& summary) {
         << Pct(m.peak_success_hog) << " @" << m.peak_success_hog_it << " |\n";
     }
   }
+  s << CauseMarkdown(summary);
   return s.str();
 }
 
@@ -1086,6 +1200,21 @@ nlohmann::ordered_json SummaryJson(const std::vector<MethodSummary>& summary) {
                    {"success_iteration", m.peak_success_it},
                    {"success_hog", StatJson(m.peak_success_hog)},
                    {"success_hog_iteration", m.peak_success_hog_it}}},
+                 {"causes",
+                  [&] {
+                    nlohmann::ordered_json counts;
+                    for (StepCause c : AllStepCauses()) {
+                      const auto it = m.causes.find(ToString(c));
+                      if (!CauseApplies(c, m))
+                        counts[ToString(c)] = nullptr;  // n/a in this mode
+                      else
+                        counts[ToString(c)] = it == m.causes.end() ? 0 : it->second;
+                    }
+                    return nlohmann::ordered_json{{"steps", m.cause_steps},
+                                                  {"failed_or_collided", m.caused_steps},
+                                                  {"unrecorded", m.cause_unrecorded},
+                                                  {"counts", counts}};
+                  }()},
                  {"iterations", its}});
   }
   return j;

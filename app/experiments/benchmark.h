@@ -67,6 +67,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "app/experiments/step_cause.h"
 #include "app/pipeline/hog_detector.h"
 #include "core/baselines/baselines.h"
 #include "core/perception/extraction.h"
@@ -150,6 +151,8 @@ struct BenchOptions {
   DetectorModelOptions detector;
   SuccessDetector success_detector = SuccessDetector::kModel;
   HogDetectorOptions hog;
+  // Thresholds of the failure causes (app/experiments/step_cause.h).
+  StepCauseOptions causes;
   // Forces the person's pose preset (core/body/body_presets.h, e.g. "standing");
   // empty = the placement mode's own (lying / sitting, datasets/sim_human.h).
   std::string person_preset;
@@ -185,13 +188,18 @@ struct BenchRow {
   // Length of the walk to the chosen base (core/planning/walk.h), m; -1:
   // no walk (no move, a free camera, no map).
   double walk_m = -1;
+  // Why the step failed or collided (app/experiments/step_cause.h, ToString
+  // of StepCause); empty for a detected, collision-free step and iteration 0.
+  std::string cause;
 };
 
 std::string BenchCsvHeader();
 std::string ToCsvLine(const BenchRow& row);
 // Reads a bench CSV; malformed or torn (incomplete last) lines are skipped
-// and counted in *skipped. Also reads the older header without the detector
-// columns (rows get detector "model", success_model = success, no HOG).
+// and counted in *skipped. Also reads the older headers: without the cause
+// (rows get an empty cause), without predicted_r_vis and walk_m, and without
+// the detector columns (rows get detector "model", success_model = success,
+// no HOG).
 // Throws InputError when the header is neither.
 std::vector<BenchRow> ReadBenchCsv(const std::string& path, int* skipped = nullptr);
 // Later rows with the same (family, trial, method, iteration) replace earlier ones.
@@ -296,7 +304,18 @@ struct MethodSummary {
   std::string detector;         // the rows' deciding detector ("model" | "hog" | "mixed")
   MetricStat peak_success_hog;  // peak over 1..K of the HOG success (n = 0: not run)
   int peak_success_hog_it = 0;
+  // Failure causes over iterations 1..K (app/experiments/step_cause.h):
+  // steps, steps with a cause, the count per cause (ToString key), and the
+  // failing or colliding steps without one (rows from a CSV before the
+  // column).
+  int cause_steps = 0, caused_steps = 0, cause_unrecorded = 0;
+  std::map<std::string, int> causes;
 };
+// Whether a cause can be assigned in the rows of a method (label) decided by
+// `detector`: pitch_missed needs elevation candidates, border a robot base
+// (not a free shell camera: n/a for ":shell" unless some row has it),
+// detector_failed a detector other than the model.
+bool CauseApplies(StepCause cause, const MethodSummary& summary);
 std::vector<MethodSummary> Summarize(const std::vector<BenchRow>& rows);
 std::string SummaryMarkdown(const std::vector<MethodSummary>& summary);
 nlohmann::ordered_json SummaryJson(const std::vector<MethodSummary>& summary);

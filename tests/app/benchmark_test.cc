@@ -231,7 +231,7 @@ TEST(Benchmark, CsvRoundTripsAndToleratesATornLine) {
   EXPECT_DOUBLE_EQ(back[0].walk_m, 2.375);
   {
     std::string line = ToCsvLine(r);  // the 23 columns of the older header
-    for (int cut = 0; cut < 3; ++cut) line = line.substr(0, line.rfind(','));
+    for (int cut = 0; cut < 4; ++cut) line = line.substr(0, line.rfind(','));
     std::ofstream out(path);
     out << "family,env,seed,trial,method,iteration,success,area,r_vis,n_visible,mpvpe_mm,"
            "n_candidates,n_reachable,n_in_obstacle,chosen,in_collision,seconds_plan,"

@@ -10,8 +10,9 @@
 //   oanbv bench align --out DIR [--trials 100]           (part vs full mesh alignment, and
 //                                                        the template fit without the estimate)
 //
-// Outputs in DIR: bench.csv (one row per trial x method x iteration),
-// summary.md / summary.json (Table I: peak over iterations 1..K, 95 % CI),
+// Outputs in DIR: bench.csv (one row per trial x method x iteration, with
+// each failing step's cause; docs/BENCH_CSV.md), summary.md / summary.json
+// (Table I: peak over iterations 1..K, 95 % CI; failure causes),
 // success.svg, area.svg, r_vis.svg.
 #include <algorithm>
 #include <chrono>

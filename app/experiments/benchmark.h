@@ -160,7 +160,7 @@ struct BenchOptions {
   bool IsValid(std::string* error) const;
 };
 
-// One CSV row: one trial x method x iteration.
+// One CSV row: one trial x method x iteration (columns: docs/BENCH_CSV.md).
 struct BenchRow {
   std::string family;
   int env = 0;

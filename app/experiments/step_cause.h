@@ -117,6 +117,9 @@ struct StepCauseOptions {
   // 2 m (the nearest shell) a view aimed at the estimate then has the
   // person's centre about 14 degrees off axis, half the camera's half field
   // of view. 500 mm MPVPE: a mean vertex error of a third of a body length.
+  // The centroid error is at most the MPVPE (the mean of the vertex errors'
+  // vectors against the mean of their lengths), so at these values the
+  // MPVPE decides; the centroid threshold matters only when set lower.
   double max_centroid_error_m = 0.5;
   double max_mpvpe_mm = 500.0;
   // A seen point within this distance of a line of sight blocks it, m: 2.5x

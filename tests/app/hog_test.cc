@@ -208,9 +208,9 @@ TEST(BenchDetector, ReadsTheOlderCsvWithoutDetectorColumns) {
   EXPECT_TRUE(rows[0].success_model);
   EXPECT_EQ(rows[0].success_hog, -1);
   // Round trip through the current format keeps "not run" empty, and the
-  // prediction and walk it did not record.
+  // prediction, walk and cause it did not record.
   const std::string line = ToCsvLine(rows[0]);
-  EXPECT_NE(line.find(",model,1,,,,,1"), std::string::npos) << line;
+  EXPECT_NE(line.find(",model,1,,,,,,1"), std::string::npos) << line;
 }
 
 TEST(BenchDetector, BadFlagValueIsAUsageError) {

@@ -11,12 +11,8 @@
 #include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/point_cloud.h>
 #include <pcl/point_types.h>
-#include <pcl/registration/correspondence_rejection_trimmed.h>
-#include <pcl/registration/icp.h>
-#include <pcl/registration/transformation_estimation.h>
 
 #include "core/geometry/error.h"
-#include "core/geometry/pcl_quiet.h"
 
 namespace oanbv {
 
@@ -73,6 +69,44 @@ bool IcpDofFromString(const std::string& s, IcpDof* d) {
   return false;
 }
 
+const char* ToString(RobustLoss l) {
+  switch (l) {
+    case RobustLoss::kNone:
+      return "none";
+    case RobustLoss::kHuber:
+      return "huber";
+    case RobustLoss::kCauchy:
+      return "cauchy";
+    case RobustLoss::kTukey:
+      return "tukey";
+  }
+  return "?";
+}
+
+bool RobustLossFromString(const std::string& s, RobustLoss* l) {
+  for (auto v : {RobustLoss::kNone, RobustLoss::kHuber, RobustLoss::kCauchy, RobustLoss::kTukey})
+    if (s == ToString(v)) {
+      *l = v;
+      return true;
+    }
+  return false;
+}
+
+double RobustWeight(RobustLoss loss, double residual, double scale) {
+  const double u = std::abs(residual) / scale;
+  switch (loss) {
+    case RobustLoss::kNone:
+      return 1.0;
+    case RobustLoss::kHuber:
+      return u <= 1.0 ? 1.0 : 1.0 / u;
+    case RobustLoss::kCauchy:
+      return 1.0 / (1.0 + u * u);
+    case RobustLoss::kTukey:
+      return u < 1.0 ? (1.0 - u * u) * (1.0 - u * u) : 0.0;
+  }
+  return 1.0;
+}
+
 bool AlignmentOptions::IsValid(std::string* error) const {
   std::ostringstream s;
   if (max_iterations < 1 || max_iterations > 10000)
@@ -92,6 +126,12 @@ bool AlignmentOptions::IsValid(std::string* error) const {
     s << "ray_iterations must be in 1..100";
   else if (!(ray_cell_px >= 1 && ray_cell_px <= 64))
     s << "ray_cell_px must be in [1, 64]";
+  else if (!(robust_scale > 0 && robust_scale < 1))
+    s << "robust_scale must be in (0, 1) m";
+  else if (!(rotation_prior >= 0 && rotation_prior <= 3.2))
+    s << "rotation_prior must be in [0, pi] rad";
+  else if (!(unlisted_part_weight >= 0 && unlisted_part_weight <= 1))
+    s << "unlisted_part_weight must be in [0, 1]";
   else
     return true;
   if (error) *error = s.str();
@@ -130,78 +170,6 @@ PN MakePN(const Eigen::Vector3d& v, const Eigen::Vector3d& n) {
   p.normal_x = float(n.x()), p.normal_y = float(n.y()), p.normal_z = float(n.z());
   return p;
 }
-
-// Step 3's solver for IcpDof::kTranslation, in PCL's estimation interface:
-// the translation t minimising sum_i (n_i . (p_i + t - q_i))^2 over the
-// correspondences (p_i in PCL's source = P_tgt, q_i and its normal n_i in
-// PCL's target = the mesh). Normal equations (sum n n^T) t = -sum n (n.(p-q));
-// directions the normals do not constrain (a flat patch constrains only its
-// normal) get no motion: eigenvalues below 1e-6 of the largest are dropped.
-class PointToPlaneTranslation : public pcl::registration::TransformationEstimation<PN, PN, float> {
- public:
-  using Base = pcl::registration::TransformationEstimation<PN, PN, float>;
-  using Matrix4 = Base::Matrix4;
-
-  void estimateRigidTransformation(const pcl::PointCloud<PN>& src, const pcl::PointCloud<PN>& tgt,
-                                   Matrix4& m) const override {
-    const size_t n = std::min(src.size(), tgt.size());
-    Solve(
-        n, [&](size_t i) { return std::pair<const PN&, const PN&>(src[i], tgt[i]); }, m);
-  }
-  void estimateRigidTransformation(const pcl::PointCloud<PN>& src, const pcl::Indices& is,
-                                   const pcl::PointCloud<PN>& tgt, Matrix4& m) const override {
-    const size_t n = std::min(is.size(), tgt.size());
-    Solve(
-        n, [&](size_t i) { return std::pair<const PN&, const PN&>(src[is[i]], tgt[i]); }, m);
-  }
-  void estimateRigidTransformation(const pcl::PointCloud<PN>& src, const pcl::Indices& is,
-                                   const pcl::PointCloud<PN>& tgt, const pcl::Indices& it,
-                                   Matrix4& m) const override {
-    const size_t n = std::min(is.size(), it.size());
-    Solve(
-        n, [&](size_t i) { return std::pair<const PN&, const PN&>(src[is[i]], tgt[it[i]]); }, m);
-  }
-  void estimateRigidTransformation(const pcl::PointCloud<PN>& src, const pcl::PointCloud<PN>& tgt,
-                                   const pcl::Correspondences& c, Matrix4& m) const override {
-    Solve(
-        c.size(),
-        [&](size_t i) {
-          return std::pair<const PN&, const PN&>(src[c[i].index_query], tgt[c[i].index_match]);
-        },
-        m);
-  }
-
- private:
-  template <class Pair>
-  static void Solve(size_t n, const Pair& pair, Matrix4& m) {
-    Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
-    Eigen::Vector3d b = Eigen::Vector3d::Zero();
-    for (size_t i = 0; i < n; ++i) {
-      const auto [p, q] = pair(i);
-      const Eigen::Vector3d nq(q.normal_x, q.normal_y, q.normal_z);
-      if (!nq.allFinite()) continue;
-      const Eigen::Vector3d d(p.x - q.x, p.y - q.y, p.z - q.z);
-      a += nq * nq.transpose();
-      b += nq * nq.dot(d);
-    }
-    m.setIdentity();
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(a);
-    const double top = es.eigenvalues().maxCoeff();
-    if (!(top > 0)) return;
-    Eigen::Vector3d t = Eigen::Vector3d::Zero();
-    for (int k = 0; k < 3; ++k) {
-      const double l = es.eigenvalues()(k);
-      if (l > 1e-6 * top) t -= es.eigenvectors().col(k) * (es.eigenvectors().col(k).dot(b) / l);
-    }
-    m.block<3, 1>(0, 3) = t.cast<float>();
-  }
-};
-
-// PCL keeps the iteration count protected.
-class CountingIcp : public pcl::IterativeClosestPointWithNormals<PN, PN> {
- public:
-  int Iterations() const { return nr_iterations_; }
-};
 
 struct Residual {
   double inlier_fraction = 0;
@@ -274,6 +242,115 @@ std::optional<double> DepthResidualMedian(const MeshVertices& v_world,
   return median;
 }
 
+// Step 3: Gauss-Newton / IRLS point-to-plane ICP. `moving` (P_tgt in the
+// centred frame) moves onto the fixed source (`source`, indexed by `tree`,
+// with per-vertex part weights); the result maps P_tgt onto the mesh.
+struct IcpOutcome {
+  Rigid3d target_motion = Rigid3d::Identity();
+  int iterations = 0;
+  bool converged = true;
+  double fitness = 0;
+};
+
+IcpOutcome PointToPlaneIcp(const pcl::PointCloud<PN>& source, const pcl::KdTreeFLANN<PN>& tree,
+                           const std::vector<double>& source_weight,
+                           const std::vector<Eigen::Vector3d>& moving, const AlignmentOptions& opt,
+                           const CancelToken* cancel) {
+  IcpOutcome out;
+  const int dof = opt.dof == IcpDof::kRigid ? 6 : 3;
+  const int per_stage =
+      std::max(1, opt.max_iterations / static_cast<int>(opt.correspondence_schedule.size()));
+  struct Match {
+    Eigen::Vector3d p, v, n;
+    double d2, weight;
+  };
+  std::vector<Match> matches;
+  matches.reserve(moving.size());
+  pcl::Indices idx(1);
+  std::vector<float> d2(1);
+  for (double dist : opt.correspondence_schedule) {
+    ThrowIfCancelled(cancel);
+    bool stage_converged = false;
+    for (int it = 0; it < per_stage; ++it) {
+      // a. Correspondences within the stage's distance.
+      matches.clear();
+      for (const Eigen::Vector3d& q : moving) {
+        const Eigen::Vector3d p = out.target_motion * q;
+        if (tree.nearestKSearch(MakePN(p, Eigen::Vector3d::Zero()), 1, idx, d2) != 1 ||
+            d2[0] > dist * dist)
+          continue;
+        const PN& s = source[static_cast<size_t>(idx[0])];
+        const Eigen::Vector3d nv(s.normal_x, s.normal_y, s.normal_z);
+        if (!nv.allFinite() || nv.squaredNorm() < 0.25) continue;
+        matches.push_back({p, Eigen::Vector3d(s.x, s.y, s.z), nv, double(d2[0]),
+                           source_weight[static_cast<size_t>(idx[0])]});
+      }
+      // b. Trimming: the trim_ratio share nearest.
+      if (opt.trim_ratio < 1 && !matches.empty()) {
+        const size_t keep =
+            std::max<size_t>(1, static_cast<size_t>(opt.trim_ratio * matches.size()));
+        std::nth_element(matches.begin(), matches.begin() + static_cast<std::ptrdiff_t>(keep - 1),
+                         matches.end(), [](const Match& a, const Match& b) { return a.d2 < b.d2; });
+        matches.resize(keep);
+      }
+      if (matches.size() < 10) {
+        out.converged = false;
+        break;
+      }
+      // c-d. Weighted normal equations of r = n . (p - v), J = [p x n, n].
+      Eigen::Matrix<double, 6, 6> h = Eigen::Matrix<double, 6, 6>::Zero();
+      Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
+      double sum_d2 = 0, sum_w = 0;
+      for (const Match& m : matches) {
+        const double res = m.n.dot(m.p - m.v);
+        const double w = m.weight * RobustWeight(opt.robust_loss, res, opt.robust_scale);
+        sum_d2 += m.d2;
+        if (!(w > 0)) continue;
+        sum_w += w;
+        Eigen::Matrix<double, 6, 1> j;
+        j << m.p.cross(m.n), m.n;
+        h += w * j * j.transpose();
+        g += w * j * res;
+      }
+      if (dof == 6 && opt.rotation_prior > 0 && sum_w > 0) {
+        // lambda |theta + d theta|^2 about the rotation accumulated so far.
+        const double lambda =
+            sum_w * opt.robust_scale * opt.robust_scale / (opt.rotation_prior * opt.rotation_prior);
+        const Eigen::AngleAxisd acc(out.target_motion.linear());
+        h.topLeftCorner<3, 3>() += lambda * Eigen::Matrix3d::Identity();
+        g.head<3>() += lambda * acc.angle() * acc.axis();
+      }
+      out.fitness = sum_d2 / matches.size();
+      ++out.iterations;
+      const Eigen::MatrixXd hd = h.bottomRightCorner(dof, dof);
+      const Eigen::VectorXd gd = g.tail(dof);
+      Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(hd);
+      const double top = es.eigenvalues().maxCoeff();
+      if (!(top > 0)) break;
+      Eigen::VectorXd step = Eigen::VectorXd::Zero(dof);
+      for (int k = 0; k < dof; ++k) {
+        const double l = es.eigenvalues()(k);
+        if (l > 1e-6 * top)
+          step -= es.eigenvectors().col(k) * (es.eigenvectors().col(k).dot(gd) / l);
+      }
+      Eigen::Vector3d omega = Eigen::Vector3d::Zero(), t = step.tail(3);
+      if (dof == 6) omega = step.head(3);
+      Rigid3d delta = Rigid3d::Identity();
+      const double angle = omega.norm();
+      if (angle > 0) delta.linear() = Eigen::AngleAxisd(angle, omega / angle).toRotationMatrix();
+      delta.translation() = t;
+      out.target_motion = delta * out.target_motion;
+      // e. Stop below 1 mm and 1 mrad.
+      if (t.norm() < 1e-3 && angle < 1e-3) {
+        stage_converged = true;
+        break;
+      }
+    }
+    out.converged = out.converged && stage_converged;
+  }
+  return out;
+}
+
 }  // namespace
 
 AlignmentResult AlignMesh(const AlignmentInput& in, const AlignmentOptions& opt,
@@ -307,12 +384,14 @@ AlignmentResult AlignMesh(const AlignmentInput& in, const AlignmentOptions& opt,
     mode = AlignmentMode::kFull;
     msg << "no visible parts given; aligned the full mesh. ";
   }
+  // Step 2's part weight of every vertex.
+  std::vector<double> part_weight(static_cast<size_t>(n), 1.0);
   if (mode == AlignmentMode::kPart) {
-    source_idx = in.part_vertices;
-  } else {
-    source_idx.resize(n);
-    for (Eigen::Index i = 0; i < n; ++i) source_idx[i] = static_cast<int>(i);
+    std::fill(part_weight.begin(), part_weight.end(), opt.unlisted_part_weight);
+    for (int i : in.part_vertices) part_weight[static_cast<size_t>(i)] = 1.0;
   }
+  for (Eigen::Index i = 0; i < n; ++i)
+    if (part_weight[static_cast<size_t>(i)] > 0) source_idx.push_back(static_cast<int>(i));
 
   if (in.target_in_world.size() < opt.min_target_points) {
     r.mode = AlignmentMode::kNone;
@@ -390,8 +469,12 @@ AlignmentResult AlignMesh(const AlignmentInput& in, const AlignmentOptions& opt,
   if (used.size() < 10) used = collect(false);  // e.g. a part seen edge-on: use all its vertices
   if (guess == InitialGuess::kCentroid) {
     Eigen::Vector3d src_centroid = Eigen::Vector3d::Zero();
-    for (int i : used) src_centroid += Eigen::Vector3d(in.vertices_in_world.row(i));
-    src_centroid /= static_cast<double>(used.size());
+    double weight_sum = 0;
+    for (int i : used) {
+      src_centroid += part_weight[i] * Eigen::Vector3d(in.vertices_in_world.row(i));
+      weight_sum += part_weight[i];
+    }
+    src_centroid /= weight_sum;
     init = Rigid3d::Identity();
     init.translation() = tgt_centroid - src_centroid;
   }
@@ -434,53 +517,21 @@ AlignmentResult AlignMesh(const AlignmentInput& in, const AlignmentOptions& opt,
     // Step 3: coarse-to-fine point-to-plane ICP, P_tgt onto the mesh.
     r.ran = true;
     r.mode = mode;
-    // PCL reports "not enough correspondences" on its console; the outcome
-    // is in the result instead.
-    QuietPcl quiet;
+    std::vector<double> source_weight;
+    source_weight.reserve(used.size());
+    for (int i : used) source_weight.push_back(part_weight[i]);
     // At most max_icp_points of P_tgt (every k-th): a close person gives
     // 10k+ points that add time, not accuracy.
-    auto current = std::make_shared<pcl::PointCloud<PN>>();
+    std::vector<Eigen::Vector3d> moving;
     const size_t stride = (target_c.size() + opt.max_icp_points - 1) / opt.max_icp_points;
-    current->reserve(target_c.size() / stride + 1);
-    for (size_t i = 0; i < target_c.size(); i += stride)
-      current->push_back(MakePN(target_c[i], Eigen::Vector3d::Zero()));
-    Eigen::Matrix4f total = Eigen::Matrix4f::Identity();  // moves P_tgt onto the mesh
-    const int per_stage =
-        std::max(1, opt.max_iterations / static_cast<int>(opt.correspondence_schedule.size()));
-    bool converged = true;
-    for (double dist : opt.correspondence_schedule) {
-      ThrowIfCancelled(cancel);
-      CountingIcp icp;
-      icp.setUseSymmetricObjective(false);  // point-to-plane on the mesh normals
-      if (opt.dof == IcpDof::kTranslation)
-        icp.setTransformationEstimation(std::make_shared<PointToPlaneTranslation>());
-      icp.setInputSource(current);
-      icp.setInputTarget(mesh_c);
-      icp.setMaxCorrespondenceDistance(dist);
-      icp.setMaximumIterations(per_stage);
-      icp.setTransformationEpsilon(1e-6);  // squared step: stop below a 1 mm move
-      icp.setEuclideanFitnessEpsilon(1e-8);
-      auto trim = std::make_shared<pcl::registration::CorrespondenceRejectorTrimmed>();
-      trim->setOverlapRatio(static_cast<float>(opt.trim_ratio));
-      icp.addCorrespondenceRejector(trim);
-      pcl::PointCloud<PN> out;
-      icp.align(out);
-      converged = converged && icp.hasConverged();
-      r.iterations += icp.Iterations();
-      if (!icp.hasConverged() && out.empty()) break;
-      const Eigen::Matrix4f step = icp.getFinalTransformation();
-      if (!step.allFinite()) break;
-      total = step * total;
-      *current = out;
-      r.fitness = icp.getFitnessScore(dist);
-    }
-    r.converged = converged;
-    Rigid3d tgt_motion = Rigid3d::Identity();
-    tgt_motion.matrix() = total.cast<double>();
-    // Re-orthonormalize (float accumulation).
-    Eigen::JacobiSVD<Eigen::Matrix3d> svd(tgt_motion.linear(),
-                                          Eigen::ComputeFullU | Eigen::ComputeFullV);
-    tgt_motion.linear() = svd.matrixU() * svd.matrixV().transpose();
+    moving.reserve(target_c.size() / stride + 1);
+    for (size_t i = 0; i < target_c.size(); i += stride) moving.push_back(target_c[i]);
+    const IcpOutcome icp = PointToPlaneIcp(*mesh_c, *tree, source_weight, moving, opt, cancel);
+    r.iterations = icp.iterations;
+    r.converged = icp.converged;
+    r.fitness = icp.fitness;
+    const Rigid3d tgt_motion = icp.target_motion;
+    r.icp_rotation = Eigen::AngleAxisd(tgt_motion.linear()).angle();
     const Rigid3d mesh_motion_c =
         tgt_motion.inverse();  // the same motion applied to the mesh instead
     const Residual after = Explain(*tree, target_c, mesh_motion_c, r.inlier_distance);

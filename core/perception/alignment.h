@@ -1,9 +1,10 @@
 // Part-aware mesh-to-cloud alignment (Alg. 1, lines 14-20).
 //
 // The estimator's mesh m* is appearance-based and poorly localized in depth
-// (SAT-HMR's pelvis depth is off by ~15% in our simulated estimator, 0.5 m at
-// 3.7 m), but well placed in the image. We move m* onto the target points
-// P_tgt and apply the same transform to the whole mesh:
+// (the simulated estimator's pelvis distance is off by ~13 % 1-sigma, its
+// size with it, and occluded limbs and the root's tilt are guessed), but
+// well placed in the image. We move m* onto the target points P_tgt and
+// apply the same rigid transform to the whole mesh:
 // M_aligned = T_icp * T_init * m*.
 //
 // Steps:
@@ -18,19 +19,39 @@
 //       silhouette. Without a camera, or when fewer than 10 pixels match,
 //       it falls back to kCentroid and says so.
 //     - kCentroid: translate the source's centroid onto P_tgt's.
-//  2. source = vertices of m_part (the visible parts Pi*; the whole mesh in
-//     kFull or when Pi* is empty) that face the camera, with area-weighted
-//     vertex normals.
-//  3. point-to-plane ICP (PCL) with P_tgt as PCL's source and the mesh
-//     source as its target: every observed point must lie on the body but
-//     most of the body was not observed (occluded, out of frame), so
-//     correspondences go from P_tgt to the mesh and the residual is along
-//     the mesh normal. Coarse-to-fine correspondence distances, trimmed
-//     rejection of the worst (1 - trim_ratio) correspondences (background
-//     that bled into P_tgt, mislabelled parts). `dof` = kTranslation
-//     (default) solves for a translation only; kRigid for a full rotation
-//     and translation (measured on 110 simulated outdoor captures: rotation
-//     made the result worse, see docs/EXTRACTION.md).
+//  2. source (Alg. 1 lines 14-17, m_part if Pi* != {} else m*): the
+//     vertices that face the camera, with area-weighted vertex normals and
+//     a part weight per vertex. kPart: vertices of the visible parts Pi*
+//     weigh 1, the others `unlisted_part_weight` (0, the default, drops
+//     them: the source is exactly m_part); kFull or an empty Pi*: every
+//     vertex weighs 1.
+//  3. point-to-plane ICP (Alg. 1 line 19), our own Gauss-Newton / IRLS
+//     solver, P_tgt moving onto the fixed mesh source: every observed point
+//     must lie on the body, but most of the body was not observed
+//     (occluded, out of frame), so correspondences go from each P_tgt point
+//     to its nearest source vertex and the residual is along that vertex's
+//     normal, r = n . (T p - v). Per iteration:
+//     a. correspondences within the stage's distance
+//        (`correspondence_schedule`, coarse to fine);
+//     b. trimming: keep the `trim_ratio` share nearest (1 = keep all);
+//     c. weights w = part weight (step 2) * robust weight of r
+//        (`robust_loss` at `robust_scale`: Huber, Cauchy or Tukey IRLS
+//        weights; kNone = least squares);
+//     d. one Gauss-Newton step on sum w r^2 linearised about the current
+//        pose, J = [p x n, n]; `dof` = kRigid solves rotation + translation,
+//        kTranslation the translation only. kRigid adds a prior on the
+//        rotation angle theta accumulated over the run, lambda |theta|^2 with
+//        lambda = (sum of w) * robust_scale^2 / rotation_prior^2: a rotation
+//        of `rotation_prior` rad costs as much as a residual of
+//        robust_scale on every correspondence (the estimate's root rotation
+//        error is a few tenths of a radian; the few points of one or two
+//        parts do not pin a rotation of the whole body). Directions the
+//        normals do not
+//        constrain (eigenvalues below 1e-6 of the largest) get no motion;
+//     e. stop the stage when the step moves less than 1 mm and 1 mrad.
+//     The solver works in a frame centred on P_tgt, so the rotation pivots
+//     about the observed points (about the world origin, metres away, a
+//     small rotation becomes a large slide).
 //  4. if the ICP result explains P_tgt worse than the initial guess (lower
 //     share of P_tgt within the inlier distance of the source), keep the
 //     initial guess and say so. The inlier distance is inlier_distance,
@@ -67,6 +88,14 @@ enum class IcpDof { kTranslation, kRigid };
 const char* ToString(IcpDof d);  // "translation", "rigid"
 bool IcpDofFromString(const std::string& s, IcpDof* d);
 
+// IRLS weight of a residual r at scale c (step 3c): kHuber 1 for |r| <= c,
+// else c / |r|; kCauchy 1 / (1 + (r/c)^2); kTukey (1 - (r/c)^2)^2 for
+// |r| < c, else 0; kNone 1 (least squares).
+enum class RobustLoss { kNone, kHuber, kCauchy, kTukey };
+const char* ToString(RobustLoss l);  // "none", "huber", "cauchy", "tukey"
+bool RobustLossFromString(const std::string& s, RobustLoss* l);
+double RobustWeight(RobustLoss loss, double residual, double scale);
+
 struct AlignmentOptions {
   // kPart uses the visible parts when given (falls back to kFull without
   // them, and says so); kFull always the whole mesh; kNone skips ICP and
@@ -77,14 +106,20 @@ struct AlignmentOptions {
   int ray_iterations = 4;                                // step 1, kRayDepth: z-buffer re-renders
   double ray_cell_px =
       8;  // step 1, kRayDepth: z-buffer cell at 640 px wide (scaled with the width)
-  IcpDof dof = IcpDof::kTranslation;  // step 3
-  int max_iterations = 30;            // total ICP iterations over the schedule
-  std::vector<double> correspondence_schedule = {0.15, 0.08};  // m, coarse to fine
-  double inlier_distance = 0.05;  // a target point within this of the mesh is an inlier, m
-  double trim_ratio = 0.5;        // share of correspondences kept each iteration
-  size_t max_icp_points = 2000;   // P_tgt is subsampled (every k-th point) to this for ICP
-  bool front_facing_only = true;  // drop source vertices facing away from the camera
-  size_t min_target_points = 30;  // fewer P_tgt points: alignment is not attempted
+  IcpDof dof = IcpDof::kRigid;  // step 3d
+  int max_iterations = 30;      // total ICP iterations over the schedule (split evenly)
+  std::vector<double> correspondence_schedule = {0.15, 0.08};  // step 3a, m, coarse to fine
+  double inlier_distance = 0.05;  // step 4: a target point this near the mesh is an inlier, m
+  // Steps 3b-3d: chosen on dev seeds (docs/EXTRACTION.md, "Why these
+  // choices"); the redescending Tukey loss replaces most of the trimming.
+  double trim_ratio = 1.0;                      // step 3b: share of correspondences kept
+  RobustLoss robust_loss = RobustLoss::kTukey;  // step 3c
+  double robust_scale = 0.05;                   // step 3c, m
+  double rotation_prior = 0.2;                  // step 3d, kRigid, rad; 0 = no prior
+  double unlisted_part_weight = 0.0;  // step 2, kPart: weight of vertices outside Pi*, [0, 1]
+  size_t max_icp_points = 2000;       // P_tgt is subsampled (every k-th point) to this for ICP
+  bool front_facing_only = true;      // drop source vertices facing away from the camera
+  size_t min_target_points = 30;      // fewer P_tgt points: alignment is not attempted
 
   bool IsValid(std::string* error) const;
 };
@@ -105,11 +140,12 @@ struct AlignmentInput {
 struct AlignmentResult {
   bool ran = false;                           // ICP was attempted (enough target points)
   AlignmentMode mode = AlignmentMode::kNone;  // what actually ran
-  bool converged = false;                     // PCL's convergence criterion met
+  bool converged = false;                     // every stage ended on a step below 1 mm and 1 mrad
   int iterations = 0;                         // ICP iterations run
-  double fitness = 0;          // PCL fitness score (mean squared correspondence distance, m^2)
-  double inlier_rmse = 0;      // RMSE of P_tgt points within inlier_distance of the mesh, m
-  double inlier_fraction = 0;  // share of P_tgt within inlier_distance, [0, 1]
+  double fitness = 0;                  // mean squared correspondence distance, last iteration, m^2
+  double icp_rotation = 0;             // angle of the ICP rotation (0 for kTranslation), rad
+  double inlier_rmse = 0;              // RMSE of P_tgt points within inlier_distance of the mesh, m
+  double inlier_fraction = 0;          // share of P_tgt within inlier_distance, [0, 1]
   double initial_inlier_fraction = 0;  // same for the initial guess
   double initial_inlier_rmse = 0;
   InitialGuess initial_guess = InitialGuess::kNone;  // the guess that ran (after fallbacks)

@@ -223,6 +223,10 @@ nlohmann::json ExtractionOptionsToJson(const ExtractionOptions& o) {
             {"correspondence_schedule", a.correspondence_schedule},
             {"inlier_distance", a.inlier_distance},
             {"trim_ratio", a.trim_ratio},
+            {"robust_loss", ToString(a.robust_loss)},
+            {"robust_scale", a.robust_scale},
+            {"rotation_prior", a.rotation_prior},
+            {"unlisted_part_weight", a.unlisted_part_weight},
             {"max_icp_points", a.max_icp_points},
             {"front_facing_only", a.front_facing_only},
             {"min_target_points", a.min_target_points}}}};
@@ -296,6 +300,12 @@ ExtractionOptions ExtractionOptionsFromJson(const nlohmann::json& j, const std::
   Read(a, "correspondence_schedule", where, al, &al_o.correspondence_schedule);
   Read(a, "inlier_distance", where, al, &al_o.inlier_distance);
   Read(a, "trim_ratio", where, al, &al_o.trim_ratio);
+  const std::string loss = ReadName(a, "robust_loss", where, al, ToString(al_o.robust_loss));
+  if (!RobustLossFromString(loss, &al_o.robust_loss))
+    throw InputError(where, al + ".robust_loss", "unknown robust loss '" + loss + "'");
+  Read(a, "robust_scale", where, al, &al_o.robust_scale);
+  Read(a, "rotation_prior", where, al, &al_o.rotation_prior);
+  Read(a, "unlisted_part_weight", where, al, &al_o.unlisted_part_weight);
   Read(a, "max_icp_points", where, al, &al_o.max_icp_points);
   Read(a, "front_facing_only", where, al, &al_o.front_facing_only);
   Read(a, "min_target_points", where, al, &al_o.min_target_points);

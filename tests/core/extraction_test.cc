@@ -259,6 +259,7 @@ TEST(Alignment, PointToPlaneIcpRecoversTheTruePose) {
   AlignmentOptions o;
   o.mode = AlignmentMode::kFull;
   o.dof = IcpDof::kRigid;  // the estimate is turned 12 degrees
+  o.rotation_prior = 0;    // a known turn: no prior towards no turn
   o.trim_ratio = 0.85;
   o.correspondence_schedule = {0.3, 0.12, 0.05};
   o.max_iterations = 60;
@@ -334,6 +335,7 @@ TEST(Alignment, IcpThatEndsWorseKeepsTheInitialGuess) {
   o.initial_guess = InitialGuess::kNone;
   o.front_facing_only = false;
   o.trim_ratio = 1.0;
+  o.robust_loss = RobustLoss::kNone;  // least squares: the wall pulls
   o.correspondence_schedule = {1.0};
   const auto r = AlignMesh(in, o);
   ASSERT_TRUE(r.ran);
@@ -396,6 +398,7 @@ TEST(Alignment, TranslationIcpRefinesTheRayDepthGuess) {
   const double after_guess = Mpvpe(AlignMesh(in, guess_only).aligned_vertices, a.truth);
   AlignmentOptions o;
   o.mode = AlignmentMode::kFull;
+  o.dof = IcpDof::kTranslation;
   const auto r = AlignMesh(in, o);
   ASSERT_TRUE(r.ran) << r.message;
   EXPECT_FALSE(r.kept_initial) << r.message;

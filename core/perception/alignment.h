@@ -46,8 +46,8 @@
 //        robust_scale on every correspondence (the estimate's root rotation
 //        error is a few tenths of a radian; the few points of one or two
 //        parts do not pin a rotation of the whole body). Directions the
-//        normals do not
-//        constrain (eigenvalues below 1e-6 of the largest) get no motion;
+//        normals do not constrain (eigenvalues below 1e-6 of the largest)
+//        get no motion;
 //     e. stop the stage when the step moves less than 1 mm and 1 mrad.
 //     The solver works in a frame centred on P_tgt, so the rotation pivots
 //     about the observed points (about the world origin, metres away, a

@@ -5,6 +5,8 @@
 // and writes nothing.
 #include <gtest/gtest.h>
 
+#include <map>
+
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -164,19 +166,23 @@ TEST_F(BagCli, ASimulatedBagPlansLikeItsCapture) {
     return json::parse(p.out);
   };
   const json a = plan("direct"), b = plan("imported");
-  EXPECT_EQ(a["recommended_id"], b["recommended_id"]);
   const json& ca = a["candidates"];
   const json& cb = b["candidates"];
   ASSERT_EQ(ca.size(), cb.size());
+  EXPECT_EQ(a["recommended_id"], b["recommended_id"]);
   size_t n_occ_differs = 0;
   double max_total = 0;
+  // Matched by id: near-ties below the top may swap ranks.
+  std::map<int, const json*> by_id;
+  for (const json& c : cb) by_id[c["id"].get<int>()] = &c;
   for (size_t i = 0; i < ca.size(); ++i) {
-    ASSERT_EQ(ca[i]["id"], cb[i]["id"]) << "rank " << i + 1;
-    EXPECT_EQ(ca[i]["n_in"], cb[i]["n_in"]) << ca[i]["id"];
-    EXPECT_EQ(ca[i]["reachable"], cb[i]["reachable"]) << ca[i]["id"];
-    n_occ_differs += ca[i]["n_occ"] != cb[i]["n_occ"];
+    ASSERT_EQ(by_id.count(ca[i]["id"].get<int>()), 1u) << ca[i]["id"];
+    const json& cbi = *by_id[ca[i]["id"].get<int>()];
+    EXPECT_EQ(ca[i]["n_in"], cbi["n_in"]) << ca[i]["id"];
+    EXPECT_EQ(ca[i]["reachable"], cbi["reachable"]) << ca[i]["id"];
+    n_occ_differs += ca[i]["n_occ"] != cbi["n_occ"];
     max_total = std::max(max_total,
-                         std::abs(ca[i]["S_total"].get<double>() - cb[i]["S_total"].get<double>()));
+                         std::abs(ca[i]["S_total"].get<double>() - cbi["S_total"].get<double>()));
   }
   std::cout << "[ measure ] direct vs imported plan: " << n_occ_differs << " of " << ca.size()
             << " candidates differ in n_occ; max |dS_total| = " << max_total << "\n";

@@ -26,8 +26,12 @@ using ojson = nlohmann::ordered_json;
 bool EstimatorNoiseOptions::IsValid(std::string* error) const {
   std::ostringstream s;
   auto nonneg = [](double v, double hi) { return v >= 0 && v <= hi; };
-  if (!nonneg(global_orient_sigma, 3.2) || !nonneg(body_pose_sigma, 3.2))
-    s << "global_orient_sigma and body_pose_sigma must be in [0, pi] rad";
+  if (!nonneg(global_orient_sigma, 3.2) || !nonneg(global_orient_depth_sigma, 3.2) ||
+      !nonneg(body_pose_sigma, 3.2) || !nonneg(occluded_pose_sigma, 3.2))
+    s << "global_orient_sigma, global_orient_depth_sigma, body_pose_sigma and "
+         "occluded_pose_sigma must be in [0, pi] rad";
+  else if (!nonneg(size_sigma_rel, 0.5))
+    s << "size_sigma_rel must be in [0, 0.5]";
   else if (!nonneg(betas_sigma, 5))
     s << "betas_sigma must be in [0, 5]";
   else if (!nonneg(depth_error_rel, 1) || !(std::abs(depth_bias_rel) < 0.9))
@@ -55,6 +59,8 @@ bool InitialViewOptions::IsValid(std::string* error) const {
   if (!(min_visible >= 0 && max_visible <= 1 && min_visible <= max_visible))
     s << "need 0 <= min_visible <= max_visible <= 1 (got " << min_visible << ", " << max_visible
       << ")";
+  else if (!(max_visible_surface >= 0 && max_visible_surface <= 1))
+    s << "need 0 <= max_visible_surface <= 1 (got " << max_visible_surface << ")";
   else if (!(min_distance >= 0 && max_distance > min_distance && max_distance < 50))
     s << "need 0 <= min_distance < max_distance < 50 m (got " << min_distance << ", "
       << max_distance << ")";
@@ -136,8 +142,12 @@ ojson SensorJson(const SensorOptions& s) {
 
 ojson EstimatorJson(const EstimatorNoiseOptions& e) {
   return {{"global_orient_sigma", e.global_orient_sigma},
+          {"global_orient_depth_sigma", e.global_orient_depth_sigma},
           {"body_pose_sigma", e.body_pose_sigma},
+          {"occluded_pose_sigma", e.occluded_pose_sigma},
           {"betas_sigma", e.betas_sigma},
+          {"size_sigma_rel", e.size_sigma_rel},
+          {"depth_follows_size", e.depth_follows_size},
           {"depth_error_rel", e.depth_error_rel},
           {"depth_bias_rel", e.depth_bias_rel},
           {"lateral_sigma", e.lateral_sigma},
@@ -243,6 +253,22 @@ EstimatorNoiseOptions EstimatorFromJson(const json& j, const Reader& r) {
   e.global_orient_sigma = r.Num(j, "global_orient_sigma", p);
   e.body_pose_sigma = r.Num(j, "body_pose_sigma", p);
   e.betas_sigma = r.Num(j, "betas_sigma", p);
+  // Descriptions written before the regressor-like error model (a-c in
+  // simulator.h) lack these fields; their values then give the older
+  // model's distributions: isotropic root noise, occlusion-blind joint noise, no size error.
+  auto num_or = [&](const char* key, double fallback) {
+    return j.contains(key) ? r.Num(j, key, p) : fallback;
+  };
+  e.global_orient_depth_sigma = num_or("global_orient_depth_sigma", e.global_orient_sigma);
+  e.occluded_pose_sigma = num_or("occluded_pose_sigma", e.body_pose_sigma);
+  e.size_sigma_rel = num_or("size_sigma_rel", 0.0);
+  if (j.contains("depth_follows_size")) {
+    if (!j.at("depth_follows_size").is_boolean())
+      throw InputError(r.where, p + "depth_follows_size", "must be true or false");
+    e.depth_follows_size = j.at("depth_follows_size").get<bool>();
+  } else {
+    e.depth_follows_size = false;
+  }
   e.depth_error_rel = r.Num(j, "depth_error_rel", p);
   e.depth_bias_rel = r.Num(j, "depth_bias_rel", p);
   e.lateral_sigma = r.Num(j, "lateral_sigma", p);
@@ -434,9 +460,52 @@ const ElevationMap& Simulator::GroundTruthMap() const {
   return *gt_map_;
 }
 
+bool Simulator::RobotPoseCollides(const RobotPose& pose) const {
+  const Rigid3d world_from_camera = WorldFromCamera(pose);
+  const Eigen::Vector3d eye = world_from_camera.translation();
+  const Eigen::Vector3d base =
+      (world_from_camera * options_.sensor.robot.BaseFromCamera().inverse()).translation();
+  return SupportHeight(pose.x, pose.y) - scene_.GroundHeightAt(pose.x, pose.y) >
+             options_.sensor.robot.step_height ||
+         SupportHeight(eye.x(), eye.y()) > eye.z() - 0.05 || PenetrationDepth(scene_, base) > 0;
+}
+
+double Simulator::StandingHeight(double x, double y) const {
+  const double ground = scene_.GroundHeightAt(x, y);
+  const double support = SupportHeight(x, y);
+  return support - ground <= options_.sensor.robot.step_height ? support : ground;
+}
+
 Rigid3d Simulator::WorldFromCamera(const RobotPose& pose) const {
-  return WorldFromBase(pose, SupportHeight(pose.x, pose.y), options_.sensor.robot) *
+  return WorldFromBase(pose, StandingHeight(pose.x, pose.y), options_.sensor.robot) *
          options_.sensor.robot.BaseFromCamera();
+}
+
+const char* ToString(InitialViewRule rule) {
+  return rule == InitialViewRule::kHard ? "hard" : "moderate";
+}
+
+bool FromString(const std::string& text, InitialViewRule* rule) {
+  if (text == "hard")
+    *rule = InitialViewRule::kHard;
+  else if (text == "moderate")
+    *rule = InitialViewRule::kModerate;
+  else
+    return false;
+  return true;
+}
+
+void ApplyInitialViewRule(InitialViewRule rule, InitialViewOptions* options) {
+  if (rule == InitialViewRule::kHard) {
+    options->min_visible = 0.05;  // 1 of 17 keypoints (0.059)
+    options->max_visible = 0.20;  // 3 of 17 (0.176); 4 (0.235) is out
+    options->max_visible_surface = 0.25;
+  } else {
+    const InitialViewOptions defaults;
+    options->min_visible = defaults.min_visible;
+    options->max_visible = defaults.max_visible;
+    options->max_visible_surface = defaults.max_visible_surface;
+  }
 }
 
 InitialView Simulator::SampleInitialView(uint32_t seed) const {
@@ -481,7 +550,7 @@ InitialView Simulator::SampleInitialView(uint32_t seed) const {
     pose.y = xy.y();
     const Eigen::Vector2d to_target = target - xy;
     pose.yaw = std::atan2(to_target.y(), to_target.x()) + rng.Normal(0, o.yaw_jitter);
-    const double ground = SupportHeight(pose.x, pose.y);
+    const double ground = StandingHeight(pose.x, pose.y);
     const double cam_z = ground + robot.standing_height + robot.camera_in_base.z();
     const double look = std::atan2(cam_z - human_.centroid_in_world.z(),
                                    std::max(0.1, to_target.norm() - robot.camera_in_base.x()));
@@ -489,16 +558,27 @@ InitialView Simulator::SampleInitialView(uint32_t seed) const {
                             robot.pitch_range[1]);
     const Rigid3d world_from_camera = WorldFromCamera(pose);
     const Eigen::Vector3d eye = world_from_camera.translation();
-    if (SupportHeight(eye.x(), eye.y()) > eye.z() - 0.05) continue;  // camera inside an object
+    if (RobotPoseCollides(pose)) continue;  // base on a solid, base or camera inside one
     const KeypointVisibility kv = oracle_->Keypoints(camera, world_from_camera, vo);
     out.tries = t + 1;
     if (o.require_in_view && kv.n_in_view < kNumCocoKeypoints) continue;
     const double f = kv.fraction();
-    const double gap = std::max({0.0, o.min_visible - f, f - o.max_visible});
+    double gap = std::max({0.0, o.min_visible - f, f - o.max_visible});
+    // The surface bound is checked only for views in the keypoint band (it
+    // casts a ray per vertex); an excess counts as a gap beyond the band's.
+    double surface = -1;
+    if (gap == 0 && o.max_visible_surface < 1) {
+      const std::vector<uint8_t> vis = oracle_->Vertices(camera, world_from_camera, vo);
+      const double n = static_cast<double>(
+          std::count_if(vis.begin(), vis.end(), [](uint8_t v) { return v != 0; }));
+      surface = vis.empty() ? 0.0 : n / static_cast<double>(vis.size());
+      if (surface > o.max_visible_surface) gap = 1e-6 + (surface - o.max_visible_surface);
+    }
     if (gap < best_gap) {
       best_gap = gap;
       out.pose = pose;
       out.keypoints = kv;
+      out.visible_surface = surface;
       out.distance = (eye.head<2>() - target).norm();
     }
     if (gap == 0) {
@@ -509,12 +589,18 @@ InitialView Simulator::SampleInitialView(uint32_t seed) const {
   std::ostringstream msg;
   if (out.found) {
     msg << "initial view after " << out.tries << " tries: " << out.keypoints.n_visible
-        << "/17 keypoints visible (" << std::lround(100 * out.keypoints.fraction()) << "%), "
-        << std::fixed << std::setprecision(2) << out.distance << " m from the person";
+        << "/17 keypoints visible (" << std::lround(100 * out.keypoints.fraction()) << "%), ";
+    if (out.visible_surface >= 0)
+      msg << std::lround(100 * out.visible_surface) << "% of the body's surface, ";
+    msg << std::fixed << std::setprecision(2) << out.distance << " m from the person";
   } else {
     msg << "no initial view with " << std::lround(100 * o.min_visible) << "-"
-        << std::lround(100 * o.max_visible) << "% keypoints visible found after " << o.max_tries
-        << " tries (" << cells.size() << " traversable cells in range)";
+        << std::lround(100 * o.max_visible) << "% keypoints visible";
+    if (o.max_visible_surface < 1)
+      msg << " and at most " << std::lround(100 * o.max_visible_surface)
+          << "% of the body's surface";
+    msg << " found after " << o.max_tries << " tries (" << cells.size()
+        << " traversable cells in range)";
   }
   out.message = msg.str();
   return out;
@@ -548,23 +634,21 @@ SimObservation Simulator::ObserveImpl(const RobotPose& pose, int view_index, uin
   const SensorOptions& so = options_.sensor;
   const EstimatorNoiseOptions& en = options_.estimator;
 
-  // 4. Sensors.
-  SensorFrame f = rig_->Observe(pose, view_seed, world_from_base);
+  // 4. Sensors. A robot pose stands where WorldFromCamera puts it (on a
+  // solid within a step of the ground), as the initial view was sampled
+  // and as the planner's map has it.
+  const Rigid3d standing =
+      WorldFromBase(pose, StandingHeight(pose.x, pose.y), options_.sensor.robot);
+  SensorFrame f = rig_->Observe(pose, view_seed, world_from_base ? world_from_base : &standing);
   ob.lidar = f.lidar;
   const PinholeCamera& camera = f.camera;
   const Rigid3d cam_from_world = f.world_from_camera.inverse();
-  {
-    const Eigen::Vector3d base = f.world_from_base.translation();
+  if (world_from_base) {  // a free camera: only the camera itself can collide
     const Eigen::Vector3d eye = f.world_from_camera.translation();
-    if (world_from_base) {  // a free camera: only the camera itself can collide
-      ob.pose_in_collision =
-          SupportHeight(eye.x(), eye.y()) > eye.z() - 0.05 || PenetrationDepth(scene_, eye) > 0;
-    } else {
-      ob.pose_in_collision = SupportHeight(pose.x, pose.y) - scene_.GroundHeightAt(pose.x, pose.y) >
-                                 so.robot.step_height ||
-                             SupportHeight(eye.x(), eye.y()) > eye.z() - 0.05 ||
-                             PenetrationDepth(scene_, base) > 0;
-    }
+    ob.pose_in_collision =
+        SupportHeight(eye.x(), eye.y()) > eye.z() - 0.05 || PenetrationDepth(scene_, eye) > 0;
+  } else {
+    ob.pose_in_collision = RobotPoseCollides(pose);
   }
 
   // Ground truth of this view.
@@ -625,17 +709,61 @@ SimObservation Simulator::ObserveImpl(const RobotPose& pose, int view_index, uin
     BodyParams est = human_.params;
     est.pose[0] = RotationToAxisAngle(R * AxisAngleToRotation(human_.params.pose[0]));
     est.transl = transl_cam;
-    // Noise: root orientation, joints, shape, then the poor depth.
-    const Eigen::Vector3d root_noise(rng.Normal(0, en.global_orient_sigma),
-                                     rng.Normal(0, en.global_orient_sigma),
-                                     rng.Normal(0, en.global_orient_sigma));
-    est.pose[0] = ComposeAxisAngle(root_noise, est.pose[0]);
-    for (int j = 1; j < kNumBodyJoints; ++j)
-      for (int k = 0; k < 3; ++k) est.pose[j][k] += rng.Normal(0, en.body_pose_sigma);
-    for (auto& b : est.betas) b += rng.Normal(0, en.betas_sigma);
+    // Noise (header, a-c): root orientation in the pelvis' ray frame,
+    // joints by occlusion, shape and size, then the depth.
     const Eigen::Vector3d pelvis = est.transl + J0;
+    {
+      const Eigen::Vector3d ray = pelvis.normalized();
+      const Eigen::Vector3d across =
+          (std::abs(ray.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY())
+              .cross(ray)
+              .normalized();
+      Eigen::Matrix3d cam_from_ray;
+      cam_from_ray << across, ray.cross(across), ray;
+      const Eigen::Vector3d root_noise_in_ray(rng.Normal(0, en.global_orient_depth_sigma),
+                                              rng.Normal(0, en.global_orient_depth_sigma),
+                                              rng.Normal(0, en.global_orient_sigma));
+      est.pose[0] = ComposeAxisAngle(cam_from_ray * root_noise_in_ray, est.pose[0]);
+    }
+    std::array<int, kNumBodyParts> part_size{};
+    for (int p : model_.part_of_vertex) ++part_size[p];
+    for (int j = 1; j < kNumBodyJoints; ++j) {
+      const double occluded = j < kNumBodyParts && part_size[j] > 0
+                                  ? 1.0 - double(part_visible[j]) / part_size[j]
+                                  : 1.0;
+      const double sigma =
+          en.body_pose_sigma + (en.occluded_pose_sigma - en.body_pose_sigma) * occluded;
+      for (int k = 0; k < 3; ++k) est.pose[j][k] += rng.Normal(0, sigma);
+    }
+    for (auto& b : est.betas) b += rng.Normal(0, en.betas_sigma);
+    // Size: beta_0 moved so the body's size (mean vertex distance from the
+    // centroid, unposed) is k times the noisy shape's; measured, so a model
+    // whose beta_0 is not a pure size still gets the k it shows.
+    double size_ratio = 1.0;
+    if (model_.num_betas() > 0) {
+      auto body_size = [&](const std::vector<double>& betas) {
+        BodyParams rest;
+        rest.betas = betas;
+        const VertexMatrix v = PoseBody(model_, rest).vertices;
+        return (v.rowwise() - v.colwise().mean()).rowwise().norm().mean();
+      };
+      std::vector<double> betas = est.betas;
+      betas.resize(static_cast<size_t>(model_.num_betas()), 0.0);
+      const double true_size = body_size(human_.params.betas);
+      if (en.size_sigma_rel > 0) {
+        const double k = std::clamp(1.0 + rng.Normal(0, en.size_sigma_rel), 0.6, 1.4);
+        const double here = body_size(betas);
+        std::vector<double> up = betas;
+        up[0] += 1.0;
+        const double per_unit = body_size(up) / here - 1.0;
+        if (per_unit > 1e-3) betas[0] += (k - 1.0) / per_unit;
+        est.betas = betas;
+      }
+      size_ratio = body_size(betas) / true_size;
+    }
     const double rel = rng.Normal(en.depth_bias_rel, en.depth_error_rel);
-    Eigen::Vector3d noisy_pelvis = pelvis * std::max(0.2, 1.0 + rel);
+    const double depth_ratio = (en.depth_follows_size ? size_ratio : 1.0) * (1.0 + rel);
+    Eigen::Vector3d noisy_pelvis = pelvis * std::max(0.2, depth_ratio);
     noisy_pelvis.x() += rng.Normal(0, en.lateral_sigma);
     noisy_pelvis.y() += rng.Normal(0, en.lateral_sigma);
     est.transl = noisy_pelvis - J0;
@@ -896,6 +1024,10 @@ SimulateResult SimulateCapture(const SimulatorOptions& options) {
               {"band", {options.initial_view.min_visible, options.initial_view.max_visible}},
               {"distance", r.initial_view.distance},
               {"tries", r.initial_view.tries}};
+  if (options.initial_view.max_visible_surface < 1) {
+    iv["max_visible_surface"] = options.initial_view.max_visible_surface;
+    iv["visible_surface"] = r.initial_view.visible_surface;
+  }
   SimObservation ob = sim.Observe(r.initial_view.pose, 0, SubSeed(options.scene.seed, 7000));
   {
     ojson od = ojson::parse(ob.capture.extra_files["truth/scene.json"]);

@@ -16,13 +16,28 @@
 //   human  provider "sim-noisy-gt", frame "camera": SMPL parameters from the
 //          ground truth expressed in the OpenCV camera frame (SMPL output +
 //          transl = camera coordinates, so global_orient includes the camera
-//          rotation), with Gaussian pose noise (global_orient_sigma on the
-//          root, body_pose_sigma per joint component), shape noise
-//          (betas_sigma) and a poor depth: the pelvis is moved along its
-//          viewing ray by a relative error ~ N(depth_bias_rel,
-//          depth_error_rel) (SAT-HMR is poorly localised in depth, paper
-//          Sec. III-A) plus lateral_sigma across it. bbox = the visible
-//          person pixels' box with jitter; score from the visible share.
+//          rotation), with the errors a monocular mesh regressor makes
+//          (EstimatorNoiseOptions has the magnitudes and their units):
+//          a. occlusion-dependent joint error: joint j's axis-angle gets
+//             N(0, sigma_j) per component, sigma_j = body_pose_sigma +
+//             (occluded_pose_sigma - body_pose_sigma) * o_j, where o_j is the
+//             share of part j's vertices the camera does not see (oracle).
+//             A regressor sees a visible limb and guesses an occluded one.
+//          b. global rotation error of the root, in a frame whose z is the
+//             pelvis' viewing ray: global_orient_sigma about the ray (in the
+//             image plane, well observed) and global_orient_depth_sigma
+//             about the two axes across it (tilt towards or away from the
+//             camera, poorly observed in one image).
+//          c. size-depth ambiguity (SAT-HMR is poorly localised in depth,
+//             paper Sec. III-A; one image fixes size / distance, not
+//             either): the body's size (beta_0, uniform about the pelvis) is
+//             off by a factor k ~ 1 + N(0, size_sigma_rel), and with
+//             depth_follows_size the pelvis distance is scaled by the same
+//             k (the mesh keeps its image size), times a residual
+//             1 + N(depth_bias_rel, depth_error_rel); lateral_sigma across
+//             the ray. Shape noise betas_sigma on every coefficient.
+//          bbox = the visible person pixels' box with jitter; score from
+//          the visible share.
 //          parts: the ground-truth visible parts (>= part_min_visible_vertices
 //          oracle-visible vertices) kept with parts_recall, plus invisible
 //          parts (kinematic neighbours first) so that precision is
@@ -71,10 +86,23 @@ inline constexpr const char* kSimMaskProvider = "sim-gt-boundary-noise";
 inline constexpr int kSimSceneDescriptionVersion = 1;
 
 struct EstimatorNoiseOptions {
-  double global_orient_sigma = 0.10;  // rad, per axis-angle component of the root
-  double body_pose_sigma = 0.08;      // rad, per joint component
+  // Magnitudes (a-c in the comment above) are chosen, not fitted to a
+  // particular estimator. Joint errors: HMR-family regressors are reported
+  // at roughly 45-80 mm PA-MPJPE on 3DPW and clearly worse on occluded
+  // people; 0.08 rad per component (~8 deg per joint) visible and 0.30
+  // (~30 deg) occluded give errors of that order. Root and depth: chosen so
+  // that the total relative depth error stays ~13 % (sqrt(0.08^2 +
+  // 0.10^2)), the order of the paper's "poorly localized" SAT-HMR.
+  // Root, rad 1-sigma about the pelvis' viewing ray (in the image plane).
+  double global_orient_sigma = 0.08;
+  // Root, rad 1-sigma about each of the two axes across the viewing ray.
+  double global_orient_depth_sigma = 0.20;
+  double body_pose_sigma = 0.08;      // rad, per joint component, the joint's part fully visible
+  double occluded_pose_sigma = 0.30;  // rad, per joint component, the joint's part fully occluded
   double betas_sigma = 0.30;          // per shape coefficient
-  double depth_error_rel = 0.15;      // 1-sigma relative error of the pelvis distance
+  double size_sigma_rel = 0.08;       // 1-sigma relative error of the body's size (via beta_0)
+  bool depth_follows_size = true;     // the pelvis distance is scaled by the same size factor
+  double depth_error_rel = 0.10;      // 1-sigma relative pelvis-distance error beyond the size's
   double depth_bias_rel = 0.0;        // mean relative depth error
   double lateral_sigma = 0.03;        // m, across the viewing ray
   double bbox_jitter = 0.03;          // share of the box size, per edge
@@ -90,6 +118,11 @@ struct EstimatorNoiseOptions {
 struct InitialViewOptions {
   double min_visible = 0.10;  // share of the 17 COCO keypoints visible, lower bound
   double max_visible = 0.60;  // upper bound
+  // Share of the body's mesh vertices visible to the oracle, upper bound
+  // (1 = no bound). Keypoints are 17 samples; this bounds how much of the
+  // body's surface the view shows, so "heavily occluded" is not met by a
+  // view that hides the joints but shows most of the torso.
+  double max_visible_surface = 1.0;
   double min_distance = 1.2;  // m, horizontal camera -> person centroid
   double max_distance = 5.0;  // m (the person stays inside the 6 m depth range)
   // All 17 keypoints inside the image and depth range, so invisibility is
@@ -100,6 +133,22 @@ struct InitialViewOptions {
   int max_tries = 3000;
   bool IsValid(std::string* error) const;
 };
+
+// Named initial-view rules (enum <-> string "hard" | "moderate"):
+//   hard      the paper's "occluded initial views" taken as heavily occluded:
+//             1 to 3 of the 17 COCO keypoints visible (share 0.05-0.20) and
+//             at most 25 % of the body's surface (mesh vertices) visible,
+//             with all 17 keypoints inside the image, so what is hidden is
+//             hidden by the scene, not by framing. `oanbv bench` and `oanbv
+//             sweep` use it by default (docs/RESULTS.md, "Protocol").
+//   moderate  10-60 % of the keypoints visible, no surface bound: the
+//             simulator's own default (the demo scene, `oanbv simulate`).
+enum class InitialViewRule { kHard, kModerate };
+const char* ToString(InitialViewRule rule);
+bool FromString(const std::string& text, InitialViewRule* rule);
+// Sets min_visible, max_visible and max_visible_surface of `options` to the
+// rule's values; the other fields are left as they are.
+void ApplyInitialViewRule(InitialViewRule rule, InitialViewOptions* options);
 
 struct SimulatorOptions {
   SceneOptions scene;
@@ -116,7 +165,8 @@ struct InitialView {
   bool found = false;
   RobotPose pose;
   KeypointVisibility keypoints;
-  double distance = 0;  // m, horizontal camera -> person centroid
+  double visible_surface = -1;  // oracle-visible share of the body's vertices; -1: not computed
+  double distance = 0;          // m, horizontal camera -> person centroid
   int tries = 0;
   int candidate_cells = 0;  // traversable cells within the distance band
   std::string message;
@@ -166,6 +216,17 @@ class Simulator {
   // and the person), for sampling and tests. Never written into captures.
   const ElevationMap& GroundTruthMap() const;
 
+  // Height the robot's feet are at when it stands at (x, y): the support
+  // height when it is within a step of the ground (it climbs onto a low
+  // solid), else the ground's (a pose in collision; Observe flags it).
+  double StandingHeight(double x, double y) const;
+  // Whether the robot standing at `pose` collides: its feet on a solid more
+  // than a step above the ground, its base centre inside a solid, or its
+  // camera within 5 cm of one (the footprint disc itself is not tested).
+  // SampleInitialView never returns such a pose; Observe flags it.
+  bool RobotPoseCollides(const RobotPose& pose) const;
+  // The camera of the robot standing at `pose` (StandingHeight); Observe
+  // renders from it.
   Rigid3d WorldFromCamera(const RobotPose& pose) const;
 
   // Step 3.

@@ -3,10 +3,13 @@
 //   oanbv bench --out DIR [--trials 20] [--families indoor,outdoor]
 //               [--methods oanbv:shell,volumetric:shell,prednbv:shell]
 //               [--shard i/n] [--iterations 5]          (resumable: rerun to continue)
+//               [--initial-view hard|moderate] [--min-visible F] [--max-visible F]
+//               [--max-visible-surface F]               (the initial view; hard by default)
 //               [--detector model|hog|both] [--hog-upscale 1.5] [--person-preset NAME]
 //               [--threads N]                           (N threads per process: scorers,
 //                                                        llvmpipe, OpenCV; 0 = their defaults)
 //   oanbv bench merge --out DIR SHARD_DIR_OR_CSV...      (shards -> one CSV + reports)
+//   oanbv bench scenes --out DIR [--trials 20] [--seed 0]  (occluder densities of the scenes)
 //   oanbv bench align --out DIR [--trials 100]           (part vs full mesh alignment, and
 //                                                        the template fit without the estimate)
 //
@@ -16,6 +19,7 @@
 // success.svg, area.svg, r_vis.svg.
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -29,9 +33,11 @@
 #include "app/cli/command.h"
 #include "app/cli/plan_flags.h"
 #include "app/experiments/benchmark.h"
+#include "app/experiments/scene_stats.h"
 #include "app/pipeline/app_util.h"
 #include "app/pipeline/version.h"
 #include "core/geometry/error.h"
+#include "datasets/simulator.h"
 #include "render/gl_context.h"
 
 namespace oanbv::app {
@@ -56,7 +62,10 @@ struct BenchArgs {
   double w_v = kDefaultWv, w_a = kDefaultWa, w_o = kDefaultWo;
   std::string weights;  // --weights w_v,w_a,w_o (as plan and serve); overrides the defaults
   std::string occlusion_eye = "camera", occluders = "background";
-  double min_visible = 0.10, max_visible = 0.60;
+  // The initial view: a named rule (datasets/simulator.h InitialViewRule),
+  // and its bounds when given on their own (NaN = the rule's).
+  std::string initial_view = "hard";
+  double min_visible = std::nan(""), max_visible = std::nan(""), max_visible_surface = std::nan("");
   bool quiet = false;
   bool shell_map = false;
   std::string detector = "model";
@@ -75,6 +84,19 @@ std::vector<std::string> SplitList(const std::string& s) {
   while (std::getline(ss, item, ','))
     if (!item.empty()) out.push_back(item);
   return out;
+}
+
+// The initial-view bounds of --initial-view, with --min-visible,
+// --max-visible and --max-visible-surface given on their own replacing the
+// rule's.
+InitialViewOptions InitialViewOf(const BenchArgs& a) {
+  InitialViewOptions v = InitialViewRuleFlag(a.initial_view);
+  if (!std::isnan(a.min_visible)) v.min_visible = a.min_visible;
+  if (!std::isnan(a.max_visible)) v.max_visible = a.max_visible;
+  if (!std::isnan(a.max_visible_surface)) v.max_visible_surface = a.max_visible_surface;
+  std::string error;
+  if (!v.IsValid(&error)) throw InputError("--initial-view", "", error);
+  return v;
 }
 
 BenchOptions ToOptions(const BenchArgs& a) {
@@ -121,8 +143,10 @@ BenchOptions ToOptions(const BenchArgs& a) {
     o.scorers.oanbv.w_o = w[2];
   }
   ApplyOcclusionFlags(a.occlusion_eye, a.occluders, &o.scorers.oanbv);
-  o.min_visible = a.min_visible;
-  o.max_visible = a.max_visible;
+  const InitialViewOptions view = InitialViewOf(a);
+  o.min_visible = view.min_visible;
+  o.max_visible = view.max_visible;
+  o.max_visible_surface = view.max_visible_surface;
   o.shell_free = !a.shell_map;
   if (a.estimator != "sim-noisy-gt" && a.estimator != "none")
     throw InputError("--estimator", "",
@@ -251,8 +275,9 @@ int RunAlign(const BenchArgs& a) {
     AlignmentAblationOptions o;
     o.trials = a.trials;
     o.seed = a.seed;
-    o.min_visible = a.min_visible;
-    o.max_visible = a.max_visible;
+    const InitialViewOptions view = InitialViewOf(a);  // "moderate" with max 0.4 (preparse)
+    o.min_visible = view.min_visible;
+    o.max_visible = view.max_visible;
     o.width = a.width;
     o.height = a.height;
     ParseShard(a.shard, &o.shard_index, &o.shard_count);
@@ -284,6 +309,25 @@ int RunAlign(const BenchArgs& a) {
   return kExitOk;
 }
 
+int RunScenes(const BenchArgs& a) {
+  if (a.out.empty()) throw InputError("--out", "", "is required");
+  std::vector<SceneFamily> families;
+  for (const auto& f : SplitList(a.families)) {
+    SceneFamily fam;
+    if (!SceneFamilyFromString(f, &fam))
+      throw InputError("--families", "", "unknown family \"" + f + "\"");
+    families.push_back(fam);
+  }
+  const SceneDensityOptions o;
+  const auto rows = MeasureBenchScenes(families, a.trials, a.seed, o);
+  fs::create_directories(a.out);
+  WriteFileAtomically((fs::path(a.out) / "scenes.csv").string(), SceneDensityCsv(rows));
+  const std::string md = SceneDensityMarkdown(rows, o);
+  WriteFileAtomically((fs::path(a.out) / "scenes.md").string(), md);
+  std::cout << md;
+  return kExitOk;
+}
+
 void Setup(CLI::App& parent, Action* action) {
   auto* cmd =
       parent.add_subcommand("bench", "Run the paper's simulation benchmark (resumable, shardable)");
@@ -296,10 +340,22 @@ void Setup(CLI::App& parent, Action* action) {
         ->capture_default_str();
     c->add_option("--width", a->width, "Simulated image width, px")->capture_default_str();
     c->add_option("--height", a->height, "Simulated image height, px")->capture_default_str();
-    c->add_option("--min-visible", a->min_visible, "Initial view: lowest keypoint share")
-        ->capture_default_str();
-    c->add_option("--max-visible", a->max_visible, "Initial view: highest keypoint share")
-        ->capture_default_str();
+    if (loop)
+      c->add_option("--initial-view", a->initial_view,
+                    "Initial-view rule: hard (1-3 of 17 keypoints and at most 25 % of the body's "
+                    "surface visible, the paper-like protocol) | moderate (10-60 % of the "
+                    "keypoints)")
+          ->capture_default_str();
+    c->add_option("--min-visible", a->min_visible,
+                  loop ? "Initial view: lowest keypoint share (default: the rule's)"
+                       : "Initial view: lowest keypoint share (default 0.1)");
+    c->add_option("--max-visible", a->max_visible,
+                  loop ? "Initial view: highest keypoint share (default: the rule's)"
+                       : "Initial view: highest keypoint share (default 0.4)");
+    if (loop)
+      c->add_option("--max-visible-surface", a->max_visible_surface,
+                    "Initial view: highest share of the body's surface visible (default: the "
+                    "rule's)");
     c->add_flag("--quiet", a->quiet, "No progress bar");
     if (!loop) return;
     c->add_option("--iterations", a->iterations, "NBV steps after the initial view")
@@ -381,6 +437,7 @@ void Setup(CLI::App& parent, Action* action) {
       a->families = "outdoor";
       a->width = 640;
       a->height = 480;
+      a->initial_view = "moderate";
       a->max_visible = 0.40;
     });
     common(align, false);
@@ -391,7 +448,18 @@ void Setup(CLI::App& parent, Action* action) {
     align->add_flag("--partial", a->partial,
                     "With --from: merge even when some shards are missing");
   }
+  auto* scenes = cmd->add_subcommand(
+      "scenes",
+      "Occluder densities of the bench's scenes (scenes.md, scenes.csv): objects by kind and the "
+      "share of the area covered at step and camera height, whole scene and near the person");
+  scenes->add_option("--out", a->out, "Output directory (required)");
+  scenes->add_option("--trials", a->trials, "Trials (scenes) per family")->capture_default_str();
+  scenes->add_option("--seed", a->seed, "Base seed (the bench's trial scenes)")
+      ->capture_default_str();
+  scenes->add_option("--families", a->families, "Scene families, comma-separated")
+      ->capture_default_str();
   cmd->require_subcommand(0, 1);
+  scenes->callback([a, action] { *action = [a] { return RunScenes(*a); }; });
   merge->callback([a, action] { *action = [a] { return RunMerge(*a); }; });
   align->callback([a, action] { *action = [a] { return RunAlign(*a); }; });
   cmd->callback([a, action, cmd] {

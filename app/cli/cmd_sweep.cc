@@ -22,6 +22,7 @@
 #include "app/pipeline/app_util.h"
 #include "app/pipeline/version.h"
 #include "core/geometry/error.h"
+#include "datasets/simulator.h"
 
 namespace oanbv::app {
 namespace {
@@ -38,6 +39,7 @@ struct SweepArgs {
   int width = 320, height = 240;
   int positions = 100, pitches = 10;
   double step = 0.02;
+  std::string initial_view = "hard";  // datasets/simulator.h InitialViewRule
   bool quiet = false;
 };
 
@@ -74,6 +76,10 @@ int Run(const SweepArgs& a) {
     o.seed = a.seed;
     o.width = a.width;
     o.height = a.height;
+    const InitialViewOptions view = InitialViewRuleFlag(a.initial_view);
+    o.min_visible = view.min_visible;
+    o.max_visible = view.max_visible;
+    o.max_visible_surface = view.max_visible_surface;
     o.elevation.num_positions = a.positions;
     o.elevation.num_pitches = a.pitches;
     ParseShard(a.shard, &o.shard_index, &o.shard_count);
@@ -146,6 +152,10 @@ void Setup(CLI::App& parent, Action* action) {
   cmd->add_option("--pitches", a->pitches, "Elevation candidates: pitches per position")
       ->capture_default_str();
   cmd->add_option("--step", a->step, "Weight grid step (<= 0.02 for the paper's sweep)")
+      ->capture_default_str();
+  cmd->add_option("--initial-view", a->initial_view,
+                  "Initial-view rule: hard (1-3 of 17 keypoints and at most 25 % of the body's "
+                  "surface visible) | moderate (10-60 % of the keypoints), as `oanbv bench`")
       ->capture_default_str();
   cmd->add_flag("--quiet", a->quiet, "No progress bar");
   cmd->callback([a, action] { *action = [a] { return Run(*a); }; });

@@ -10,6 +10,16 @@
 
 namespace oanbv::app {
 
+InitialViewOptions InitialViewRuleFlag(const std::string& text) {
+  InitialViewRule rule;
+  if (!FromString(text, &rule))
+    throw InputError("--initial-view", "",
+                     "must be \"hard\" or \"moderate\", got \"" + text + "\"");
+  InitialViewOptions v;
+  ApplyInitialViewRule(rule, &v);
+  return v;
+}
+
 void ParseShard(const std::string& text, int* index, int* count) {
   const auto slash = text.find('/');
   try {

@@ -15,6 +15,7 @@
 #include "core/body/npz.h"
 #include "core/planning/plan.h"
 #include "datasets/capture.h"
+#include "datasets/simulator.h"
 
 namespace oanbv::app {
 
@@ -22,6 +23,11 @@ namespace oanbv::app {
 // InputError naming --shard when malformed (the range is checked by the
 // options' IsValid).
 void ParseShard(const std::string& text, int* index, int* count);
+
+// The bounds of an --initial-view rule name ("hard" | "moderate",
+// datasets/simulator.h InitialViewRule); InputError naming the flag when
+// it is neither.
+InitialViewOptions InitialViewRuleFlag(const std::string& text);
 
 // The default Eq. 2 weights as --weights takes them ("w_v,w_a,w_o").
 std::string DefaultWeightsText();

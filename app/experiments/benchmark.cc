@@ -37,15 +37,18 @@ bool Fail(std::string* error, const std::string& message) {
   return false;
 }
 
-// Scene seed of a trial: independent streams per family and trial.
+}  // namespace
+
 uint32_t TrialSeed(uint32_t base, SceneFamily family, int trial, int attempt) {
   return SubSeed(SubSeed(base, 1 + static_cast<uint32_t>(family)),
                  static_cast<uint32_t>(trial) * 16u + static_cast<uint32_t>(attempt));
 }
 
+namespace {
+
 SimulatorOptions TrialSimulatorOptions(SceneFamily family, int env, uint32_t seed, int width,
                                        int height, double min_visible, double max_visible,
-                                       const std::string& preset) {
+                                       double max_visible_surface, const std::string& preset) {
   SimulatorOptions so;
   so.human.preset = preset;
   so.scene.family = family;
@@ -55,6 +58,7 @@ SimulatorOptions TrialSimulatorOptions(SceneFamily family, int env, uint32_t see
   so.sensor.camera.height = height;
   so.initial_view.min_visible = min_visible;
   so.initial_view.max_visible = max_visible;
+  so.initial_view.max_visible_surface = max_visible_surface;
   so.write_scene_meshes = false;
   return so;
 }
@@ -67,13 +71,15 @@ struct TrialScene {
   int env = 0;
 };
 TrialScene MakeTrialScene(SceneFamily family, int trial, uint32_t base_seed, int width, int height,
-                          double min_visible, double max_visible, const std::string& preset = "") {
+                          double min_visible, double max_visible, double max_visible_surface,
+                          const std::string& preset = "") {
   TrialScene ts;
   ts.env = trial % kNumSubEnvironments;
   for (int attempt = 0; attempt < 8; ++attempt) {
     ts.seed = TrialSeed(base_seed, family, trial, attempt);
-    ts.sim = std::make_unique<Simulator>(TrialSimulatorOptions(
-        family, ts.env, ts.seed, width, height, min_visible, max_visible, preset));
+    ts.sim = std::make_unique<Simulator>(TrialSimulatorOptions(family, ts.env, ts.seed, width,
+                                                               height, min_visible, max_visible,
+                                                               max_visible_surface, preset));
     if (!ts.sim->human().ok) continue;
     ts.view = ts.sim->SampleInitialView(ts.seed);
     if (ts.view.found) return ts;
@@ -511,6 +517,7 @@ nlohmann::json BenchOptionsJson(const BenchOptions& o) {
           {"width", o.width},
           {"height", o.height},
           {"visible_band", {o.min_visible, o.max_visible}},
+          {"max_visible_surface", o.max_visible_surface},
           {"shell",
            {{"radius", {o.shell.radius_min, o.shell.radius_max, o.shell.radius_step}},
             {"per_shell", o.shell.per_shell},
@@ -708,6 +715,8 @@ bool BenchOptions::IsValid(std::string* error) const {
     return Fail(error, "width x height must be within [32 x 24, 4096 x 4096] px");
   if (!(0 <= min_visible && min_visible <= max_visible && max_visible <= 1))
     return Fail(error, "need 0 <= min_visible <= max_visible <= 1");
+  if (!(0 <= max_visible_surface && max_visible_surface <= 1))
+    return Fail(error, "need 0 <= max_visible_surface <= 1");
   if (shard_count < 1 || shard_index < 0 || shard_index >= shard_count)
     return Fail(error, "shard must be i/n with 0 <= i < n");
   std::set<std::string> labels;
@@ -850,7 +859,7 @@ std::vector<BenchRow> RunTrial(const BenchOptions& o, const TrialId& id) {
   if (!o.IsValid(&error)) throw InputError("bench options", "", error);
   std::vector<BenchRow> rows;
   TrialScene ts = MakeTrialScene(id.family, id.trial, o.seed, o.width, o.height, o.min_visible,
-                                 o.max_visible, o.person_preset);
+                                 o.max_visible, o.max_visible_surface, o.person_preset);
   if (!ts.sim) return rows;  // no scene with a view in the band (rare): no rows
   const MeshVertices truth = TruthVertices(*ts.sim);
   const SimObservation ob0 = ts.sim->Observe(ts.view.pose, 0, SubSeed(ts.seed, 7000));
@@ -1518,7 +1527,7 @@ std::vector<AlignmentAblationRow> RunAlignmentAblation(
   for (int t = 0; t < o.trials; ++t) {
     if (t % o.shard_count != o.shard_index) continue;
     TrialScene ts =
-        MakeTrialScene(o.family, t, o.seed, o.width, o.height, o.min_visible, o.max_visible);
+        MakeTrialScene(o.family, t, o.seed, o.width, o.height, o.min_visible, o.max_visible, 1.0);
     ++p.done;
     p.label = "trial " + std::to_string(t);
     if (progress) progress(p);

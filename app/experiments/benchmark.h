@@ -6,7 +6,8 @@
 //
 // One trial (family f, trial t) of the loop, for every method:
 //   0. the scene (env = t mod 15, seed from the base seed and t) and an
-//      occluded initial view (10-60 % keypoints visible by default);
+//      occluded initial view (by default InitialViewRule::kHard: 1-3 of 17
+//      keypoints and at most 25 % of the body's surface visible);
 //      iteration 0 is that view (identical for every method);
 //   for k = 1..iterations:
 //   1. Algorithm 1 on the current observation (the capture in memory:
@@ -79,6 +80,12 @@ namespace oanbv {
 struct SimObservation;  // datasets/simulator.h
 class Simulator;        // datasets/simulator.h
 
+// Scene seed of trial `trial` of `family`, attempt 0..7 (a trial whose
+// scene has no initial view in the band tries the next): independent
+// streams per base seed, family and trial. Trial t's sub-environment is
+// t mod 15.
+uint32_t TrialSeed(uint32_t base, SceneFamily family, int trial, int attempt);
+
 // A method of the benchmark: a scorer and the candidate generator it uses.
 struct BenchMethod {
   NbvMethod scorer = NbvMethod::kOaNbv;
@@ -119,8 +126,11 @@ struct BenchOptions {
   std::vector<BenchMethod> methods = {{NbvMethod::kOaNbv, GeneratorKind::kShell},
                                       {NbvMethod::kVolumetric, GeneratorKind::kShell},
                                       {NbvMethod::kPredNbv, GeneratorKind::kShell}};
-  int width = 320, height = 240;                  // px, simulated camera in the loop (fx scales)
-  double min_visible = 0.10, max_visible = 0.60;  // initial-view keypoint band
+  int width = 320, height = 240;  // px, simulated camera in the loop (fx scales)
+  // The initial view (datasets/simulator.h InitialViewOptions): keypoint
+  // share band and surface bound; the defaults are InitialViewRule::kHard.
+  double min_visible = 0.05, max_visible = 0.20;
+  double max_visible_surface = 0.25;
   ShellGeneratorOptions shell = [] {
     ShellGeneratorOptions s;
     s.per_shell = 30;  // the paper uses 100; 30 x 7 shells = 210 (time)

@@ -29,6 +29,8 @@ bool SweepOptions::IsValid(std::string* error) const {
   if (width < 32 || height < 24) return Fail(error, "image too small");
   if (!(0 <= min_visible && min_visible <= max_visible && max_visible <= 1))
     return Fail(error, "need 0 <= min_visible <= max_visible <= 1");
+  if (!(0 <= max_visible_surface && max_visible_surface <= 1))
+    return Fail(error, "need 0 <= max_visible_surface <= 1");
   if (min_keypoints < 0 || min_keypoints > kNumCocoKeypoints)
     return Fail(error, "min_keypoints must be in [0, 17]");
   if (shard_count < 1 || shard_index < 0 || shard_index >= shard_count)
@@ -46,6 +48,7 @@ nlohmann::json SweepOptionsJson(const SweepOptions& o) {
           {"width", o.width},
           {"height", o.height},
           {"visible_band", {o.min_visible, o.max_visible}},
+          {"max_visible_surface", o.max_visible_surface},
           {"elevation",
            {{"positions", o.elevation.num_positions},
             {"pitches", o.elevation.num_pitches},
@@ -75,9 +78,8 @@ std::vector<SweepCandidate> RunSweepTrials(
       if (global % o.shard_count != o.shard_index) continue;
       ++p.done;
       p.label = std::string(ToString(family)) + " trial " + std::to_string(t);
-      // The benchmark loop's first scene seed of this trial (app/experiments/benchmark.cc).
-      const uint32_t seed0 = SubSeed(SubSeed(o.seed, 1 + static_cast<uint32_t>(family)),
-                                     static_cast<uint32_t>(t) * 16u);
+      // The benchmark loop's first scene seed of this trial.
+      const uint32_t seed0 = TrialSeed(o.seed, family, t, 0);
       SimulatorOptions so;
       so.scene.family = family;
       so.scene.env = t % kNumSubEnvironments;
@@ -86,6 +88,7 @@ std::vector<SweepCandidate> RunSweepTrials(
       so.sensor.camera.height = o.height;
       so.initial_view.min_visible = o.min_visible;
       so.initial_view.max_visible = o.max_visible;
+      so.initial_view.max_visible_surface = o.max_visible_surface;
       so.write_scene_meshes = false;
       Simulator sim(so);
       const InitialView iv = sim.SampleInitialView(seed0);

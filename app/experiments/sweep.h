@@ -37,7 +37,8 @@ struct SweepOptions {
   int trials = 20;  // per family
   std::uint32_t seed = 0;
   int width = 320, height = 240;
-  double min_visible = 0.10, max_visible = 0.60;
+  // The initial view (datasets/simulator.h); defaults: InitialViewRule::kHard.
+  double min_visible = 0.05, max_visible = 0.20, max_visible_surface = 0.25;
   ElevationGeneratorOptions elevation;  // M = 100 positions x 10 pitches (the paper's)
   EvaluatorOptions evaluator;           // occlusion settings (weights unused)
   ExtractionOptions extraction;

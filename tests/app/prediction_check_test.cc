@@ -64,6 +64,15 @@ SimulatorOptions SceneOptions() {
   so.sensor.camera.width = 320;
   so.sensor.camera.height = 240;
   so.write_scene_meshes = false;
+  // The comparison measures "observed" with the aligned estimate, so the
+  // test uses the milder estimator the numbers below were made with: no
+  // occlusion-graded joints, isotropic root noise, no size error.
+  EstimatorNoiseOptions& e = so.estimator;
+  e.global_orient_sigma = e.global_orient_depth_sigma = 0.10;
+  e.occluded_pose_sigma = e.body_pose_sigma;
+  e.size_sigma_rel = 0;
+  e.depth_follows_size = false;
+  e.depth_error_rel = 0.15;
   return so;
 }
 
@@ -247,7 +256,9 @@ TEST_F(ReviewPredictionTest, AnApprovedMoveIsComparedWithTheCaptureTakenThere) {
   // person's pixels (ground-truth instance mask) and the keypoints the
   // ray-casting oracle sees.
   EXPECT_NEAR(obs["area"].get<double>(), at_goal.normalized_area, 0.25 * at_goal.normalized_area);
-  EXPECT_NEAR(Keypoints(obs), at_goal.keypoints.n_visible, 3);
+  // (within 5: "observed" counts the aligned estimate's keypoints on the
+  // mask, so it inherits the estimate's pose error)
+  EXPECT_NEAR(Keypoints(obs), at_goal.keypoints.n_visible, 5);
   EXPECT_EQ(c1["held"].get<bool>(), Held(c1));
   EXPECT_TRUE(c1["held"].get<bool>()) << c1["summary"];
   EXPECT_GT(obs["area"].get<double>(), c1["before"]["area"].get<double>())

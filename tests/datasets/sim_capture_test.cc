@@ -199,6 +199,8 @@ TEST(SimCapture, WrittenCaptureValidatesAndCarriesTheSimulatedOutputs) {
 TEST(SimCapture, NoiselessEstimateIsTheGroundTruthInTheCameraFrame) {
   SimulatorOptions o = Small(SceneFamily::kIndoor, 5, 4);
   o.estimator.global_orient_sigma = o.estimator.body_pose_sigma = o.estimator.betas_sigma = 0;
+  o.estimator.global_orient_depth_sigma = o.estimator.occluded_pose_sigma = 0;
+  o.estimator.size_sigma_rel = 0;
   o.estimator.depth_error_rel = o.estimator.lateral_sigma = 0;
   o.write_scene_meshes = false;
   o.sensor.lidar.cells = 8;  // speed
@@ -216,7 +218,7 @@ TEST(SimCapture, NoiselessEstimateIsTheGroundTruthInTheCameraFrame) {
                                 .norm());
   EXPECT_LT(worst, 1e-4);
 
-  // With the default noise the depth is off by ~15 % (1 sigma), the image
+  // With the default noise the depth is off by ~13 % (1 sigma), the image
   // position of the pelvis much less.
   SimulatorOptions noisy = o;
   noisy.estimator = EstimatorNoiseOptions();

@@ -204,7 +204,9 @@ function applyRanking(r, seq) {
   S.rankShown = seq;
   // Re-ranking never leaves a hidden selection: a pick that followed the
   // recommendation follows the new one (and says so); another candidate
-  // stays picked and shown (named on the buttons, first in the list).
+  // stays picked and shown (named on the buttons, first in the list when it
+  // ranks below the rows shown, and scrolled into sight when it ranks
+  // among them but below the fold).
   if (S.pick.kind === 'candidate' && S.pick.follow && S.pick.id !== S.topId) {
     if (S.topId !== null) {
       S.pick = { kind: 'candidate', id: S.topId, follow: true };
@@ -216,6 +218,10 @@ function applyRanking(r, seq) {
     S.pick = { kind: 'candidate', id: S.topId, follow: true };
   }
   renderAll();
+  if (S.pick.kind === 'candidate' && !S.pick.follow) {
+    const li = document.querySelector(`#ranked li[data-id="${S.pick.id}"]`);
+    if (li) li.scrollIntoView({ block: 'nearest' });
+  }
 }
 
 function findRanked(id) { return id === null || id === undefined ? undefined : (S.rankIndex || new Map()).get(id); }

@@ -15,7 +15,7 @@ ctest --output-on-failure -j "${OANBV_TEST_JOBS:-2}" "$@"
 if [[ "${OANBV_SKIP_SANITIZE:-0}" != "1" ]]; then
   # The body-model and simulator tests take 25-150 s each under ASan (the
   # body template is rebuilt in every test process); CI skips them.
-  OANBV_SANITIZE_EXCLUDE="${OANBV_SANITIZE_EXCLUDE-^(SimCapture|BodyPresets|BodyTemplate|BodyKeypoints|BodyModel)\.}" \
+  OANBV_SANITIZE_EXCLUDE="${OANBV_SANITIZE_EXCLUDE-^(SimCapture|SimEstimator|InitialViewRule|BodyPresets|BodyTemplate|BodyKeypoints|BodyModel)\.}" \
     "$ROOT/scripts/sanitize.sh" asan
   OANBV_FUZZ_REBUILD=0 "$ROOT/scripts/fuzz.sh" all "${OANBV_FUZZ_SECONDS:-10}"
 fi

@@ -5,7 +5,7 @@
 # (docs/TESTING.md says what runs and what it costs).
 #
 #   OANBV_SKIP_SANITIZE=1   skip the sanitizer and fuzz steps
-#   OANBV_FUZZ_SECONDS=N    seconds per fuzz target (default 10; 6 targets)
+#   OANBV_FUZZ_SECONDS=N    seconds per fuzz target (default 10; 7 targets)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$ROOT/scripts/setup.sh"

@@ -278,13 +278,10 @@ render::RenderResult SensorRig::Render(const PinholeCamera& camera,
   return renderer_->Render(*render_scene_, camera, world_from_camera.inverse(), ro);
 }
 
-SensorFrame SensorRig::Observe(const RobotPose& pose, uint32_t seed,
-                               const Rigid3d* world_from_base) const {
+SensorFrame SensorRig::Observe(uint32_t seed, const Rigid3d& world_from_base) const {
   SensorFrame f;
   f.camera = options_.camera.Camera();
-  f.world_from_base =
-      world_from_base ? *world_from_base
-                      : WorldFromBase(pose, scene_.GroundHeightAt(pose.x, pose.y), options_.robot);
+  f.world_from_base = world_from_base;
   f.world_from_camera = f.world_from_base * options_.robot.BaseFromCamera();
   render::RenderResult r = Render(f.camera, f.world_from_camera);
   f.rgb = r.rgb;

@@ -156,11 +156,11 @@ class SensorRig {
   SensorRig(const SensorRig&) = delete;
   SensorRig& operator=(const SensorRig&) = delete;
 
-  // Renders RGB-D and scans the elevation map from `pose`; noise from `seed`.
-  // `world_from_base`, when given, replaces the pose-derived base (a free
-  // camera: the base frame is then wherever the camera mount puts it).
-  SensorFrame Observe(const RobotPose& pose, uint32_t seed,
-                      const Rigid3d* world_from_base = nullptr) const;
+  // Renders RGB-D and scans the elevation map from the robot base at
+  // `world_from_base` (where the caller stands the robot: the simulator's
+  // StandingHeight, or the base a free camera's mount implies). Noise from
+  // `seed`.
+  SensorFrame Observe(uint32_t seed, const Rigid3d& world_from_base) const;
   // Only the noiseless render (rgb, depth, ids) from any camera pose.
   render::RenderResult Render(const PinholeCamera& camera, const Rigid3d& world_from_camera) const;
 

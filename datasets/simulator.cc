@@ -639,7 +639,7 @@ SimObservation Simulator::ObserveImpl(const RobotPose& pose, int view_index, uin
   // and as the planner's map has it.
   const Rigid3d standing =
       WorldFromBase(pose, StandingHeight(pose.x, pose.y), options_.sensor.robot);
-  SensorFrame f = rig_->Observe(pose, view_seed, world_from_base ? world_from_base : &standing);
+  SensorFrame f = rig_->Observe(view_seed, world_from_base ? *world_from_base : standing);
   ob.lidar = f.lidar;
   const PinholeCamera& camera = f.camera;
   const Rigid3d cam_from_world = f.world_from_camera.inverse();
